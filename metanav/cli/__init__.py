@@ -1,0 +1,60 @@
+"""The ``metanav`` command: one thin command per user job, over the library functions.
+
+Each module in ``_COMMAND_MODULES`` registers its commands on :data:`metanav.cli._app.app`.
+Errors meant for the user (:class:`metanav.errors.MetanavError`) print as one line,
+``error: ...``, with exit code 1; anything else is a bug, printed as one line too unless
+``--debug`` (or ``METANAV_DEBUG=1``) asks for the traceback.
+"""
+
+from __future__ import annotations
+
+import importlib
+import os
+import sys
+
+from metanav.cli._app import DEBUG, app
+from metanav.errors import MetanavError
+
+__all__ = ["app", "console", "main"]
+
+_COMMAND_MODULES: tuple[str, ...] = ()
+
+for _name in _COMMAND_MODULES:
+    importlib.import_module(f"metanav.cli.{_name}")
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run the command line; returns the exit code (the console script exits with it)."""
+    debug = os.environ.get("METANAV_DEBUG", "") not in ("", "0") or "--debug" in (
+        argv if argv is not None else sys.argv[1:]
+    )
+    try:
+        app(args=argv, prog_name="metanav")  # standalone: typer reports usage errors itself
+    except SystemExit as done:
+        return done.code if isinstance(done.code, int) else (0 if done.code is None else 1)
+    except MetanavError as err:
+        if debug or DEBUG["enabled"]:
+            raise
+        sys.stderr.write(f"error: {err}\n")
+        return 1
+    except KeyboardInterrupt:
+        sys.stderr.write("error: interrupted\n")
+        return 130
+    except Exception as err:
+        if debug or DEBUG["enabled"]:
+            raise
+        sys.stderr.write(
+            f"error: internal error {type(err).__name__}: {err} "
+            "(a bug in metanav; run with --debug for the traceback)\n"
+        )
+        return 2
+    return 0
+
+
+def console() -> None:
+    """The console script's entry point."""
+    sys.exit(main())
+
+
+if __name__ == "__main__":
+    console()

@@ -1,0 +1,50 @@
+"""The typer application every command module registers on."""
+
+from __future__ import annotations
+
+from typing import Annotated
+
+import typer
+
+from metanav import __version__
+
+app = typer.Typer(
+    name="metanav",
+    help=(
+        "ROS exploration logs to a learned tabular simulator, and the MF/MB meta-controller of "
+        "Dromnelle et al. (2020, 2022) run in it."
+    ),
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_enable=False,
+    context_settings={"help_option_names": ["-h", "--help"]},
+)
+
+#: Set by ``--debug``: errors then show their traceback.
+DEBUG = {"enabled": False}
+
+
+def _print_version(value: bool) -> None:
+    if value:
+        typer.echo(f"metanav {__version__}")
+        raise typer.Exit
+
+
+@app.callback()
+def _root(
+    version: Annotated[
+        bool,
+        typer.Option(
+            "--version", callback=_print_version, is_eager=True, help="Print the version and exit."
+        ),
+    ] = False,
+    debug: Annotated[
+        bool, typer.Option("--debug", help="Show the full traceback of an error.")
+    ] = False,
+) -> None:
+    DEBUG["enabled"] = debug
+
+
+def say(message: str) -> None:
+    """A line of the run's summary, on stderr so stdout stays for data."""
+    typer.echo(message, err=True)

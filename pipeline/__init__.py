@@ -1,0 +1,6 @@
+"""Recordings to tables: bags, pose sources and tf chains, ingest, the map, segmentation,
+estimation, trial traces and the reality-gap report."""
+
+from __future__ import annotations
+
+__all__: list[str] = []
