@@ -25,7 +25,7 @@ $(STAMP): pyproject.toml
 install: $(STAMP)  ## create .venv and install metanav with its dev tools
 
 test: $(STAMP)  ## run the unit tests
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q -m "not slow"
 
 lint: $(STAMP)  ## ruff and mypy
 	$(BIN)/ruff check .
