@@ -4,5 +4,6 @@ replications and their figures, and the continuous robot stand-in."""
 from __future__ import annotations
 
 from sim.table import TABLE_FILE, TransitionTable
+from sim.worldfile import export_world, import_world
 
-__all__ = ["TABLE_FILE", "TransitionTable"]
+__all__ = ["TABLE_FILE", "TransitionTable", "export_world", "import_world"]

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from metanav.errors import MetanavError
 
-__all__ = ["SimError", "TableError", "TaskError"]
+__all__ = ["SimError", "TableError", "TaskError", "WorldFileError"]
 
 
 class SimError(MetanavError):
@@ -17,3 +17,7 @@ class TableError(SimError):
 
 class TaskError(SimError):
     """A task file that cannot be run on its table."""
+
+
+class WorldFileError(TableError):
+    """A JSON world file (the public implementation's format) that cannot be read."""
