@@ -4,7 +4,15 @@ from __future__ import annotations
 
 from metanav.errors import MetanavError
 
-__all__ = ["GapError", "PipelineError"]
+__all__ = [
+    "BagError",
+    "GapError",
+    "IngestError",
+    "NoPoseSourceError",
+    "PipelineError",
+    "TopicError",
+    "UnknownTypeError",
+]
 
 
 class PipelineError(MetanavError):
@@ -13,3 +21,23 @@ class PipelineError(MetanavError):
 
 class GapError(PipelineError):
     """Trials and simulations that cannot be compared (another map, other agents, no overlap)."""
+
+
+class IngestError(PipelineError):
+    """Ingest cannot go on: the message names the input and the cause, and says what to do."""
+
+
+class BagError(IngestError):
+    """A recording is missing, is not a bag, or is truncated or corrupt."""
+
+
+class TopicError(IngestError):
+    """A topic asked for is not in the recording, or has a type ingest cannot use."""
+
+
+class NoPoseSourceError(IngestError):
+    """No topic or tf chain of the recording gives the robot's pose."""
+
+
+class UnknownTypeError(IngestError):
+    """A message type has no definition in the bag, the typestore or the --msg-dir folder."""
