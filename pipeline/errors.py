@@ -8,8 +8,10 @@ __all__ = [
     "BagError",
     "GapError",
     "IngestError",
+    "MapError",
     "NoPoseSourceError",
     "PipelineError",
+    "StepsError",
     "TopicError",
     "UnknownTypeError",
 ]
@@ -41,3 +43,11 @@ class NoPoseSourceError(IngestError):
 
 class UnknownTypeError(IngestError):
     """A message type has no definition in the bag, the typestore or the --msg-dir folder."""
+
+
+class MapError(PipelineError):
+    """A map that cannot be built or used: no poses, no states, a bad spacing, another frame."""
+
+
+class StepsError(PipelineError):
+    """Poses and events that give no completed action, or events that cannot be segmented."""
