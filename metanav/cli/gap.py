@@ -1,0 +1,104 @@
+"""``metanav gap`` and ``metanav trials``: real-robot trials fed back, and the reality-gap
+report."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from metanav.cli._app import app, say
+from pipeline.errors import GapError
+from pipeline.gap import GapOptions, compute_gap, load_inputs
+from pipeline.gap_report import write_report
+from pipeline.gap_stats import DynamicsOptions
+
+
+@app.command("gap")
+def gap_command(
+    *,
+    trials: Annotated[
+        Path, typer.Option("--trials", help="trials.parquet of `metanav trials` (or its folder).")
+    ],
+    sim: Annotated[Path, typer.Option("--sim", help="The output folder of `metanav replicate`.")],
+    table: Annotated[
+        Path, typer.Option("--table", help="The exploration's folder holding transitions.parquet.")
+    ],
+    out: Annotated[
+        Path, typer.Option("-o", "--out", help="Folder for report.md, PNGs, metrics.json.")
+    ],
+    agent: Annotated[
+        str | None,
+        typer.Option("--agent", help="Agent to compare (default: the trials' only agent)."),
+    ] = None,
+    change: Annotated[
+        int | None,
+        typer.Option(
+            "--change", help="Step of the task's change (default: the replications' task)."
+        ),
+    ] = None,
+    method: Annotated[
+        str,
+        typer.Option(
+            "--method",
+            help="Per-pair test: 'homogeneity' (two-sample, default) or 'goodness-of-fit'.",
+        ),
+    ] = "homogeneity",
+    statistic: Annotated[
+        str, typer.Option("--statistic", help="Test statistic: 'g' (likelihood ratio) or 'chi2'.")
+    ] = "g",
+    min_count: Annotated[
+        int, typer.Option("--min-count", help="Test only pairs tried at least this often.")
+    ] = 5,
+    fdr: Annotated[float, typer.Option("--fdr", help="False discovery rate level.")] = 0.05,
+    resamples: Annotated[
+        int, typer.Option("--resamples", help="Monte Carlo resamples per pair test.")
+    ] = 9999,
+    seed: Annotated[int, typer.Option("--seed", help="Seed of every resampling.")] = 0,
+) -> None:
+    """Set real trials against the replications and the exploration table: report.md, PNGs and
+    metrics.json."""
+    if method not in ("homogeneity", "goodness-of-fit"):
+        msg = f"unknown --method {method!r}; choose 'homogeneity' or 'goodness-of-fit'"
+        raise GapError(msg)
+    if statistic not in ("g", "chi2"):
+        msg = f"unknown --statistic {statistic!r}; choose 'g' or 'chi2'"
+        raise GapError(msg)
+    if resamples < 99 or min_count < 1 or not 0 < fdr < 1:
+        msg = (
+            f"--resamples must be >= 99, --min-count >= 1 and --fdr in (0, 1); got "
+            f"{resamples!r}, {min_count!r}, {fdr!r}"
+        )
+        raise GapError(msg)
+    options = GapOptions(
+        agent=agent,
+        change=change,
+        seed=seed,
+        dynamics=DynamicsOptions(
+            method=method,  # type: ignore[arg-type]  # checked above
+            statistic=statistic,  # type: ignore[arg-type]
+            min_count=min_count,
+            fdr=fdr,
+            resamples=resamples,
+            seed=seed,
+        ),
+    )
+    inputs = load_inputs(trials, sim, table, options)
+    result = compute_gap(inputs, options)
+    written = write_report(result, out)
+    m = result.metrics
+    end = m["performance"]["reward"]["points"]["end"]
+    dyn = m["dynamics"]
+    say(f"report: {written['report.md']}")
+    say(
+        f"{m['agent']}: {m['real_runs']} real vs {m['sim_runs']} simulated runs, "
+        f"{m['steps_compared']} steps; final reward real - sim {end['difference']['estimate']:.3g} "
+        f"[{end['difference']['low']:.3g}, {end['difference']['high']:.3g}]"
+    )
+    say(
+        f"dynamics: {dyn['pairs_flagged']} of {dyn['pairs_tested']} pairs flagged at FDR {fdr}; "
+        f"occupancy TV {m['visitation']['tv']:.3f} (p {m['visitation']['permutation_p']:.3g})"
+    )
+    if m["not_recorded"]:
+        say(f"not recorded in the trials: {', '.join(m['not_recorded'])}")

@@ -1,0 +1,243 @@
+"""The reality-gap report on constructed trials, replications and tables."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pyarrow as pa
+import pytest
+
+from metanav.cli import main
+from metanav.provenance import Provenance, describe_inputs, write_parquet_atomic
+from metanav.schemas import TRACES
+from pipeline.errors import GapError
+from pipeline.gap import GapOptions, compute_gap, load_inputs
+from pipeline.gap_stats import DynamicsOptions
+from sim.table import TransitionTable
+
+N_STATES, N_ACTIONS, GOAL = 5, 2, 4
+# A corridor 0-1-2-3-4: action 0 moves right (mostly), action 1 left (mostly).
+PROBS = np.zeros((N_STATES, N_ACTIONS, N_STATES))
+for s in range(N_STATES):
+    PROBS[s, 0, min(s + 1, N_STATES - 1)] += 0.8
+    PROBS[s, 0, s] += 0.2
+    PROBS[s, 1, max(s - 1, 0)] += 0.8
+    PROBS[s, 1, s] += 0.2
+
+
+def _explore(seed: int = 0, per_pair: int = 200) -> TransitionTable:
+    rng = np.random.default_rng(seed)
+    counts = np.stack(
+        [
+            [rng.multinomial(per_pair, PROBS[s, a]) for a in range(N_ACTIONS)]
+            for s in range(N_STATES)
+        ]
+    )
+    return TransitionTable(counts=counts)
+
+
+def _runs(
+    n_runs: int,
+    steps: int,
+    seed: int,
+    probs: np.ndarray,
+    *,
+    agent: str = "MC-EC",
+) -> pd.DataFrame:
+    """Runs of a fixed stochastic policy; MB wins early, MF later; a reset after each reward."""
+    rng = np.random.default_rng(seed)
+    rows = []
+    for run in range(n_runs):
+        state = 0
+        for step in range(steps):
+            action = 0 if rng.random() < 0.7 else 1
+            if state == GOAL:
+                nxt, reward = 0, 0.0  # the reset
+            else:
+                nxt = int(rng.choice(N_STATES, p=probs[state, action]))
+                reward = 1.0 if nxt == GOAL else 0.0
+            mb = rng.random() < (0.8 if step < steps // 2 else 0.1)
+            rows.append(
+                (run, agent, seed, step, state, action, nxt, reward, "MB" if mb else "MF",
+                 2_000_000 if mb else 10_000)
+            )  # fmt: skip
+            state = nxt
+    columns = ["run", "agent", "seed", "step", "state", "action", "next_state", "reward"]
+    frame = pd.DataFrame(rows, columns=[*columns, "winner", "cost_ns"])
+    for name in TRACES.arrow.names:  # what this "robot" did not record
+        if name not in frame:
+            frame[name] = None
+    return frame
+
+
+def _write_traces(frame: pd.DataFrame, path: Path, parameters: dict[str, object]) -> Path:
+    table = pa.Table.from_pandas(
+        frame[TRACES.arrow.names], schema=TRACES.arrow, preserve_index=False
+    )
+    write_parquet_atomic(
+        table, path, Provenance(TRACES.name, TRACES.version, parameters=parameters)
+    )
+    return path
+
+
+def _hive_traces(frame: pd.DataFrame, directory: Path, parameters: dict[str, object]) -> Path:
+    """A replication's layout: traces.parquet/agent=NAME/part-0.parquet, agent in the path."""
+    schema = pa.schema([f for f in TRACES.arrow if f.name != "agent"])
+    for agent, rows in frame.groupby("agent"):
+        table = pa.Table.from_pandas(rows[schema.names], schema=schema, preserve_index=False)
+        write_parquet_atomic(
+            table,
+            directory / "traces.parquet" / f"agent={agent}" / "part-0.parquet",
+            Provenance(TRACES.name, TRACES.version, parameters=parameters),
+        )
+    return directory
+
+
+@pytest.fixture
+def inputs(tmp_path: Path) -> dict[str, Path]:
+    table = _explore()
+    table_dir = tmp_path / "explore"
+    table_path = table.write(table_dir, Provenance("transitions", 1))
+    blocked = PROBS.copy()
+    blocked[2, 0] = 0.0
+    blocked[2, 0, 2] = 1.0  # the passage 2 -> 3 is blocked on the robot: it bumps and stays
+    real = _runs(6, 400, seed=1, probs=blocked)
+    sim = pd.concat([_runs(40, 400, seed=2, probs=PROBS), _runs(5, 400, 3, PROBS, agent="MB")])
+    trials = _write_traces(real, tmp_path / "trials" / "trials.parquet",
+                           {"map": {"n_states": N_STATES}})  # fmt: skip
+    sim_dir = tmp_path / "sim"
+    sim_params = {"change_steps": [200], "agents": ["MC-EC", "MB"]}
+    provenance_inputs = describe_inputs([table_path])
+    _hive_traces(sim, sim_dir, sim_params)
+    assert provenance_inputs[0].path.endswith("transitions.parquet")
+    return {"trials": trials, "sim": sim_dir, "table": table_dir}
+
+
+def _fast() -> GapOptions:
+    return GapOptions(
+        dynamics=DynamicsOptions(resamples=499, seed=3),
+        resamples=2000,
+        band_resamples=300,
+        selection_resamples=100,
+        visitation_resamples=499,
+    )
+
+
+def test_gap_finds_the_blocked_passage_and_the_lost_reward(inputs: dict[str, Path]) -> None:
+    loaded = load_inputs(inputs["trials"], inputs["sim"], inputs["table"], _fast())
+    assert loaded.agent == "MC-EC"
+    assert loaded.change == 200  # read from the replications' task
+    result = compute_gap(loaded, _fast())
+    m = result.metrics
+    assert (m["real_runs"], m["sim_runs"], m["steps_compared"]) == (6, 40, 400)
+    flagged = {(f["state"], f["action"]) for f in m["dynamics"]["flagged"]}
+    assert (2, 0) in flagged
+    assert len(flagged) <= 2  # the rest of the corridor is the same world
+    top = result.dynamics.pairs.iloc[0]
+    assert (top["state"], top["action"]) == (2, 0)
+    assert top["tv"] == pytest.approx(0.8, abs=0.1)  # 0.8 of the mass moved from 3 to 2
+    # the resets after each reward are not dynamics
+    assert m["dynamics"]["steps_left_out"]["reset_after_reward"] == int(
+        (loaded.trials["state"] == GOAL).sum()
+    )
+    end = m["performance"]["reward"]["points"]["end"]
+    assert end["step"] == 400
+    assert end["difference"]["high"] < 0  # the block costs reward
+    assert end["mann_whitney_p"] < 0.01
+    assert m["performance"]["reward"]["fraction_inside_band_of_mean"] < 0.5
+    assert m["visitation"]["permutation_p"] < 0.05
+    assert set(m["not_recorded"]) == {"p_mb", "h_mf", "h_mb", "cost_ops", "mc_ns"}
+    # MB wins the first half, MF the second, in both: no delay beyond the smoothing
+    for segment in m["selection"]["segments"]:
+        assert segment["takeover_delay"] is None or abs(segment["takeover_delay"]) <= 50
+    assert m["selection"]["segments"][0]["real"]["mb_leads"] == 0
+
+
+def test_gap_command_writes_the_report_and_the_same_numbers(
+    inputs: dict[str, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "report"
+    args = ["gap", "--trials", str(inputs["trials"]), "--sim", str(inputs["sim"]),
+            "--table", str(inputs["table"]), "-o", str(out), "--resamples", "199"]  # fmt: skip
+    assert main(args) == 0
+    assert "pairs flagged" in capsys.readouterr().err
+    report = (out / "report.md").read_text()
+    metrics = json.loads((out / "metrics.json").read_text())
+    for figure in ("reward.png", "cost.png", "selection.png", "dynamics.png", "visitation.png"):
+        assert (out / figure).read_bytes()[:4] == b"\x89PNG"
+        assert f"({figure})" in report
+    assert metrics["figures"] == sorted(
+        ["reward.png", "cost.png", "selection.png", "dynamics.png", "visitation.png"]
+    )
+    assert "6 real runs against 40 simulated" in report
+    assert f"{metrics['dynamics']['pairs_flagged']} of {metrics['dynamics']['pairs_tested']}" in (
+        report
+    )
+    assert metrics["provenance"]["parameters"]["dynamics"]["resamples"] == 199
+    assert metrics["provenance"]["inputs"][0]["path"].endswith("trials.parquet")
+    # same inputs and seed: the same numbers
+    assert main([*args[:-4], "-o", str(tmp_path / "again"), "--resamples", "199"]) == 0
+    again = json.loads((tmp_path / "again" / "metrics.json").read_text())
+    metrics.pop("provenance")
+    again.pop("provenance")
+    assert again == metrics
+
+
+def test_gap_says_what_the_robot_did_not_record(inputs: dict[str, Path], tmp_path: Path) -> None:
+    real = pd.read_parquet(inputs["trials"])
+    real["winner"] = None
+    real["cost_ns"] = None
+    trials = _write_traces(real, tmp_path / "bare.parquet", {})
+    result = compute_gap(load_inputs(trials, inputs["sim"], inputs["table"], _fast()), _fast())
+    assert result.metrics["selection"] == {
+        "recorded": False,
+        "note": "the robot did not record the winning expert",
+    }
+    assert result.metrics["performance"]["cost"]["recorded"] is False
+    from pipeline.gap_report import report_markdown
+
+    text = report_markdown(result)
+    assert "Not compared: the robot did not record inference time." in text
+    assert "not recorded in the trials (null): winner, p_mb" in text
+
+
+def test_gap_refuses_trials_on_another_map(inputs: dict[str, Path], tmp_path: Path) -> None:
+    real = pd.read_parquet(inputs["trials"])
+    real.loc[3, "next_state"] = 7
+    trials = _write_traces(real, tmp_path / "t.parquet", {})
+    with pytest.raises(GapError, match=r"visit state 7.*another map"):
+        load_inputs(trials, inputs["sim"], inputs["table"])
+    other = _write_traces(pd.read_parquet(inputs["trials"]), tmp_path / "m.parquet",
+                          {"map": {"n_states": 38}})  # fmt: skip
+    assert main(["gap", "--trials", str(other), "--sim", str(inputs["sim"]), "--table",
+                 str(inputs["table"]), "-o", str(tmp_path / "r")]) == 1  # fmt: skip
+
+
+def test_gap_refuses_a_sim_without_the_agent(inputs: dict[str, Path], tmp_path: Path) -> None:
+    real = pd.read_parquet(inputs["trials"])
+    real["agent"] = "MC-Rnd"
+    trials = _write_traces(real, tmp_path / "t.parquet", {})
+    with pytest.raises(GapError, match=r"no agent 'MC-Rnd' \(they hold \['MB', 'MC-EC'\]\)"):
+        load_inputs(trials, inputs["sim"], inputs["table"])
+
+
+def test_gap_refuses_trials_with_no_state_in_common(
+    inputs: dict[str, Path], tmp_path: Path
+) -> None:
+    counts = np.zeros((N_STATES, N_ACTIONS, N_STATES), dtype=np.int64)
+    counts[4, 1, 3] = 10  # the exploration only ever tried (4, left)
+    TransitionTable(counts=counts).write(tmp_path / "tiny", Provenance("transitions", 1))
+    loaded = load_inputs(inputs["trials"], inputs["sim"], tmp_path / "tiny", _fast())
+    real = loaded.trials[loaded.trials["state"] != 4]
+    from dataclasses import replace
+
+    with pytest.raises(GapError, match="share no states"):
+        compute_gap(replace(loaded, trials=real), _fast())
+
+
+def test_gap_refuses_missing_inputs(tmp_path: Path, inputs: dict[str, Path]) -> None:
+    with pytest.raises(GapError, match=r"no trials traces at .*metanav trials"):
+        load_inputs(tmp_path / "nothing.parquet", inputs["sim"], inputs["table"])
