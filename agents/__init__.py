@@ -1,8 +1,63 @@
 """The experts (model-free, model-based, DQN), the arbitration criteria and the meta-controller.
 
 This package depends on nothing else in metanav: it sees integer states, actions and rewards.
+The model-based expert (and numba, which compiles its value iteration) is imported on first use.
 """
 
 from __future__ import annotations
 
-__all__: list[str] = []
+from typing import TYPE_CHECKING, Any
+
+from agents.base import (
+    AgentSetup,
+    Criterion,
+    Decision,
+    Expert,
+    Inference,
+    RewardedStates,
+    Transition,
+)
+from agents.criteria import EntropyAndCost, EntropyOnly, Random, SingleExpert, entropy_bits, kappa
+from agents.metacontroller import Arbitration, MetaController
+from agents.mf import ModelFree
+from agents.params import PRESETS, MBParams, MCParams, MFParams, Preset, RunRules, preset
+
+if TYPE_CHECKING:
+    from agents.mb import ModelBased, value_iteration
+
+__all__ = [
+    "PRESETS",
+    "AgentSetup",
+    "Arbitration",
+    "Criterion",
+    "Decision",
+    "EntropyAndCost",
+    "EntropyOnly",
+    "Expert",
+    "Inference",
+    "MBParams",
+    "MCParams",
+    "MFParams",
+    "MetaController",
+    "ModelBased",
+    "ModelFree",
+    "Preset",
+    "Random",
+    "RewardedStates",
+    "RunRules",
+    "SingleExpert",
+    "Transition",
+    "entropy_bits",
+    "kappa",
+    "preset",
+    "value_iteration",
+]
+
+
+def __getattr__(name: str) -> Any:
+    if name in ("ModelBased", "value_iteration"):
+        from agents import mb
+
+        return getattr(mb, name)
+    msg = f"module 'agents' has no attribute {name!r}"
+    raise AttributeError(msg)

@@ -138,6 +138,7 @@ TRACES = FileSchema(
             pa.field("cost_ns", pa.int64(), nullable=True),  # the winner's inference, measured
             pa.field("cost_ops", pa.int64(), nullable=True),  # the winner's inference, backups
             pa.field("mc_ns", pa.int64(), nullable=True),  # the arbitration's own overhead
+            pa.field("learn_ns", pa.int64(), nullable=True),  # the experts' learning, timed apart
         ]
     ),
 )

@@ -1,0 +1,171 @@
+"""Parameters of the experts, the meta-controller and the run, and the two presets.
+
+Every default is the paper's (Dromnelle et al. 2020, "General information": MF alpha = 0.6,
+gamma = 0.9, tau = 0.02; MB gamma = 0.95, N = 6; the MC's tau as the experts'; eta = 7). The
+``public-code`` preset switches at once every point where the paper's public implementation, which
+produced its figures, differs from its text (SPEC, "Two presets"). Fields name the paper's
+symbols; each carries a one-line doc.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+from typing import Literal
+
+__all__ = [
+    "PRESETS",
+    "MBParams",
+    "MCParams",
+    "MFParams",
+    "Preset",
+    "RunRules",
+    "preset",
+]
+
+#: How an expert remembers which state is rewarded.
+#: "latest": a state is rewarded while its latest arrival paid r > 0 (paper);
+#: "single": one rewarded state at a time, replaced only when a reward is paid elsewhere (public).
+GoalMemory = Literal["latest", "single"]
+
+
+@dataclass(frozen=True)
+class MFParams:
+    """Model-free expert: tabular Q-learning (paper, eq. 4)."""
+
+    alpha: float = 0.6
+    """Learning rate alpha."""
+    gamma: float = 0.9
+    """Discount gamma."""
+    tau: float = 0.02
+    """Softmax temperature tau of the decision (eq. 3)."""
+    q_init: float = 1.0
+    """Initial Q of every (s, a), so that untried actions attract exploration."""
+    reward_scale: float = 1.0
+    """Factor on the reward in the update (public code: 1.9, a robot fault it mimicked)."""
+    goal_memory: GoalMemory = "latest"
+    """How the rewarded state is remembered (see :data:`GoalMemory`)."""
+
+
+@dataclass(frozen=True)
+class MBParams:
+    """Model-based expert: sliding-window transition model, reward model, value iteration."""
+
+    gamma: float = 0.95
+    """Discount gamma of value iteration (eq. 2)."""
+    tau: float = 0.02
+    """Softmax temperature tau of the decision (eq. 3)."""
+    q_init: float = 1.0
+    """Initial Q of every (s, a); untried pairs keep it (optimism spreads through the max)."""
+    window: int = 6
+    """N: the transition model keeps the last N outcomes of each (s, a) (eq. 1)."""
+    window_kind: Literal["outcomes", "binary-history"] = "outcomes"
+    """"outcomes": the last N next states (paper); "binary-history": one N-bit history per
+    observed next state (public code)."""
+    threshold: float = 0.01
+    """Value iteration stops when the summed |dQ| of a sweep falls under this."""
+    max_sweeps: int | None = 1000
+    """Cap on the sweeps of one inference (None: no cap, the public code)."""
+    sweep: Literal["synchronous", "in-place"] = "synchronous"
+    """"synchronous": each sweep reads the previous sweep's values (paper); "in-place":
+    Gauss-Seidel, each backup sees the values already updated in the sweep (public code)."""
+    reward_model: Literal["arrival", "paid-pairs"] = "arrival"
+    """"arrival": R(s, a) = sum_s' T(s, a, s') r(s'), r(s') the latest reward on arriving in s'
+    (paper); "paid-pairs": only pairs that produced a paid arrival are credited (public code)."""
+    reward_scale: float = 1.0
+    """Factor on the reward in the reward model (public code: 1.9)."""
+    goal_memory: GoalMemory = "latest"
+    """How the rewarded state is remembered (see :data:`GoalMemory`)."""
+
+
+@dataclass(frozen=True)
+class MCParams:
+    """Meta-controller: filtered monitoring data, expert values, selection (paper, sec. 2.2.3)."""
+
+    alpha: float = 0.6
+    """Low-pass filter rate of the action probabilities and inference times (eq. 5)."""
+    eta: float = 7.0
+    """kappa = exp(-eta H(s, MF)) weights the time term (eq. 7)."""
+    tau: float = 0.02
+    """Softmax temperature of the selection (paper)."""
+    selection: Literal["softmax", "argmax"] = "softmax"
+    """"softmax" over the expert values (paper) or "argmax", exact ties at random (public)."""
+    scaled: bool = True
+    """Scale H by log2 |A| and T by the larger expert time in the state before adding them (the
+    public code does; the paper's text does not say; False gives eq. 7 unscaled)."""
+    refresh: Literal["selected", "every-step"] = "selected"
+    """Filtered probabilities updated for the selected expert after its inference (paper), or
+    for every expert at every step from its current Q, before the selection (public code)."""
+    first_visit_both: bool = False
+    """On a state's first visit both experts run their inference (public code)."""
+    entropy_floor: float = 0.0
+    """Probabilities under this are raised to it in the entropy (public code: 1e-7)."""
+
+
+@dataclass(frozen=True)
+class RunRules:
+    """How a run starts and how the world behaves around resets and changes."""
+
+    start_state: int | None = None
+    """None: the first state is drawn among the initial states (paper); public code: 0."""
+    start_visited: bool = False
+    """The start state counts as already visited by the MC (public code)."""
+    phantom_transition: bool = False
+    """Before anything else both experts learn (0, 0, 0, reward 0) (public code)."""
+    reset_on: Literal["paid", "rewarded-state"] = "paid"
+    """"paid": the action after a paid arrival resets, and is not learned (paper);
+    "rewarded-state": acting from the world's current rewarded state resets, and the experts
+    alone decide whether to learn it (public code)."""
+    discard_reward_at_move: bool = False
+    """The reward of the first action after the reward moves is discarded (public code)."""
+
+
+@dataclass(frozen=True)
+class Preset:
+    """Everything a preset switches, for every part of a run."""
+
+    name: str
+    mf: MFParams = field(default_factory=MFParams)
+    mb: MBParams = field(default_factory=MBParams)
+    mc: MCParams = field(default_factory=MCParams)
+    run: RunRules = field(default_factory=RunRules)
+
+
+PAPER = Preset("paper")
+
+PUBLIC_CODE = Preset(
+    "public-code",
+    mf=MFParams(reward_scale=1.9, goal_memory="single"),
+    mb=MBParams(
+        gamma=0.9,
+        window=10,
+        window_kind="binary-history",
+        max_sweeps=None,
+        sweep="in-place",
+        reward_model="paid-pairs",
+        reward_scale=1.9,
+        goal_memory="single",
+    ),
+    mc=MCParams(
+        selection="argmax", refresh="every-step", first_visit_both=True, entropy_floor=1e-7
+    ),
+    run=RunRules(
+        start_state=0,
+        start_visited=True,
+        phantom_transition=True,
+        reset_on="rewarded-state",
+        discard_reward_at_move=True,
+    ),
+)
+
+#: The presets by name; ``paper`` is the default everywhere.
+PRESETS: dict[str, Preset] = {p.name: p for p in (PAPER, PUBLIC_CODE)}
+
+
+def preset(name: str, **overrides: object) -> Preset:
+    """The preset called ``name``; ``overrides`` replace whole parts (``mc=MCParams(...)``)."""
+    try:
+        chosen = PRESETS[name]
+    except KeyError:
+        msg = f"unknown preset {name!r}; choose one of {sorted(PRESETS)!r}"
+        raise ValueError(msg) from None
+    return replace(chosen, **overrides) if overrides else chosen  # type: ignore[arg-type]

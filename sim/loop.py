@@ -1,0 +1,289 @@
+"""The one run loop: any agent (experts + a criterion) against the world, a row per step.
+
+Each step follows the paper's fig. 1: the MC reads its monitoring data for the current state
+and designates the winner; the winner's inference runs (timed alone) and its decision draws the
+action; the world executes it; every expert learns from the executed transition, whoever chose
+it. The MC's own work (arbitration and filtering) is timed apart (``mc_ns``), as is the experts'
+learning (``learn_ns``).
+
+Agents are built by name from a registry (:func:`register_agent`); :data:`AGENTS` is the
+canonical order of the paper's agents. A run's randomness comes from its own
+``numpy.random.SeedSequence`` alone: three child streams (world, decisions, MC) are derived from
+it statelessly, so calling :func:`run_agent` twice with one seed gives one run twice.
+
+Cost models: ``wall`` (default, as in the paper) measures ``time.perf_counter_ns`` around each
+inference and feeds the MC seconds; ``ops`` feeds it counted backups (MF's read = 1), which makes
+a run bit-for-bit repeatable from its seed — the measured columns (``cost_ns``, ``mc_ns``,
+``learn_ns``) then hold :data:`NOT_MEASURED`.
+"""
+
+from __future__ import annotations
+
+import importlib
+from collections.abc import Callable
+from time import perf_counter_ns
+from typing import Literal
+
+import numpy as np
+from numpy.typing import NDArray
+
+from agents.base import AgentSetup, Expert, Transition
+from agents.criteria import EntropyAndCost, EntropyOnly, Random, SingleExpert
+from agents.mb import ModelBased
+from agents.metacontroller import MetaController
+from agents.mf import ModelFree
+from agents.params import PRESETS, Preset
+from sim.errors import SimError
+from sim.table import TransitionTable
+from sim.task import Task
+from sim.world import World
+
+__all__ = [
+    "AGENTS",
+    "COLUMNS",
+    "NOT_MEASURED",
+    "AgentFactory",
+    "agent_names",
+    "build_agent",
+    "register_agent",
+    "run_agent",
+]
+
+#: The paper's agents, in their canonical order (a run's seed uses the index in this tuple).
+AGENTS: tuple[str, ...] = ("MF", "MB", "MC-EC", "MC-E", "MC-Rnd")
+
+#: The per-step columns :func:`run_agent` returns (TRACES without run, agent, seed).
+COLUMNS: tuple[str, ...] = (
+    "step",
+    "state",
+    "action",
+    "next_state",
+    "reward",
+    "winner",
+    "p_mb",
+    "h_mf",
+    "h_mb",
+    "cost_ns",
+    "cost_ops",
+    "mc_ns",
+    "learn_ns",
+)
+
+#: What a measured-time column holds under ``cost="ops"`` (write it as null).
+NOT_MEASURED = -1
+
+Cost = Literal["wall", "ops"]
+
+#: Builds an agent for a table of (n_states, n_actions) under a preset.
+AgentFactory = Callable[[int, int, Preset], AgentSetup]
+
+
+def _experts(n_states: int, n_actions: int, preset: Preset) -> tuple[ModelFree, ModelBased]:
+    return ModelFree(n_states, n_actions, preset.mf), ModelBased(n_states, n_actions, preset.mb)
+
+
+def _mf_only(n_states: int, n_actions: int, preset: Preset) -> AgentSetup:
+    return AgentSetup(_experts(n_states, n_actions, preset), SingleExpert(0, "MF"))
+
+
+def _mb_only(n_states: int, n_actions: int, preset: Preset) -> AgentSetup:
+    return AgentSetup(_experts(n_states, n_actions, preset), SingleExpert(1, "MB"))
+
+
+def _mc_ec(n_states: int, n_actions: int, preset: Preset) -> AgentSetup:
+    criterion = EntropyAndCost(0, n_actions, eta=preset.mc.eta, scaled=preset.mc.scaled)
+    return AgentSetup(_experts(n_states, n_actions, preset), criterion)
+
+
+def _mc_e(n_states: int, n_actions: int, preset: Preset) -> AgentSetup:
+    criterion = EntropyOnly(n_actions, scaled=preset.mc.scaled)
+    return AgentSetup(_experts(n_states, n_actions, preset), criterion)
+
+
+def _mc_rnd(n_states: int, n_actions: int, preset: Preset) -> AgentSetup:
+    return AgentSetup(_experts(n_states, n_actions, preset), Random())
+
+
+_REGISTRY: dict[str, AgentFactory | str] = {
+    "MF": _mf_only,
+    "MB": _mb_only,
+    "MC-EC": _mc_ec,
+    "MC-E": _mc_e,
+    "MC-Rnd": _mc_rnd,
+}
+
+
+def register_agent(name: str, factory: AgentFactory | str) -> None:
+    """Add an agent; ``factory`` may be ``"module:function"``, imported on first use (so that
+    an optional dependency such as torch is imported only by runs that need it)."""
+    _REGISTRY[name] = factory
+
+
+def agent_names() -> tuple[str, ...]:
+    """Every agent the loop can build: :data:`AGENTS` first, then any registered later."""
+    return (*AGENTS, *(n for n in _REGISTRY if n not in AGENTS))
+
+
+def build_agent(name: str, n_states: int, n_actions: int, preset: Preset) -> AgentSetup:
+    """The experts and criterion of agent ``name``."""
+    try:
+        factory = _REGISTRY[name]
+    except KeyError:
+        msg = f"unknown agent {name!r}; choose among {list(agent_names())!r}"
+        raise SimError(msg) from None
+    if isinstance(factory, str):
+        module, _, function = factory.partition(":")
+        factory = getattr(importlib.import_module(module), function)
+        _REGISTRY[name] = factory
+    return factory(n_states, n_actions, preset)
+
+
+def _streams(seed: np.random.SeedSequence, n: int) -> list[np.random.Generator]:
+    # Not seed.spawn(): that advances the SeedSequence, so a second run with it would differ.
+    return [
+        np.random.default_rng(np.random.SeedSequence(seed.entropy, spawn_key=(*seed.spawn_key, i)))
+        for i in range(n)
+    ]
+
+
+def run_agent(
+    table: TransitionTable,
+    task: Task,
+    agent: str,
+    *,
+    preset: str = "paper",
+    cost: str = "wall",
+    seed: np.random.SeedSequence,
+    steps: int | None = None,
+) -> dict[str, NDArray[np.generic]]:
+    """Run ``agent`` on ``table`` with ``task`` for ``steps`` actions (default: the task's).
+
+    Returns the columns of :data:`COLUMNS`, one entry per step. ``winner`` holds the expert
+    names; ``p_mb`` the probability that MB was selected (0 for an agent without MB); ``h_mf``
+    and ``h_mb`` the MC's filtered entropies in bits at the decision (NaN for an absent expert);
+    ``cost_ns`` / ``cost_ops`` the inference cost of the step (both experts' on a public-code
+    first visit, when both run).
+    """
+    if preset not in PRESETS:
+        msg = f"unknown preset {preset!r}; choose one of {sorted(PRESETS)!r}"
+        raise SimError(msg)
+    if cost not in ("wall", "ops"):
+        msg = f"unknown cost model {cost!r}; choose 'wall' or 'ops'"
+        raise SimError(msg)
+    rules = PRESETS[preset]
+    n_steps = task.steps if steps is None else int(steps)
+    world_rng, decide_rng, mc_rng = _streams(seed, 3)
+    world = World(table, task, world_rng, rules.run)
+    setup = build_agent(agent, world.n_states, world.n_actions, rules)
+    experts = setup.experts
+    names = [e.name for e in experts]
+    mc = MetaController(len(experts), world.n_states, world.n_actions, setup.criterion, rules.mc)
+    return _loop(
+        world,
+        experts=experts,
+        names=names,
+        mc=mc,
+        rules=rules,
+        wall=cost == "wall",
+        n_steps=n_steps,
+        decide_rng=decide_rng,
+        mc_rng=mc_rng,
+    )
+
+
+def _loop(
+    world: World,
+    *,
+    experts: tuple[Expert, ...],
+    names: list[str],
+    mc: MetaController,
+    rules: Preset,
+    wall: bool,
+    n_steps: int,
+    decide_rng: np.random.Generator,
+    mc_rng: np.random.Generator,
+) -> dict[str, NDArray[np.generic]]:
+    clock = perf_counter_ns if wall else _no_clock
+    n_experts = len(experts)
+    refresh_all = rules.mc.refresh == "every-step"
+    learn_resets = rules.run.reset_on != "paid"  # public code: the experts decide what to learn
+    mf = names.index("MF") if "MF" in names else -1
+    mb = names.index("MB") if "MB" in names else -1
+    state = world.state
+    if rules.run.phantom_transition:
+        for expert in experts:
+            expert.learn(Transition(0, 0, 0, 0.0))
+    if rules.run.start_visited:
+        mc.visited[state] = True
+
+    ints = np.zeros((7, n_steps), dtype=np.int64)  # state action next cost_ns ops mc_ns learn_ns
+    floats = np.zeros((4, n_steps), dtype=np.float64)  # reward p_mb h_mf h_mb
+    winners = np.zeros(n_steps, dtype=np.int64)
+    costs = [0.0] * n_experts
+    for step in range(n_steps):
+        began = clock()
+        if refresh_all:
+            for k, expert in enumerate(experts):
+                mc.filter_probabilities(state, k, expert.policy(state))
+        choice = mc.arbitrate(state, mc_rng)
+        mc_ns = clock() - began
+        cost_ns = cost_ops = 0
+        for k in choice.run:
+            started = clock()
+            inference = experts[k].infer(state)
+            elapsed = clock() - started
+            cost_ns += elapsed
+            cost_ops += inference.ops
+            costs[k] = elapsed * 1e-9 if wall else float(inference.ops)
+        decision = experts[choice.winner].decide(state, decide_rng)
+        began = clock()
+        for k in choice.run:
+            mc.filter_time(state, k, costs[k])
+        if not refresh_all:
+            mc.filter_probabilities(state, choice.winner, decision.probabilities)
+        mc_ns += clock() - began
+
+        outcome = world.step(decision.action)
+        began = clock()
+        if learn_resets or not outcome.reset:
+            transition = Transition(state, decision.action, outcome.next_state, outcome.reward)
+            for expert in experts:
+                expert.learn(transition)
+        learn_ns = clock() - began
+
+        ints[:, step] = (
+            state,
+            decision.action,
+            outcome.next_state,
+            cost_ns,
+            cost_ops,
+            mc_ns,
+            learn_ns,
+        )
+        floats[0, step] = outcome.reward
+        floats[1, step] = choice.probabilities[mb] if mb >= 0 else 0.0
+        floats[2, step] = choice.entropy[mf] if mf >= 0 else np.nan
+        floats[3, step] = choice.entropy[mb] if mb >= 0 else np.nan
+        winners[step] = choice.winner
+        state = outcome.next_state
+
+    unmeasured = np.full(n_steps, NOT_MEASURED, dtype=np.int64)
+    return {
+        "step": np.arange(n_steps, dtype=np.int32),
+        "state": ints[0].astype(np.int32),
+        "action": ints[1].astype(np.int8),
+        "next_state": ints[2].astype(np.int32),
+        "reward": floats[0],
+        "winner": np.asarray(names)[winners],
+        "p_mb": floats[1],
+        "h_mf": floats[2],
+        "h_mb": floats[3],
+        "cost_ns": ints[3] if wall else unmeasured,
+        "cost_ops": ints[4],
+        "mc_ns": ints[5] if wall else unmeasured.copy(),
+        "learn_ns": ints[6] if wall else unmeasured.copy(),
+    }
+
+
+def _no_clock() -> int:
+    return 0
