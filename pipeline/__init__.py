@@ -3,4 +3,6 @@ estimation, trial traces and the reality-gap report."""
 
 from __future__ import annotations
 
-__all__: list[str] = []
+from pipeline.ingest import IngestOptions, IngestSummary, ingest
+
+__all__: list[str] = ["IngestOptions", "IngestSummary", "ingest"]

@@ -1,0 +1,112 @@
+"""``metanav ingest BAG... -o OUT_DIR``: recordings to poses.parquet and events.parquet."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from metanav.cli._app import app, say
+from pipeline.ingest import IngestOptions, ingest
+
+_DEFAULTS = IngestOptions()
+
+
+@app.command("ingest")
+def ingest_command(  # noqa: PLR0917 - typer reads the parameters
+    bags: Annotated[
+        list[Path],
+        typer.Argument(
+            help="Recordings: ROS 1 .bag files, ROS 2 bag folders, .mcap files (read in time "
+            "order)."
+        ),
+    ],
+    out_dir: Annotated[
+        Path,
+        typer.Option("-o", "--out", help="Output folder for poses.parquet, events.parquet."),
+    ],
+    pose_topic: Annotated[
+        str | None,
+        typer.Option(
+            "--pose-topic",
+            help="Pose source: a topic (Odometry, PoseStamped, PoseWithCovarianceStamped), /tf "
+            "(detect the chain), or tf:PARENT->CHILD. Default: detected.",
+        ),
+    ] = None,
+    typestore: Annotated[
+        str | None,
+        typer.Option(
+            "--typestore",
+            help="Standard typestore for types the bag does not define (e.g. ros2_humble, "
+            "ros1_noetic). Default: from the bag's metadata.",
+        ),
+    ] = None,
+    msg_dir: Annotated[
+        Path | None,
+        typer.Option("--msg-dir", help="Folder of custom message definitions: PKG/msg/NAME.msg."),
+    ] = None,
+    salvage: Annotated[
+        bool,
+        typer.Option(
+            "--salvage", help="Keep what is readable of a damaged bag and report what was lost."
+        ),
+    ] = False,
+    stamps: Annotated[
+        str,
+        typer.Option(
+            "--stamps", help="Pose times: header, log (receive time) or auto (header if usable)."
+        ),
+    ] = _DEFAULTS.stamps,
+    action_topic: Annotated[
+        str, typer.Option(help="Action commands (std_msgs/Int32, 0-7).")
+    ] = _DEFAULTS.action_topic,
+    bump_topic: Annotated[
+        str, typer.Option(help="Bumper events (kobuki_msgs/BumperEvent).")
+    ] = _DEFAULTS.bump_topic,
+    state_topic: Annotated[
+        str, typer.Option(help="The robot's own state label (std_msgs/Int32).")
+    ] = _DEFAULTS.state_topic,
+    reward_topic: Annotated[
+        str, typer.Option(help="Rewards (std_msgs/Float64).")
+    ] = _DEFAULTS.reward_topic,
+    expert_topic: Annotated[
+        str, typer.Option(help="The winning expert (std_msgs/String: MF, MB, DQN).")
+    ] = _DEFAULTS.expert_topic,
+    inference_topic: Annotated[
+        str, typer.Option(help="Inference time in ns (std_msgs/Int64).")
+    ] = _DEFAULTS.inference_topic,
+) -> None:
+    """Read recordings into OUT/poses.parquet and OUT/events.parquet."""
+    if stamps not in ("auto", "header", "log"):
+        raise typer.BadParameter(f"{stamps!r}: use auto, header or log", param_hint="--stamps")
+    options = IngestOptions(
+        pose_topic=pose_topic,
+        typestore=typestore,
+        msg_dir=msg_dir,
+        salvage=salvage,
+        action_topic=action_topic,
+        bump_topic=bump_topic,
+        state_topic=state_topic,
+        reward_topic=reward_topic,
+        expert_topic=expert_topic,
+        inference_topic=inference_topic,
+        stamps=stamps,
+    )
+    summary = ingest(bags, out_dir, options)
+    say(f"pose source: {summary.pose_source} ({summary.pose_type}): {summary.reason}")
+    say(
+        f"poses: {summary.poses_written} in frame(s) {', '.join(summary.frames)}, "
+        f"timed by {summary.time_basis} stamps -> {out_dir / 'poses.parquet'}"
+    )
+    kinds = ", ".join(f"{k} {v}" for k, v in summary.events_by_kind.items()) or "none"
+    say(f"events: {summary.events_written} ({kinds}) -> {out_dir / 'events.parquet'}")
+    if summary.dropped:
+        say("dropped: " + ", ".join(f"{k} {v}" for k, v in summary.dropped.items()))
+    for lost in summary.lost:
+        say(
+            f"lost: {lost.bag} from {lost.start_ns} to {lost.end_ns or 'the end'} "
+            f"(byte {lost.byte_offset}): {lost.reason}"
+        )
+    for warning in summary.warnings:
+        say(f"warning: {warning}")

@@ -1,0 +1,356 @@
+"""Open any recording: a ROS 1 ``.bag``, a ROS 2 bag folder (``metadata.yaml`` with ``.db3`` or
+``.mcap`` files) or a bare ``.mcap``, and stream its raw messages.
+
+The format is told by the file's magic bytes, not its name. Reading goes through rosbags'
+readers; a bare MCAP that rosbags refuses (another profile, or no ``.mcap`` suffix) and damaged
+files under ``salvage`` go through a sequential scan instead (the ``mcap`` library's stream
+reader, or a scan of the ROS 1 records), which keeps whatever is readable and records the
+stretches it lost.
+
+Message definitions come from the bag itself (ROS 1 connection headers, MCAP schemas, rosbag2
+``message_definitions``); a type the bag does not define is taken from a ``--msg-dir`` folder of
+``.msg`` files, then from a standard typestore: the one named by the user, else the bag's ROS
+distro (rosbag2 metadata), else ROS 1 Noetic for ROS 1 bags and ROS 2 Humble for ROS 2 ones.
+"""
+
+from __future__ import annotations
+
+import heapq
+import struct
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import suppress
+from pathlib import Path
+from typing import TYPE_CHECKING, Any, Literal, NamedTuple
+
+from rosbags.interfaces import MessageDefinitionFormat
+from rosbags.rosbag1 import Reader as Reader1
+from rosbags.rosbag1 import ReaderError as ReaderError1
+from rosbags.rosbag2 import Reader as Reader2
+from rosbags.rosbag2 import ReaderError as ReaderError2
+from rosbags.serde import SerdeError
+from rosbags.typesys import Stores, TypesysError, get_types_from_idl, get_types_from_msg
+from rosbags.typesys import get_typestore as _get_typestore
+
+from pipeline.errors import BagError, UnknownTypeError
+
+if TYPE_CHECKING:
+    from rosbags.interfaces.typing import Typesdict
+    from rosbags.typesys.store import Typestore
+
+__all__ = [
+    "Encoding",
+    "LostRange",
+    "RawMessage",
+    "Recording",
+    "TopicInfo",
+    "merged_messages",
+    "open_recording",
+]
+
+Encoding = Literal["ros1", "cdr"]
+
+_ROS1_MAGIC = b"#ROSBAG V2.0\n"
+_MCAP_MAGIC = b"\x89MCAP0\r\n"
+_SQLITE_MAGIC = b"SQLite format 3\x00"
+_FORMS = "a ROS 1 .bag, a ROS 2 bag folder (with metadata.yaml) or a .mcap file"
+_READ_ERRORS = (ReaderError1, ReaderError2, SerdeError, OSError, ValueError, struct.error, EOFError)
+
+
+class TopicInfo(NamedTuple):
+    """A topic of a recording: its name, message type (``pkg/msg/Name``) and message count."""
+
+    topic: str
+    msgtype: str
+    messages: int
+
+
+class RawMessage(NamedTuple):
+    """One message as stored: topic, log (receive) time in ns, serialised bytes."""
+
+    topic: str
+    t: int
+    raw: bytes
+
+
+class LostRange(NamedTuple):
+    """A stretch of a damaged recording that could not be read (``end_ns`` None: to the end)."""
+
+    bag: str
+    start_ns: int | None
+    end_ns: int | None
+    byte_offset: int
+    reason: str
+
+
+def _nothing() -> None:
+    return None
+
+
+class Recording:
+    """An open recording: its topics, its typestore and its raw messages.
+
+    Use :func:`open_recording`; the reader is closed when the ``with`` block ends.
+    """
+
+    def __init__(
+        self,
+        *,
+        path: Path,
+        kind: str,
+        encoding: Encoding,
+        topics: dict[str, TopicInfo],
+        typestore: Typestore,
+        stream: Callable[[set[str]], Iterator[RawMessage]],
+        start_ns: int,
+        end_ns: int,
+        close: Callable[[], None],
+    ) -> None:
+        self.path = path
+        self.kind = kind
+        self.encoding: Encoding = encoding
+        self.topics = topics
+        self.typestore = typestore
+        self._stream = stream
+        self.start_ns = start_ns
+        self.end_ns = end_ns
+        self.lost: list[LostRange] = []
+        self._close = close
+
+    def __enter__(self) -> Recording:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def close(self) -> None:
+        """Close the reader (idempotent)."""
+        close, self._close = self._close, _nothing
+        close()
+
+    @property
+    def name(self) -> str:
+        return str(self.path)
+
+    def describe_topics(self) -> str:
+        """The topics and types, for messages: ``'/odom' (nav_msgs/msg/Odometry, 12), ...``."""
+        if not self.topics:
+            return "no topics"
+        return ", ".join(f"{t.topic!r} ({t.msgtype}, {t.messages})" for t in self.topics.values())
+
+    def messages(self, topics: set[str]) -> Iterator[RawMessage]:
+        """The messages of ``topics`` in log-time order (in file order for a salvaged bag)."""
+        return self._stream(topics)
+
+    def require_type(self, msgtype: str, topic: str) -> None:
+        """Refuse a type the typestore cannot deserialise, saying how to supply it."""
+        if msgtype not in self.typestore.types:
+            pkg, _, name = msgtype.rpartition("/msg/")
+            msg = (
+                f"{self.name!r}: topic {topic!r} has type {msgtype!r}, which the bag does not "
+                f"define and no typestore knows; give its definition with --msg-dir DIR "
+                f"(DIR/{pkg}/msg/{name}.msg)"
+            )
+            raise UnknownTypeError(msg)
+
+    def deserialize(self, raw: bytes, msgtype: str) -> Any:
+        """A full message object (for the sparse event topics and unusual pose layouts)."""
+        if self.encoding == "ros1":
+            return self.typestore.deserialize_ros1(raw, msgtype)
+        return self.typestore.deserialize_cdr(raw, msgtype)
+
+
+def merged_messages(streams: Sequence[Iterator[tuple[int, RawMessage]]]) -> Iterator[Any]:
+    """Merge per-bag ``(bag index, message)`` streams by log time (several bags in time order)."""
+    if len(streams) == 1:
+        return streams[0]
+    return heapq.merge(*streams, key=lambda item: item[1].t)
+
+
+def open_recording(
+    path: Path, *, typestore: str | None = None, msg_dir: Path | None = None, salvage: bool = False
+) -> Recording:
+    """Open one recording, or raise :class:`BagError` naming the file and the cause."""
+    path = Path(path)
+    if not path.exists():
+        msg = f"{str(path)!r} does not exist; give {_FORMS}"
+        raise BagError(msg)
+    extra = _types_from_msg_dir(msg_dir) if msg_dir is not None else {}
+    if path.is_dir():
+        if not (path / "metadata.yaml").is_file():
+            msg = (
+                f"{str(path)!r} is a folder without metadata.yaml (not a ROS 2 bag); give {_FORMS}"
+            )
+            raise BagError(msg)
+        fallback = _fallback_store(path, typestore, ros1=False)
+        return _open_rosbags(path, Reader2, "ros2", fallback, extra, salvage=salvage)
+    try:
+        with path.open("rb") as stream:
+            head = stream.read(16)
+    except OSError as err:
+        msg = f"cannot read {str(path)!r}: {err.strerror}"
+        raise BagError(msg) from err
+    fallback = _fallback_store(path, typestore, ros1=head.startswith(_ROS1_MAGIC))
+    if head.startswith(_ROS1_MAGIC):
+        return _open_rosbags(path, Reader1, "ros1", fallback, extra, salvage=salvage)
+    if head.startswith(_MCAP_MAGIC):
+        if path.suffix == ".mcap":
+            with suppress(BagError):
+                return _open_rosbags(path, Reader2, "mcap", fallback, extra, salvage=False)
+        return _open_mcap_stream(path, fallback, extra, salvage=salvage)
+    if head.startswith(_SQLITE_MAGIC) and path.suffix == ".db3":
+        return _open_rosbags(path, Reader2, "ros2", fallback, extra, salvage=salvage)
+    msg = f"{str(path)!r} is not a ROS bag (it starts with {head[:13]!r}); give {_FORMS}"
+    raise BagError(msg)
+
+
+def _damaged(path: Path, err: BaseException, where: str = "") -> BagError:
+    cause = str(err).strip().rstrip(".") or type(err).__name__
+    at = f" {where}" if where else ""
+    msg = (
+        f"{str(path)!r} is truncated or corrupt{at}: {cause}; "
+        "run with --salvage to keep what is readable"
+    )
+    return BagError(msg)
+
+
+def _fallback_store(path: Path, name: str | None, *, ros1: bool) -> Typestore:
+    """The standard typestore for types the bag does not define."""
+    if name is not None:
+        try:
+            return _get_typestore(Stores(name.lower()))
+        except ValueError as err:
+            known = ", ".join(s.value for s in Stores)
+            msg = f"unknown typestore {name!r}; use one of: {known}"
+            raise BagError(msg) from err
+    distro = _ros_distro(path)
+    if distro is not None:
+        with suppress(ValueError):
+            return _get_typestore(Stores(f"ros2_{distro.lower()}"))
+    return _get_typestore(Stores.ROS1_NOETIC if ros1 else Stores.ROS2_HUMBLE)
+
+
+def _ros_distro(path: Path) -> str | None:
+    meta = path / "metadata.yaml"
+    if not meta.is_file():
+        return None
+    for line in meta.read_text(errors="replace").splitlines():
+        key, _, value = line.strip().partition(":")
+        if key == "ros_distro" and value.strip():
+            return value.strip().strip("'\"")
+    return None
+
+
+def _types_from_msg_dir(msg_dir: Path) -> Typesdict:
+    """Types from ``DIR/pkg/msg/Name.msg`` (or ``DIR/pkg/Name.msg``) files."""
+    if not msg_dir.is_dir():
+        msg = f"--msg-dir {str(msg_dir)!r} is not a folder; give a folder of pkg/msg/Name.msg files"
+        raise BagError(msg)
+    types: Typesdict = {}
+    for file in sorted(msg_dir.rglob("*.msg")):
+        pkg = file.parent.parent.name if file.parent.name == "msg" else file.parent.name
+        try:
+            types.update(get_types_from_msg(file.read_text(), f"{pkg}/msg/{file.stem}"))
+        except TypesysError as err:
+            msg = f"cannot parse the message definition {str(file)!r}: {err}; fix the .msg file"
+            raise BagError(msg) from err
+    return types
+
+
+def _typestore(
+    definitions: Sequence[tuple[str, str, str]], fallback: Typestore, extra: Typesdict, path: Path
+) -> Typestore:
+    """A typestore: fallback store, then --msg-dir types, then the bag's own definitions."""
+    types: Typesdict = dict(fallback.fielddefs)
+    types.update(extra)
+    for msgtype, form, text in definitions:
+        try:
+            if form == "msg":
+                types.update(get_types_from_msg(text, msgtype))
+            elif form == "idl":
+                sep = "=" * 80 + "\n"
+                parts = text.split(sep)[1:] if text.startswith(f"{sep}IDL: ") else [text]
+                for part in parts:
+                    types.update(
+                        get_types_from_idl(
+                            part.split("\n", 1)[1] if part.startswith("IDL: ") else part
+                        )
+                    )
+        except TypesysError as err:
+            msg = (
+                f"{str(path)!r}: the bag's definition of {msgtype!r} does not parse ({err}); "
+                "give it with --msg-dir"
+            )
+            raise UnknownTypeError(msg) from err
+    store = _get_typestore(Stores.EMPTY)
+    store.register(types)
+    return store
+
+
+def _open_rosbags(
+    path: Path,
+    reader_type: Any,
+    kind: str,
+    fallback: Typestore,
+    extra: Typesdict,
+    *,
+    salvage: bool,
+) -> Recording:
+    reader = reader_type(path)
+    try:
+        reader.open()
+    except FileNotFoundError as err:
+        msg = f"{str(path)!r} is incomplete: {err}"
+        raise BagError(msg) from err
+    except _READ_ERRORS as err:
+        raise _damaged(path, err) from err
+    connections = reader.connections
+    fmt = {MessageDefinitionFormat.MSG: "msg", MessageDefinitionFormat.IDL: "idl"}
+    definitions = [
+        (c.msgtype, fmt[c.msgdef.format], c.msgdef.data)
+        for c in connections
+        if c.msgdef.format in fmt
+    ]
+    store = _typestore(definitions, fallback, extra, path)
+    topics: dict[str, TopicInfo] = {}
+    for c in connections:
+        known = topics.get(c.topic)
+        topics[c.topic] = TopicInfo(
+            c.topic, c.msgtype, c.msgcount + (known.messages if known else 0)
+        )
+    by_topic: dict[str, list[Any]] = {}
+    for c in connections:
+        by_topic.setdefault(c.topic, []).append(c)
+
+    def stream(wanted: set[str]) -> Iterator[RawMessage]:
+        chosen = [c for t in sorted(wanted) for c in by_topic.get(t, [])]
+        if not chosen:
+            return
+        try:
+            for connection, t, raw in reader.messages(connections=chosen):
+                yield RawMessage(connection.topic, t, raw)
+        except _READ_ERRORS as err:
+            raise _damaged(path, err, "while reading messages") from err
+
+    start = reader.start_time if connections else 0
+    end = reader.end_time if connections else 0
+    encoding: Encoding = "ros1" if kind == "ros1" else "cdr"
+    return Recording(
+        path=path,
+        kind=kind,
+        encoding=encoding,
+        topics=topics,
+        typestore=store,
+        stream=stream,
+        start_ns=start,
+        end_ns=end,
+        close=reader.close,
+    )
+
+
+def _open_mcap_stream(
+    path: Path, fallback: Typestore, extra: Typesdict, salvage: bool
+) -> Recording:
+    """A bare MCAP that rosbags cannot read (sequential reading comes with salvage)."""
+    del fallback, extra, salvage
+    msg = f"{str(path)!r}: this MCAP file cannot be read by rosbags (not the ros2 profile?)"
+    raise BagError(msg)

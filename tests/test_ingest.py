@@ -1,0 +1,90 @@
+"""Ingest round-trips: every writer format, every pose source, events."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pyarrow.parquet as pq
+import pytest
+import test_ingest_bags as bm
+
+from metanav.provenance import read_provenance
+from pipeline.ingest import IngestOptions, ingest
+
+ODOM = "nav_msgs/msg/Odometry"
+TF = "tf2_msgs/msg/TFMessage"
+INT32 = "std_msgs/msg/Int32"
+T0 = 1_700_000_000_000_000_000
+STEP = 50_000_000
+
+
+def _exploration(fmt: str, n: int = 40) -> list[tuple[str, str, int, object]]:
+    """Odometry and tf (map->odom at 1/10 of the rate, yaw pi/2) plus actions and bumps."""
+    ts = bm.store(fmt)
+    messages: list[tuple[str, str, int, object]] = []
+    for i in range(n):
+        t = T0 + i * STEP
+        x, y, yaw = 0.1 * i, -0.05 * i, 0.03 * i
+        messages.append(("/odom", ODOM, t, bm.odometry(ts, t, x, y, yaw)))
+        edges = [("odom", "base_footprint", x, y, 0.0, yaw)]
+        if i % 10 == 0:
+            edges.append(("map", "odom", 1.0, 2.0, 0.0, math.pi / 2 + 0.001 * i))
+        messages.append(("/tf", TF, t, bm.tf_message(ts, t, edges)))
+        if i % 7 == 0:
+            messages.append(("/decision/action", INT32, t, bm.std(ts, INT32, i % 8)))
+            messages.append(("/mobile_base/events/bumper", bm.BUMPER, t, bm.bumper(ts, 1, i % 2)))
+            messages.append(("/decision/state", INT32, t, bm.std(ts, INT32, i)))
+    return messages
+
+
+@pytest.fixture(params=bm.FORMATS)
+def fmt(request: pytest.FixtureRequest) -> str:
+    return str(request.param)
+
+
+def test_odometry_round_trips_in_every_format(tmp_path: Path, fmt: str) -> None:
+    bag = bm.write_bag(tmp_path / "explore", fmt, _exploration(fmt), bm.store(fmt))
+    summary = ingest([bag], tmp_path / "out", IngestOptions(pose_topic="/odom"))
+    poses = pq.read_table(tmp_path / "out" / "poses.parquet").to_pandas()
+    i = np.arange(40)
+    assert summary.pose_source == "/odom"
+    assert summary.poses_written == 40
+    np.testing.assert_array_equal(poses["t"], T0 + i * STEP)
+    np.testing.assert_allclose(poses["x"], 0.1 * i, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(poses["y"], -0.05 * i, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(poses["yaw"], 0.03 * i, rtol=0, atol=1e-12)
+    assert set(poses["frame"]) == {"odom"}
+    assert set(poses["bag"]) == {str(bag)}
+
+
+def test_tf_chain_is_detected_first_and_composed(tmp_path: Path, fmt: str) -> None:
+    bag = bm.write_bag(tmp_path / "explore", fmt, _exploration(fmt), bm.store(fmt))
+    summary = ingest([bag], tmp_path / "out")
+    poses = pq.read_table(tmp_path / "out" / "poses.parquet").to_pandas()
+    assert summary.pose_source == "tf:map->odom->base_footprint"
+    assert summary.frames == ("map",)
+    # last pose: odom->base (3.9, -1.95, yaw 1.17) under map->odom (1, 2, yaw pi/2 + 0.03)
+    a = math.pi / 2 + 0.03
+    x, y = 3.9, -1.95
+    assert poses["x"].iloc[-1] == pytest.approx(1.0 + math.cos(a) * x - math.sin(a) * y, abs=1e-12)
+    assert poses["y"].iloc[-1] == pytest.approx(2.0 + math.sin(a) * x + math.cos(a) * y, abs=1e-12)
+    assert poses["yaw"].iloc[-1] == pytest.approx(1.17 + a, abs=1e-12)
+
+
+def test_events_and_provenance(tmp_path: Path, fmt: str) -> None:
+    bag = bm.write_bag(tmp_path / "explore", fmt, _exploration(fmt), bm.store(fmt))
+    summary = ingest([bag], tmp_path / "out")
+    events = pq.read_table(tmp_path / "out" / "events.parquet").to_pandas()
+    assert summary.events_by_kind == {"action": 6, "bump": 6, "state": 6}
+    actions = events[events["kind"] == "action"]
+    np.testing.assert_array_equal(actions["value"], [0, 7, 6, 5, 4, 3])
+    np.testing.assert_array_equal(actions["t"], T0 + np.arange(0, 40, 7) * STEP)
+    bumps = events[events["kind"] == "bump"]
+    np.testing.assert_array_equal(bumps["value"], [0, 1, 0, 1, 0, 1])
+    provenance = read_provenance(tmp_path / "out" / "poses.parquet", "poses", 1)
+    assert provenance.inputs[0].path == str(bag)
+    assert len(provenance.inputs[0].sha256) == 64
+    assert provenance.parameters["pose_topic"] is None
+    assert provenance.summary["poses_written"] == 40
