@@ -3,20 +3,28 @@ replications and their figures, and the continuous robot stand-in."""
 
 from __future__ import annotations
 
+from sim.env import ENV_ID, TableEnv
+from sim.replicate import read_traces, replicate
+from sim.summary import summarize
 from sim.table import TABLE_FILE, TransitionTable
 from sim.task import Change, Task, load_task, validate
 from sim.world import Step, World
 from sim.worldfile import export_world, import_world
 
 __all__ = [
+    "ENV_ID",
     "TABLE_FILE",
     "Change",
     "Step",
+    "TableEnv",
     "Task",
     "TransitionTable",
     "World",
     "export_world",
     "import_world",
     "load_task",
+    "read_traces",
+    "replicate",
+    "summarize",
     "validate",
 ]

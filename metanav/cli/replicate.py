@@ -1,0 +1,111 @@
+"""`metanav replicate` and `metanav figures`: the paper's protocol on a table, its figures."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from metanav.cli._app import app, say
+from sim.figures import figures_from_traces
+from sim.replicate import PAPER_AGENTS, replicate
+from sim.summary import summary_from_traces
+
+
+@app.command("replicate")
+def replicate_command(  # noqa: PLR0917 - typer reads the parameters
+    table: Annotated[
+        Path,
+        typer.Argument(
+            help="The table: a directory holding transitions.parquet (from `metanav transitions` "
+            "or `metanav world import`), a transitions.parquet, or a world .json."
+        ),
+    ],
+    task: Annotated[Path, typer.Option("--task", help="The task .toml (see data/tasks/).")],
+    out: Annotated[
+        Path,
+        typer.Option(
+            "-o", "--out", help="Output folder: traces.parquet, summary.json/.md, figures/."
+        ),
+    ],
+    agents: Annotated[
+        str,
+        typer.Option(help="Comma list of agents among MF, MB, MC-EC, MC-E, MC-Rnd."),
+    ] = ",".join(PAPER_AGENTS),
+    runs: Annotated[int, typer.Option(help="Runs per agent.")] = 100,
+    steps: Annotated[
+        int | None, typer.Option(help="Actions per run (overrides the task's `steps`).")
+    ] = None,
+    seed: Annotated[
+        int, typer.Option(help="Root seed; run r of agent a uses SeedSequence(seed, (r, a)).")
+    ] = 0,
+    preset: Annotated[
+        str, typer.Option(help="Parameters: `paper` (the paper's text) or `public-code`.")
+    ] = "paper",
+    cost: Annotated[
+        str,
+        typer.Option(
+            help="Inference cost: `wall` (measured ns) or `ops` (counted backups; runs are "
+            "then bit-for-bit repeatable)."
+        ),
+    ] = "wall",
+    workers: Annotated[
+        int | None, typer.Option(help="Local worker processes (default: the machine's cores).")
+    ] = None,
+    scheduler: Annotated[
+        str | None,
+        typer.Option(help="Run on this Dask scheduler (e.g. tcp://host:8786) instead."),
+    ] = None,
+    window: Annotated[
+        int, typer.Option(help="Moving-average window (actions) of the selection phases.")
+    ] = 50,
+) -> None:
+    """Run the chosen agents RUNS times each on TABLE and TASK; write traces, summary, figures."""
+    result = replicate(
+        table,
+        task,
+        out,
+        agents=agents,
+        runs=runs,
+        steps=steps,
+        seed=seed,
+        preset=preset,
+        cost=cost,
+        workers=workers,
+        scheduler=scheduler,
+    )
+    say(f"{result.rows} steps of {runs} runs in {result.seconds:.1f} s -> {result.traces}")
+    summary = summary_from_traces(out, window=window)
+    for name, entry in summary["agents"].items():
+        reward, ratio = entry["reward"]["end"], entry["ratio_to_MB"]
+        say(
+            f"  {name:7s} reward {reward['mean']:.1f} ± {reward['sd']:.1f}"
+            f"   reward/MB {_ratio(ratio['reward'])}   cost/MB {_ratio(ratio['cost_s'])}"
+            f"   backups/MB {_ratio(ratio['cost_ops'])}"
+        )
+    written = figures_from_traces(out, window=window)
+    say(f"summary -> {out / 'summary.md'}; {len(written)} figures -> {out / 'figures'}")
+
+
+@app.command("figures")
+def figures_command(
+    out: Annotated[
+        Path, typer.Argument(help="A `metanav replicate` output folder (with traces.parquet).")
+    ],
+    window: Annotated[
+        int, typer.Option(help="Moving-average window (actions) of the selection curves.")
+    ] = 50,
+    summary: Annotated[
+        bool, typer.Option("--summary/--no-summary", help="Recompute summary.json/.md too.")
+    ] = False,
+) -> None:
+    """Redraw the figures of a replication from its traces."""
+    if summary:
+        summary_from_traces(out, window=window)
+    written = figures_from_traces(out, window=window)
+    say(f"{len(written)} figures -> {out / 'figures'}")
+
+
+def _ratio(value: float | None) -> str:
+    return "–" if value is None else f"{value:.3f}"

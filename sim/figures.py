@@ -1,0 +1,429 @@
+"""The paper's figure 3 from a replication's traces (matplotlib, Agg backend: no display needed).
+
+Dromnelle et al. (2020), figure 3: A, mean cumulative reward ± sd per agent; B, mean cumulative
+inference cost; C, mean probability of selecting each expert under MC-EC; D, the selection
+probabilities of two single runs. Each panel marks the scheduled change(s). :func:`draw_figures`
+writes them together (``figure3.png``) and one by one (``reward.png``, ``cost.png``,
+``selection.png``, ``single_runs.png``), and, where the table directory has a ``states.parquet``
+with the states' coordinates, ``map.png``: each state coloured by the share of MC-EC's decisions
+taken there by MB, before and after the change (the paper mentions "geographical patterns of
+coordination" without showing them).
+
+Colours follow the paper: MF red, MB blue, MC-EC purple, MC-Rnd green.
+"""
+
+from __future__ import annotations
+
+import itertools
+import json
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import matplotlib as mpl
+
+mpl.use("Agg")
+
+import matplotlib.pyplot as plt
+import numpy as np
+import pandas as pd
+from matplotlib.axes import Axes
+from matplotlib.figure import Figure
+from numpy.typing import NDArray
+from scipy.ndimage import uniform_filter1d
+
+from metanav.provenance import atomic_output
+from sim.summary import AgentCurves
+
+__all__ = [
+    "COLOURS",
+    "draw_figures",
+    "figures_from_traces",
+    "plot_cost",
+    "plot_reward",
+    "plot_selection",
+]
+
+STATES_FILE = "states.parquet"
+
+COLOURS: dict[str, str] = {
+    "MF": "#d62728",
+    "MB": "#1f77b4",
+    "MC-EC": "#9467bd",
+    "MC-E": "#ff7f0e",
+    "MC-Rnd": "#2ca02c",
+    "DQN": "#8c564b",
+}
+_LABELS = {
+    "MF": "MF only",
+    "MB": "MB only",
+    "MC-EC": "MC-EC (entropy + cost)",
+    "MC-E": "MC-E (entropy)",
+    "MC-Rnd": "MC-Rnd (random)",
+    "DQN": "DQN",
+}
+_ARBITER = "MC-EC"
+
+
+def _mark_changes(ax: Axes, changes: Sequence[int], label: bool = True) -> None:
+    for i, at in enumerate(changes):
+        ax.axvline(
+            at,
+            color="0.35",
+            linestyle="--",
+            linewidth=1,
+            zorder=0,
+            label=f"change (action {at})" if label and i == 0 else None,
+        )
+
+
+def _steps(n: int) -> NDArray[np.int64]:
+    return np.arange(1, n + 1)  # cumulative values after the n-th action
+
+
+def plot_reward(ax: Axes, curves: Mapping[str, AgentCurves], changes: Sequence[int]) -> None:
+    """Panel A: mean cumulative reward ± sd per agent."""
+    for name, c in curves.items():
+        cumulative = np.cumsum(np.nan_to_num(c.reward), axis=1)
+        mean, sd = cumulative.mean(axis=0), cumulative.std(axis=0, ddof=1 if c.n_runs > 1 else 0)
+        x = _steps(c.n_steps)
+        colour = COLOURS.get(name)
+        ax.plot(x, mean, color=colour, label=f"{_LABELS.get(name, name)}", linewidth=1.6)
+        ax.fill_between(x, mean - sd, mean + sd, color=colour, alpha=0.15, linewidth=0)
+    _mark_changes(ax, changes)
+    runs = _runs_text(curves)
+    ax.set_title(f"A. Cumulative reward (mean ± sd, {runs})")
+    ax.set_xlabel("action")
+    ax.set_ylabel("cumulative reward")
+    ax.legend(loc="upper left", fontsize=8)
+    ax.grid(alpha=0.3)
+
+
+def _cost_unit(curves: Mapping[str, AgentCurves]) -> str:
+    measured = any(not np.isnan(c.cost_ns).all() for c in curves.values())
+    return "s" if measured else "backups"
+
+
+def plot_cost(ax: Axes, curves: Mapping[str, AgentCurves], changes: Sequence[int]) -> None:
+    """Panel B: mean cumulative inference cost per agent, and the MC's own overhead (dashed)."""
+    unit = _cost_unit(curves)
+    for name, c in curves.items():
+        cost = c.cost_ns / 1e9 if unit == "s" else c.cost_ops
+        colour = COLOURS.get(name)
+        x = _steps(c.n_steps)
+        ax.plot(
+            x,
+            np.cumsum(np.nan_to_num(cost), axis=1).mean(axis=0),
+            color=colour,
+            label=_LABELS.get(name, name),
+            linewidth=1.6,
+        )
+        if unit == "s" and name.startswith("MC") and not np.isnan(c.mc_ns).all():
+            overhead = np.cumsum(np.nan_to_num(c.mc_ns) / 1e9, axis=1).mean(axis=0)
+            ax.plot(
+                x,
+                overhead,
+                color=colour,
+                linestyle=":",
+                linewidth=1.2,
+                label=f"{name}: arbitration overhead",
+            )
+    _mark_changes(ax, changes)
+    what = "time of the inference, s" if unit == "s" else "Bellman backups (ops cost model)"
+    ax.set_title(f"B. Cumulative inference cost (mean, {_runs_text(curves)})")
+    ax.set_xlabel("action")
+    ax.set_ylabel(f"cumulative inference cost ({what})")
+    ax.legend(loc="upper left", fontsize=8)
+    ax.grid(alpha=0.3)
+
+
+def _selection(c: AgentCurves) -> tuple[NDArray[np.float64], str]:
+    """Per-step P(select MB) of every run: the criterion's probability, else the winner."""
+    if not np.isnan(c.p_mb).all():
+        return np.nan_to_num(c.p_mb, nan=0.5), "softmax probability"
+    return np.nan_to_num(c.winner_mb, nan=0.5), "share of steps won"
+
+
+def _smooth(values: NDArray[np.float64], window: int, bounds: Sequence[int]) -> Any:
+    """Centred moving average, within each segment between changes (none crosses a change)."""
+    out = np.empty_like(values, dtype=np.float64)
+    for lo, hi in itertools.pairwise(bounds):
+        out[..., lo:hi] = uniform_filter1d(values[..., lo:hi], size=window, axis=-1, mode="nearest")
+    return out
+
+
+def plot_selection(
+    ax: Axes,
+    c: AgentCurves,
+    changes: Sequence[int],
+    window: int = 50,
+    phases: Sequence[Mapping[str, Any]] = (),
+) -> None:
+    """Panel C: mean probability of selecting each expert under the arbiter, with the phases."""
+    p_mb, what = _selection(c)
+    bounds = [0, *changes, c.n_steps]
+    mean = _smooth(p_mb.mean(axis=0), window, bounds)
+    x = _steps(c.n_steps)
+    ax.plot(x, mean, color=COLOURS["MB"], label="MB expert", linewidth=1.6)
+    ax.plot(x, 1 - mean, color=COLOURS["MF"], label="MF expert", linewidth=1.6)
+    _mark_changes(ax, changes)
+    for segment in phases:
+        for key, text in (("mb_leads", "MB leads"), ("mf_takes_over", "MF takes over")):
+            step = segment.get(key)
+            if step is not None:
+                ax.axvline(step, color="0.6", linestyle=":", linewidth=1)
+                ax.text(
+                    step,
+                    0.98,
+                    f" {text}",
+                    rotation=90,
+                    fontsize=7,
+                    va="top",
+                    ha="right",
+                    color="0.3",
+                    transform=ax.get_xaxis_transform(),
+                )
+    ax.axhline(0.5, color="0.8", linewidth=0.8, zorder=0)
+    ax.set_ylim(0, 1)
+    ax.set_title(f"C. {c.agent}: P(select expert), mean of {c.n_runs} runs")
+    ax.set_xlabel("action")
+    ax.set_ylabel(f"P(select expert) ({what},\n{window}-action moving average)")
+    ax.legend(loc="center right", fontsize=8)
+    ax.grid(alpha=0.3)
+
+
+def plot_single_runs(
+    axes: Sequence[Axes], c: AgentCurves, changes: Sequence[int], window: int = 50
+) -> None:
+    """Panel D: P(select MB) in two single runs, with the actions that were rewarded."""
+    p_mb, what = _selection(c)
+    bounds = [0, *changes, c.n_steps]
+    x = _steps(c.n_steps)
+    for i, ax in enumerate(axes):
+        if i >= c.n_runs:
+            ax.set_axis_off()
+            continue
+        run = _smooth(p_mb[i], window, bounds)
+        ax.plot(x, run, color=COLOURS["MB"], linewidth=1.2, label="MB expert")
+        ax.plot(x, 1 - run, color=COLOURS["MF"], linewidth=1.2, label="MF expert")
+        rewarded = np.flatnonzero(np.nan_to_num(c.reward[i]) > 0) + 1
+        ax.plot(
+            rewarded,
+            np.full(len(rewarded), 1.04),
+            "|",
+            color="0.2",
+            markersize=5,
+            clip_on=False,
+            label="rewarded action",
+        )
+        _mark_changes(ax, changes, label=False)
+        ax.set_ylim(0, 1)
+        ax.set_ylabel(f"run {int(c.runs[i])}\nP(select)", fontsize=9)
+        ax.grid(alpha=0.3)
+        if i == 0:
+            ax.set_title(f"D. {c.agent}: two single runs ({what}, {window}-action average)", pad=12)
+            ax.legend(loc="center right", fontsize=7)
+    axes[-1].set_xlabel("action")
+
+
+def plot_map(
+    axes: Sequence[Axes],
+    states: pd.DataFrame,
+    *,
+    visits: pd.DataFrame,
+    changes: Sequence[int],
+    n_steps: int,
+    marks: Mapping[int, str],
+) -> Any:
+    """Per state, the share of the arbiter's decisions taken by MB, one panel per segment."""
+    bounds = [0, *changes, n_steps]
+    image = None
+    for ax, (lo, hi) in zip(axes, itertools.pairwise(bounds), strict=True):
+        part = visits[(visits["step"] >= lo) & (visits["step"] < hi)]
+        share = part.groupby("state")["mb"].agg(["mean", "size"])
+        joined = states.set_index("state").join(share, how="left")
+        seen = joined["size"].notna()
+        ax.scatter(
+            joined.loc[~seen, "x"],
+            joined.loc[~seen, "y"],
+            s=30,
+            facecolors="none",
+            edgecolors="0.6",
+            label="not visited",
+        )
+        sizes = 20 + 180 * np.sqrt(joined.loc[seen, "size"] / max(1, joined["size"].max()))
+        image = ax.scatter(
+            joined.loc[seen, "x"],
+            joined.loc[seen, "y"],
+            c=joined.loc[seen, "mean"],
+            s=sizes,
+            cmap="coolwarm_r",
+            vmin=0,
+            vmax=1,
+            edgecolors="k",
+            linewidths=0.5,
+        )
+        for state, text in marks.items():
+            if state in joined.index:
+                ax.annotate(
+                    text,
+                    (joined.loc[state, "x"], joined.loc[state, "y"]),
+                    fontsize=8,
+                    xytext=(6, 6),
+                    textcoords="offset points",
+                )
+        ax.set_aspect("equal")
+        ax.set_title(f"actions {lo}–{hi - 1}")
+        ax.set_xlabel("x (m)")
+        ax.set_ylabel("y (m)")
+        ax.grid(alpha=0.3)
+    return image
+
+
+def _runs_text(curves: Mapping[str, AgentCurves]) -> str:
+    counts = sorted({c.n_runs for c in curves.values()})
+    return f"n = {counts[0]} runs per agent" if len(counts) == 1 else f"n = {counts} runs"
+
+
+def _save(fig: Figure, path: Path) -> Path:
+    with atomic_output(path) as tmp:
+        fig.savefig(tmp, format="png", dpi=110, bbox_inches="tight")
+    plt.close(fig)
+    return path
+
+
+def draw_figures(
+    curves: Mapping[str, AgentCurves],
+    out_dir: Path,
+    *,
+    changes: Sequence[int] = (),
+    summary: Mapping[str, Any] | None = None,
+    states: pd.DataFrame | None = None,
+    visits: pd.DataFrame | None = None,
+    marks: Mapping[int, str] | None = None,
+    title: str = "",
+    window: int = 50,
+) -> list[Path]:
+    """Write the figures into ``out_dir``; returns their paths.
+
+    ``visits`` (columns step, state, mb: 1.0 when MB won) and ``states`` (state, x, y) make the
+    map; ``summary`` (from :func:`sim.summary.summarize`) adds the phase marks to panel C.
+    """
+    out_dir = Path(out_dir)
+    changes = list(changes)
+    arbiter = curves.get(_ARBITER) or next(
+        (c for n, c in curves.items() if n.startswith("MC")), None
+    )
+    phases = []
+    if summary is not None and arbiter is not None:
+        phases = summary.get("phases", {}).get("by_agent", {}).get(arbiter.agent, [])
+    written = []
+
+    fig = plt.figure(figsize=(15, 10), layout="constrained")
+    grid = fig.add_gridspec(2, 2)
+    plot_reward(fig.add_subplot(grid[0, 0]), curves, changes)
+    plot_cost(fig.add_subplot(grid[0, 1]), curves, changes)
+    if arbiter is not None:
+        plot_selection(fig.add_subplot(grid[1, 0]), arbiter, changes, window, phases)
+        inner = grid[1, 1].subgridspec(2, 1, hspace=0.08)
+        top = fig.add_subplot(inner[0])
+        bottom = fig.add_subplot(inner[1], sharex=top)
+        top.tick_params(labelbottom=False)
+        plot_single_runs([top, bottom], arbiter, changes, window)
+    if title:
+        fig.suptitle(title, fontsize=13)
+    written.append(_save(fig, out_dir / "figure3.png"))
+
+    for name, draw in (("reward", plot_reward), ("cost", plot_cost)):
+        fig, ax = plt.subplots(figsize=(8, 5), layout="constrained")
+        draw(ax, curves, changes)
+        written.append(_save(fig, out_dir / f"{name}.png"))
+    if arbiter is not None:
+        fig, ax = plt.subplots(figsize=(8, 5), layout="constrained")
+        plot_selection(ax, arbiter, changes, window, phases)
+        written.append(_save(fig, out_dir / "selection.png"))
+        fig, axes = plt.subplots(2, 1, figsize=(8, 5), sharex=True, layout="constrained")
+        plot_single_runs(list(axes), arbiter, changes, window)
+        written.append(_save(fig, out_dir / "single_runs.png"))
+
+    if arbiter is not None and states is not None and visits is not None and len(states):
+        n_steps = arbiter.n_steps
+        fig, axes = plt.subplots(
+            1,
+            len(changes) + 1,
+            figsize=(3.6 * (len(changes) + 1) + 1.5, 7),
+            layout="constrained",
+            squeeze=False,
+        )
+        image = plot_map(
+            list(axes[0]),
+            states,
+            visits=visits,
+            changes=changes,
+            n_steps=n_steps,
+            marks=marks or {},
+        )
+        if image is not None:
+            bar = fig.colorbar(image, ax=list(axes[0]), shrink=0.8)
+            bar.set_label("share of decisions by MB (0 = all MF, 1 = all MB)")
+        fig.suptitle(
+            f"{arbiter.agent}: which expert leads in each state "
+            f"(size: visits, {arbiter.n_runs} runs)"
+        )
+        written.append(_save(fig, out_dir / "map.png"))
+    return written
+
+
+def figures_from_traces(out_dir: Path, *, window: int = 50) -> list[Path]:
+    """Redraw ``out_dir/figures/`` from ``out_dir/traces.parquet`` (and its provenance).
+
+    The change steps, the task's states and the table directory (for ``states.parquet``) come
+    from the traces' provenance; the phase marks from ``out_dir/summary.json`` when present.
+    """
+    from sim.replicate import TRACES_DIR, read_traces, read_traces_provenance
+    from sim.summary import load_curves
+
+    out_dir = Path(out_dir)
+    traces = out_dir / TRACES_DIR
+    parameters = read_traces_provenance(traces).parameters
+    curves = load_curves(traces)
+    changes = sorted({int(at) for at in parameters.get("change_steps", [])})
+    summary = None
+    if (out_dir / "summary.json").exists():
+        summary = json.loads((out_dir / "summary.json").read_text())
+    states = visits = None
+    table = Path(str(parameters.get("table", "")))
+    arbiter = _ARBITER if _ARBITER in curves else None
+    if arbiter and table.is_dir() and (table / STATES_FILE).exists():
+        states = pd.read_parquet(table / STATES_FILE, columns=["state", "x", "y"])
+        frame = read_traces(traces, agents=[arbiter], columns=["step", "state", "winner"])
+        visits = pd.DataFrame(
+            {
+                "step": frame["step"].to_numpy(),
+                "state": frame["state"].to_numpy(),
+                "mb": (frame["winner"] == "MB").to_numpy(np.float64),
+            }
+        )
+    task = parameters.get("task_contents", {})
+    marks = {int(s): f"start {s}" for s in task.get("initial_states", [])}
+    if "reward_state" in task:
+        marks[int(task["reward_state"])] = f"goal {task['reward_state']}"
+    for change in task.get("changes", []):
+        if change.get("kind") == "move_reward":
+            marks[int(change["move_reward"])] = f"goal {change['move_reward']} from {change['at']}"
+    title = (
+        f"{Path(str(parameters.get('table', ''))).name}: preset {parameters.get('preset')}, "
+        f"cost {parameters.get('cost')}, {parameters.get('runs')} runs × "
+        f"{parameters.get('steps')} actions, seed {parameters.get('seed')}"
+    )
+    return draw_figures(
+        curves,
+        out_dir / "figures",
+        changes=changes,
+        summary=summary,
+        states=states,
+        visits=visits,
+        marks=marks,
+        title=title,
+        window=window,
+    )

@@ -1,0 +1,434 @@
+"""Replications: R runs × the chosen agents on one table and task, in parallel, into traces.
+
+Where the runs go: local processes by default (:class:`concurrent.futures.ProcessPoolExecutor`,
+``workers`` of them, the machine's cores unless told; ``workers=1`` runs in this process), or an
+existing Dask cluster when a scheduler address is given (``dask.distributed``, the optional extra
+``metanav[dask]``). The table and the task travel once to each worker (a pool initializer, or a
+broadcast ``scatter`` on Dask), each job being just (run, agent).
+
+Seeds (SPEC, "Seeds"): run ``r`` of agent ``a`` draws everything from
+``numpy.random.SeedSequence(root, spawn_key=(r, AGENTS.index(a)))`` — a pure function of the root
+seed, the run index and the agent, so a run's streams do not depend on which other runs or agents
+were started, in which order, or on which worker. (``SeedSequence.spawn`` is stateful: calling it
+per run in a worker would give different streams.) With the ``ops`` cost model a replication is
+therefore bit-for-bit repeatable whatever the number of workers or the cluster.
+
+Output: ``traces.parquet``, a directory of Parquet files that pyarrow reads as one dataset
+(schema :data:`metanav.schemas.TRACES`), hive-partitioned by agent — ``agent=MB/part-0.parquet``
+holds MB-only's runs, one row group per run, in run order — so reading one agent's curves (or
+one run) reads only its file (or row group). As usual for hive partitions, the ``agent`` column
+lives in the directory name, not in the files; :func:`read_traces` (or
+``pyarrow.dataset.dataset(path, partitioning="hive")``) gives it back. Each file carries the
+provenance: the table and task files with their sha256, every parameter, the root seed and the
+seed scheme. The directory is written beside its final place and renamed into it at the end, so
+a failed replication leaves no partial traces.
+"""
+
+from __future__ import annotations
+
+import itertools
+import multiprocessing
+import os
+import shutil
+import tempfile
+import time
+from collections import deque
+from collections.abc import Callable, Iterator, Sequence
+from concurrent.futures import Future, ProcessPoolExecutor
+from contextlib import ExitStack, contextmanager
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, NamedTuple, Protocol
+
+import numpy as np
+import pandas as pd
+import pyarrow as pa
+import pyarrow.dataset as ds
+
+from metanav.progress import progress_bar
+from metanav.provenance import ParquetStream, Provenance, describe_inputs, read_provenance
+from metanav.schemas import TRACES
+from sim.errors import SimError
+from sim.loop import AGENTS, NOT_MEASURED, run_agent
+from sim.table import TABLE_FILE, TransitionTable
+from sim.task import Change, Task, load_task, read_any_table, validate
+
+__all__ = [
+    "COSTS",
+    "PAPER_AGENTS",
+    "PRESETS",
+    "SEED_SCHEME",
+    "TRACES_DIR",
+    "ReplicationResult",
+    "parse_agents",
+    "read_traces",
+    "read_traces_provenance",
+    "replicate",
+    "run_one",
+    "run_seed",
+]
+
+#: The four agents of the paper's figure 3 (the default of ``--agents``).
+PAPER_AGENTS: tuple[str, ...] = ("MF", "MB", "MC-EC", "MC-Rnd")
+PRESETS: tuple[str, ...] = ("paper", "public-code")
+COSTS: tuple[str, ...] = ("wall", "ops")
+TRACES_DIR = "traces.parquet"
+SEED_SCHEME = "numpy.random.SeedSequence(root, spawn_key=(run, AGENTS.index(agent)))"
+
+#: The traces files' schema: TRACES without ``agent``, which is the partition key.
+_FILE_SCHEMA = pa.schema([f for f in TRACES.arrow if f.name != "agent"])
+_PARTITIONING = ds.partitioning(pa.schema([("agent", pa.string())]), flavor="hive")
+_MEASURED = ("cost_ns", "mc_ns", "learn_ns")
+_LOOP_COLUMNS = tuple(f.name for f in _FILE_SCHEMA if f.name not in ("run", "seed"))
+
+
+class ReplicationResult(NamedTuple):
+    """Where the traces went, how many rows, and the wall time of the runs (s)."""
+
+    traces: Path
+    rows: int
+    seconds: float
+    parameters: dict[str, Any]
+
+
+class _Job(NamedTuple):
+    run: int
+    agent: str
+
+
+@dataclass(frozen=True)
+class _Setup:
+    """What every job of a replication shares (sent once per worker)."""
+
+    table: TransitionTable
+    task: Task
+    root: int
+    preset: str
+    cost: str
+    steps: int
+
+
+def run_seed(root: int, run: int, agent: str) -> np.random.SeedSequence:
+    """The seed sequence of run ``run`` of ``agent``: a function of these three alone."""
+    return np.random.SeedSequence(root, spawn_key=(run, AGENTS.index(agent)))
+
+
+def run_one(setup: _Setup, job: _Job) -> dict[str, np.ndarray]:
+    """One run of one agent: the loop's per-step columns."""
+    return run_agent(
+        setup.table,
+        setup.task,
+        job.agent,
+        preset=setup.preset,
+        cost=setup.cost,
+        seed=run_seed(setup.root, job.run, job.agent),
+        steps=setup.steps,
+    )
+
+
+# A worker process's copy of the setup, set once by the pool's initializer.
+_WORKER_SETUP: list[_Setup] = []
+
+
+def _init_worker(setup: _Setup) -> None:
+    _WORKER_SETUP[:] = [setup]
+
+
+def _run_in_worker(job: _Job) -> dict[str, np.ndarray]:
+    return run_one(_WORKER_SETUP[0], job)
+
+
+def parse_agents(agents: str | Sequence[str]) -> tuple[str, ...]:
+    """Agent names from a comma list (or a sequence), checked against the loop's agents."""
+    names = [a.strip() for a in agents.split(",")] if isinstance(agents, str) else list(agents)
+    names = [a for a in names if a]
+    if not names:
+        msg = f"no agents given; choose from {', '.join(AGENTS)}"
+        raise SimError(msg)
+    for name in names:
+        if name not in AGENTS:
+            msg = f"unknown agent {name!r}; choose from {', '.join(AGENTS)}"
+            raise SimError(msg)
+    if len(set(names)) != len(names):
+        msg = f"agent listed twice in {','.join(names)!r}; name each agent once"
+        raise SimError(msg)
+    return tuple(names)
+
+
+def _check(preset: str, cost: str, runs: int, seed: int, workers: int | None) -> None:
+    if preset not in PRESETS:
+        msg = f"unknown preset {preset!r}; choose from {', '.join(PRESETS)}"
+        raise SimError(msg)
+    if cost not in COSTS:
+        msg = f"unknown cost model {cost!r}; choose from {', '.join(COSTS)}"
+        raise SimError(msg)
+    if runs < 1:
+        msg = f"--runs must be at least 1, not {runs!r}"
+        raise SimError(msg)
+    if not 0 <= seed < 2**63:
+        msg = f"--seed must be a non-negative integer below 2**63, not {seed!r}"
+        raise SimError(msg)
+    if workers is not None and workers < 1:
+        msg = f"--workers must be at least 1, not {workers!r}"
+        raise SimError(msg)
+
+
+def _to_arrow(columns: dict[str, np.ndarray], run: int, root: int) -> pa.Table:
+    missing = [c for c in _LOOP_COLUMNS if c not in columns]
+    if missing:
+        msg = f"the run loop returned no column {missing[0]!r}; the loop and TRACES disagree"
+        raise SimError(msg)
+    n = len(columns["step"])
+    arrays = {
+        "run": pa.array(np.full(n, run, dtype=np.int32)),
+        "seed": pa.array(np.full(n, root, dtype=np.int64)),
+    }
+    for name in _LOOP_COLUMNS:
+        values = np.asarray(columns[name])
+        # The loop marks a clock it did not read (cost "ops") with NOT_MEASURED: null on disk.
+        unmeasured = values == NOT_MEASURED if name in _MEASURED else None
+        arrays[name] = pa.array(
+            values, type=_FILE_SCHEMA.field(name).type, mask=unmeasured, from_pandas=True
+        )
+    return pa.table(arrays, schema=_FILE_SCHEMA)
+
+
+# ------------------------------------------------------------------------------ executors
+
+
+class _Pending(Protocol):
+    """A job's future: a concurrent.futures or a dask.distributed one."""
+
+    def result(self) -> dict[str, np.ndarray]: ...
+
+
+_Submit = Callable[[_Job], _Pending]
+
+
+@contextmanager
+def _local(setup: _Setup, workers: int) -> Iterator[_Submit]:
+    if workers == 1:
+
+        def submit_here(job: _Job) -> Future[dict[str, np.ndarray]]:
+            done: Future[dict[str, np.ndarray]] = Future()
+            done.set_result(run_one(setup, job))
+            return done
+
+        yield submit_here
+        return
+    # spawn, not fork: the parent may hold threads (the progress bar), which fork does not copy.
+    context = multiprocessing.get_context("spawn")
+    pool = ProcessPoolExecutor(
+        workers, mp_context=context, initializer=_init_worker, initargs=(setup,)
+    )
+    try:
+        yield lambda job: pool.submit(_run_in_worker, job)
+    except BaseException:
+        pool.shutdown(wait=True, cancel_futures=True)
+        raise
+    pool.shutdown(wait=True)
+
+
+@contextmanager
+def _dask(setup: _Setup, address: str) -> Iterator[_Submit]:
+    try:
+        import distributed
+    except ImportError as err:
+        msg = (
+            "--scheduler needs dask.distributed, which is not installed; "
+            "install it with `pip install 'metanav[dask]'`"
+        )
+        raise SimError(msg) from err
+    try:
+        connect: Any = distributed.Client  # untyped library
+        client = connect(address, timeout="10s")
+    except (OSError, TimeoutError) as err:
+        msg = f"cannot reach the Dask scheduler {address!r} ({err}); check the address"
+        raise SimError(msg) from err
+    try:
+        [shared] = client.scatter([setup], broadcast=True)
+        yield lambda job: client.submit(run_one, shared, job, pure=False)
+    finally:
+        client.close()
+
+
+# ------------------------------------------------------------------------------ replicate
+
+
+def replicate(
+    table_dir: Path,
+    task_path: Path,
+    out_dir: Path,
+    *,
+    agents: str | Sequence[str] = PAPER_AGENTS,
+    runs: int = 100,
+    steps: int | None = None,
+    seed: int = 0,
+    preset: str = "paper",
+    cost: str = "wall",
+    workers: int | None = None,
+    scheduler: str | None = None,
+    progress: bool | None = None,
+) -> ReplicationResult:
+    """Run ``runs`` × ``agents`` and write ``out_dir/traces.parquet``; see the module docstring.
+
+    ``progress=None`` shows a bar on a terminal only.
+    """
+    names = parse_agents(agents)
+    _check(preset, cost, runs, seed, workers)
+    table_file = Path(table_dir) / TABLE_FILE if Path(table_dir).is_dir() else Path(table_dir)
+    table = read_any_table(Path(table_dir))
+    task = load_task(Path(task_path), steps=steps)
+    validate(task, table)
+    n_steps = int(task.steps)
+    setup = _Setup(table, task, seed, preset, cost, n_steps)
+    workers = workers or os.cpu_count() or 1
+    jobs = [_Job(run, agent) for run in range(runs) for agent in names]
+    parameters: dict[str, Any] = {
+        "table": str(table_dir),
+        "task": str(task_path),
+        "task_contents": _describe_task(task),
+        "change_steps": [int(c.at) for c in task.changes],
+        "agents": list(names),
+        "agent_index": {a: AGENTS.index(a) for a in names},
+        "runs": runs,
+        "steps": n_steps,
+        "seed": seed,
+        "seed_scheme": SEED_SCHEME,
+        "preset": preset,
+        "cost": cost,
+        "workers": None if scheduler else min(workers, len(jobs)),
+        "scheduler": scheduler,
+    }
+    provenance = Provenance(
+        TRACES.name,
+        TRACES.version,
+        inputs=describe_inputs([table_file, Path(task_path), *_change_tables(task)]),
+        parameters=parameters,
+    )
+    executor = _dask(setup, scheduler) if scheduler else _local(setup, min(workers, len(jobs)))
+    target = Path(out_dir) / TRACES_DIR
+    started = time.perf_counter()
+    with (
+        _staging(target) as staging,
+        executor as submit,
+        progress_bar(progress) as bar,
+        ExitStack() as files,
+    ):
+        streams: dict[str, ParquetStream] = {}
+        for agent in names:
+            path = staging / f"agent={agent}" / "part-0.parquet"
+            path.parent.mkdir()
+            streams[agent] = files.enter_context(ParquetStream(path, _FILE_SCHEMA, provenance))
+        progress_task = bar.add_task(f"{len(names)} agents × {runs} runs", total=len(jobs))
+        queue = iter(jobs)
+        window = 4 * (8 if scheduler else workers)
+        pending = deque((job, submit(job)) for job in itertools.islice(queue, window))
+        while pending:
+            # Consumed in submission order, so that each agent's file holds its runs in order
+            # whichever worker finished first; the window bounds the results held in memory.
+            job, future = pending.popleft()
+            columns = future.result()
+            upcoming = next(queue, None)
+            if upcoming is not None:
+                pending.append((upcoming, submit(upcoming)))
+            streams[job.agent].write(_to_arrow(columns, job.run, seed))
+            bar.advance(progress_task)
+        seconds = time.perf_counter() - started
+        rows = sum(s.rows for s in streams.values())
+        # Before the files close: the provenance is written at close.
+        provenance.summary.update({"rows": rows, "wall_seconds": round(seconds, 3)})
+    return ReplicationResult(target, rows, seconds, parameters)
+
+
+@contextmanager
+def _staging(target: Path) -> Iterator[Path]:
+    """A directory beside ``target`` that replaces it on success and is removed on failure."""
+    target.parent.mkdir(parents=True, exist_ok=True)
+    staging = Path(tempfile.mkdtemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent))
+    try:
+        yield staging
+        if target.exists():
+            old = Path(
+                tempfile.mkdtemp(prefix=f".{target.name}.", suffix=".old", dir=target.parent)
+            )
+            target.replace(old / target.name)
+            staging.replace(target)
+            shutil.rmtree(old)
+        else:
+            staging.replace(target)
+    except BaseException:
+        shutil.rmtree(staging, ignore_errors=True)
+        raise
+
+
+def _describe_task(task: Task) -> dict[str, Any]:
+    def change(c: Change) -> dict[str, Any]:
+        what: Any = c.move_reward if c.move_reward is not None else c.block or str(c.table)
+        return {"at": int(c.at), "kind": c.kind, c.kind: what}
+
+    return {
+        "source": str(task.source) if task.source else None,
+        "steps": int(task.steps),
+        "initial_states": [int(s) for s in task.initial_states],
+        "reward_state": int(task.reward_state),
+        "reward_value": float(task.reward_value),
+        "changes": [change(c) for c in task.changes],
+    }
+
+
+def _change_tables(task: Task) -> list[Path]:
+    """Files of the tables a task swaps in, for the provenance (hashed like the other inputs)."""
+    paths = []
+    for change in task.changes:
+        if change.table is not None:
+            path = Path(change.table)
+            paths.append(path / TABLE_FILE if path.is_dir() else path)
+    return paths
+
+
+# ------------------------------------------------------------------------------ reading
+
+
+def _traces_dataset(path: Path) -> ds.Dataset:
+    path = Path(path)
+    if not path.exists():
+        msg = f"no traces at {str(path)!r}; run `metanav replicate` first"
+        raise SimError(msg)
+    if path.is_dir():
+        return ds.dataset(path, format="parquet", partitioning=_PARTITIONING)
+    return ds.dataset(path, format="parquet")
+
+
+def read_traces(
+    path: Path,
+    *,
+    agents: Sequence[str] | None = None,
+    runs: Sequence[int] | None = None,
+    columns: Sequence[str] | None = None,
+) -> pd.DataFrame:
+    """Traces as a frame in the TRACES column order; ``agents``/``runs`` filter before reading.
+
+    ``path`` is a replication's ``traces.parquet`` directory (or a single traces file, as real
+    trials write).
+    """
+    dataset = _traces_dataset(path)
+    wanted = [c for c in TRACES.arrow.names if columns is None or c in columns]
+    condition = None
+    if agents is not None:
+        condition = ds.field("agent").isin(list(agents))
+    if runs is not None:
+        by_run = ds.field("run").isin([int(r) for r in runs])
+        condition = by_run if condition is None else condition & by_run
+    frame: pd.DataFrame = dataset.to_table(columns=wanted, filter=condition).to_pandas()
+    return frame
+
+
+def read_traces_provenance(path: Path) -> Provenance:
+    """The provenance of a replication's traces (checked: schema ``traces``, known version)."""
+    path = Path(path)
+    files = sorted(path.glob("agent=*/*.parquet")) if path.is_dir() else [path]
+    if not files:
+        msg = f"{str(path)!r} holds no traces files; run `metanav replicate` first"
+        raise SimError(msg)
+    return read_provenance(files[0], TRACES.name, TRACES.version)

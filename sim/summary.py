@@ -1,0 +1,505 @@
+"""Summary statistics of a replication: what the paper's figure 3 and its text report, as numbers.
+
+Everything here is computed from the traces alone (``traces.parquet``, schema
+:data:`metanav.schemas.TRACES`), arranged per agent as arrays of shape (runs, steps)
+(:class:`AgentCurves`), so that a summary can be recomputed from any replication's output.
+
+Per agent (Dromnelle et al. 2020, section 4.1 and figure 3):
+
+* cumulative reward at each change and at the end: the sum of the rewards of steps
+  ``0 .. at - 1`` (the first ``at`` actions) and of all steps; mean, sample standard deviation
+  (ddof = 1) and the 95 % confidence interval of the mean, ``mean ± t(0.975, n - 1) · sd / √n``;
+* cumulative inference cost at the end, in seconds (``cost_ns``) and in Bellman backups
+  (``cost_ops``), with the meta-controller's own overhead (``mc_ns``) beside it, and the mean
+  cost of one inference of each expert;
+* each agent's final reward and costs as a ratio of MB-only's (ratio of the means);
+* two-sided Mann–Whitney U tests (:func:`scipy.stats.mannwhitneyu`) on final reward: MC-EC against
+  MB-only (the paper's "not significantly different"), and MC-EC against MC-Rnd and MF-only
+  against MB-only where those agents were run.
+
+Phase timing of expert selection, for each meta-controller agent (names starting ``MC``, but
+not MC-Rnd, whose coin flip has no phases), in
+each segment of the run (from the start or a change to the next change or the end):
+
+``first_reward``
+    per run, the first step of the segment whose reward is > 0; reported as the median and the
+    mean over the runs that found one, and how many runs found none.
+``mb_leads``
+    the first step of the segment at which the *smoothed MB share* exceeds ``threshold`` (0.5).
+    The MB share at step t is the across-run mean of ``winner == "MB"``; it is smoothed with a
+    centred moving average of ``window`` steps (default 50) computed inside the segment only
+    (the edges repeat the nearest value), so that no smoothing crosses a change.
+``mf_takes_over``
+    the first step after ``mb_leads`` at which the smoothed MB share falls below ``threshold``.
+
+Steps are absolute (counted from 0 at the start of the run); ``since_start`` gives them relative
+to the segment's start. A phase that never happens is ``None``. The paper's account (section
+4.1): MF while exploring before the first reward, MB leading once the reward is found, MF taking
+over "towards the 800th action", and the same again after the change at 1600.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+from numpy.typing import NDArray
+from scipy import stats
+from scipy.ndimage import uniform_filter1d
+
+from metanav.provenance import atomic_output, json_safe, write_json_atomic
+from sim.errors import SimError
+
+__all__ = [
+    "PAPER_FIGURES",
+    "AgentCurves",
+    "curves_from_frame",
+    "load_curves",
+    "summarize",
+    "summary_from_traces",
+    "summary_markdown",
+    "write_summary",
+]
+
+#: What the paper reports (section 4.1), quoted as printed. 1750 s over 6400 actions is about
+#: 0.27 s per inference, not the ~1e-2 s the same paragraph gives: both are quoted, neither is
+#: reconciled (SPEC, "Details that pin the semantics").
+PAPER_FIGURES: dict[str, Any] = {
+    "mb_only_cost_s_at_6400": 1750.0,
+    "mc_ec_cost_s_at_6400": 500.0,
+    "mb_inference_s": 1e-2,
+    "mf_inference_s": 1e-5,
+    "mc_overhead_s": 1e-5,
+    "mb_cost_per_action_implied_s": 1750.0 / 6400,
+    "mf_takeover_step": 800,
+    "change_step": 1600,
+}
+
+_REFERENCE = "MB"
+_RANK_TESTS = (("MC-EC", "MB"), ("MC-EC", "MC-Rnd"), ("MF", "MB"))
+
+
+@dataclass(frozen=True)
+class AgentCurves:
+    """One agent's traces as (runs, steps) arrays; NaN where a column was null.
+
+    ``winner_mb`` is 1.0 where MB won the step, 0.0 where another expert did, NaN without a winner.
+    """
+
+    agent: str
+    runs: NDArray[np.int64]
+    reward: NDArray[np.float64]
+    winner_mb: NDArray[np.float64]
+    p_mb: NDArray[np.float64]
+    cost_ns: NDArray[np.float64]
+    cost_ops: NDArray[np.float64]
+    mc_ns: NDArray[np.float64]
+
+    @property
+    def n_runs(self) -> int:
+        return int(self.reward.shape[0])
+
+    @property
+    def n_steps(self) -> int:
+        return int(self.reward.shape[1])
+
+
+def curves_from_frame(frame: pd.DataFrame) -> dict[str, AgentCurves]:
+    """Arrange a traces frame (one row per step) as :class:`AgentCurves` per agent.
+
+    Every run of an agent must have the same steps ``0 .. T - 1``.
+    """
+    curves: dict[str, AgentCurves] = {}
+    for agent, group in frame.groupby("agent", sort=False, observed=True):
+        rows = group.sort_values(["run", "step"], kind="stable")
+        runs = np.unique(rows["run"].to_numpy(np.int64))
+        if len(rows) % len(runs):
+            msg = f"agent {agent!r}: runs of different lengths; give complete traces"
+            raise SimError(msg)
+        shape = (len(runs), len(rows) // len(runs))
+        steps = rows["step"].to_numpy(np.int64).reshape(shape)
+        if not (steps == np.arange(shape[1])).all():
+            msg = f"agent {agent!r}: each run must have the steps 0..{shape[1] - 1} once each"
+            raise SimError(msg)
+        winner = rows["winner"].astype("string") if "winner" in rows else None
+        if winner is None:
+            winner_mb = np.full(shape, np.nan)
+        else:
+            is_mb = (winner == "MB").fillna(False).to_numpy(bool)
+            winner_mb = np.where(winner.isna().to_numpy(), np.nan, is_mb).reshape(shape)
+        curves[str(agent)] = AgentCurves(
+            agent=str(agent),
+            runs=runs,
+            reward=_column(rows, "reward", shape),
+            winner_mb=winner_mb.astype(np.float64),
+            p_mb=_column(rows, "p_mb", shape),
+            cost_ns=_column(rows, "cost_ns", shape),
+            cost_ops=_column(rows, "cost_ops", shape),
+            mc_ns=_column(rows, "mc_ns", shape),
+        )
+    return curves
+
+
+def _column(rows: pd.DataFrame, name: str, shape: tuple[int, int]) -> NDArray[np.float64]:
+    if name not in rows:
+        return np.full(shape, np.nan)
+    values = pd.to_numeric(rows[name], errors="coerce").astype("float64")
+    return np.asarray(values.to_numpy(np.float64, na_value=np.nan), np.float64).reshape(shape)
+
+
+# ------------------------------------------------------------------------------ statistics
+
+
+def _stat(values: NDArray[np.float64]) -> dict[str, Any] | None:
+    """Mean, sd (ddof 1), 95 % t-interval of the mean, n; ``None`` if every value is NaN."""
+    values = values[~np.isnan(values)]
+    n = len(values)
+    if n == 0:
+        return None
+    mean = float(values.mean())
+    sd = float(values.std(ddof=1)) if n > 1 else math.nan
+    half = float(stats.t.ppf(0.975, n - 1)) * sd / math.sqrt(n) if n > 1 else math.nan
+    return {"mean": mean, "sd": sd, "ci95": [mean - half, mean + half], "n": n}
+
+
+def _total(values: NDArray[np.float64], upto: int | None = None) -> NDArray[np.float64]:
+    """Per-run sums of the first ``upto`` steps; NaN for a run whose column is all null."""
+    part = values[:, :upto]
+    allnan = np.isnan(part).all(axis=1)
+    return np.where(allnan, np.nan, np.nansum(part, axis=1))
+
+
+def _ratio(value: dict[str, Any] | None, reference: dict[str, Any] | None) -> float | None:
+    if value is None or reference is None or reference["mean"] == 0:
+        return None
+    return float(value["mean"] / reference["mean"])
+
+
+def _per_inference(curves: AgentCurves) -> dict[str, float | None]:
+    """Mean measured cost of one inference of each expert (s) and of one arbitration (s)."""
+    out: dict[str, float | None] = {}
+    for expert, mask in (("MB", curves.winner_mb == 1.0), ("MF", curves.winner_mb == 0.0)):
+        cost = curves.cost_ns[mask]
+        cost = cost[~np.isnan(cost)]
+        out[f"{expert}_s"] = float(cost.mean() / 1e9) if len(cost) else None
+    mc = curves.mc_ns[~np.isnan(curves.mc_ns)]
+    out["MC_s"] = float(mc.mean() / 1e9) if len(mc) else None
+    return out
+
+
+def _smoothed_share(winner_mb: NDArray[np.float64], window: int) -> NDArray[np.float64]:
+    share = np.nanmean(winner_mb, axis=0) if winner_mb.size else np.empty(0)
+    share = np.nan_to_num(share, nan=0.0)
+    return np.asarray(uniform_filter1d(share, size=max(1, window), mode="nearest"))
+
+
+def _mean_between(share: NDArray[np.float64], lo: int, hi: int) -> float | None:
+    return float(np.mean(share[lo:hi])) if hi > lo else None
+
+
+def _phases(
+    curves: AgentCurves, bounds: Sequence[int], window: int, threshold: float
+) -> list[dict[str, Any]]:
+    segments = []
+    for start, end in itertools.pairwise(bounds):
+        share = _smoothed_share(curves.winner_mb[:, start:end], window)
+        paid = curves.reward[:, start:end] > 0
+        found = paid.any(axis=1)
+        firsts = paid.argmax(axis=1)[found] + start
+        median_first = float(np.median(firsts)) if len(firsts) else None
+        leads = np.flatnonzero(share > threshold)
+        mb_leads = int(leads[0]) + start if len(leads) else None
+        mf_takes = None
+        if mb_leads is not None:
+            takes = np.flatnonzero(share[mb_leads - start :] < threshold)
+            mf_takes = int(takes[0]) + mb_leads if len(takes) else None
+        length = end - start
+        first_at = length if median_first is None else int(median_first) - start
+        segments.append(
+            {
+                "start": start,
+                "end": end,
+                "first_reward": {
+                    "median": median_first,
+                    "mean": float(firsts.mean()) if len(firsts) else None,
+                    "runs_without": int((~found).sum()),
+                    "since_start_median": None if median_first is None else median_first - start,
+                },
+                "mb_leads": mb_leads,
+                "mb_leads_since_start": None if mb_leads is None else mb_leads - start,
+                "mf_takes_over": mf_takes,
+                "mf_takes_over_since_start": None if mf_takes is None else mf_takes - start,
+                "mb_share": {
+                    "before_first_reward": _mean_between(share, 0, first_at),
+                    "mb_leading": None
+                    if mb_leads is None
+                    else _mean_between(
+                        share, mb_leads - start, length if mf_takes is None else mf_takes - start
+                    ),
+                    "after_mf_takes_over": None
+                    if mf_takes is None
+                    else _mean_between(share, mf_takes - start, length),
+                },
+            }
+        )
+    return segments
+
+
+def summarize(
+    curves: Mapping[str, AgentCurves],
+    changes: Sequence[int] = (),
+    *,
+    window: int = 50,
+    threshold: float = 0.5,
+    parameters: Mapping[str, Any] | None = None,
+) -> dict[str, Any]:
+    """The summary of a replication (see the module docstring for every definition)."""
+    if not curves:
+        msg = "no traces to summarise; run `metanav replicate` first"
+        raise SimError(msg)
+    n_steps = max(c.n_steps for c in curves.values())
+    changes = sorted(int(at) for at in changes if 0 < int(at) < n_steps)
+    bounds = [0, *changes, n_steps]
+    agents: dict[str, dict[str, Any]] = {}
+    finals: dict[str, NDArray[np.float64]] = {}
+    for name, c in curves.items():
+        finals[name] = _total(c.reward)
+        agents[name] = {
+            "runs": c.n_runs,
+            "steps": c.n_steps,
+            "reward": {
+                "at_change": [_stat(_total(c.reward, at)) for at in changes],
+                "end": _stat(finals[name]),
+            },
+            "cost_s": {
+                "at_change": [_stat(_total(c.cost_ns, at) / 1e9) for at in changes],
+                "end": _stat(_total(c.cost_ns) / 1e9),
+            },
+            "cost_ops": {
+                "at_change": [_stat(_total(c.cost_ops, at)) for at in changes],
+                "end": _stat(_total(c.cost_ops)),
+            },
+            "mc_s": {"end": _stat(_total(c.mc_ns) / 1e9)},
+            "per_inference": _per_inference(c),
+        }
+    reference = agents.get(_REFERENCE)
+    for entry in agents.values():
+        entry["ratio_to_MB"] = {
+            key: (_ratio(entry[key]["end"], reference[key]["end"]) if reference else None)
+            for key in ("reward", "cost_s", "cost_ops")
+        }
+    tests = []
+    for a, b in _RANK_TESTS:
+        if a in finals and b in finals:
+            test = stats.mannwhitneyu(finals[a], finals[b], alternative="two-sided")
+            tests.append(
+                {
+                    "a": a,
+                    "b": b,
+                    "on": "final cumulative reward",
+                    "alternative": "two-sided",
+                    "U": float(test.statistic),
+                    "p": float(test.pvalue),
+                    "median_a": float(np.median(finals[a])),
+                    "median_b": float(np.median(finals[b])),
+                    "n_a": len(finals[a]),
+                    "n_b": len(finals[b]),
+                }
+            )
+    phases = {
+        name: _phases(c, bounds, window, threshold)
+        for name, c in curves.items()
+        if name.startswith("MC") and name != "MC-Rnd"  # a coin flip has no phases
+    }
+    return json_safe(
+        {
+            "steps": n_steps,
+            "changes": changes,
+            "agents": agents,
+            "rank_tests": tests,
+            "phases": {"window": window, "threshold": threshold, "by_agent": phases},
+            "paper": PAPER_FIGURES,
+            "parameters": dict(parameters or {}),
+        }
+    )
+
+
+# ------------------------------------------------------------------------------ the report
+
+
+def _fmt(value: float | None, digits: int = 3) -> str:
+    if value is None or (isinstance(value, float) and math.isnan(value)):
+        return "–"
+    if value != 0 and (abs(value) >= 1e5 or abs(value) < 10 ** -(digits - 1)):
+        return f"{value:.{digits - 1}e}"
+    return f"{value:.{digits}g}"
+
+
+def _fmt_stat(stat: dict[str, Any] | None) -> str:
+    if stat is None:
+        return "–"
+    lo, hi = stat["ci95"]
+    return f"{_fmt(stat['mean'])} ± {_fmt(stat['sd'])} [{_fmt(lo)}, {_fmt(hi)}]"
+
+
+def summary_markdown(summary: Mapping[str, Any], title: str = "Replication summary") -> str:
+    """A readable summary.md: the tables of the paper's claims, with the paper's own figures."""
+    params = summary.get("parameters", {})
+    changes = summary["changes"]
+    lines = [f"# {title}", ""]
+    if params:
+        shown = ", ".join(
+            f"{k} = {params[k]}"
+            for k in ("table", "task", "preset", "cost", "runs", "steps", "seed")
+            if k in params
+        )
+        lines += [shown, ""]
+    lines += [
+        f"{summary['steps']} actions per run; change(s) at {changes or 'none'}. Values are "
+        "mean ± sd [95 % CI of the mean] over runs.",
+        "",
+        "## Cumulative reward and inference cost",
+        "",
+        "| agent | runs | reward at change | reward at end | inference cost (s) | "
+        "backups | MC overhead (s) | reward / MB | cost (s) / MB | backups / MB |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for name, entry in summary["agents"].items():
+        at_change = " · ".join(_fmt_stat(s) for s in entry["reward"]["at_change"]) or "–"
+        ratio = entry["ratio_to_MB"]
+        lines.append(
+            f"| {name} | {entry['runs']} | {at_change} | {_fmt_stat(entry['reward']['end'])} | "
+            f"{_fmt_stat(entry['cost_s']['end'])} | {_fmt_stat(entry['cost_ops']['end'])} | "
+            f"{_fmt_stat(entry['mc_s']['end'])} | {_fmt(ratio['reward'])} | "
+            f"{_fmt(ratio['cost_s'])} | {_fmt(ratio['cost_ops'])} |"
+        )
+    lines += [
+        "",
+        "Mean cost of one inference (s): "
+        + "; ".join(
+            f"{name}: MB {_fmt(e['per_inference']['MB_s'])}, MF {_fmt(e['per_inference']['MF_s'])}"
+            f", MC {_fmt(e['per_inference']['MC_s'])}"
+            for name, e in summary["agents"].items()
+        )
+        + ".",
+        "",
+        "## Rank tests on final cumulative reward (two-sided Mann–Whitney U)",
+        "",
+        "| a | b | median a | median b | U | p |",
+        "|---|---|---|---|---|---|",
+    ]
+    for t in summary["rank_tests"]:
+        lines.append(
+            f"| {t['a']} | {t['b']} | {_fmt(t['median_a'])} | {_fmt(t['median_b'])} | "
+            f"{_fmt(t['U'], 6)} | {_fmt(t['p'])} |"
+        )
+    phases = summary["phases"]
+    lines += [
+        "",
+        "## Phases of expert selection",
+        "",
+        f"MB share = across-run mean of winner == MB, centred moving average of "
+        f"{phases['window']} steps within each segment; MB leads = first step with share > "
+        f"{phases['threshold']}, MF takes over = first later step with share < "
+        f"{phases['threshold']}; first reward = median over runs (runs that found none in "
+        "brackets). Steps are absolute.",
+        "",
+        "| agent | segment | first reward | MB leads | MF takes over | MB share before "
+        "reward / MB leading / after takeover |",
+        "|---|---|---|---|---|---|",
+    ]
+    for name, segments in phases["by_agent"].items():
+        for seg in segments:
+            first = seg["first_reward"]
+            share = seg["mb_share"]
+            lines.append(
+                f"| {name} | {seg['start']}–{seg['end']} | {_fmt(first['median'], 4)} "
+                f"({first['runs_without']}) | {_fmt(seg['mb_leads'], 4)} | "
+                f"{_fmt(seg['mf_takes_over'], 4)} | "
+                f"{_fmt(share['before_first_reward'], 2)} / {_fmt(share['mb_leading'], 2)} / "
+                f"{_fmt(share['after_mf_takes_over'], 2)} |"
+            )
+    paper = summary["paper"]
+    lines += [
+        "",
+        "## The paper's own figures (quoted, not reconciled)",
+        "",
+        "- MB-only cumulative inference cost at action 6400: "
+        f"{paper['mb_only_cost_s_at_6400']:g} s; MC-EC: {paper['mc_ec_cost_s_at_6400']:g} s (ratio "
+        f"{paper['mc_ec_cost_s_at_6400'] / paper['mb_only_cost_s_at_6400']:.2f}).",
+        f"- Per inference: MB ~{paper['mb_inference_s']:g} s, MF and the MC ~"
+        f"{paper['mf_inference_s']:g} s.",
+        f"- These disagree: {paper['mb_only_cost_s_at_6400']:g} s over 6400 actions is "
+        f"{paper['mb_cost_per_action_implied_s']:.3f} s per inference, not "
+        f"~{paper['mb_inference_s']:g} s. Both are quoted as printed.",
+        f"- MF takes over towards action {paper['mf_takeover_step']}; the reward moves at action "
+        f"{paper['change_step']} and the three phases repeat.",
+        "",
+    ]
+    return "\n".join(lines)
+
+
+def write_summary(summary: Mapping[str, Any], out_dir: Path, title: str | None = None) -> None:
+    """Write ``summary.json`` and ``summary.md`` into ``out_dir``, atomically."""
+    out_dir = Path(out_dir)
+    write_json_atomic(dict(summary), out_dir / "summary.json")
+    with atomic_output(out_dir / "summary.md") as tmp:
+        tmp.write_text(summary_markdown(summary, title or "Replication summary"))
+
+
+def load_curves(traces: Path, agents: Sequence[str] | None = None) -> dict[str, AgentCurves]:
+    """Read a replication's traces one agent at a time (each read touches its partition only)."""
+    from sim.replicate import read_traces  # the reader lives with the writer
+
+    names = agents if agents is not None else _agents_in(traces)
+    columns = ["run", "agent", "step", "reward", "winner", "p_mb", "cost_ns", "cost_ops", "mc_ns"]
+    curves: dict[str, AgentCurves] = {}
+    for name in names:
+        frame = read_traces(traces, agents=[name], columns=columns)
+        if frame.empty:
+            msg = f"no traces of agent {name!r} in {str(traces)!r}"
+            raise SimError(msg)
+        curves.update(curves_from_frame(frame))
+    return curves
+
+
+def _agents_in(traces: Path) -> list[str]:
+    """The agents of a traces directory (from its partitions), or of a single traces file."""
+    traces = Path(traces)
+    if traces.is_dir():
+        found = sorted(p.name.removeprefix("agent=") for p in traces.glob("agent=*"))
+        return _canonical_order(found)
+    from sim.replicate import read_traces
+
+    return _canonical_order(read_traces(traces, columns=["agent"])["agent"].unique().tolist())
+
+
+def _canonical_order(names: Sequence[str]) -> list[str]:
+    order = ("MF", "MB", "MC-EC", "MC-E", "MC-Rnd", "DQN")
+    return sorted(names, key=lambda n: (order.index(n) if n in order else len(order), n))
+
+
+def summary_from_traces(out_dir: Path, *, window: int = 50) -> dict[str, Any]:
+    """Summarise ``out_dir/traces.parquet`` into ``out_dir/summary.json`` and ``summary.md``."""
+    from sim.replicate import TRACES_DIR, read_traces_provenance
+
+    out_dir = Path(out_dir)
+    traces = out_dir / TRACES_DIR
+    provenance = read_traces_provenance(traces)
+    parameters = dict(provenance.parameters)
+    parameters["wall_seconds"] = provenance.summary.get("wall_seconds")
+    summary = summarize(
+        load_curves(traces),
+        parameters.get("change_steps", []),
+        window=window,
+        parameters=parameters,
+    )
+    title = f"Replication summary: {Path(str(parameters.get('table', ''))).name}"
+    write_summary(summary, out_dir, title)
+    return summary

@@ -1,0 +1,239 @@
+"""Replications: determinism across workers and on Dask, the seed scheme, the partitioned,
+atomic traces with their provenance, and the CLI (its one-line errors included)."""
+
+from __future__ import annotations
+
+import re
+import sys
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pyarrow.dataset as ds
+import pyarrow.parquet as pq
+import pytest
+
+import sim.replicate as replicate_module
+from metanav.cli import main
+from metanav.provenance import InputFile, Provenance
+from metanav.schemas import TRACES
+from sim.errors import SimError
+from sim.replicate import read_traces, read_traces_provenance, replicate, run_seed
+from sim.table import TransitionTable
+
+STEPS = 150
+
+
+@pytest.fixture(scope="module")
+def arena(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
+    """A six-state table (every pair tried, random counts) and a task moving the reward."""
+    root = tmp_path_factory.mktemp("arena")
+    rng = np.random.default_rng(11)
+    counts = rng.integers(0, 4, size=(6, 8, 6))
+    counts[np.arange(6), :, np.arange(6)] += 1  # every pair has an outcome
+    TransitionTable(counts).write(root / "table", Provenance("transitions", 1))
+    task = root / "task.toml"
+    task.write_text(
+        "steps = 400\ninitial_states = [0, 1]\n[reward]\nstate = 5\nvalue = 1.0\n"
+        "[[change]]\nat = 80\nmove_reward = 3\n"
+    )
+    return root / "table", task
+
+
+def _run(arena: tuple[Path, Path], out: Path, **options: object) -> pd.DataFrame:
+    table, task = arena
+    settings: dict[str, object] = {
+        "agents": "MF,MB,MC-EC",
+        "runs": 2,
+        "steps": STEPS,
+        "seed": 5,
+        "cost": "ops",
+        "workers": 1,
+        "progress": False,
+    }
+    settings.update(options)
+    replicate(table, task, out, **settings)  # type: ignore[arg-type]
+    frame = read_traces(out / "traces.parquet")
+    return frame.sort_values(["agent", "run", "step"], ignore_index=True)
+
+
+def test_same_seed_same_traces_whatever_the_workers(
+    arena: tuple[Path, Path], tmp_path: Path
+) -> None:
+    one = _run(arena, tmp_path / "one", workers=1)
+    two = _run(arena, tmp_path / "two", workers=2)
+    assert len(one) == 3 * 2 * STEPS
+    pd.testing.assert_frame_equal(one, two)
+    assert one["cost_ns"].isna().all()  # not measured under the ops model
+    assert (one.loc[one["agent"] == "MF", "cost_ops"] == 1).all()  # a read of Q
+    assert one.loc[one["agent"] == "MB", "cost_ops"].sum() > 2 * STEPS  # value iteration
+    other = _run(arena, tmp_path / "other", seed=6)
+    assert not one["action"].equals(other["action"])
+
+
+def test_same_traces_on_a_dask_cluster(arena: tuple[Path, Path], tmp_path: Path) -> None:
+    distributed = pytest.importorskip("distributed")
+    local = _run(arena, tmp_path / "local")
+    with distributed.LocalCluster(
+        n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None
+    ) as cluster:
+        on_dask = _run(arena, tmp_path / "dask", scheduler=cluster.scheduler_address)
+    pd.testing.assert_frame_equal(local, on_dask)
+    parameters = read_traces_provenance(tmp_path / "dask" / "traces.parquet").parameters
+    assert parameters["scheduler"] == cluster.scheduler_address
+
+
+def test_a_runs_trace_does_not_depend_on_the_other_runs(
+    arena: tuple[Path, Path], tmp_path: Path
+) -> None:
+    alone = _run(arena, tmp_path / "alone", agents="MC-EC", runs=1)
+    more = _run(arena, tmp_path / "more", agents="MB,MC-EC,MF", runs=3)
+    same = more[(more["agent"] == "MC-EC") & (more["run"] == 0)].reset_index(drop=True)
+    pd.testing.assert_frame_equal(alone, same)
+    assert run_seed(5, 2, "MC-EC").spawn_key == (2, 2)
+    assert run_seed(5, 2, "MC-EC").generate_state(2).tolist() == (
+        np.random.SeedSequence(5, spawn_key=(2, 2)).generate_state(2).tolist()
+    )
+
+
+def test_traces_are_partitioned_by_agent_and_row_grouped_by_run(
+    arena: tuple[Path, Path], tmp_path: Path
+) -> None:
+    _run(arena, tmp_path, runs=3)
+    traces = tmp_path / "traces.parquet"
+    dataset = ds.dataset(traces, format="parquet", partitioning="hive")
+    fragments = list(dataset.get_fragments(filter=ds.field("agent") == "MB"))
+    assert [Path(f.path).parent.name for f in fragments] == ["agent=MB"]
+    assert pq.ParquetFile(fragments[0].path).num_row_groups == 3  # one per run, in order
+    mb = read_traces(traces, agents=["MB"], runs=[1])
+    assert set(mb["agent"]) == {"MB"} and set(mb["run"]) == {1} and len(mb) == STEPS
+    assert list(mb.columns) == TRACES.arrow.names
+    assert (mb["seed"] == 5).all() and (mb["winner"] == "MB").all()
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]
+
+
+def test_provenance_names_inputs_parameters_and_seed_scheme(
+    arena: tuple[Path, Path], tmp_path: Path
+) -> None:
+    table, task = arena
+    _run(arena, tmp_path)
+    provenance = read_traces_provenance(tmp_path / "traces.parquet")
+    assert provenance.schema == "traces"
+    sha = {Path(i.path).name: i.sha256 for i in provenance.inputs}
+    assert sha["task.toml"] == InputFile.of(task).sha256
+    assert sha["transitions.parquet"] == InputFile.of(table / "transitions.parquet").sha256
+    p = provenance.parameters
+    assert (p["seed"], p["runs"], p["steps"], p["preset"], p["cost"]) == (
+        5,
+        2,
+        STEPS,
+        "paper",
+        "ops",
+    )
+    assert p["change_steps"] == [80] and p["agent_index"] == {"MF": 0, "MB": 1, "MC-EC": 2}
+    assert "spawn_key=(run, AGENTS.index(agent))" in p["seed_scheme"]
+    assert provenance.summary["rows"] == 3 * 2 * STEPS
+
+
+def test_a_failed_replication_leaves_the_old_traces(
+    arena: tuple[Path, Path], tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    before = _run(arena, tmp_path)
+    calls = []
+    real = replicate_module.run_agent
+
+    def failing(*args: object, **kwargs: object) -> dict[str, np.ndarray]:
+        calls.append(1)
+        if len(calls) == 3:
+            raise RuntimeError("worker died")
+        return real(*args, **kwargs)  # type: ignore[arg-type]
+
+    monkeypatch.setattr(replicate_module, "run_agent", failing)
+    with pytest.raises(RuntimeError, match="worker died"):
+        _run(arena, tmp_path, seed=9)
+    pd.testing.assert_frame_equal(
+        before,
+        read_traces(tmp_path / "traces.parquet").sort_values(
+            ["agent", "run", "step"], ignore_index=True
+        ),
+    )
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["traces.parquet"]
+
+
+def test_cli_replicate_then_figures(
+    arena: tuple[Path, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    table, task = arena
+    out = tmp_path / "out"
+    code = main(
+        [
+            "replicate",
+            str(table),
+            "--task",
+            str(task),
+            "-o",
+            str(out),
+            "--runs",
+            "2",
+            "--steps",
+            str(STEPS),
+            "--cost",
+            "ops",
+            "--workers",
+            "1",
+            "--seed",
+            "3",
+        ]
+    )
+    assert code == 0, capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert f"{4 * 2 * STEPS} steps of 2 runs" in err
+    assert "MC-Rnd" in (out / "summary.md").read_text()
+    figures = sorted(p.name for p in (out / "figures").glob("*.png"))
+    assert figures == ["cost.png", "figure3.png", "reward.png", "selection.png", "single_runs.png"]
+    (out / "figures" / "reward.png").unlink()
+    assert main(["figures", str(out), "--summary"]) == 0
+    assert (out / "figures" / "reward.png").exists()
+
+
+@pytest.mark.parametrize(
+    "case",
+    [
+        ("--agents", "MF,XX", r"^error: unknown agent 'XX'; choose from MF, MB, MC-EC"),
+        ("--preset", "papr", r"^error: unknown preset 'papr'; choose from paper, public-code"),
+        ("--cost", "cpu", r"^error: unknown cost model 'cpu'; choose from wall, ops"),
+        ("--runs", "0", r"^error: --runs must be at least 1, not 0"),
+    ],
+)
+def test_cli_one_line_errors(
+    arena: tuple[Path, Path],
+    tmp_path: Path,
+    capsys: pytest.CaptureFixture[str],
+    case: tuple[str, str, str],
+) -> None:
+    option, value, message = case
+    table, task = arena
+    code = main(["replicate", str(table), "--task", str(task), "-o", str(tmp_path), option, value])
+    err = capsys.readouterr().err
+    assert code == 1
+    assert err.count("\n") == 1
+    assert re.match(message, err)
+    assert not list(tmp_path.iterdir())
+
+
+def test_cli_missing_table(
+    arena: tuple[Path, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    _, task = arena
+    code = main(["replicate", str(tmp_path / "nope"), "--task", str(task), "-o", str(tmp_path)])
+    err = capsys.readouterr().err
+    assert code == 1 and err.count("\n") == 1
+    assert err.startswith(f"error: no table at {str(tmp_path / 'nope')!r}")
+
+
+def test_scheduler_without_dask_says_how_to_install(
+    arena: tuple[Path, Path], tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.setitem(sys.modules, "distributed", None)  # import fails as if absent
+    with pytest.raises(SimError, match=r"install it with `pip install 'metanav\[dask\]'`"):
+        _run(arena, tmp_path, scheduler="tcp://127.0.0.1:1")
