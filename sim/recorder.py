@@ -1,0 +1,581 @@
+"""Turn the stand-in robot's timeline into the ROS messages a TurtleBot 2 records, and write bags.
+
+What is recorded (the topics ingest and the next stages rely on; :data:`TOPICS`):
+
+- ``/odom`` nav_msgs/Odometry at the control rate, frame ``odom``, child ``base_footprint``: wheel
+  odometry with drift (a distance scale error, a turn scale error, a gyro bias and per-tick
+  noise, integrated from the true motion; :class:`OdometryModel`);
+- ``/tf`` tf2_msgs/TFMessage: ``odom -> base_footprint`` at every tick (the base's broadcast, the
+  same pose as ``/odom``), and ``map -> odom`` every :attr:`OdometryModel.slam_every` ticks, as a
+  SLAM node publishes it: the correction that makes ``map -> odom`` composed with
+  ``odom -> base_footprint`` the SLAM estimate of the pose, which is the true pose to within
+  :attr:`OdometryModel.slam_bound_xy` per axis (and :attr:`OdometryModel.slam_bound_yaw`);
+- ``/decision/action`` std_msgs/Int32, the chosen action, at each action's start;
+- ``/mobile_base/events/bumper`` kobuki_msgs/BumperEvent, PRESSED at the bump and RELEASED once
+  backed off, the bumper (LEFT/CENTER/RIGHT) on the wall's side;
+- ``/decision/state`` std_msgs/Int32, the robot's own state label, at each action's end.
+
+Header stamps equal the log times. kobuki_msgs/BumperEvent is registered in the typestore the
+bag is written with, so its definition goes into the bag as a real recorder puts it there (ROS 1
+connection header, ROS 2 ``message_definitions`` table or mcap schema).
+
+The three high-rate streams (about 2.5 messages per tick) are serialised in blocks with numpy:
+each has a fixed size, so a template message serialised once by rosbags is tiled and its varying
+fields (stamps, poses) are overwritten at offsets located by serialising sentinel values
+(:class:`FixedLayout`). The tests check it byte for byte against rosbags' own serialiser.
+"""
+
+from __future__ import annotations
+
+import math
+import struct
+import tempfile
+from collections.abc import Callable, Iterator, Mapping
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any, Literal, NamedTuple
+
+import numpy as np
+from numpy.typing import NDArray
+from rosbags import rosbag1, rosbag2
+from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+from rosbags.typesys.store import Typestore
+
+from metanav.errors import OutputError
+from sim.errors import SimError
+from sim.robot import Timeline
+
+__all__ = [
+    "BUMPER_MSG",
+    "BUMPER_TYPE",
+    "FORMATS",
+    "ROSBAG2_VERSION",
+    "STREAMS",
+    "TOPICS",
+    "FixedLayout",
+    "Messages",
+    "Odometry",
+    "OdometryModel",
+    "Stream",
+    "check_format",
+    "make_typestore",
+    "messages",
+    "odometry",
+    "ros_version",
+    "write_bag",
+]
+
+BUMPER_TYPE = "kobuki_msgs/msg/BumperEvent"
+#: kobuki_msgs/BumperEvent as the Kobuki driver defines it.
+BUMPER_MSG = (
+    "uint8 LEFT=0\nuint8 CENTER=1\nuint8 RIGHT=2\n"
+    "uint8 RELEASED=0\nuint8 PRESSED=1\n"
+    "uint8 bumper\nuint8 state\n"
+)
+
+_TFMESSAGE_MSG = "geometry_msgs/TransformStamped[] transforms\n"
+
+#: The recorded topics and their types.
+TOPICS: Mapping[str, str] = {
+    "/odom": "nav_msgs/msg/Odometry",
+    "/tf": "tf2_msgs/msg/TFMessage",
+    "/decision/action": "std_msgs/msg/Int32",
+    "/mobile_base/events/bumper": BUMPER_TYPE,
+    "/decision/state": "std_msgs/msg/Int32",
+}
+
+#: The nodes that publish each stream on a TurtleBot 2 (ROS 1 connection headers name them).
+CALLERIDS: Mapping[str, str] = {
+    "map_odom": "/slam_gmapping",
+    "base": "/mobile_base_nodelet_manager",
+    "decision": "/decision_layer",
+}
+
+FloatArray = NDArray[np.float64]
+IntArray = NDArray[np.int64]
+
+_ODOM_COVARIANCE = (1e-3, 1e-3, 1e6, 1e6, 1e6, 1e-3)  # x y z roll pitch yaw: Kobuki's style
+
+
+def make_typestore(ros_version: int) -> Typestore:
+    """The typestore bags are written with: Noetic or Humble, plus kobuki_msgs/BumperEvent.
+
+    rosbags' Noetic store lacks tf2_msgs/TFMessage; its one-line definition is ROS's own (same
+    md5sum, 94810edda583a504dfda3829e70d7eec).
+    """
+    store = get_typestore(Stores.ROS1_NOETIC if ros_version == 1 else Stores.ROS2_HUMBLE)
+    if TOPICS["/tf"] not in store.types:
+        store.register(get_types_from_msg(_TFMESSAGE_MSG, TOPICS["/tf"]))
+    store.register(get_types_from_msg(BUMPER_MSG, BUMPER_TYPE))
+    return store
+
+
+@dataclass(frozen=True)
+class OdometryModel:
+    """How the base's odometry drifts from the truth, and how close the SLAM correction is."""
+
+    distance_scale: float = 0.02
+    """Relative error of the odometric distance (wheel radius miscalibration)."""
+    turn_scale: float = -0.015
+    """Relative error of the odometric rotation."""
+    gyro_bias: float = 2e-4
+    """Heading drift of the odometry (rad/s), at rest too."""
+    distance_noise: float = 0.01
+    """Per-tick noise of the distance (relative standard deviation)."""
+    turn_noise: float = 0.01
+    """Per-tick noise of the rotation (relative standard deviation)."""
+    slam_sigma_xy: float = 0.002
+    """Standard deviation of the SLAM estimate of x and y (m)."""
+    slam_bound_xy: float = 0.005
+    """The SLAM estimate's error is clipped to this per axis (m): below 1 cm in norm."""
+    slam_sigma_yaw: float = 0.002
+    """Standard deviation of the SLAM estimate of the heading (rad)."""
+    slam_bound_yaw: float = 0.005
+    """Clip of the heading error (rad)."""
+    slam_every: int = 2
+    """map -> odom is published every this many odometry ticks (gmapping publishes at a rate)."""
+
+    def describe(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+class Odometry(NamedTuple):
+    """Per tick: the odometry pose (odom frame), its body-frame speeds, and the SLAM estimate."""
+
+    x: FloatArray
+    y: FloatArray
+    yaw: FloatArray
+    v: FloatArray
+    w: FloatArray
+    est_x: FloatArray
+    est_y: FloatArray
+    est_yaw: FloatArray
+
+
+def _wrap(angle: FloatArray) -> FloatArray:
+    return np.asarray((angle + math.pi) % (2.0 * math.pi) - math.pi)
+
+
+def odometry(timeline: Timeline, model: OdometryModel, rng: np.random.Generator) -> Odometry:
+    """Integrate drifting odometry from the true motion; draw the SLAM estimate of each pose.
+
+    The odom frame starts at the robot's first pose (odometry reads zero when the base starts).
+    Each tick's true motion is split into a signed forward distance and a rotation, corrupted,
+    and integrated at the mid-heading: vectorised with cumulative sums.
+    """
+    dt = 1.0 / timeline.rate
+    dx, dy = np.diff(timeline.x), np.diff(timeline.y)
+    turn = _wrap(np.diff(timeline.yaw))
+    mid = timeline.yaw[:-1] + turn / 2
+    forward = dx * np.cos(mid) + dy * np.sin(mid)  # the base is non-holonomic: no lateral motion
+    n = forward.size
+    noise = rng.standard_normal((5, n))
+    d_odo = forward * (1.0 + model.distance_scale + model.distance_noise * noise[0])
+    t_odo = turn * (1.0 + model.turn_scale + model.turn_noise * noise[1]) + model.gyro_bias * dt
+    yaw = np.concatenate([[0.0], np.cumsum(t_odo)])
+    heading = yaw[:-1] + t_odo / 2
+    x = np.concatenate([[0.0], np.cumsum(d_odo * np.cos(heading))])
+    y = np.concatenate([[0.0], np.cumsum(d_odo * np.sin(heading))])
+    v = np.concatenate([[0.0], d_odo / dt])
+    w = np.concatenate([[0.0], t_odo / dt])
+    bxy, byaw = model.slam_bound_xy, model.slam_bound_yaw
+    ex = np.clip(model.slam_sigma_xy * noise[2], -bxy, bxy)
+    ey = np.clip(model.slam_sigma_xy * noise[3], -bxy, bxy)
+    eyaw = np.clip(model.slam_sigma_yaw * noise[4], -byaw, byaw)
+    pad = rng.standard_normal(3) * (model.slam_sigma_xy, model.slam_sigma_xy, model.slam_sigma_yaw)
+    est_x = timeline.x + np.concatenate([[np.clip(pad[0], -bxy, bxy)], ex])
+    est_y = timeline.y + np.concatenate([[np.clip(pad[1], -bxy, bxy)], ey])
+    est_yaw = _wrap(timeline.yaw + np.concatenate([[np.clip(pad[2], -byaw, byaw)], eyaw]))
+    return Odometry(x, y, _wrap(yaw), v, w, est_x, est_y, est_yaw)
+
+
+class FixedLayout:
+    """A fixed-size message type, serialised for many messages at once.
+
+    ``build(values)`` makes one message from named values (floats and ints); the layout finds
+    where each named value lands in the serialised bytes by serialising distinct sentinels, then
+    :meth:`pack` tiles the template and writes whole columns at those offsets.
+    """
+
+    _INT_FORMATS: Mapping[str, str] = {"u4": "<I", "i4": "<i"}
+
+    def __init__(
+        self,
+        serialize: Callable[[Any], bytes],
+        build: Callable[[Mapping[str, float]], Any],
+        fields: Mapping[str, str],
+    ) -> None:
+        self.fields = dict(fields)  # name -> "f8", "u4" or "i4"
+        sentinels: dict[str, float] = {}
+        for i, (name, kind) in enumerate(self.fields.items()):
+            sentinels[name] = 123456.789125 + 1000.0 * i if kind == "f8" else 1_234_560_011 + i
+        template = bytes(serialize(build(sentinels)))
+        self.offsets: dict[str, int] = {}
+        for name, kind in self.fields.items():
+            value = sentinels[name]
+            raw = (
+                struct.pack("<d", value)
+                if kind == "f8"
+                else struct.pack(self._INT_FORMATS[kind], int(value))
+            )
+            if template.count(raw) != 1:
+                msg = f"cannot locate field {name!r} in the serialised template"
+                raise AssertionError(msg)
+            self.offsets[name] = template.index(raw)
+        self.template = np.frombuffer(template, dtype=np.uint8)
+        self.size = len(template)
+
+    def pack(self, columns: Mapping[str, NDArray[Any]]) -> list[bytes]:
+        """One serialised message per row of the columns."""
+        n = len(next(iter(columns.values())))
+        buf = np.tile(self.template, (n, 1))
+        for name, kind in self.fields.items():
+            col = np.asarray(columns[name]).astype("<" + kind, copy=False)
+            start = self.offsets[name]
+            buf[:, start : start + 8 if kind == "f8" else start + 4] = col.view(np.uint8).reshape(
+                n, -1
+            )
+        blob = buf.tobytes()
+        size = self.size
+        return [blob[i : i + size] for i in range(0, n * size, size)]
+
+
+def _layouts(store: Typestore, ros_version: int) -> dict[str, FixedLayout]:
+    """The fixed layouts of /odom, /tf odom->base_footprint and /tf map->odom."""
+    types = store.types
+    header_t, time_t = types["std_msgs/msg/Header"], types["builtin_interfaces/msg/Time"]
+    point_t, quat_t = types["geometry_msgs/msg/Point"], types["geometry_msgs/msg/Quaternion"]
+    vec_t = types["geometry_msgs/msg/Vector3"]
+    if ros_version == 1:
+
+        def serialize(typename: str) -> Callable[[Any], bytes]:
+            return lambda msg: bytes(store.serialize_ros1(msg, typename))
+
+        def header(v: Mapping[str, float], frame: str) -> Any:
+            stamp = time_t(sec=int(v["sec"]), nanosec=int(v["nanosec"]))
+            return header_t(seq=int(v["seq"]), stamp=stamp, frame_id=frame)
+
+        stamp_fields = {"seq": "u4", "sec": "u4", "nanosec": "u4"}
+    else:
+
+        def serialize(typename: str) -> Callable[[Any], bytes]:
+            return lambda msg: bytes(store.serialize_cdr(msg, typename, little_endian=True))
+
+        def header(v: Mapping[str, float], frame: str) -> Any:
+            stamp = time_t(sec=int(v["sec"]), nanosec=int(v["nanosec"]))
+            return header_t(stamp=stamp, frame_id=frame)
+
+        stamp_fields = {"sec": "i4", "nanosec": "u4"}
+    pose_fields = {"x": "f8", "y": "f8", "qz": "f8", "qw": "f8"}
+    covariance = np.diag(_ODOM_COVARIANCE).ravel()
+
+    def odom(v: Mapping[str, float]) -> Any:
+        pose = types["geometry_msgs/msg/Pose"](
+            position=point_t(x=v["x"], y=v["y"], z=0.0),
+            orientation=quat_t(x=0.0, y=0.0, z=v["qz"], w=v["qw"]),
+        )
+        twist = types["geometry_msgs/msg/Twist"](
+            linear=vec_t(x=v["v"], y=0.0, z=0.0), angular=vec_t(x=0.0, y=0.0, z=v["w"])
+        )
+        return types["nav_msgs/msg/Odometry"](
+            header=header(v, "odom"),
+            child_frame_id="base_footprint",
+            pose=types["geometry_msgs/msg/PoseWithCovariance"](pose=pose, covariance=covariance),
+            twist=types["geometry_msgs/msg/TwistWithCovariance"](
+                twist=twist, covariance=covariance
+            ),
+        )
+
+    def tf(frame: str, child: str) -> Callable[[Mapping[str, float]], Any]:
+        def build(v: Mapping[str, float]) -> Any:
+            transform = types["geometry_msgs/msg/Transform"](
+                translation=vec_t(x=v["x"], y=v["y"], z=0.0),
+                rotation=quat_t(x=0.0, y=0.0, z=v["qz"], w=v["qw"]),
+            )
+            stamped = types["geometry_msgs/msg/TransformStamped"](
+                header=header(v, frame), child_frame_id=child, transform=transform
+            )
+            return types["tf2_msgs/msg/TFMessage"](transforms=[stamped])
+
+        return build
+
+    tf_type, odom_type = TOPICS["/tf"], TOPICS["/odom"]
+    return {
+        "odom": FixedLayout(
+            serialize(odom_type), odom, {**stamp_fields, **pose_fields, "v": "f8", "w": "f8"}
+        ),
+        "base": FixedLayout(
+            serialize(tf_type), tf("odom", "base_footprint"), {**stamp_fields, **pose_fields}
+        ),
+        "map_odom": FixedLayout(
+            serialize(tf_type), tf("map", "odom"), {**stamp_fields, **pose_fields}
+        ),
+    }
+
+
+class Stream(NamedTuple):
+    """One publisher's messages: topic, publishing node (ROS 1 callerid), rank within a tick."""
+
+    key: str
+    topic: str
+    callerid: str
+    rank: int  # order among messages of the same tick: tf before odometry before events
+
+
+#: Every stream of a recording, in their order at a shared tick.
+STREAMS: tuple[Stream, ...] = (
+    Stream("map_odom", "/tf", CALLERIDS["map_odom"], 0),
+    Stream("base", "/tf", CALLERIDS["base"], 1),
+    Stream("odom", "/odom", CALLERIDS["base"], 2),
+    Stream("bumper", "/mobile_base/events/bumper", CALLERIDS["base"], 3),
+    Stream("state", "/decision/state", CALLERIDS["decision"], 4),
+    Stream("action", "/decision/action", CALLERIDS["decision"], 5),
+)
+
+
+class Messages:
+    """The messages of a timeline in log-time order, serialised for one ROS version.
+
+    Iterating yields ``(stream index, log time ns, serialised bytes)`` blocks by blocks, so memory
+    stays bounded whatever the recording's length.
+    """
+
+    def __init__(
+        self,
+        timeline: Timeline,
+        odo: Odometry,
+        store: Typestore,
+        ros_version: int,
+        *,
+        model: OdometryModel,
+        block: int = 20_000,
+    ) -> None:
+        self.timeline, self.odo, self.store = timeline, odo, store
+        self.ros_version, self.model, self.block = ros_version, model, block
+        self.layouts = _layouts(store, ros_version)
+        n = timeline.n_ticks
+        every = max(1, model.slam_every)
+        self.map_ticks: IntArray = np.arange(0, n, every, dtype=np.int64)
+        # Events: (tick, payload) per stream, few enough to serialise one by one.
+        int32 = store.types["std_msgs/msg/Int32"]
+        bumper_t = store.types[BUMPER_TYPE]
+        ser = self._serializer()
+        out = timeline.outcomes
+        self.events: dict[str, tuple[IntArray, list[bytes]]] = {
+            "action": (
+                np.array([o.tick_start for o in out], dtype=np.int64),
+                [ser(int32(data=o.action), "std_msgs/msg/Int32") for o in out],
+            ),
+            "state": (
+                np.array([o.tick_end for o in out], dtype=np.int64),
+                [ser(int32(data=o.next_state), "std_msgs/msg/Int32") for o in out],
+            ),
+            "bumper": (
+                timeline.bumps[:, 0].copy(),
+                [
+                    ser(bumper_t(bumper=int(b), state=int(s)), BUMPER_TYPE)
+                    for _, b, s in timeline.bumps
+                ],
+            ),
+        }
+
+    def _serializer(self) -> Callable[[Any, str], bytes]:
+        if self.ros_version == 1:
+            return lambda msg, typename: bytes(self.store.serialize_ros1(msg, typename))
+        return lambda msg, typename: bytes(
+            self.store.serialize_cdr(msg, typename, little_endian=True)
+        )
+
+    @property
+    def count(self) -> dict[str, int]:
+        """Messages per stream."""
+        counts = {"map_odom": int(self.map_ticks.size), "base": self.timeline.n_ticks}
+        counts["odom"] = self.timeline.n_ticks
+        counts.update({key: int(ticks.size) for key, (ticks, _) in self.events.items()})
+        return counts
+
+    @property
+    def total(self) -> int:
+        return sum(self.count.values())
+
+    def _fixed(self, key: str, ticks: IntArray, times: IntArray) -> list[bytes]:
+        odo = self.odo
+        if key == "map_odom":
+            # map->odom = estimate o odom^-1: composed with odom->base it gives the estimate.
+            yaw = _wrap(odo.est_yaw[ticks] - odo.yaw[ticks])
+            c, s = np.cos(yaw), np.sin(yaw)
+            ox, oy = odo.x[ticks], odo.y[ticks]
+            x = odo.est_x[ticks] - (c * ox - s * oy)
+            y = odo.est_y[ticks] - (s * ox + c * oy)
+        else:
+            x, y, yaw = odo.x[ticks], odo.y[ticks], odo.yaw[ticks]
+        columns: dict[str, NDArray[Any]] = {
+            "sec": times // 1_000_000_000,
+            "nanosec": times % 1_000_000_000,
+            "x": x,
+            "y": y,
+            "qz": np.sin(yaw / 2),
+            "qw": np.cos(yaw / 2),
+        }
+        if self.ros_version == 1:
+            seq = ticks // max(1, self.model.slam_every) if key == "map_odom" else ticks
+            columns["seq"] = seq.astype(np.uint32)
+        if key == "odom":
+            columns["v"], columns["w"] = odo.v[ticks], odo.w[ticks]
+        return self.layouts[key].pack(columns)
+
+    def __iter__(self) -> Iterator[tuple[IntArray, IntArray, list[bytes]]]:
+        """Blocks of (stream index, log time, payload), in log-time order."""
+        tl = self.timeline
+        keys = [s.key for s in STREAMS]
+        for k0 in range(0, tl.n_ticks, self.block):
+            k1 = min(k0 + self.block, tl.n_ticks)
+            ticks_all = np.arange(k0, k1, dtype=np.int64)
+            parts: list[tuple[int, IntArray, list[bytes]]] = []
+            for index, key in enumerate(keys):
+                if key in self.events:
+                    ev_ticks, payloads = self.events[key]
+                    lo, hi = np.searchsorted(ev_ticks, [k0, k1])
+                    parts.append((index, ev_ticks[lo:hi], payloads[lo:hi]))
+                    continue
+                if key == "map_odom":
+                    lo, hi = np.searchsorted(self.map_ticks, [k0, k1])
+                    ticks = self.map_ticks[lo:hi]
+                else:
+                    ticks = ticks_all
+                parts.append((index, ticks, self._fixed(key, ticks, tl.times(k0, k1)[ticks - k0])))
+            order_key = np.concatenate([t * len(keys) + STREAMS[i].rank for i, t, _ in parts])
+            order = np.argsort(order_key, kind="stable")
+            stream = np.concatenate([np.full(t.size, i, dtype=np.int64) for i, t, _ in parts])
+            ticks_cat = np.concatenate([t for _, t, _ in parts])
+            payload = [p for _, _, ps in parts for p in ps]
+            times = tl.times(k0, k1)[ticks_cat[order] - k0]
+            yield stream[order], times, [payload[i] for i in order.tolist()]
+
+
+def messages(
+    timeline: Timeline,
+    model: OdometryModel,
+    rng: np.random.Generator,
+    ros_version: int,
+) -> Messages:
+    """The recording of ``timeline`` for ROS 1 or 2; its odometry is drawn from ``rng``."""
+    return Messages(
+        timeline,
+        odometry(timeline, model, rng),
+        make_typestore(ros_version),
+        ros_version,
+        model=model,
+    )
+
+
+# -- bags ---------------------------------------------------------------------------------------
+
+#: The bag formats, and the compressions each takes (the first is the default).
+FORMATS: Mapping[str, tuple[str, ...]] = {
+    "ros1": ("none", "bz2", "lz4"),  # chunk compression
+    "ros2-sqlite3": ("none",),
+    "ros2-mcap": ("none", "zstd"),  # mcap chunk compression
+    "mcap": ("none", "zstd"),
+}
+
+#: The rosbag2 metadata version written: rosbags writes versions 8 and 9, and both store the
+#: message definitions (sqlite3 schema 4's message_definitions table; mcap schema records).
+ROSBAG2_VERSION: Literal[9] = 9
+
+
+def ros_version(fmt: str) -> int:
+    """1 for ROS 1 bags, 2 for the others."""
+    return 1 if fmt == "ros1" else 2
+
+
+def check_format(fmt: str, compression: str) -> None:
+    """Refuse an unknown format, or a compression the format does not take."""
+    if fmt not in FORMATS:
+        msg = f"unknown bag format {fmt!r}; choose one of {', '.join(FORMATS)}"
+        raise SimError(msg)
+    if compression not in FORMATS[fmt]:
+        msg = (
+            f"format {fmt!r} does not take compression {compression!r}; "
+            f"choose one of {', '.join(FORMATS[fmt])}"
+        )
+        raise SimError(msg)
+
+
+def write_bag(
+    msgs: Messages,
+    path: Path,
+    fmt: str,
+    compression: str = "none",
+    on_progress: Callable[[int], None] | None = None,
+) -> None:
+    """Write ``msgs`` as a bag of format ``fmt`` at ``path``, which must not exist.
+
+    ``ros1`` writes the file ``path``; ``ros2-sqlite3`` and ``ros2-mcap`` the folder ``path``
+    (metadata.yaml and ``<name>.db3`` or ``<name>.mcap``); ``mcap`` the bare file ``path``
+    (a ros2 mcap bag written beside it, its single .mcap file moved out).
+    """
+    check_format(fmt, compression)
+    try:
+        if fmt == "ros1":
+            _write_ros1(msgs, path, compression, on_progress)
+        elif fmt == "mcap":
+            with tempfile.TemporaryDirectory(prefix=f".{path.name}.", dir=path.parent) as tmp:
+                folder = Path(tmp) / path.stem
+                _write_ros2(msgs, folder, "mcap", compression, on_progress)
+                (folder / f"{path.stem}.mcap").replace(path)
+        else:
+            _write_ros2(msgs, path, fmt.removeprefix("ros2-"), compression, on_progress)
+    except (rosbag1.WriterError, rosbag2.WriterError, OSError) as err:
+        msg = f"cannot write the bag {str(path)!r}: {err}"
+        raise OutputError(msg) from err
+
+
+def _pump(
+    msgs: Messages,
+    conns: list[Any],
+    write: Callable[[Any, int, bytes], None],
+    on_progress: Callable[[int], None] | None,
+) -> None:
+    for streams, times, payloads in msgs:
+        for stream, stamp, payload in zip(streams.tolist(), times.tolist(), payloads, strict=True):
+            write(conns[stream], stamp, payload)
+        if on_progress is not None:
+            on_progress(len(payloads))
+
+
+def _write_ros1(
+    msgs: Messages, path: Path, compression: str, on_progress: Callable[[int], None] | None
+) -> None:
+    writer = rosbag1.Writer(path)
+    if compression != "none":
+        writer.set_compression(rosbag1.Writer.CompressionFormat[compression.upper()])
+    with writer:
+        # One connection per publisher, as rosbag record makes them (both /tf broadcasters).
+        conns = [
+            writer.add_connection(
+                s.topic, TOPICS[s.topic], typestore=msgs.store, callerid=s.callerid
+            )
+            for s in STREAMS
+        ]
+        _pump(msgs, conns, writer.write, on_progress)
+
+
+def _write_ros2(
+    msgs: Messages,
+    path: Path,
+    storage: str,
+    compression: str,
+    on_progress: Callable[[int], None] | None,
+) -> None:
+    plugin = rosbag2.StoragePlugin.MCAP if storage == "mcap" else rosbag2.StoragePlugin.SQLITE3
+    writer = rosbag2.Writer(path, version=ROSBAG2_VERSION, storage_plugin=plugin)
+    if compression == "zstd":
+        writer.set_compression(rosbag2.CompressionMode.STORAGE, rosbag2.CompressionFormat.ZSTD)
+    with writer:
+        by_topic = {
+            topic: writer.add_connection(topic, msgtype, typestore=msgs.store)
+            for topic, msgtype in TOPICS.items()
+        }
+        conns = [by_topic[s.topic] for s in STREAMS]
+        _pump(msgs, conns, writer.write, on_progress)

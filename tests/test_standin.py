@@ -1,0 +1,417 @@
+"""The robot stand-in: arena, robot dynamics, recorded bags in every format, ground truth."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pyarrow.parquet as pq
+import pytest
+from rosbags.highlevel import AnyReader
+from rosbags.typesys import Stores, get_typestore
+
+from metanav.errors import OutputError
+from metanav.provenance import read_provenance
+from sim.arena import DEFAULT_SPACING, default_arena, even_centres, nearest_centre
+from sim.errors import SimError
+from sim.recorder import (
+    BUMPER_MSG,
+    BUMPER_TYPE,
+    FORMATS,
+    STREAMS,
+    TOPICS,
+    OdometryModel,
+    make_typestore,
+    messages,
+    write_bag,
+)
+from sim.robot import (
+    BUMPER_CENTER,
+    EPOCH_NS,
+    Robot,
+    RobotParams,
+    Timeline,
+    action_heading,
+    explore,
+)
+from sim.standin import ExploreConfig, synth_explore, truth_path
+
+RADIUS = RobotParams().radius
+VARIANTS = [(fmt, comp) for fmt, comps in FORMATS.items() for comp in comps]
+SUFFIX = {"ros1": ".bag", "mcap": ".mcap"}
+
+
+def _wrap(a: np.ndarray | float) -> np.ndarray:
+    return np.asarray((np.asarray(a) + math.pi) % (2 * math.pi) - math.pi)
+
+
+@pytest.fixture(scope="module")
+def centres() -> np.ndarray:
+    return even_centres(default_arena(), DEFAULT_SPACING, RADIUS)
+
+
+@pytest.fixture(scope="module")
+def run(centres: np.ndarray) -> Timeline:
+    """Twenty minutes of random exploration."""
+    robot = Robot(default_arena(), centres, rng=np.random.default_rng(7))
+    explore(robot, 1200.0, np.random.default_rng(8))
+    return robot.timeline()
+
+
+# -- the arena ----------------------------------------------------------------------------------
+
+
+def test_default_arena_has_38_evenly_spaced_centres(centres: np.ndarray) -> None:
+    arena = default_arena()
+    assert (arena.length, arena.width) == (9.5, 2.6)
+    assert centres.shape == (38, 2)
+    gaps = np.sqrt(((centres[:, None] - centres[None]) ** 2).sum(axis=2))
+    np.fill_diagonal(gaps, np.inf)
+    assert gaps.min() > DEFAULT_SPACING  # the paper's rule: a new centre only beyond d
+    free = arena.free_samples(RADIUS, 0.05)
+    reach = np.sqrt(((free[:, None] - centres[None]) ** 2).sum(axis=2)).min(axis=1)
+    assert reach.max() <= DEFAULT_SPACING  # and every free spot is within d of one
+    assert (arena.clearance(centres) >= RADIUS).all()
+    assert centres[0, 0] < 0.5 and centres[-1, 0] > 9.0  # numbered along the arena
+    assert len(even_centres(arena, 0.5, RADIUS)) > 38 > len(even_centres(arena, 1.0, RADIUS))
+
+
+def test_clearance_is_the_distance_to_the_nearest_wall() -> None:
+    arena = default_arena()
+    # (1, 1.3): open left end, nearest wall is the outer wall x = 0 at 1.0 (y walls at 1.3).
+    # (5.0, 1.3): in the middle lane, walls at y = 0.90 and y = 1.70 -> 0.4.
+    pts = np.array([[1.0, 1.3], [5.0, 1.3], [0.1, 0.2], [-0.05, 1.0]])
+    np.testing.assert_allclose(arena.clearance(pts), [1.0, 0.4, 0.1, 0.0])
+    assert arena.nearest_wall_point(5.0, 1.2) == (5.0, 0.9)
+
+
+def test_spacing_must_be_positive() -> None:
+    with pytest.raises(SimError, match=r"spacing .* not -1\.0"):
+        even_centres(default_arena(), -1.0, RADIUS)
+
+
+# -- the robot ----------------------------------------------------------------------------------
+
+
+def test_an_action_ends_at_the_first_state_change_or_a_bump(
+    run: Timeline, centres: np.ndarray
+) -> None:
+    labels = nearest_centre(centres, np.stack([run.x, run.y], axis=1))
+    assert len(run.outcomes) > 100
+    assert not any(o.timed_out for o in run.outcomes)
+    for o in run.outcomes:
+        assert labels[o.tick_start] == o.state and labels[o.tick_end] == o.next_state
+        if o.bumped:
+            continue
+        assert o.next_state != o.state
+        # Every tick before the end is still in the start state: the action stops at the first.
+        assert (labels[o.tick_start : o.tick_end] == o.state).all()
+    assert 0 < sum(o.bumped for o in run.outcomes) < len(run.outcomes)
+    assert any(o.bumped and o.state == o.next_state for o in run.outcomes)
+
+
+def test_a_bump_touches_the_wall_then_backs_off_015_m(run: Timeline) -> None:
+    arena = default_arena()
+    pressed, released = run.bumps[run.bumps[:, 2] == 1], run.bumps[run.bumps[:, 2] == 0]
+    assert len(pressed) == len(released) == sum(o.bumped for o in run.outcomes)
+    assert (released[:, 0] > pressed[:, 0]).all()
+    assert (released[:, 1] == pressed[:, 1]).all()
+    xy = np.stack([run.x, run.y], axis=1)
+    np.testing.assert_allclose(arena.clearance(xy[pressed[:, 0]]), RADIUS, atol=1e-6)
+    assert arena.clearance(xy).min() >= RADIUS - 1e-12  # never inside a wall
+    back = xy[released[:, 0]] - xy[pressed[:, 0]]
+    done = np.array([o.backed_off for o in run.outcomes if o.bumped])
+    np.testing.assert_allclose(np.hypot(back[:, 0], back[:, 1]), done, atol=1e-9)
+    assert np.mean(np.isclose(done, 0.15)) > 0.9  # the paper's 0.15 m, barring tight corners
+    # Straight back: against the heading held at the bump.
+    yaw = run.yaw[pressed[:, 0]]
+    along = -(back[:, 0] * np.cos(yaw) + back[:, 1] * np.sin(yaw))
+    np.testing.assert_allclose(along, done, atol=1e-9)
+
+
+def test_the_heading_is_the_actions_direction_within_the_noise(run: Timeline) -> None:
+    limit = RobotParams().max_heading_error
+    move = np.stack([np.diff(run.x), np.diff(run.y)], axis=1)  # move[k - 1]: into tick k
+    facing = np.stack([np.cos(run.yaw[1:]), np.sin(run.yaw[1:])], axis=1)
+    ahead = (move * facing).sum(axis=1)
+    sideways = move[:, 0] * facing[:, 1] - move[:, 1] * facing[:, 0]
+    np.testing.assert_allclose(sideways, 0.0, atol=1e-12)  # the base drives where it faces
+    errors = []
+    for o in run.outcomes:
+        ticks = np.arange(o.tick_start + 1, o.tick_end + 1)
+        forward = ticks[ahead[ticks - 1] > 0]  # not the turn (still), not the back-off (< 0)
+        assert forward.size > 0
+        errors.append(_wrap(run.yaw[forward] - action_heading(o.action)))
+    err = np.abs(np.concatenate(errors))
+    assert err.max() <= limit + 1e-12
+    assert 0.01 < err.mean() < limit  # the noise is there, and within its bound
+
+
+def test_noiseless_drive_stops_on_the_first_tick_past_the_boundary(centres: np.ndarray) -> None:
+    quiet = RobotParams(speed_noise=0, speed_jitter=0, heading_bias=0, heading_wobble=0)
+    robot = Robot(
+        default_arena(), centres, quiet, rng=np.random.default_rng(0), start=(1.0, 1.3, 0.0)
+    )
+    start = robot.state
+    out = robot.execute(0)
+    tl = robot.timeline()
+    assert not out.bumped and out.tick_start == 0 and out.t_start == EPOCH_NS
+    assert (tl.y == 1.3).all() and (tl.yaw == 0).all()
+    # The Voronoi boundary along y = 1.3, found by fine sampling, lies within the last tick.
+    xs = np.arange(1.0, 3.0, 1e-5)
+    labels = nearest_centre(centres, np.stack([xs, np.full_like(xs, 1.3)], axis=1))
+    boundary = xs[np.flatnonzero(labels != start)[0]]
+    step = quiet.speed / quiet.rate
+    assert tl.x[-2] < boundary <= tl.x[-1] + 1e-5
+    np.testing.assert_allclose(tl.x[-1] - 1.0, step * out.tick_end, rtol=1e-12)
+    assert out.distance == pytest.approx(step * out.tick_end)
+    assert out.t_end == EPOCH_NS + out.tick_end * 50_000_000
+
+
+def test_driving_into_a_wall_presses_the_centre_bumper(centres: np.ndarray) -> None:
+    robot = Robot(default_arena(), centres, rng=np.random.default_rng(3), start=(0.5, 1.3, math.pi))
+    out = robot.execute(4)  # -x: straight at the outer wall x = 0, half a metre away
+    tl = robot.timeline()
+    press = int(tl.bumps[0, 0])
+    assert out.bumped and out.bumper == BUMPER_CENTER
+    assert tl.x[press] == pytest.approx(RADIUS, abs=1e-6)
+    assert out.backed_off == pytest.approx(0.15)
+    assert out.t_end - out.t_start == (out.tick_end - out.tick_start) * 50_000_000
+
+
+def test_the_turn_leaves_the_position_alone(centres: np.ndarray) -> None:
+    robot = Robot(default_arena(), centres, rng=np.random.default_rng(0), start=(1.0, 1.3, 0.0))
+    robot.execute(4)  # a half turn first
+    tl = robot.timeline()
+    turning = np.flatnonzero(np.abs(_wrap(np.diff(tl.yaw))) > 0.02)
+    assert turning.size >= math.pi / (0.8 / 20) - 2
+    assert (tl.x[turning + 1] == 1.0).all()
+
+
+def test_same_seed_same_run(centres: np.ndarray) -> None:
+    def one() -> Timeline:
+        robot = Robot(default_arena(), centres, rng=np.random.default_rng(5))
+        explore(robot, 120.0, np.random.default_rng(6))
+        return robot.timeline()
+
+    a, b = one(), one()
+    assert a.outcomes == b.outcomes
+    np.testing.assert_array_equal(a.x, b.x)
+
+
+def test_bad_actions_and_starts_are_refused(centres: np.ndarray) -> None:
+    robot = Robot(default_arena(), centres, rng=np.random.default_rng(0))
+    with pytest.raises(SimError, match=r"integer 0-7, not 8"):
+        robot.execute(8)
+    with pytest.raises(SimError, match=r"start pose .* inside or against a wall"):
+        Robot(default_arena(), centres, rng=np.random.default_rng(0), start=(0.05, 1.0, 0.0))
+
+
+# -- the messages -------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("ros", [1, 2])
+def test_vectorised_serialisation_matches_rosbags(run: Timeline, ros: int) -> None:
+    msgs = messages(run, OdometryModel(), np.random.default_rng(1), ros)
+    store = msgs.store
+    stream, times, payloads = next(iter(msgs))
+    deser = store.deserialize_ros1 if ros == 1 else store.deserialize_cdr
+    ser = store.serialize_ros1 if ros == 1 else store.serialize_cdr
+    seen = set()
+    for i in range(3000):
+        key, topic = STREAMS[stream[i]].key, STREAMS[stream[i]].topic
+        msg = deser(payloads[i], TOPICS[topic])
+        assert bytes(ser(msg, TOPICS[topic])) == payloads[i]
+        if topic in ("/odom", "/tf"):
+            header = msg.header if topic == "/odom" else msg.transforms[0].header
+            assert header.stamp.sec * 10**9 + header.stamp.nanosec == times[i]
+            assert header.frame_id == {"map_odom": "map", "base": "odom", "odom": "odom"}[key]
+        seen.add(key)
+    assert {"map_odom", "base", "odom", "action"} <= seen
+
+
+# -- bags of every format -----------------------------------------------------------------------
+
+
+def _record(tmp_path: Path, fmt: str, comp: str, seed: int = 1, minutes: float = 4.0) -> Path:
+    out = tmp_path / f"walk{SUFFIX.get(fmt, '')}"
+    synth_explore(out, ExploreConfig(hours=minutes / 60, seed=seed, fmt=fmt, compression=comp))
+    return out
+
+
+def _read(bag: Path) -> tuple[dict[str, str], dict[str, list[tuple[int, object]]], str]:
+    with AnyReader([bag], default_typestore=get_typestore(Stores.EMPTY)) as reader:
+        types = {c.topic: c.msgtype for c in reader.connections}
+        got: dict[str, list[tuple[int, object]]] = {t: [] for t in types}
+        for conn, stamp, raw in reader.messages():
+            got[conn.topic].append((stamp, reader.deserialize(raw, conn.msgtype)))
+        bumper = next(c for c in reader.connections if c.msgtype == BUMPER_TYPE)
+        return types, got, bumper.msgdef.data
+
+
+@pytest.mark.parametrize(("fmt", "comp"), VARIANTS)
+def test_every_format_reads_back(tmp_path: Path, fmt: str, comp: str) -> None:
+    bag = _record(tmp_path, fmt, comp)
+    truth = json.loads((truth_path(bag) / "truth.json").read_text())
+    types, got, bumper_def = _read(bag)
+    assert types == dict(TOPICS)
+    # The kobuki type decoded from the bag's own definition (the reader's typestore is empty).
+    assert "uint8 bumper" in bumper_def and "uint8 PRESSED=1" in bumper_def
+    assert {t: len(v) for t, v in got.items()} == truth["counts"]["messages"]
+    odom = got["/odom"]
+    stamps = np.array([t for t, _ in odom])
+    assert np.diff(stamps).max() == 50_000_000 and stamps[0] == EPOCH_NS  # 20 Hz, no gaps
+    assert len(odom) >= 20 * 60 * 4
+    for t, m in odom[:50]:
+        assert m.header.frame_id == "odom" and m.child_frame_id == "base_footprint"  # type: ignore[attr-defined]
+        assert m.header.stamp.sec * 10**9 + m.header.stamp.nanosec == t  # type: ignore[attr-defined]
+    bumps = [(m.bumper, m.state) for _, m in got["/mobile_base/events/bumper"]]  # type: ignore[attr-defined]
+    assert [s for _, s in bumps] == [1, 0] * (len(bumps) // 2)
+    steps = pq.read_table(truth_path(bag) / "steps.parquet").to_pandas()
+    assert [m.data for _, m in got["/decision/action"]] == steps.action.tolist()  # type: ignore[attr-defined]
+    assert [t for t, _ in got["/decision/action"]] == steps.t_start.tolist()
+    assert [m.data for _, m in got["/decision/state"]] == steps.next_state.tolist()  # type: ignore[attr-defined]
+    assert [t for t, _ in got["/decision/state"]] == steps.t_end.tolist()
+
+
+def test_tf_composition_is_the_true_pose(tmp_path: Path) -> None:
+    bag = _record(tmp_path, "ros1", "lz4", minutes=6)
+    truth = pq.read_table(truth_path(bag) / "poses.parquet").to_pandas()
+    true = {
+        t: (x, y, yaw) for t, x, y, yaw in zip(truth.t, truth.x, truth.y, truth.yaw, strict=True)
+    }
+    _, got, _ = _read(bag)
+    map_odom = None
+    pos_err, yaw_err, drift, corrections = [], [], [], set()
+    for stamp, msg in got["/tf"]:
+        tf = msg.transforms[0]  # type: ignore[attr-defined]
+        tr, q = tf.transform.translation, tf.transform.rotation
+        pose = (tr.x, tr.y, 2 * math.atan2(q.z, q.w))
+        if tf.header.frame_id == "map":
+            assert tf.child_frame_id == "odom"
+            map_odom = pose
+            corrections.add(round(pose[2], 4))
+            continue
+        assert (tf.header.frame_id, tf.child_frame_id) == ("odom", "base_footprint")
+        assert map_odom is not None  # the first map->odom comes before the first odom->base
+        mx, my, myaw = map_odom
+        x = mx + math.cos(myaw) * pose[0] - math.sin(myaw) * pose[1]
+        y = my + math.sin(myaw) * pose[0] + math.cos(myaw) * pose[1]
+        tx, ty, tyaw = true[stamp]
+        pos_err.append(math.hypot(x - tx, y - ty))
+        yaw_err.append(abs(float(_wrap(myaw + pose[2] - tyaw))))
+        drift.append(math.hypot(pose[0] - (tx - truth.x[0]), pose[1] - (ty - truth.y[0])))
+    assert len(pos_err) == len(truth)
+    assert max(pos_err) < 0.01 and max(yaw_err) < 0.01
+    assert max(drift) > 0.01  # the odometry alone drifts
+    assert len(corrections) > 10  # and map->odom follows it
+
+
+@pytest.mark.parametrize(
+    ("fmt", "comp"),
+    [("ros1", "bz2"), ("ros2-sqlite3", "none"), ("ros2-mcap", "zstd"), ("mcap", "none")],
+)
+def test_same_seed_byte_identical_bag(tmp_path: Path, fmt: str, comp: str) -> None:
+    def files(root: Path) -> dict[str, bytes]:
+        if root.is_file():
+            return {root.name: root.read_bytes()}
+        return {str(p.relative_to(root)): p.read_bytes() for p in sorted(root.rglob("*"))}
+
+    a = _record(tmp_path / "a", fmt, comp, minutes=2)
+    b = _record(tmp_path / "b", fmt, comp, minutes=2)
+    c = _record(tmp_path / "c", fmt, comp, seed=2, minutes=2)
+    assert files(a) == files(b)
+    assert files(a) != files(c)
+    steps = [pq.read_table(truth_path(p) / "steps.parquet").to_pandas() for p in (a, b)]
+    assert steps[0].equals(steps[1])
+
+
+# -- the ground truth ---------------------------------------------------------------------------
+
+
+def test_ground_truth_files(tmp_path: Path) -> None:
+    bag = _record(tmp_path, "ros1", "none", minutes=5)
+    folder = truth_path(bag)
+    assert folder == tmp_path / "walk.truth"
+    assert sorted(p.name for p in folder.iterdir()) == [
+        "centres.parquet",
+        "poses.parquet",
+        "steps.parquet",
+        "truth.json",
+    ]
+    prov = read_provenance(folder / "centres.parquet", "states", 1)
+    assert prov.parameters["spacing"] == DEFAULT_SPACING and prov.parameters["seed"] == 1
+    centres = pq.read_table(folder / "centres.parquet").to_pandas()
+    assert centres.state.tolist() == list(range(38))
+    truth = json.loads((folder / "truth.json").read_text())
+    poses = pq.read_table(folder / "poses.parquet").to_pandas()
+    assert centres.samples.sum() == len(poses) == truth["counts"]["ticks"]
+    steps = pq.read_table(folder / "steps.parquet").to_pandas()
+    read_provenance(folder / "steps.parquet", "steps", 1)
+    assert len(steps) == truth["counts"]["actions"] > 10
+    assert (steps.action_source == "recorded").all() and (steps.bag == "walk.bag").all()
+    assert (steps.robot_state == steps.state).all()
+    assert (steps.state.iloc[1:].to_numpy() == steps.next_state.iloc[:-1].to_numpy()).all()
+    assert steps.bumped.sum() == truth["counts"]["bumps"]
+    assert (steps.t_end > steps.t_start).all()
+    assert truth["rate"] == 20.0 and truth["states"] == 38 and truth["goal_states"]
+    assert truth["arena"]["length_m"] == 9.5
+    assert truth["duration_s"] >= 300
+
+
+def test_bumper_definition_is_kobukis() -> None:
+    store = make_typestore(1)
+    assert store.generate_msgdef(BUMPER_TYPE) == (BUMPER_MSG, "ffe360cd50f14f9251d9844083e72ac5")
+
+
+@pytest.mark.parametrize(
+    ("config", "output", "match"),
+    [
+        (ExploreConfig(hours=0), "x.bag", r"--hours must be more than 0 .* not 0"),
+        (ExploreConfig(hours=100), "x.bag", r"--hours .* at most 48, not 100"),
+        (ExploreConfig(rate=10), "x.bag", r"--rate must be between 20 and 200 Hz, not 10"),
+        (ExploreConfig(spacing=0), "x.bag", r"--spacing must be between 0.2 and 5 m, not 0"),
+        (ExploreConfig(fmt="ros3"), "x.bag", r"unknown bag format 'ros3'; choose one of ros1"),
+        (ExploreConfig(compression="zstd"), "x.bag", r"'ros1' does not take compression 'zstd'"),
+        (ExploreConfig(), "x.db", r"ros1 recording is a file ending in .bag, not '.*x.db'"),
+        (ExploreConfig(fmt="ros2-mcap"), "x.mcap", r"ros2-mcap bag is a folder"),
+    ],
+)
+def test_bad_options_are_one_line_errors(
+    tmp_path: Path, config: ExploreConfig, output: str, match: str
+) -> None:
+    with pytest.raises(SimError, match=match) as err:
+        synth_explore(tmp_path / output, config)
+    assert "\n" not in str(err.value)
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_existing_output_needs_force(tmp_path: Path) -> None:
+    config = ExploreConfig(hours=1 / 60)
+    synth_explore(tmp_path / "x.bag", config)
+    with pytest.raises(OutputError, match=r"x.bag' exists; remove it, choose another -o, or pass"):
+        synth_explore(tmp_path / "x.bag", config)
+    before = (tmp_path / "x.bag").read_bytes()
+    synth_explore(tmp_path / "x.bag", ExploreConfig(hours=1 / 60, seed=9), force=True)
+    assert (tmp_path / "x.bag").read_bytes() != before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["x.bag", "x.truth"]
+
+
+def test_a_failed_write_leaves_nothing(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    def broken(msgs: object, path: Path, *args: object, **kwargs: object) -> None:
+        path.write_bytes(b"#ROSBAG V2.0\n half")
+        raise OutputError("disk full")
+
+    monkeypatch.setattr("sim.standin.write_bag", broken)
+    with pytest.raises(OutputError, match="disk full"):
+        synth_explore(tmp_path / "x.bag", ExploreConfig(hours=1 / 60))
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_write_bag_refuses_an_existing_path(run: Timeline, tmp_path: Path) -> None:
+    (tmp_path / "taken.bag").write_bytes(b"")
+    msgs = messages(run, OdometryModel(), np.random.default_rng(1), 1)
+    with pytest.raises(OutputError, match=r"cannot write the bag '.*taken.bag': .*exists"):
+        write_bag(msgs, tmp_path / "taken.bag", "ros1")
