@@ -258,7 +258,7 @@ def _write_truth(
         {
             "command": "synth explore",
             "bag": bag_name,
-            **asdict(config),
+            **{("format" if k == "fmt" else k): v for k, v in asdict(config).items()},
             "epoch_ns": EPOCH_NS,
             "robot": asdict(robot.params),
             "odometry": model.describe(),

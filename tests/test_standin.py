@@ -12,6 +12,7 @@ import pytest
 from rosbags.highlevel import AnyReader
 from rosbags.typesys import Stores, get_typestore
 
+from metanav.cli import main
 from metanav.errors import OutputError
 from metanav.provenance import read_provenance
 from sim.arena import DEFAULT_SPACING, default_arena, even_centres, nearest_centre
@@ -415,3 +416,30 @@ def test_write_bag_refuses_an_existing_path(run: Timeline, tmp_path: Path) -> No
     msgs = messages(run, OdometryModel(), np.random.default_rng(1), 1)
     with pytest.raises(OutputError, match=r"cannot write the bag '.*taken.bag': .*exists"):
         write_bag(msgs, tmp_path / "taken.bag", "ros1")
+
+
+# -- the command line ---------------------------------------------------------------------------
+
+
+def test_cli_synth_explore(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / "cli"
+    argv = ["synth", "explore", "--hours", "0.03", "--seed", "4", "--format", "ros2-mcap"]
+    assert main([*argv, "-o", str(out), "--compression", "zstd"]) == 0
+    err = capsys.readouterr().err
+    assert "odometry messages at 20 Hz" in err and f"ground truth in {out}.truth" in err
+    assert (out / "metadata.yaml").is_file() and (out / "cli.mcap").is_file()
+    truth = json.loads((tmp_path / "cli.truth" / "truth.json").read_text())
+    assert (truth["seed"], truth["format"], truth["compression"]) == (4, "ros2-mcap", "zstd")
+    assert main([*argv, "-o", str(out)]) == 1
+    assert capsys.readouterr().err.count("\n") == 1
+
+
+def test_cli_bad_option_is_one_line(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / "x.bag"
+    assert main(["synth", "explore", "-o", str(out), "--compression", "gzip"]) == 1
+    err = capsys.readouterr().err
+    assert (
+        err
+        == "error: format 'ros1' does not take compression 'gzip'; choose one of none, bz2, lz4\n"
+    )
+    assert not out.exists()

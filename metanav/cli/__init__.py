@@ -17,7 +17,7 @@ from metanav.errors import MetanavError
 
 __all__ = ["app", "console", "main"]
 
-_COMMAND_MODULES: tuple[str, ...] = ("world", "gap", "ingest", "replicate")
+_COMMAND_MODULES: tuple[str, ...] = ("world", "gap", "ingest", "replicate", "synth")
 
 for _name in _COMMAND_MODULES:
     importlib.import_module(f"metanav.cli.{_name}")
