@@ -16,6 +16,8 @@ A new expert or arbitration criterion implements one of these and plugs into the
 
 from __future__ import annotations
 
+from bisect import bisect_right
+from itertools import accumulate
 from typing import TYPE_CHECKING, NamedTuple, Protocol, runtime_checkable
 
 import numpy as np
@@ -164,6 +166,6 @@ class AgentSetup(NamedTuple):
 
 def draw(probs: NDArray[np.float64], rng: np.random.Generator) -> int:
     """An index drawn from ``probs`` with one uniform draw (inverse of the cumulative sum)."""
-    cumulative = np.cumsum(probs)
-    k = int(np.searchsorted(cumulative, rng.random() * cumulative[-1], side="right"))
-    return min(k, len(probs) - 1)
+    cumulative = list(accumulate(probs.tolist()))  # a list: numpy's per-call cost dominates here
+    k = bisect_right(cumulative, rng.random() * cumulative[-1])
+    return min(k, len(cumulative) - 1)

@@ -22,6 +22,7 @@ import math
 
 import numpy as np
 from numpy.typing import NDArray
+from scipy.special import entr
 
 __all__ = [
     "EntropyAndCost",
@@ -32,6 +33,8 @@ __all__ = [
     "kappa",
 ]
 
+_LN2 = math.log(2.0)
+
 
 def entropy_bits(probs: NDArray[np.float64], floor: float = 0.0) -> NDArray[np.float64]:
     """Shannon entropy in bits along the last axis (eq. 6), 0 log 0 = 0.
@@ -39,9 +42,7 @@ def entropy_bits(probs: NDArray[np.float64], floor: float = 0.0) -> NDArray[np.f
     ``floor > 0`` raises smaller probabilities to it first (the public code uses 1e-7).
     """
     p = np.maximum(probs, floor) if floor > 0.0 else probs
-    with np.errstate(divide="ignore", invalid="ignore"):
-        terms = np.where(p > 0.0, p * np.log2(np.where(p > 0.0, p, 1.0)), 0.0)
-    return np.asarray(-terms.sum(axis=-1), dtype=np.float64)
+    return np.asarray(entr(p).sum(axis=-1) / _LN2, dtype=np.float64)
 
 
 def kappa(h_mf: float, eta: float = 7.0) -> float:

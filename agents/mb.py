@@ -51,8 +51,10 @@ _POPCOUNT = np.array([bin(i).count("1") for i in range(1 << 16)], dtype=np.int64
 @njit(cache=True)
 def _sweeps(  # noqa: PLR0917 - a compiled kernel takes positional arguments
     q: NDArray[np.float64],
-    t: NDArray[np.float64],
-    reward: NDArray[np.float64],
+    succ: NDArray[np.int64],
+    prob: NDArray[np.float64],
+    state_reward: NDArray[np.float64],
+    pair_reward: NDArray[np.float64],
     pairs: NDArray[np.int64],
     gamma: float,
     threshold: float,
@@ -60,27 +62,10 @@ def _sweeps(  # noqa: PLR0917 - a compiled kernel takes positional arguments
     in_place: bool,
 ) -> int:
     n_states, n_actions = q.shape
-    n = pairs.shape[0]
-    # Compress the tried rows once: a row has at most a handful of successors.
-    width = 0
-    for i in range(n):
-        k = 0
-        for j in range(n_states):
-            if t[pairs[i], j] != 0.0:
-                k += 1
-        width = max(width, k)
-    succ = np.zeros((n, max(width, 1)), dtype=np.int64)
-    prob = np.zeros((n, max(width, 1)), dtype=np.float64)
-    for i in range(n):
-        k = 0
-        for j in range(n_states):
-            if t[pairs[i], j] != 0.0:
-                succ[i, k] = j
-                prob[i, k] = t[pairs[i], j]
-                k += 1
+    n, width = pairs.shape[0], succ.shape[1]
     v = np.empty(n_states)
     for s in range(n_states):
-        v[s] = q[s].max()
+        v[s] = _row_max(q, s, n_actions)
     new = np.empty(n)
     ops = 0
     sweeps = 0
@@ -88,59 +73,79 @@ def _sweeps(  # noqa: PLR0917 - a compiled kernel takes positional arguments
         sweeps += 1
         delta = 0.0
         for i in range(n):
-            acc = 0.0
+            p = pairs[i]
+            acc = pair_reward[p]
             for k in range(width):
-                acc += prob[i, k] * v[succ[i, k]]
-            value = reward[pairs[i]] + gamma * acc
+                j = succ[p, k]
+                acc += prob[p, k] * (state_reward[j] + gamma * v[j])
             if in_place:
-                s = pairs[i] // n_actions
-                a = pairs[i] % n_actions
-                delta += abs(value - q[s, a])
-                q[s, a] = value
-                v[s] = q[s].max()
+                s, a = p // n_actions, p % n_actions
+                delta += abs(acc - q[s, a])
+                q[s, a] = acc
+                v[s] = _row_max(q, s, n_actions)
             else:
-                new[i] = value
+                new[i] = acc
         if not in_place:
             for i in range(n):
-                s = pairs[i] // n_actions
-                a = pairs[i] % n_actions
+                s, a = pairs[i] // n_actions, pairs[i] % n_actions
                 delta += abs(new[i] - q[s, a])
                 q[s, a] = new[i]
-            for i in range(n):
-                s = pairs[i] // n_actions
-                v[s] = q[s].max()
+            for s in range(n_states):
+                v[s] = _row_max(q, s, n_actions)
         ops += n
         if delta < threshold or (max_sweeps > 0 and sweeps >= max_sweeps):
             return int(ops)
 
 
+@njit(cache=True, inline="always")
+def _row_max(q: NDArray[np.float64], s: int, n_actions: int) -> float:  # pragma: no cover
+    best = q[s, 0]
+    for a in range(1, n_actions):
+        best = max(best, q[s, a])
+    return float(best)
+
+
+def compress(t: NDArray[np.float64]) -> tuple[NDArray[np.int64], NDArray[np.float64]]:
+    """Rows of T (S*A, S) as (successors, probabilities), padded with probability 0."""
+    width = max(int((t != 0.0).sum(axis=1).max(initial=0)), 1)
+    order = np.argsort(t == 0.0, axis=1, kind="stable")[:, :width]
+    return order.astype(np.int64), np.take_along_axis(t, order, axis=1)
+
+
 def value_iteration(
     q: NDArray[np.float64],
     t: NDArray[np.float64],
-    reward: NDArray[np.float64],
     pairs: NDArray[np.int64],
     *,
     gamma: float,
+    state_reward: NDArray[np.float64] | None = None,
+    pair_reward: NDArray[np.float64] | None = None,
     threshold: float = 0.01,
     max_sweeps: int | None = 1000,
     in_place: bool = False,
 ) -> int:
-    """Sweep ``Q(p) <- reward(p) + gamma sum_s' T(p, s') max_a' Q(s', a')`` over ``pairs``.
+    """Sweep ``Q(p) <- R(p) + sum_s' T(p, s') [r(s') + gamma max_a' Q(s', a')]`` over ``pairs``.
 
-    ``q`` (S, A) is updated in place (warm start); ``t`` is (S*A, S), ``reward`` (S*A,), ``pairs``
-    the flat indices s*A + a to back up, in sweep order. Stops after the sweep whose summed |dQ| is
-    under ``threshold``, or after ``max_sweeps`` (None: no cap). Returns the backups done (ops).
+    ``q`` (S, A) is updated in place (warm start); ``t`` is (S*A, S), rows s*A + a; ``pairs``
+    the flat indices to back up, in sweep order; ``state_reward`` r(s') (S,) and ``pair_reward``
+    R(p) (S*A,) default to 0. Stops after the sweep whose summed |dQ| is under ``threshold``, or
+    after ``max_sweeps`` (None: no cap). Returns the backups done (the ``ops`` cost).
     """
-    cap = 0 if max_sweeps is None else int(max_sweeps)
+    succ, prob = compress(t)
+    n_states, n_actions = q.shape
     return int(
         _sweeps(
             q,
-            np.ascontiguousarray(t, dtype=np.float64),
-            np.ascontiguousarray(reward, dtype=np.float64),
+            succ,
+            prob,
+            np.zeros(n_states) if state_reward is None else np.asarray(state_reward, np.float64),
+            np.zeros(n_states * n_actions)
+            if pair_reward is None
+            else np.asarray(pair_reward, np.float64),
             np.ascontiguousarray(pairs, dtype=np.int64),
             float(gamma),
             float(threshold),
-            cap,
+            0 if max_sweeps is None else int(max_sweeps),
             bool(in_place),
         )
     )
@@ -175,6 +180,11 @@ class ModelBased:
         self._state_order: list[int] = []
         self._action_order: list[list[int]] = [[] for _ in range(n_states)]
         self._pairs: NDArray[np.int64] | None = None
+        # T's rows compressed for the kernel: successors and probabilities, padded with p = 0.
+        self._succ = np.zeros((pairs, p.window), dtype=np.int64)
+        self._prob = np.zeros((pairs, p.window), dtype=np.float64)
+        self._no_state_reward = np.zeros(n_states)
+        self._no_pair_reward = np.zeros(pairs)
 
     # ---------------------------------------------------------------- learning
 
@@ -193,7 +203,7 @@ class ModelBased:
         self.arrival_reward[s2] = p.reward_scale * r
         if r > 0.0:
             self.paid_goal[pair] = s2
-        if self.visits[pair] == 0 and not self._seen[pair].any():
+        if self.visits[pair] == 0:
             if not self._action_order[s]:
                 self._state_order.append(s)
             self._action_order[s].append(a)
@@ -211,7 +221,7 @@ class ModelBased:
         self._outcomes[pair, slot] = s2
         self._counts[pair, s2] += 1
         self.visits[pair] += 1
-        self.t[pair] = self._counts[pair] / min(int(self.visits[pair]), n)
+        self._set_row(pair, self._counts[pair] / min(int(self.visits[pair]), n))
 
     def _observe_bits(self, pair: int, s2: int) -> None:
         bits, seen = self._bits[pair], self._seen[pair]
@@ -224,11 +234,24 @@ class ModelBased:
             bits[s2] |= 1
         self.visits[pair] += 1
         ones = _POPCOUNT[bits]
-        self.t[pair] = ones / ones.sum()
+        self._set_row(pair, ones / ones.sum())
+
+    def _set_row(self, pair: int, row: NDArray[np.float64]) -> None:
+        self.t[pair] = row
+        successors = row.nonzero()[0]
+        k = len(successors)
+        if k > self._succ.shape[1]:  # a binary history can hold more next states than N
+            grow = ((0, 0), (0, k - self._succ.shape[1]))
+            self._succ, self._prob = np.pad(self._succ, grow), np.pad(self._prob, grow)
+        self._succ[pair, :k] = successors
+        self._succ[pair, k:] = 0
+        self._prob[pair, :k] = row[successors]
+        self._prob[pair, k:] = 0.0
 
     def _erase(self, state: int) -> None:
         rows = slice(state * self.n_actions, (state + 1) * self.n_actions)
-        for array in (self.t, self._counts, self._outcomes, self._bits, self._seen):
+        arrays = (self.t, self._counts, self._outcomes, self._bits, self._seen, self._prob)
+        for array in arrays:
             array[rows] = 0
         self.visits[rows] = 0
         self.paid_goal[rows] = -1
@@ -254,9 +277,13 @@ class ModelBased:
         return self._pairs
 
     def expected_reward(self) -> NDArray[np.float64]:
-        """R(s, a) of every pair, (S*A,), from the current models."""
+        """R(s, a) of every pair, (S*A,): sum_s' T(s, a, s') r(s') (paper), or for a pair that
+        paid into a goal g, T(s, a, g) r(g) (public code)."""
         if self.params.reward_model == "arrival":
             return np.asarray(self.t @ self.arrival_reward)
+        return self._paid_pair_reward()
+
+    def _paid_pair_reward(self) -> NDArray[np.float64]:
         credited = np.flatnonzero(self.paid_goal >= 0)
         reward = np.zeros(len(self.paid_goal))
         goal = self.paid_goal[credited]
@@ -265,15 +292,21 @@ class ModelBased:
 
     def infer(self, state: int) -> Inference:
         p = self.params
-        ops = value_iteration(
+        if p.reward_model == "arrival":
+            state_reward, pair_reward = self.arrival_reward, self._no_pair_reward
+        else:
+            state_reward, pair_reward = self._no_state_reward, self._paid_pair_reward()
+        ops = _sweeps(  # the arrays are already contiguous float64 / int64
             self.q,
-            self.t,
-            self.expected_reward(),
+            self._succ,
+            self._prob,
+            state_reward,
+            pair_reward,
             self.sweep_pairs(),
-            gamma=p.gamma,
-            threshold=p.threshold,
-            max_sweeps=p.max_sweeps,
-            in_place=p.sweep == "in-place",
+            p.gamma,
+            p.threshold,
+            0 if p.max_sweeps is None else p.max_sweeps,
+            p.sweep == "in-place",
         )
         return Inference(self.q[state].copy(), ops)
 

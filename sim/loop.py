@@ -216,11 +216,12 @@ def _loop(
     if rules.run.start_visited:
         mc.visited[state] = True
 
-    ints = np.zeros((7, n_steps), dtype=np.int64)  # state action next cost_ns ops mc_ns learn_ns
-    floats = np.zeros((4, n_steps), dtype=np.float64)  # reward p_mb h_mf h_mb
-    winners = np.zeros(n_steps, dtype=np.int64)
+    # One list per column: appending Python scalars is cheaper than writing into numpy arrays.
+    rows: tuple[list[float], ...] = tuple([] for _ in range(12))
+    (states, actions, arrivals, rewards, winners, p_mbs, h_mfs, h_mbs, cost_nss, cost_opss,
+     mc_nss, learn_nss) = rows  # fmt: skip
     costs = [0.0] * n_experts
-    for step in range(n_steps):
+    for _ in range(n_steps):
         began = clock()
         if refresh_all:
             for k, expert in enumerate(experts):
@@ -249,39 +250,40 @@ def _loop(
             transition = Transition(state, decision.action, outcome.next_state, outcome.reward)
             for expert in experts:
                 expert.learn(transition)
-        learn_ns = clock() - began
+        learn_nss.append(clock() - began)
 
-        ints[:, step] = (
-            state,
-            decision.action,
-            outcome.next_state,
-            cost_ns,
-            cost_ops,
-            mc_ns,
-            learn_ns,
-        )
-        floats[0, step] = outcome.reward
-        floats[1, step] = choice.probabilities[mb] if mb >= 0 else 0.0
-        floats[2, step] = choice.entropy[mf] if mf >= 0 else np.nan
-        floats[3, step] = choice.entropy[mb] if mb >= 0 else np.nan
-        winners[step] = choice.winner
+        states.append(state)
+        actions.append(decision.action)
+        arrivals.append(outcome.next_state)
+        rewards.append(outcome.reward)
+        winners.append(choice.winner)
+        p_mbs.append(choice.probabilities[mb] if mb >= 0 else 0.0)
+        h_mfs.append(choice.entropy[mf] if mf >= 0 else np.nan)
+        h_mbs.append(choice.entropy[mb] if mb >= 0 else np.nan)
+        cost_nss.append(cost_ns)
+        cost_opss.append(cost_ops)
+        mc_nss.append(mc_ns)
         state = outcome.next_state
 
-    unmeasured = np.full(n_steps, NOT_MEASURED, dtype=np.int64)
+    def measured(column: list[float]) -> NDArray[np.int64]:
+        if wall:
+            return np.asarray(column, dtype=np.int64)
+        return np.full(n_steps, NOT_MEASURED, dtype=np.int64)
+
     return {
         "step": np.arange(n_steps, dtype=np.int32),
-        "state": ints[0].astype(np.int32),
-        "action": ints[1].astype(np.int8),
-        "next_state": ints[2].astype(np.int32),
-        "reward": floats[0],
-        "winner": np.asarray(names)[winners],
-        "p_mb": floats[1],
-        "h_mf": floats[2],
-        "h_mb": floats[3],
-        "cost_ns": ints[3] if wall else unmeasured,
-        "cost_ops": ints[4],
-        "mc_ns": ints[5] if wall else unmeasured.copy(),
-        "learn_ns": ints[6] if wall else unmeasured.copy(),
+        "state": np.asarray(states, dtype=np.int32),
+        "action": np.asarray(actions, dtype=np.int8),
+        "next_state": np.asarray(arrivals, dtype=np.int32),
+        "reward": np.asarray(rewards, dtype=np.float64),
+        "winner": np.asarray(names)[np.asarray(winners, dtype=np.int64)],
+        "p_mb": np.asarray(p_mbs, dtype=np.float64),
+        "h_mf": np.asarray(h_mfs, dtype=np.float64),
+        "h_mb": np.asarray(h_mbs, dtype=np.float64),
+        "cost_ns": measured(cost_nss),
+        "cost_ops": np.asarray(cost_opss, dtype=np.int64),
+        "mc_ns": measured(mc_nss),
+        "learn_ns": measured(learn_nss),
     }
 
 

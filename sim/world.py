@@ -81,11 +81,11 @@ class World:
         self._set_counts(self.table.counts)
         start = self.rules.start_state
         self.state = self._draw_initial() if start is None else int(start)
+        self._apply_due_changes()
         return self.state
 
     def step(self, action: int) -> Step:
         """Execute ``action`` from the current state (step ``self.t``) and advance time."""
-        self._apply_due_changes()
         state = self.state
         resets = self._paid if self.rules.reset_on == "paid" else state == self.reward_state
         if resets:
@@ -100,6 +100,7 @@ class World:
         self._paid = reward > 0.0
         self.state = next_state
         self.t += 1
+        self._apply_due_changes()  # so that the dynamics in force are those of step self.t
         return Step(next_state, reward, resets)
 
     # ------------------------------------------------------------------------ the dynamics

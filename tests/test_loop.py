@@ -1,0 +1,136 @@
+"""The one run loop: columns, determinism, the reset/learning semantics, the agent registry."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from agents.base import AgentSetup
+from agents.criteria import SingleExpert
+from agents.mf import ModelFree
+from agents.params import Preset
+from metanav.schemas import TRACES
+from sim.errors import SimError
+from sim.loop import AGENTS, COLUMNS, NOT_MEASURED, agent_names, register_agent, run_agent
+from sim.table import TransitionTable
+from sim.task import Change, Task
+
+
+def _corridor(n: int = 8) -> TransitionTable:
+    """Action 0 right (or stay, 1 in 4), action 1 left, the others stay."""
+    counts = np.zeros((n, 4, n), dtype=np.int64)
+    for s in range(n):
+        counts[s, 0, min(s + 1, n - 1)] = 3
+        counts[s, 0, s] += 1
+        counts[s, 1, max(s - 1, 0)] = 1
+        counts[s, 2:, s] = 1
+    return TransitionTable(counts=counts)
+
+
+TASK = Task(steps=600, initial_states=(0, 1), reward_state=5, changes=(Change(300, move_reward=3),))
+
+
+def test_columns_follow_the_traces_schema() -> None:
+    out = run_agent(_corridor(), TASK, "MC-EC", seed=np.random.SeedSequence(1))
+    schema = set(TRACES.arrow.names) - {"run", "agent", "seed"}
+    assert set(out) == schema == set(COLUMNS)
+    assert all(len(column) == 600 for column in out.values())
+    assert out["step"].tolist() == list(range(600))
+    assert set(np.unique(out["winner"])) <= {"MF", "MB"}
+    assert (out["cost_ns"] > 0).all() and (out["mc_ns"] > 0).all()
+    assert np.all((out["h_mf"] >= 0) & (out["h_mf"] <= 2.0 + 1e-12))  # log2(4 actions)
+    assert out["reward"].sum() > 0
+
+
+@pytest.mark.parametrize("preset", ["paper", "public-code"])
+def test_ops_cost_is_repeatable_from_the_seed(preset: str) -> None:
+    for agent in ("MC-EC", "MC-Rnd"):
+        runs = [
+            run_agent(
+                _corridor(), TASK, agent, preset=preset, cost="ops", seed=np.random.SeedSequence(9)
+            )
+            for _ in range(2)
+        ]
+        for name in COLUMNS:
+            nan_ok = runs[0][name].dtype.kind == "f"
+            assert np.array_equal(runs[0][name], runs[1][name], equal_nan=nan_ok), name
+        assert (runs[0]["cost_ns"] == NOT_MEASURED).all()
+    other = run_agent(
+        _corridor(), TASK, "MC-EC", preset=preset, cost="ops", seed=np.random.SeedSequence(10)
+    )
+    assert not np.array_equal(other["action"], runs[0]["action"])
+
+
+def test_per_run_seed_from_spawn_key_is_stateless() -> None:
+    seed = np.random.SeedSequence(5, spawn_key=(3, 2))
+    first = run_agent(_corridor(), TASK, "MB", cost="ops", seed=seed, steps=200)
+    second = run_agent(_corridor(), TASK, "MB", cost="ops", seed=seed, steps=200)
+    assert first["state"].tolist() == second["state"].tolist()
+    assert len(first["state"]) == 200
+
+
+def test_reset_semantics_in_the_traces() -> None:
+    out = run_agent(_corridor(), TASK, "MB", cost="ops", seed=np.random.SeedSequence(2))
+    paid = np.flatnonzero(out["reward"] > 0)
+    assert len(paid) > 3
+    for i in paid[paid < 599]:
+        assert out["next_state"][i] == (5 if i < 300 else 3)
+        assert out["state"][i + 1] == out["next_state"][i]
+        assert out["next_state"][i + 1] in (0, 1)  # the next action resets, whatever it is
+        assert out["reward"][i + 1] == 0.0
+    assert out["state"][0] in (0, 1)
+    assert (out["winner"] == "MB").all() and (out["p_mb"] == 1.0).all()
+
+
+def test_single_experts_and_ops_of_mf() -> None:
+    out = run_agent(_corridor(), TASK, "MF", cost="ops", seed=np.random.SeedSequence(3))
+    assert (out["winner"] == "MF").all() and (out["p_mb"] == 0.0).all()
+    assert (out["cost_ops"] == 1).all()
+    assert (out["h_mb"] == 2.0).all()  # MB never selected: its filtered copy stays uniform
+
+
+def test_public_code_run_starts_in_zero_first_visits_run_both() -> None:
+    out = run_agent(
+        _corridor(), TASK, "MF", preset="public-code", cost="ops", seed=np.random.SeedSequence(4)
+    )
+    assert out["state"][0] == 0
+    assert out["cost_ops"][0] == 1  # state 0 counts as visited: only MF runs
+    first_visits = np.unique(out["state"], return_index=True)[1]
+    later = [i for i in first_visits if out["state"][i] != 0]
+    assert all(out["cost_ops"][i] > 1 for i in later)  # MB's inference ran too
+
+
+def test_wall_cost_is_measured() -> None:
+    out = run_agent(_corridor(), TASK, "MC-Rnd", cost="wall", seed=np.random.SeedSequence(6))
+    mb = out["winner"] == "MB"
+    assert 0.3 < mb.mean() < 0.7 and (out["p_mb"] == 0.5).all()
+    assert (out["cost_ns"] > 0).all() and (out["learn_ns"] > 0).all()
+
+
+def test_registry() -> None:
+    assert AGENTS == ("MF", "MB", "MC-EC", "MC-E", "MC-Rnd")
+    with pytest.raises(SimError, match=r"unknown agent 'XX'; choose among \['MF'"):
+        run_agent(_corridor(), TASK, "XX", seed=np.random.SeedSequence(0))
+    with pytest.raises(SimError, match=r"unknown preset 'nope'"):
+        run_agent(_corridor(), TASK, "MF", preset="nope", seed=np.random.SeedSequence(0))
+    with pytest.raises(SimError, match=r"unknown cost model 'cpu'"):
+        run_agent(_corridor(), TASK, "MF", cost="cpu", seed=np.random.SeedSequence(0))
+
+    def lone_mf(n_states: int, n_actions: int, preset: Preset) -> AgentSetup:
+        return AgentSetup((ModelFree(n_states, n_actions, preset.mf),), SingleExpert(0, "MF"))
+
+    register_agent("lone-MF", lone_mf)
+    assert agent_names()[-1] == "lone-MF"
+    out = run_agent(_corridor(), TASK, "lone-MF", cost="ops", seed=np.random.SeedSequence(0))
+    assert np.isnan(out["h_mb"]).all() and (out["p_mb"] == 0.0).all()
+    register_agent("lazy-MF", f"{__name__}:_lazy_factory")
+    assert (
+        run_agent(_corridor(), TASK, "lazy-MF", seed=np.random.SeedSequence(0), steps=5)[
+            "step"
+        ].size
+        == 5
+    )
+
+
+def _lazy_factory(n_states: int, n_actions: int, preset: Preset) -> AgentSetup:
+    return AgentSetup((ModelFree(n_states, n_actions, preset.mf),), SingleExpert(0, "MF"))
