@@ -20,6 +20,7 @@ $(STAMP): pyproject.toml
 	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
 	$(BIN)/python -m pip install --quiet -e '.[dev]'
+	$(BIN)/python -m pip install --quiet torch==2.13.0  # the DQN's CPU build (pyproject: dqn extra); unpinned pulls CUDA
 	@touch $(STAMP)
 
 install: $(STAMP)  ## create .venv and install metanav with its dev tools

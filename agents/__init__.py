@@ -1,7 +1,8 @@
 """The experts (model-free, model-based, DQN), the arbitration criteria and the meta-controller.
 
 This package depends on nothing else in metanav: it sees integer states, actions and rewards.
-The model-based expert (and numba, which compiles its value iteration) is imported on first use.
+The model-based expert (and numba, which compiles its value iteration) is imported on first use;
+the DQN imports torch (an optional extra) only when one is built.
 """
 
 from __future__ import annotations
@@ -18,6 +19,7 @@ from agents.base import (
     Transition,
 )
 from agents.criteria import EntropyAndCost, EntropyOnly, Random, SingleExpert, entropy_bits, kappa
+from agents.dqn import DQNExpert, DQNParams
 from agents.metacontroller import Arbitration, MetaController
 from agents.mf import ModelFree
 from agents.params import PRESETS, MBParams, MCParams, MFParams, Preset, RunRules, preset
@@ -30,6 +32,8 @@ __all__ = [
     "AgentSetup",
     "Arbitration",
     "Criterion",
+    "DQNExpert",
+    "DQNParams",
     "Decision",
     "EntropyAndCost",
     "EntropyOnly",
