@@ -4,7 +4,8 @@ Dromnelle et al. (2020), figure 3: A, mean cumulative reward ± sd per agent; B,
 inference cost; C, mean probability of selecting each expert under MC-EC; D, the selection
 probabilities of two single runs. Each panel marks the scheduled change(s). :func:`draw_figures`
 writes them together (``figure3.png``) and one by one (``reward.png``, ``cost.png``,
-``selection.png``, ``single_runs.png``), and, where the table directory has a ``states.parquet``
+``selection.png``, ``single_runs.png``; ``cost_backups.png``, the cost in counted Bellman
+backups, beside the measured one), and, where the table directory has a ``states.parquet``
 with the states' coordinates, ``map.png``: each state coloured by the share of MC-EC's decisions
 taken there by MB, before and after the change (the paper mentions "geographical patterns of
 coordination" without showing them).
@@ -104,9 +105,14 @@ def _cost_unit(curves: Mapping[str, AgentCurves]) -> str:
     return "s" if measured else "backups"
 
 
-def plot_cost(ax: Axes, curves: Mapping[str, AgentCurves], changes: Sequence[int]) -> None:
-    """Panel B: mean cumulative inference cost per agent, and the MC's own overhead (dashed)."""
-    unit = _cost_unit(curves)
+def plot_cost(
+    ax: Axes, curves: Mapping[str, AgentCurves], changes: Sequence[int], unit: str | None = None
+) -> None:
+    """Panel B: mean cumulative inference cost per agent, and the MC's own overhead (dotted).
+
+    ``unit``: "s" (measured time) or "backups" (counted); by default seconds where measured.
+    """
+    unit = unit or _cost_unit(curves)
     for name, c in curves.items():
         cost = c.cost_ns / 1e9 if unit == "s" else c.cost_ops
         colour = COLOURS.get(name)
@@ -338,6 +344,10 @@ def draw_figures(
         fig, ax = plt.subplots(figsize=(8, 5), layout="constrained")
         draw(ax, curves, changes)
         written.append(_save(fig, out_dir / f"{name}.png"))
+    if _cost_unit(curves) == "s":  # the counted backups too: they do not depend on the load
+        fig, ax = plt.subplots(figsize=(8, 5), layout="constrained")
+        plot_cost(ax, curves, changes, unit="backups")
+        written.append(_save(fig, out_dir / "cost_backups.png"))
     if arbiter is not None:
         fig, ax = plt.subplots(figsize=(8, 5), layout="constrained")
         plot_selection(ax, arbiter, changes, window, phases)

@@ -106,6 +106,11 @@ class _Setup:
     preset: str
     cost: str
     steps: int
+    agents: tuple[str, ...] = ()
+
+
+#: Actions of the warm-up run of each agent in a fresh worker (see :func:`_warm_up`).
+WARM_UP_STEPS = 200
 
 
 def run_seed(root: int, run: int, agent: str) -> np.random.SeedSequence:
@@ -126,12 +131,35 @@ def run_one(setup: _Setup, job: _Job) -> dict[str, np.ndarray]:
     )
 
 
+def _warm_up(setup: _Setup) -> None:
+    """Run each agent briefly, once per worker, before the measured runs (cost ``wall`` only).
+
+    The first inference in a process pays one-time costs — loading the compiled MB kernel,
+    first calls into numpy — that would otherwise be measured as the first run's inference
+    (tens of milliseconds, against tens of microseconds for a warm one). The warm-up's results
+    are dropped; the measured runs are unaffected otherwise (each builds its agent afresh).
+    """
+    if setup.cost != "wall":
+        return
+    for agent in setup.agents:
+        run_agent(
+            setup.table,
+            setup.task,
+            agent,
+            preset=setup.preset,
+            cost=setup.cost,
+            seed=np.random.SeedSequence(0),
+            steps=min(setup.steps, WARM_UP_STEPS),
+        )
+
+
 # A worker process's copy of the setup, set once by the pool's initializer.
 _WORKER_SETUP: list[_Setup] = []
 
 
 def _init_worker(setup: _Setup) -> None:
     _WORKER_SETUP[:] = [setup]
+    _warm_up(setup)
 
 
 def _run_in_worker(job: _Job) -> dict[str, np.ndarray]:
@@ -208,6 +236,7 @@ _Submit = Callable[[_Job], _Pending]
 @contextmanager
 def _local(setup: _Setup, workers: int) -> Iterator[_Submit]:
     if workers == 1:
+        _warm_up(setup)
 
         def submit_here(job: _Job) -> Future[dict[str, np.ndarray]]:
             done: Future[dict[str, np.ndarray]] = Future()
@@ -247,6 +276,7 @@ def _dask(setup: _Setup, address: str) -> Iterator[_Submit]:
         raise SimError(msg) from err
     try:
         [shared] = client.scatter([setup], broadcast=True)
+        client.run(_warm_up, setup)
         yield lambda job: client.submit(run_one, shared, job, pure=False)
     finally:
         client.close()
@@ -281,7 +311,7 @@ def replicate(
     task = load_task(Path(task_path), steps=steps)
     validate(task, table)
     n_steps = int(task.steps)
-    setup = _Setup(table, task, seed, preset, cost, n_steps)
+    setup = _Setup(table, task, seed, preset, cost, n_steps, names)
     workers = workers or os.cpu_count() or 1
     jobs = [_Job(run, agent) for run in range(runs) for agent in names]
     parameters: dict[str, Any] = {
@@ -299,6 +329,7 @@ def replicate(
         "cost": cost,
         "workers": None if scheduler else min(workers, len(jobs)),
         "scheduler": scheduler,
+        "warm_up_steps": WARM_UP_STEPS if cost == "wall" else 0,
     }
     provenance = Provenance(
         TRACES.name,

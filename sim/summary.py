@@ -25,13 +25,17 @@ each segment of the run (from the start or a change to the next change or the en
     per run, the first step of the segment whose reward is > 0; reported as the median and the
     mean over the runs that found one, and how many runs found none.
 ``mb_leads``
-    the first step of the segment at which the *smoothed MB share* exceeds ``threshold`` (0.5).
-    The MB share at step t is the across-run mean of ``winner == "MB"``; it is smoothed with a
-    centred moving average of ``window`` steps (default 50) computed inside the segment only
-    (the edges repeat the nearest value), so that no smoothing crosses a change.
+    the first step of the segment from which the *smoothed MB share* stays above ``threshold``
+    (0.5) for at least ``hold`` steps (default 100; or to the segment's end, if nearer). The MB
+    share at step t is the across-run mean of ``winner == "MB"``; it is smoothed with a centred
+    moving average of ``window`` steps (default 50) computed inside the segment only (the edges
+    repeat the nearest value), so that no smoothing crosses a change.
 ``mf_takes_over``
-    the first step after ``mb_leads`` at which the smoothed MB share falls below ``threshold``.
+    the first step after ``mb_leads`` from which the smoothed MB share stays below
+    ``threshold`` for at least ``hold`` steps (or to the segment's end).
 
+The ``hold`` keeps a brief excursion of the mean curve (a few runs at once) from counting as a
+phase; ``hold=1`` gives the first crossing.
 Steps are absolute (counted from 0 at the start of the run); ``since_start`` gives them relative
 to the segment's start. A phase that never happens is ``None``. The paper's account (section
 4.1): MF while exploring before the first reward, MB leading once the reward is found, MF taking
@@ -199,12 +203,22 @@ def _smoothed_share(winner_mb: NDArray[np.float64], window: int) -> NDArray[np.f
     return np.asarray(uniform_filter1d(share, size=max(1, window), mode="nearest"))
 
 
+def _first_sustained(condition: NDArray[np.bool_], hold: int) -> int | None:
+    """The first index from which ``condition`` holds for ``hold`` steps (or to the end)."""
+    n = len(condition)
+    failures = np.concatenate([[0], np.cumsum(~condition)])
+    ends = np.minimum(np.arange(n) + max(1, hold), n)
+    ok = condition & (failures[ends] - failures[:n] == 0)
+    found = np.flatnonzero(ok)
+    return int(found[0]) if len(found) else None
+
+
 def _mean_between(share: NDArray[np.float64], lo: int, hi: int) -> float | None:
     return float(np.mean(share[lo:hi])) if hi > lo else None
 
 
 def _phases(
-    curves: AgentCurves, bounds: Sequence[int], window: int, threshold: float
+    curves: AgentCurves, bounds: Sequence[int], window: int, threshold: float, hold: int
 ) -> list[dict[str, Any]]:
     segments = []
     for start, end in itertools.pairwise(bounds):
@@ -213,12 +227,12 @@ def _phases(
         found = paid.any(axis=1)
         firsts = paid.argmax(axis=1)[found] + start
         median_first = float(np.median(firsts)) if len(firsts) else None
-        leads = np.flatnonzero(share > threshold)
-        mb_leads = int(leads[0]) + start if len(leads) else None
+        leads = _first_sustained(share > threshold, hold)
+        mb_leads = None if leads is None else leads + start
         mf_takes = None
         if mb_leads is not None:
-            takes = np.flatnonzero(share[mb_leads - start :] < threshold)
-            mf_takes = int(takes[0]) + mb_leads if len(takes) else None
+            takes = _first_sustained(share[mb_leads - start :] < threshold, hold)
+            mf_takes = None if takes is None else takes + mb_leads
         length = end - start
         first_at = length if median_first is None else int(median_first) - start
         segments.append(
@@ -257,6 +271,7 @@ def summarize(
     *,
     window: int = 50,
     threshold: float = 0.5,
+    hold: int = 100,
     parameters: Mapping[str, Any] | None = None,
 ) -> dict[str, Any]:
     """The summary of a replication (see the module docstring for every definition)."""
@@ -264,7 +279,7 @@ def summarize(
         msg = "no traces to summarise; run `metanav replicate` first"
         raise SimError(msg)
     n_steps = max(c.n_steps for c in curves.values())
-    changes = sorted(int(at) for at in changes if 0 < int(at) < n_steps)
+    changes = sorted({int(at) for at in changes if 0 < int(at) < n_steps})  # one per step
     bounds = [0, *changes, n_steps]
     agents: dict[str, dict[str, Any]] = {}
     finals: dict[str, NDArray[np.float64]] = {}
@@ -313,7 +328,7 @@ def summarize(
                 }
             )
     phases = {
-        name: _phases(c, bounds, window, threshold)
+        name: _phases(c, bounds, window, threshold, hold)
         for name, c in curves.items()
         if name.startswith("MC") and name != "MC-Rnd"  # a coin flip has no phases
     }
@@ -323,7 +338,12 @@ def summarize(
             "changes": changes,
             "agents": agents,
             "rank_tests": tests,
-            "phases": {"window": window, "threshold": threshold, "by_agent": phases},
+            "phases": {
+                "window": window,
+                "threshold": threshold,
+                "hold": hold,
+                "by_agent": phases,
+            },
             "paper": PAPER_FIGURES,
             "parameters": dict(parameters or {}),
         }
@@ -405,9 +425,10 @@ def summary_markdown(summary: Mapping[str, Any], title: str = "Replication summa
         "## Phases of expert selection",
         "",
         f"MB share = across-run mean of winner == MB, centred moving average of "
-        f"{phases['window']} steps within each segment; MB leads = first step with share > "
-        f"{phases['threshold']}, MF takes over = first later step with share < "
-        f"{phases['threshold']}; first reward = median over runs (runs that found none in "
+        f"{phases['window']} steps within each segment; MB leads = first step from which the "
+        f"share stays > {phases['threshold']} for {phases.get('hold', 1)} steps, MF takes over = "
+        f"first later step from which it stays < {phases['threshold']} as long; first reward = "
+        "median over runs (runs that found none in "
         "brackets). Steps are absolute.",
         "",
         "| agent | segment | first reward | MB leads | MF takes over | MB share before "
@@ -485,7 +506,7 @@ def _canonical_order(names: Sequence[str]) -> list[str]:
     return sorted(names, key=lambda n: (order.index(n) if n in order else len(order), n))
 
 
-def summary_from_traces(out_dir: Path, *, window: int = 50) -> dict[str, Any]:
+def summary_from_traces(out_dir: Path, *, window: int = 50, hold: int = 100) -> dict[str, Any]:
     """Summarise ``out_dir/traces.parquet`` into ``out_dir/summary.json`` and ``summary.md``."""
     from sim.replicate import TRACES_DIR, read_traces_provenance
 
@@ -498,6 +519,7 @@ def summary_from_traces(out_dir: Path, *, window: int = 50) -> dict[str, Any]:
         load_curves(traces),
         parameters.get("change_steps", []),
         window=window,
+        hold=hold,
         parameters=parameters,
     )
     title = f"Replication summary: {Path(str(parameters.get('table', ''))).name}"

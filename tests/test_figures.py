@@ -88,8 +88,26 @@ def test_draw_figures_writes_every_png(tmp_path: Path) -> None:
     )
     names = sorted(p.name for p in written)
     assert names == sorted(
-        ["figure3.png", "reward.png", "cost.png", "selection.png", "single_runs.png", "map.png"]
+        [
+            "figure3.png",
+            "reward.png",
+            "cost.png",
+            "cost_backups.png",
+            "selection.png",
+            "single_runs.png",
+            "map.png",
+        ]
     )
     image = mpimg.imread(tmp_path / "figure3.png")
     assert image.shape[0] > 500 and image.shape[1] > 800
     assert not list(tmp_path.glob(".*"))  # no temporary files left behind
+
+
+def test_cost_panel_in_backups() -> None:
+    fig, ax = plt.subplots()
+    plot_cost(ax, CURVES, [], unit="backups")
+    assert ax.lines[0].get_ydata()[-1] == pytest.approx(40.0)  # 4 MB inferences of 10 backups
+    assert ax.lines[1].get_ydata()[-1] == pytest.approx((22 + 13) / 2)
+    assert len(ax.lines) == 2  # no overhead line: the arbitration is not counted in backups
+    assert "backups" in ax.get_ylabel()
+    plt.close(fig)

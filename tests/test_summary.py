@@ -62,7 +62,8 @@ def _frame() -> pd.DataFrame:
 
 @pytest.fixture(scope="module")
 def summary() -> dict:
-    return summarize(curves_from_frame(_frame()), [4], window=1)
+    # Two changes at step 4 (a move and a table swap, as in the paper's task): one boundary.
+    return summarize(curves_from_frame(_frame()), [4, 4], window=1, hold=1)
 
 
 def test_reward_at_change_and_end(summary: dict) -> None:
@@ -127,7 +128,7 @@ def test_phase_timing(summary: dict) -> None:
 
 
 def test_smoothing_stays_inside_a_segment() -> None:
-    smoothed = summarize(curves_from_frame(_frame()), [4], window=3)
+    smoothed = summarize(curves_from_frame(_frame()), [4], window=3, hold=1)
     after = smoothed["phases"]["by_agent"]["MC-EC"][1]
     # Shares 0, 0, 1, 1, 0, 0 averaged over 3: 0, 1/3, 2/3, 2/3, 1/3, 0 (edges repeat).
     assert (after["mb_leads"], after["mf_takes_over"]) == (6, 8)
@@ -147,3 +148,14 @@ def test_incomplete_runs_are_refused() -> None:
     frame = frame.drop(frame[(frame["agent"] == "MB") & (frame["run"] == 1)].index[:1])
     with pytest.raises(SimError, match=r"agent 'MB': runs of different lengths"):
         curves_from_frame(frame)
+
+
+def test_a_phase_must_last_hold_steps() -> None:
+    curves = curves_from_frame(_frame())
+    before, after = summarize(curves, [4], window=1, hold=2)["phases"]["by_agent"]["MC-EC"]
+    # Before the change the MB share is above 0.5 at step 2 only: no MB phase of 2 steps.
+    assert before["mb_leads"] is None and before["mf_takes_over"] is None
+    # After: above at 6 and 7 (2 steps), then below at 8 and 9 (to the end).
+    assert (after["mb_leads"], after["mf_takes_over"]) == (6, 8)
+    after = summarize(curves, [4], window=1, hold=3)["phases"]["by_agent"]["MC-EC"][1]
+    assert after["mb_leads"] is None

@@ -60,6 +60,9 @@ def replicate_command(  # noqa: PLR0917 - typer reads the parameters
     window: Annotated[
         int, typer.Option(help="Moving-average window (actions) of the selection phases.")
     ] = 50,
+    hold: Annotated[
+        int, typer.Option(help="Steps a phase must last to count (selection phase timing).")
+    ] = 100,
 ) -> None:
     """Run the chosen agents RUNS times each on TABLE and TASK; write traces, summary, figures."""
     result = replicate(
@@ -76,7 +79,7 @@ def replicate_command(  # noqa: PLR0917 - typer reads the parameters
         scheduler=scheduler,
     )
     say(f"{result.rows} steps of {runs} runs in {result.seconds:.1f} s -> {result.traces}")
-    summary = summary_from_traces(out, window=window)
+    summary = summary_from_traces(out, window=window, hold=hold)
     for name, entry in summary["agents"].items():
         reward, ratio = entry["reward"]["end"], entry["ratio_to_MB"]
         say(
@@ -99,10 +102,13 @@ def figures_command(
     summary: Annotated[
         bool, typer.Option("--summary/--no-summary", help="Recompute summary.json/.md too.")
     ] = False,
+    hold: Annotated[
+        int, typer.Option(help="With --summary: steps a selection phase must last to count.")
+    ] = 100,
 ) -> None:
     """Redraw the figures of a replication from its traces."""
     if summary:
-        summary_from_traces(out, window=window)
+        summary_from_traces(out, window=window, hold=hold)
     written = figures_from_traces(out, window=window)
     say(f"{len(written)} figures -> {out / 'figures'}")
 
