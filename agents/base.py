@@ -68,7 +68,12 @@ class Decision(NamedTuple):
 
 @runtime_checkable
 class Expert(Protocol):
-    """An expert of the decision layer (paper, fig. 1: learning, inference, decision)."""
+    """An expert of the decision layer (paper, fig. 1: learning, inference, decision).
+
+    An expert with randomness of its own (a network's initial weights, minibatches) also defines
+    ``seed(seed: numpy.random.SeedSequence) -> None``: the run loop calls it with a stream of the
+    run's own seed before the first step.
+    """
 
     #: The expert's name as it appears in traces ("MF", "MB", "DQN").
     name: str

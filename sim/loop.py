@@ -9,7 +9,9 @@ learning (``learn_ns``).
 Agents are built by name from a registry (:func:`register_agent`); :data:`AGENTS` is the
 canonical order of the paper's agents. A run's randomness comes from its own
 ``numpy.random.SeedSequence`` alone: three child streams (world, decisions, MC) are derived from
-it statelessly, so calling :func:`run_agent` twice with one seed gives one run twice.
+it statelessly, so calling :func:`run_agent` twice with one seed gives one run twice. An expert
+with randomness of its own (the DQN's weights and minibatches) defines ``seed(SeedSequence)``
+and is given a stream of its own (4th, 5th, ... in expert order).
 
 Cost models: ``wall`` (default, as in the paper) measures ``time.perf_counter_ns`` around each
 inference and feeds the MC seconds; ``ops`` feeds it counted backups (MF's read = 1), which makes
@@ -138,12 +140,12 @@ def build_agent(name: str, n_states: int, n_actions: int, preset: Preset) -> Age
     return factory(n_states, n_actions, preset)
 
 
-def _streams(seed: np.random.SeedSequence, n: int) -> list[np.random.Generator]:
-    # Not seed.spawn(): that advances the SeedSequence, so a second run with it would differ.
-    return [
-        np.random.default_rng(np.random.SeedSequence(seed.entropy, spawn_key=(*seed.spawn_key, i)))
-        for i in range(n)
-    ]
+def _streams(seed: np.random.SeedSequence, n: int) -> list[np.random.SeedSequence]:
+    """The run's child streams 0..n-1: world, decisions, MC, then one per expert.
+
+    Not ``seed.spawn()``: that advances the SeedSequence, so a second run with it would differ.
+    """
+    return [np.random.SeedSequence(seed.entropy, spawn_key=(*seed.spawn_key, i)) for i in range(n)]
 
 
 def run_agent(
@@ -172,10 +174,14 @@ def run_agent(
         raise SimError(msg)
     rules = PRESETS[preset]
     n_steps = task.steps if steps is None else int(steps)
-    world_rng, decide_rng, mc_rng = _streams(seed, 3)
+    world_rng, decide_rng, mc_rng = (np.random.default_rng(s) for s in _streams(seed, 3))
     world = World(table, task, world_rng, rules.run)
     setup = build_agent(agent, world.n_states, world.n_actions, rules)
     experts = setup.experts
+    for expert, own in zip(experts, _streams(seed, 3 + len(experts))[3:], strict=True):
+        reseed = getattr(expert, "seed", None)  # an expert with randomness of its own (DQN)
+        if callable(reseed):
+            reseed(own)
     names = [e.name for e in experts]
     mc = MetaController(len(experts), world.n_states, world.n_actions, setup.criterion, rules.mc)
     return _loop(

@@ -134,3 +134,19 @@ def test_registry() -> None:
 
 def _lazy_factory(n_states: int, n_actions: int, preset: Preset) -> AgentSetup:
     return AgentSetup((ModelFree(n_states, n_actions, preset.mf),), SingleExpert(0, "MF"))
+
+
+class _SeededMF(ModelFree):
+    seen: list[tuple[int, ...]] = []
+
+    def seed(self, seed: np.random.SeedSequence) -> None:
+        _SeededMF.seen.append(tuple(seed.spawn_key))
+
+
+def test_experts_with_randomness_get_a_stream_of_the_run() -> None:
+    def seeded(n_states: int, n_actions: int, preset: Preset) -> AgentSetup:
+        return AgentSetup((_SeededMF(n_states, n_actions),), SingleExpert(0, "MF"))
+
+    register_agent("seeded-MF", seeded)
+    run_agent(_corridor(), TASK, "seeded-MF", seed=np.random.SeedSequence(1, spawn_key=(7, 5)))
+    assert _SeededMF.seen == [(7, 5, 3)]
