@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import ClassVar
+
 import numpy as np
 import pytest
 
@@ -137,7 +139,7 @@ def _lazy_factory(n_states: int, n_actions: int, preset: Preset) -> AgentSetup:
 
 
 class _SeededMF(ModelFree):
-    seen: list[tuple[int, ...]] = []
+    seen: ClassVar[list[tuple[int, ...]]] = []
 
     def seed(self, seed: np.random.SeedSequence) -> None:
         _SeededMF.seen.append(tuple(seed.spawn_key))
