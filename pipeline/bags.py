@@ -43,6 +43,7 @@ __all__ = [
     "RawMessage",
     "Recording",
     "TopicInfo",
+    "build_typestore",
     "merged_messages",
     "open_recording",
 ]
@@ -64,12 +65,9 @@ class TopicInfo(NamedTuple):
     messages: int
 
 
-class RawMessage(NamedTuple):
-    """One message as stored: topic, log (receive) time in ns, serialised bytes."""
-
-    topic: str
-    t: int
-    raw: bytes
+#: One message as stored: (log (receive) time in ns, topic, serialised bytes). A plain tuple:
+#: millions are made, and heapq merges them by time.
+RawMessage = tuple[int, str, bytes]
 
 
 class LostRange(NamedTuple):
@@ -159,11 +157,17 @@ class Recording:
         return self.typestore.deserialize_cdr(raw, msgtype)
 
 
-def merged_messages(streams: Sequence[Iterator[tuple[int, RawMessage]]]) -> Iterator[Any]:
-    """Merge per-bag ``(bag index, message)`` streams by log time (several bags in time order)."""
-    if len(streams) == 1:
-        return streams[0]
-    return heapq.merge(*streams, key=lambda item: item[1].t)
+def merged_messages(
+    streams: Sequence[Iterator[RawMessage]],
+) -> Iterator[tuple[int, int, str, bytes]]:
+    """Merge per-bag streams by log time: ``(t, bag index, topic, raw)`` (bags in time order)."""
+    tagged = [_tagged(i, s) for i, s in enumerate(streams)]
+    return tagged[0] if len(tagged) == 1 else heapq.merge(*tagged)
+
+
+def _tagged(index: int, stream: Iterator[RawMessage]) -> Iterator[tuple[int, int, str, bytes]]:
+    for t, topic, raw in stream:
+        yield t, index, topic, raw
 
 
 def open_recording(
@@ -256,12 +260,16 @@ def _types_from_msg_dir(msg_dir: Path) -> Typesdict:
     return types
 
 
-def _typestore(
-    definitions: Sequence[tuple[str, str, str]], fallback: Typestore, extra: Typesdict, path: Path
+def build_typestore(
+    definitions: Sequence[tuple[str, str, str]],
+    fallback: Typestore,
+    extra: Typesdict,
+    path: Path,
+    needed: set[str],
 ) -> Typestore:
-    """A typestore: fallback store, then --msg-dir types, then the bag's own definitions."""
-    types: Typesdict = dict(fallback.fielddefs)
-    types.update(extra)
+    """A typestore: the bag's own definitions, then --msg-dir types, then (only when a type of
+    the bag is still missing: registering a whole store is slow) the fallback store."""
+    types: Typesdict = {}
     for msgtype, form, text in definitions:
         try:
             if form == "msg":
@@ -281,6 +289,11 @@ def _typestore(
                 "give it with --msg-dir"
             )
             raise UnknownTypeError(msg) from err
+    for name, definition in extra.items():
+        types.setdefault(name, definition)
+    if needed - types.keys() - {"builtin_interfaces/msg/Time", "builtin_interfaces/msg/Duration"}:
+        for name, definition in fallback.fielddefs.items():
+            types.setdefault(name, definition)
     store = _get_typestore(Stores.EMPTY)
     store.register(types)
     return store
@@ -302,6 +315,12 @@ def _open_rosbags(
         msg = f"{str(path)!r} is incomplete: {err}"
         raise BagError(msg) from err
     except _READ_ERRORS as err:
+        if salvage and kind == "ros1":
+            from pipeline.salvage import open_ros1_salvage
+
+            return open_ros1_salvage(path, fallback, extra)
+        if salvage and (kind == "mcap" or _storage(path) == "mcap"):
+            return _open_mcap_stream(_mcap_file(path), fallback, extra, salvage=True)
         raise _damaged(path, err) from err
     connections = reader.connections
     fmt = {MessageDefinitionFormat.MSG: "msg", MessageDefinitionFormat.IDL: "idl"}
@@ -310,7 +329,7 @@ def _open_rosbags(
         for c in connections
         if c.msgdef.format in fmt
     ]
-    store = _typestore(definitions, fallback, extra, path)
+    store = build_typestore(definitions, fallback, extra, path, {c.msgtype for c in connections})
     topics: dict[str, TopicInfo] = {}
     for c in connections:
         known = topics.get(c.topic)
@@ -327,7 +346,7 @@ def _open_rosbags(
             return
         try:
             for connection, t, raw in reader.messages(connections=chosen):
-                yield RawMessage(connection.topic, t, raw)
+                yield t, connection.topic, raw
         except _READ_ERRORS as err:
             raise _damaged(path, err, "while reading messages") from err
 
@@ -347,10 +366,26 @@ def _open_rosbags(
     )
 
 
+def _storage(path: Path) -> str | None:
+    if path.is_dir():
+        return "mcap" if any(path.glob("*.mcap")) else "sqlite3"
+    return None
+
+
+def _mcap_file(path: Path) -> Path:
+    if path.is_dir():
+        files = sorted(path.glob("*.mcap"))
+        if len(files) != 1:
+            msg = f"{str(path)!r}: salvage reads a ROS 2 bag of one .mcap file; it has {len(files)}"
+            raise BagError(msg)
+        return files[0]
+    return path
+
+
 def _open_mcap_stream(
-    path: Path, fallback: Typestore, extra: Typesdict, salvage: bool
+    path: Path, fallback: Typestore, extra: Typesdict, *, salvage: bool
 ) -> Recording:
-    """A bare MCAP that rosbags cannot read (sequential reading comes with salvage)."""
-    del fallback, extra, salvage
-    msg = f"{str(path)!r}: this MCAP file cannot be read by rosbags (not the ros2 profile?)"
-    raise BagError(msg)
+    """A bare or damaged MCAP, read sequentially with the ``mcap`` library."""
+    from pipeline.salvage import open_mcap_stream
+
+    return open_mcap_stream(path, fallback, extra, salvage)

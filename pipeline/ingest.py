@@ -20,7 +20,7 @@ memory stays bounded whatever the bags' size, and both files are written atomica
 from __future__ import annotations
 
 from collections import Counter
-from collections.abc import Iterator, Sequence
+from collections.abc import Sequence
 from contextlib import ExitStack
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -32,7 +32,7 @@ import pyarrow as pa
 from metanav.progress import progress_bar
 from metanav.provenance import ParquetStream, Provenance, describe_inputs, json_safe
 from metanav.schemas import EVENTS, POSES
-from pipeline.bags import LostRange, RawMessage, Recording, merged_messages, open_recording
+from pipeline.bags import LostRange, Recording, merged_messages, open_recording
 from pipeline.errors import NoPoseSourceError, TopicError
 from pipeline.poses import (
     PoseBatch,
@@ -181,22 +181,23 @@ class _Run:
         self.bag_poses = [0] * len(recordings)
         self.bag_events = [0] * len(recordings)
         self.fast = [standard_layout(r.typestore, source.shape, r.encoding) for r in recordings]
-        self.pending: list[list[tuple[int, RawMessage]]] = [[] for _ in recordings]
-        self.pending_count = 0
-        self.seq = 0
+        # pending pose messages, per bag: raw bytes, log times, arrival numbers
+        self.raws: list[list[bytes]] = [[] for _ in recordings]
+        self.t_logs: list[list[int]] = [[] for _ in recordings]
+        self.seqs: list[list[int]] = [[] for _ in recordings]
+        self.pose_types = [
+            next((r.topics[t].msgtype for t in source.topics if t in r.topics), "")
+            for r in recordings
+        ]
         self.events: list[tuple[int, str, float, int, str]] = []
 
-    def add(self, index: int, message: RawMessage) -> None:
-        kind = self.event_kinds.get(message.topic)
-        if message.topic in self.source.topics:
-            self.pending[index].append((self.seq, message))
-            self.seq += 1
-            self.pending_count += 1
-        elif kind is not None:
+    def add_event(self, t: int, index: int, topic: str, raw: bytes) -> None:
+        kind = self.event_kinds.get(topic)
+        if kind is not None:
             recording = self.recordings[index]
-            msgtype = recording.topics[message.topic].msgtype
+            msgtype = recording.topics[topic].msgtype
             try:
-                value = _event_value(kind, recording.deserialize(message.raw, msgtype))
+                value = _event_value(kind, recording.deserialize(raw, msgtype))
             except (AttributeError, ValueError, KeyError, TypeError):
                 value = None
             if (
@@ -206,7 +207,7 @@ class _Run:
             ):
                 self.dropped[f"{kind}_invalid"] += 1
                 return
-            self.events.append((message.t, kind, value, index, message.topic))
+            self.events.append((t, kind, value, index, topic))
 
     def flush_poses(self) -> pa.Table:
         """Decode the pending pose messages of every bag, in arrival order, and clean them."""
@@ -214,15 +215,14 @@ class _Run:
         batches: list[PoseBatch] = []
         tf_parts: list[tuple[int, TfBatch]] = []
         bags: list[np.ndarray] = []
-        for index, pending in enumerate(self.pending):
-            if not pending:
+        for index, raws in enumerate(self.raws):
+            if not raws:
                 continue
             recording = self.recordings[index]
-            raws = [m.raw for _, m in pending]
-            t_log = np.fromiter((m.t for _, m in pending), np.int64, len(pending))
-            seq = np.fromiter((s for s, _ in pending), np.int64, len(pending))
-            msgtype = recording.topics[pending[0][1].topic].msgtype
-            pending.clear()
+            t_log = np.array(self.t_logs[index], np.int64)
+            seq = np.array(self.seqs[index], np.int64)
+            msgtype = self.pose_types[index]
+            self.raws[index], self.t_logs[index], self.seqs[index] = [], [], []
             fast = self.fast[index]
             if self.chain is not None:
                 tf = decode_tf(
@@ -250,7 +250,6 @@ class _Run:
                 seqs.append(seq[batch.rows])
                 batches.append(batch)
                 bags.append(np.full(len(batch.x), index, np.int32))
-        self.pending_count = 0
         if self.chain is not None:
             merged, bag_of = _merge_tf(tf_parts)
             composed, incomplete = self.chain.compose(merged)
@@ -418,21 +417,32 @@ def _stream(
     poses_prov = Provenance(POSES.name, POSES.version, inputs, parameters)
     events_prov = Provenance(EVENTS.name, EVENTS.version, inputs, parameters)
     total = sum(t.messages for r in recordings for name, t in r.topics.items() if name in wanted)
-    streams = [_tagged(i, r.messages(wanted & set(r.topics))) for i, r in enumerate(recordings)]
+    streams = [r.messages(wanted & set(r.topics)) for r in recordings]
+    pose_topics = set(source.topics)
+    batch = options.batch_size
     with (
         ParquetStream(out_dir / "poses.parquet", POSES.arrow, poses_prov) as poses,
         ParquetStream(out_dir / "events.parquet", EVENTS.arrow, events_prov) as events,
         progress_bar(progress) as bar,
     ):
         task = bar.add_task("ingest", total=total)
-        done = 0
-        for index, message in merged_messages(streams):
-            run.add(index, message)
+        done = pending = 0
+        raws, t_logs, seqs = run.raws, run.t_logs, run.seqs
+        # the hot loop: one append per pose message, decoding is done per batch
+        for t, index, topic, raw in merged_messages(streams):
             done += 1
-            if run.pending_count >= options.batch_size:
-                poses.write(run.flush_poses())
-                events.write(run.flush_events())
-                bar.update(task, completed=done)
+            if topic in pose_topics:
+                raws[index].append(raw)
+                t_logs[index].append(t)
+                seqs[index].append(done)
+                pending += 1
+                if pending >= batch:
+                    poses.write(run.flush_poses())
+                    events.write(run.flush_events())
+                    bar.update(task, completed=done)
+                    raws, t_logs, seqs, pending = run.raws, run.t_logs, run.seqs, 0
+            else:
+                run.add_event(t, index, topic, raw)
         poses.write(run.flush_poses())
         events.write(run.flush_events())
         bar.update(task, completed=done)
@@ -446,11 +456,6 @@ def _stream(
         summary = _summary(run, poses.rows, events.rows)
         poses_prov.summary = events_prov.summary = summary.to_dict()
     return summary
-
-
-def _tagged(index: int, messages: Iterator[RawMessage]) -> Iterator[tuple[int, RawMessage]]:
-    for message in messages:
-        yield index, message
 
 
 def _summary(run: _Run, poses: int, events: int) -> IngestSummary:

@@ -17,6 +17,7 @@ before every edge has been seen once are dropped and counted (``tf_chain_incompl
 
 from __future__ import annotations
 
+import itertools
 import struct
 from collections.abc import Sequence
 from typing import TYPE_CHECKING, Any, NamedTuple
@@ -70,6 +71,7 @@ _COMMON = (
     "geometry_msgs/msg/Vector3",
 )
 _REFERENCE: dict[str, Typestore] = {}
+_PAD = bytes(64)
 
 
 class PoseBatch(NamedTuple):
@@ -115,6 +117,8 @@ def standard_layout(store: Typestore, shape: str, encoding: Encoding) -> bool:
     for name in (*_LAYOUT_TYPES[shape], *_COMMON):
         have = store.fielddefs.get(name)
         want = ref.fielddefs.get(name)
+        if have is None and name in _COMMON:
+            continue  # not used by this type (a store holds only what the bag defines)
         if have is None or want is None:
             return False
         if [f[0] for f in have[1]] != [f[0] for f in want[1]]:
@@ -137,6 +141,13 @@ def _frame_names(
     """Frame id strings as codes into a list of distinct names (usually one name per topic)."""
     codes = np.zeros(len(offsets), dtype=np.int32)
     names: list[str] = []
+    if len(offsets) and np.all(lengths == lengths[0]):
+        first = _gather(buf, offsets[:1], int(lengths[0]))
+        if np.array_equal(
+            _gather(buf, offsets, int(lengths[0])),
+            np.broadcast_to(first, (len(offsets), int(lengths[0]))),
+        ):  # the usual case: one frame id for the whole batch
+            return codes, [bytes(first[0]).decode("utf-8", "replace").lstrip("/")]
     for length in np.unique(lengths):
         rows = np.flatnonzero(lengths == length)
         if length == 0:
@@ -167,7 +178,8 @@ def decode_poses(
     starts = np.zeros(n, dtype=np.int64)
     np.cumsum(lengths[:-1], out=starts[1:])
     ends = starts + lengths
-    buf = np.frombuffer(b"".join(raws) + bytes(64), dtype=np.uint8)  # padding: reads stay in
+    # one copy of the batch; the padding keeps the reads of a short message inside the buffer
+    buf = np.frombuffer(b"".join(itertools.chain(raws, (_PAD,))), dtype=np.uint8)
     ok = lengths >= 16
     if encoding == "cdr":
         ok &= buf[np.minimum(starts + 1, len(buf) - 1)] == 1  # CDR little-endian only

@@ -80,10 +80,10 @@ def _scan_tf(recordings: Sequence[Recording]) -> tuple[set[Edge], set[Edge], dic
             raws: list[bytes] = []
             stamps: list[int] = []
             types: dict[str, str] = {}
-            for message in r.messages(names):
-                raws.append(message.raw)
-                stamps.append(message.t)
-                types.setdefault(message.topic, r.topics[message.topic].msgtype)
+            for t, topic, raw in r.messages(names):
+                raws.append(raw)
+                stamps.append(t)
+                types.setdefault(topic, r.topics[topic].msgtype)
                 if limit is not None and len(raws) >= limit:
                     break
             if not raws:

@@ -1,0 +1,160 @@
+"""Bad input: one-line errors naming the file and the cause; salvage; dropped rows; the CLI."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pyarrow.parquet as pq
+import pytest
+import test_ingest_bags as bm
+
+from metanav.cli import main
+from pipeline.errors import BagError, NoPoseSourceError, TopicError, UnknownTypeError
+from pipeline.ingest import IngestOptions, ingest
+
+ODOM = "nav_msgs/msg/Odometry"
+T0 = 1_700_000_000_000_000_000
+STEP = 50_000_000
+
+
+def _odom_bag(
+    tmp_path: Path,
+    fmt: str = "ros1",
+    n: int = 30,
+    xs: list[float] | None = None,
+    stamps: list[int] | None = None,
+) -> Path:
+    ts = bm.store(fmt)
+    xs = xs if xs is not None else [0.1 * i for i in range(n)]
+    stamps = stamps if stamps is not None else [T0 + i * STEP for i in range(len(xs))]
+    messages = [
+        ("/odom", ODOM, T0 + i * STEP, bm.odometry(ts, stamp, x, 0.0, 0.0))
+        for i, (x, stamp) in enumerate(zip(xs, stamps, strict=True))
+    ]
+    return bm.write_bag(tmp_path / f"odom_{fmt}", fmt, messages, ts)
+
+
+def test_missing_file(tmp_path: Path) -> None:
+    with pytest.raises(BagError, match=r"'.*nope\.bag' does not exist; give a ROS 1 \.bag"):
+        ingest([tmp_path / "nope.bag"], tmp_path / "out")
+
+
+def test_not_a_bag(tmp_path: Path) -> None:
+    fake = tmp_path / "notes.bag"
+    fake.write_text("hello, not a bag")
+    with pytest.raises(BagError, match=r"notes\.bag' is not a ROS bag \(it starts with b'hello"):
+        ingest([fake], tmp_path / "out")
+
+
+def test_folder_without_metadata(tmp_path: Path) -> None:
+    with pytest.raises(BagError, match=r"is a folder without metadata\.yaml"):
+        ingest([tmp_path], tmp_path / "out")
+
+
+@pytest.mark.parametrize("fmt", ["ros1", "mcap"])
+def test_truncated_bag_fails_then_salvages(tmp_path: Path, fmt: str) -> None:
+    bag = _odom_bag(tmp_path, fmt, n=3000)
+    data = bag.read_bytes()
+    bag.write_bytes(data[: len(data) * 2 // 3])
+    with pytest.raises(BagError, match=r"is truncated or corrupt.*run with --salvage"):
+        ingest([bag], tmp_path / "out")
+    assert not (tmp_path / "out" / "poses.parquet").exists()
+    summary = ingest([bag], tmp_path / "out", IngestOptions(salvage=True))
+    assert 0 < summary.poses_written < 3000
+    (lost,) = summary.lost
+    assert lost.end_ns is None
+    assert lost.start_ns == T0 + (summary.poses_written - 1) * STEP
+    poses = pq.read_table(tmp_path / "out" / "poses.parquet").to_pandas()
+    np.testing.assert_allclose(poses["x"], 0.1 * np.arange(len(poses)), atol=1e-12)
+
+
+def test_no_pose_source_lists_topics(tmp_path: Path) -> None:
+    ts = bm.store("ros1")
+    bag = bm.write_bag(
+        tmp_path / "a",
+        "ros1",
+        [("/chatter", "std_msgs/msg/Int32", T0, bm.std(ts, "std_msgs/msg/Int32", 1))],
+        ts,
+    )
+    with pytest.raises(
+        NoPoseSourceError, match=r"no pose source.*'/chatter' \(std_msgs/msg/Int32, 1\)"
+    ):
+        ingest([bag], tmp_path / "out")
+
+
+def test_missing_pose_topic_lists_topics(tmp_path: Path) -> None:
+    bag = _odom_bag(tmp_path)
+    with pytest.raises(
+        TopicError,
+        match=r"'/amcl_pose' is not in the recording: .*'/odom' \(nav_msgs/msg/Odometry, 30\)",
+    ):
+        ingest([bag], tmp_path / "out", IngestOptions(pose_topic="/amcl_pose"))
+
+
+def test_unknown_type_says_msg_dir(tmp_path: Path) -> None:
+    # ROS 2 sqlite3 with a type outside every typestore and no definition: give it with --msg-dir
+    ts = bm.store("ros2-sqlite3")
+    messages = [
+        ("/odom", ODOM, T0, bm.odometry(ts, T0, 0.0, 0.0, 0.0)),
+        ("/mobile_base/events/bumper", bm.BUMPER, T0, bm.bumper(ts, 1, 1)),
+    ]
+    bag = bm.write_bag(tmp_path / "b", "ros2-sqlite3", messages, ts)
+    db = next(bag.glob("*.db3"))
+    import sqlite3
+
+    with sqlite3.connect(db) as con:
+        con.execute("DELETE FROM message_definitions")
+    with pytest.raises(
+        UnknownTypeError,
+        match=r"'kobuki_msgs/msg/BumperEvent'.*--msg-dir DIR "
+        r"\(DIR/kobuki_msgs/msg/BumperEvent\.msg\)",
+    ):
+        ingest([bag], tmp_path / "out")
+    msgs = tmp_path / "msgs" / "kobuki_msgs" / "msg"
+    msgs.mkdir(parents=True)
+    (msgs / "BumperEvent.msg").write_text(bm.BUMPER_MSG)
+    summary = ingest([bag], tmp_path / "out", IngestOptions(msg_dir=tmp_path / "msgs"))
+    assert summary.events_by_kind == {"bump": 1}
+
+
+def test_nan_duplicate_and_out_of_order_are_dropped_and_counted(tmp_path: Path) -> None:
+    xs = [0.0, 1.0, math.nan, 3.0, 4.0, 5.0, 6.0]
+    stamps = [T0 + k * STEP for k in (0, 1, 2, 3, 3, 2, 6)]
+    bag = _odom_bag(tmp_path, xs=xs, stamps=stamps)
+    summary = ingest([bag], tmp_path / "out", IngestOptions(stamps="header"))
+    assert summary.dropped == {"duplicate_stamp": 1, "nan": 1, "out_of_order": 1}
+    poses = pq.read_table(tmp_path / "out" / "poses.parquet").to_pandas()
+    np.testing.assert_array_equal(poses["x"], [0.0, 1.0, 3.0, 6.0])
+
+
+def test_several_bags_in_time_order(tmp_path: Path) -> None:
+    ts = bm.store("ros1")
+    late = [
+        ("/odom", ODOM, T0 + (10 + i) * STEP, bm.odometry(ts, T0 + (10 + i) * STEP, 10.0 + i, 0, 0))
+        for i in range(5)
+    ]
+    early = [
+        ("/odom", ODOM, T0 + i * STEP, bm.odometry(ts, T0 + i * STEP, float(i), 0, 0))
+        for i in range(5)
+    ]
+    a = bm.write_bag(tmp_path / "late", "ros1", late, ts)
+    b = bm.write_bag(tmp_path / "early", "ros2-mcap", early, bm.store("ros2-mcap"))
+    summary = ingest([a, b], tmp_path / "out")
+    poses = pq.read_table(tmp_path / "out" / "poses.parquet").to_pandas()
+    np.testing.assert_array_equal(poses["x"], [0, 1, 2, 3, 4, 10, 11, 12, 13, 14])
+    assert list(poses["bag"]) == [str(b)] * 5 + [str(a)] * 5
+    assert [c.poses for c in summary.bags] == [5, 5]
+
+
+def test_cli_exit_codes_and_messages(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    bag = _odom_bag(tmp_path)
+    assert main(["ingest", str(bag), "-o", str(tmp_path / "out")]) == 0
+    err = capsys.readouterr().err
+    assert "pose source: /odom (nav_msgs/msg/Odometry)" in err
+    assert "poses: 30 in frame(s) odom" in err
+    assert main(["ingest", str(tmp_path / "gone.bag"), "-o", str(tmp_path / "o2")]) == 1
+    err = capsys.readouterr().err
+    assert err.startswith("error: ") and err.count("\n") == 1 and "gone.bag' does not exist" in err
+    assert not (tmp_path / "o2" / "poses.parquet").exists()
