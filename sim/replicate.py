@@ -7,7 +7,9 @@ existing Dask cluster when a scheduler address is given (``dask.distributed``, t
 broadcast ``scatter`` on Dask), each job being just (run, agent).
 
 Seeds (SPEC, "Seeds"): run ``r`` of agent ``a`` draws everything from
-``numpy.random.SeedSequence(root, spawn_key=(r, AGENTS.index(a)))`` — a pure function of the root
+``numpy.random.SeedSequence(root, spawn_key=(r, i))``, ``i`` the agent's index in
+:func:`sim.loop.agent_names` (the paper's agents in :data:`sim.loop.AGENTS` order, then those
+registered later, such as the DQN) — a pure function of the root
 seed, the run index and the agent, so a run's streams do not depend on which other runs or agents
 were started, in which order, or on which worker. (``SeedSequence.spawn`` is stateful: calling it
 per run in a worker would give different streams.) With the ``ops`` cost model a replication is
@@ -49,7 +51,7 @@ from metanav.progress import progress_bar
 from metanav.provenance import ParquetStream, Provenance, describe_inputs, read_provenance
 from metanav.schemas import TRACES
 from sim.errors import SimError
-from sim.loop import AGENTS, NOT_MEASURED, run_agent
+from sim.loop import NOT_MEASURED, agent_names, run_agent
 from sim.table import TABLE_FILE, TransitionTable
 from sim.task import Change, Task, load_task, read_any_table, validate
 
@@ -73,7 +75,7 @@ PAPER_AGENTS: tuple[str, ...] = ("MF", "MB", "MC-EC", "MC-Rnd")
 PRESETS: tuple[str, ...] = ("paper", "public-code")
 COSTS: tuple[str, ...] = ("wall", "ops")
 TRACES_DIR = "traces.parquet"
-SEED_SCHEME = "numpy.random.SeedSequence(root, spawn_key=(run, AGENTS.index(agent)))"
+SEED_SCHEME = "numpy.random.SeedSequence(root, spawn_key=(run, agent_names().index(agent)))"
 
 #: The traces files' schema: TRACES without ``agent``, which is the partition key.
 _FILE_SCHEMA = pa.schema([f for f in TRACES.arrow if f.name != "agent"])
@@ -115,7 +117,7 @@ WARM_UP_STEPS = 200
 
 def run_seed(root: int, run: int, agent: str) -> np.random.SeedSequence:
     """The seed sequence of run ``run`` of ``agent``: a function of these three alone."""
-    return np.random.SeedSequence(root, spawn_key=(run, AGENTS.index(agent)))
+    return np.random.SeedSequence(root, spawn_key=(run, agent_names().index(agent)))
 
 
 def run_one(setup: _Setup, job: _Job) -> dict[str, np.ndarray]:
@@ -170,12 +172,13 @@ def parse_agents(agents: str | Sequence[str]) -> tuple[str, ...]:
     """Agent names from a comma list (or a sequence), checked against the loop's agents."""
     names = [a.strip() for a in agents.split(",")] if isinstance(agents, str) else list(agents)
     names = [a for a in names if a]
+    known = agent_names()
     if not names:
-        msg = f"no agents given; choose from {', '.join(AGENTS)}"
+        msg = f"no agents given; choose from {', '.join(known)}"
         raise SimError(msg)
     for name in names:
-        if name not in AGENTS:
-            msg = f"unknown agent {name!r}; choose from {', '.join(AGENTS)}"
+        if name not in known:
+            msg = f"unknown agent {name!r}; choose from {', '.join(known)}"
             raise SimError(msg)
     if len(set(names)) != len(names):
         msg = f"agent listed twice in {','.join(names)!r}; name each agent once"
@@ -320,7 +323,7 @@ def replicate(
         "task_contents": _describe_task(task),
         "change_steps": [int(c.at) for c in task.changes],
         "agents": list(names),
-        "agent_index": {a: AGENTS.index(a) for a in names},
+        "agent_index": {a: agent_names().index(a) for a in names},
         "runs": runs,
         "steps": n_steps,
         "seed": seed,

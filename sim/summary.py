@@ -104,6 +104,8 @@ class AgentCurves:
     cost_ns: NDArray[np.float64]
     cost_ops: NDArray[np.float64]
     mc_ns: NDArray[np.float64]
+    other_expert: str = "MF"
+    """The expert(s) that won where ``winner_mb`` is 0 (MF; DQN for the DQN agent)."""
 
     @property
     def n_runs(self) -> int:
@@ -132,9 +134,11 @@ def curves_from_frame(frame: pd.DataFrame) -> dict[str, AgentCurves]:
             msg = f"agent {agent!r}: each run must have the steps 0..{shape[1] - 1} once each"
             raise SimError(msg)
         winner = rows["winner"].astype("string") if "winner" in rows else None
+        others = []
         if winner is None:
             winner_mb = np.full(shape, np.nan)
         else:
+            others = sorted(set(winner.dropna().unique()) - {"MB"})
             is_mb = (winner == "MB").fillna(False).to_numpy(bool)
             winner_mb = np.where(winner.isna().to_numpy(), np.nan, is_mb).reshape(shape)
         curves[str(agent)] = AgentCurves(
@@ -146,6 +150,7 @@ def curves_from_frame(frame: pd.DataFrame) -> dict[str, AgentCurves]:
             cost_ns=_column(rows, "cost_ns", shape),
             cost_ops=_column(rows, "cost_ops", shape),
             mc_ns=_column(rows, "mc_ns", shape),
+            other_expert="/".join(others) or "MF",
         )
     return curves
 
@@ -188,7 +193,10 @@ def _ratio(value: dict[str, Any] | None, reference: dict[str, Any] | None) -> fl
 def _per_inference(curves: AgentCurves) -> dict[str, float | None]:
     """Mean measured cost of one inference of each expert (s) and of one arbitration (s)."""
     out: dict[str, float | None] = {}
-    for expert, mask in (("MB", curves.winner_mb == 1.0), ("MF", curves.winner_mb == 0.0)):
+    for expert, mask in (
+        ("MB", curves.winner_mb == 1.0),
+        (curves.other_expert, curves.winner_mb == 0.0),
+    ):
         cost = curves.cost_ns[mask]
         cost = cost[~np.isnan(cost)]
         out[f"{expert}_s"] = float(cost.mean() / 1e9) if len(cost) else None
@@ -403,8 +411,8 @@ def summary_markdown(summary: Mapping[str, Any], title: str = "Replication summa
         "",
         "Mean cost of one inference (s): "
         + "; ".join(
-            f"{name}: MB {_fmt(e['per_inference']['MB_s'])}, MF {_fmt(e['per_inference']['MF_s'])}"
-            f", MC {_fmt(e['per_inference']['MC_s'])}"
+            f"{name}: "
+            + ", ".join(f"{k.removesuffix('_s')} {_fmt(v)}" for k, v in e["per_inference"].items())
             for name, e in summary["agents"].items()
         )
         + ".",

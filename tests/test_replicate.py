@@ -131,7 +131,7 @@ def test_provenance_names_inputs_parameters_and_seed_scheme(
         "ops",
     )
     assert p["change_steps"] == [80] and p["agent_index"] == {"MF": 0, "MB": 1, "MC-EC": 2}
-    assert "spawn_key=(run, AGENTS.index(agent))" in p["seed_scheme"]
+    assert "spawn_key=(run, agent_names().index(agent))" in p["seed_scheme"]
     assert provenance.summary["rows"] == 3 * 2 * STEPS
 
 
