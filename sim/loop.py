@@ -112,6 +112,9 @@ _REGISTRY: dict[str, AgentFactory | str] = {
     "MC-EC": _mc_ec,
     "MC-E": _mc_e,
     "MC-Rnd": _mc_rnd,
+    # The DQN baseline; agents.dqn imports torch (an optional extra) only when one is built.
+    "DQN": "agents.dqn:dqn_agent",
+    "DQN-Adam": "agents.dqn:dqn_adam_agent",
 }
 
 
@@ -137,7 +140,10 @@ def build_agent(name: str, n_states: int, n_actions: int, preset: Preset) -> Age
         module, _, function = factory.partition(":")
         factory = getattr(importlib.import_module(module), function)
         _REGISTRY[name] = factory
-    return factory(n_states, n_actions, preset)
+    try:
+        return factory(n_states, n_actions, preset)
+    except ImportError as err:  # an optional dependency of the agent (torch for the DQN)
+        raise SimError(str(err)) from err
 
 
 def _streams(seed: np.random.SeedSequence, n: int) -> list[np.random.SeedSequence]:

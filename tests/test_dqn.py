@@ -204,3 +204,65 @@ def test_parameters_are_checked() -> None:
         DQNParams(batch_size=0)
     with pytest.raises(ValueError, match="learning_starts 2000 exceeds replay_capacity 1000"):
         DQNParams(learning_starts=2000)
+
+
+# -- through the run loop ------------------------------------------------------------------------
+
+
+def _chain_table(n: int = 6) -> Any:
+    from sim.table import TransitionTable
+
+    counts = np.zeros((n, 2, n), dtype=np.int64)
+    for s in range(n):
+        counts[s, 0, min(s + 1, n - 1)] = 1
+        counts[s, 1, max(s - 1, 0)] = 1
+    return TransitionTable(counts=counts)
+
+
+def test_run_loop_same_seed_same_trace(torch: Any) -> None:
+    from sim.loop import COLUMNS, NOT_MEASURED, run_agent
+    from sim.task import Change, Task
+
+    task = Task(
+        steps=300, initial_states=(0,), reward_state=5, changes=(Change(150, move_reward=3),)
+    )
+    runs = [
+        run_agent(_chain_table(), task, "DQN", cost="ops", seed=np.random.SeedSequence(seed))
+        for seed in (5, 5, 6)
+    ]
+    for name in COLUMNS:
+        nan_ok = runs[0][name].dtype.kind == "f"
+        assert np.array_equal(runs[0][name], runs[1][name], equal_nan=nan_ok), name
+    assert not np.array_equal(runs[0]["action"], runs[2]["action"])
+    assert set(runs[0]["winner"]) == {"DQN"}
+    assert (runs[0]["cost_ops"] == 76 * 76 + 76 * 2).all()
+    assert (runs[0]["cost_ns"] == NOT_MEASURED).all()
+    assert runs[0]["reward"].sum() > 0
+    wall = run_agent(_chain_table(), task, "DQN", seed=np.random.SeedSequence(5), steps=100)
+    assert (wall["cost_ns"] > 0).all()
+    assert wall["learn_ns"].sum() > wall["cost_ns"].sum()  # training dominates the DQN's compute
+
+
+def test_registered_agents(torch: Any) -> None:
+    from agents.params import PRESETS
+    from sim.loop import agent_names, build_agent
+
+    assert {"DQN", "DQN-Adam"} <= set(agent_names())
+    for name, optimizer, rate in (("DQN", "sgd", 0.1), ("DQN-Adam", "adam", 1e-3)):
+        setup = build_agent(name, 6, 2, PRESETS["paper"])
+        (expert,) = setup.experts
+        assert isinstance(expert, DQNExpert)
+        assert (expert.params.optimizer, expert.params.learning_rate) == (optimizer, rate)
+        assert type(expert.optimizer).__name__.lower() == optimizer
+        assert setup.criterion.values(np.zeros(1), np.zeros(1)).tolist() == [0.0]
+
+
+def test_run_loop_without_torch_is_a_one_line_sim_error(monkeypatch: pytest.MonkeyPatch) -> None:
+    from sim.errors import SimError
+    from sim.loop import run_agent
+    from sim.task import Task
+
+    monkeypatch.setitem(sys.modules, "torch", None)
+    task = Task(steps=10, initial_states=(0,), reward_state=5)
+    with pytest.raises(SimError, match=r"needs PyTorch.*pip install 'metanav\[dqn\]'"):
+        run_agent(_chain_table(), task, "DQN", seed=np.random.SeedSequence(0))
