@@ -16,6 +16,7 @@ A new expert or arbitration criterion implements one of these and plugs into the
 
 from __future__ import annotations
 
+import math
 from bisect import bisect_right
 from itertools import accumulate
 from typing import TYPE_CHECKING, NamedTuple, Protocol, runtime_checkable
@@ -118,9 +119,16 @@ class Criterion(Protocol):
 
 
 def softmax(values: NDArray[np.float64], tau: float) -> NDArray[np.float64]:
-    """exp(v / tau) / sum exp(v / tau), computed stably; ``-inf`` entries get probability 0."""
-    shifted = np.exp((values - values.max()) / tau)
-    return np.asarray(shifted / shifted.sum(), dtype=np.float64)
+    """exp(v / tau) / sum exp(v / tau), computed stably; ``-inf`` entries get probability 0.
+
+    In Python floats: on the few entries of an action or expert row this is about twice as fast
+    as the numpy expression, and it runs several times per step.
+    """
+    row = values.tolist()
+    top = max(row)
+    weights = [math.exp((v - top) / tau) for v in row]
+    total = sum(weights)
+    return np.array([w / total for w in weights])
 
 
 class RewardedStates:

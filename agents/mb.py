@@ -39,7 +39,7 @@ import numpy as np
 from numba import njit
 from numpy.typing import NDArray
 
-from agents.base import Decision, Inference, RewardedStates, Transition, draw
+from agents.base import Decision, Inference, RewardedStates, Transition, draw, softmax
 from agents.params import MBParams
 
 __all__ = ["ModelBased", "value_iteration"]
@@ -185,6 +185,8 @@ class ModelBased:
         self._prob = np.zeros((pairs, p.window), dtype=np.float64)
         self._no_state_reward = np.zeros(n_states)
         self._no_pair_reward = np.zeros(pairs)
+        self._pair_reward = np.zeros(pairs)
+        self._credited: NDArray[np.int64] | None = None  # pairs with a paid goal
 
     # ---------------------------------------------------------------- learning
 
@@ -203,6 +205,7 @@ class ModelBased:
         self.arrival_reward[s2] = p.reward_scale * r
         if r > 0.0:
             self.paid_goal[pair] = s2
+            self._credited = None
         if self.visits[pair] == 0:
             if not self._action_order[s]:
                 self._state_order.append(s)
@@ -255,6 +258,7 @@ class ModelBased:
             array[rows] = 0
         self.visits[rows] = 0
         self.paid_goal[rows] = -1
+        self._credited = None
         if self._action_order[state]:
             self._state_order.remove(state)
             self._action_order[state] = []
@@ -284,8 +288,11 @@ class ModelBased:
         return self._paid_pair_reward()
 
     def _paid_pair_reward(self) -> NDArray[np.float64]:
-        credited = np.flatnonzero(self.paid_goal >= 0)
-        reward = np.zeros(len(self.paid_goal))
+        if self._credited is None:
+            self._credited = np.flatnonzero(self.paid_goal >= 0)
+        credited = self._credited
+        reward = self._pair_reward
+        reward[:] = 0.0
         goal = self.paid_goal[credited]
         reward[credited] = self.t[credited, goal] * self.arrival_reward[goal]
         return reward
@@ -313,9 +320,7 @@ class ModelBased:
     # ---------------------------------------------------------------- decision (eq. 3)
 
     def policy(self, state: int) -> NDArray[np.float64]:
-        row = self.q[state]
-        weights = np.exp((row - row.max()) / self.params.tau)
-        return np.asarray(weights / weights.sum())
+        return softmax(self.q[state], self.params.tau)
 
     def decide(self, state: int, rng: np.random.Generator) -> Decision:
         probs = self.policy(state)

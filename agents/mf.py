@@ -21,7 +21,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-from agents.base import Decision, Inference, RewardedStates, Transition, draw
+from agents.base import Decision, Inference, RewardedStates, Transition, draw, softmax
 from agents.params import MFParams
 
 __all__ = ["ModelFree"]
@@ -60,9 +60,7 @@ class ModelFree:
     # ---------------------------------------------------------------- decision (eq. 3)
 
     def policy(self, state: int) -> NDArray[np.float64]:
-        row = self.q[state]
-        weights = np.exp((row - row.max()) / self.params.tau)
-        return np.asarray(weights / weights.sum())
+        return softmax(self.q[state], self.params.tau)
 
     def decide(self, state: int, rng: np.random.Generator) -> Decision:
         probs = self.policy(state)
