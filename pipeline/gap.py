@@ -491,6 +491,7 @@ def compute_gap(inputs: GapInputs, options: GapOptions | None = None) -> GapResu
             "pairs_compared": len(pairs),
             "pairs_tested": dynamics.tested,
             "pairs_flagged": dynamics.flagged,
+            "resamples_per_pair": dynamics.resamples,
             "flagged_rate": dynamics.flagged / dynamics.tested if dynamics.tested else None,
             "pairs_unexplored": dynamics.unexplored.to_dict("records"),
             "novel_next_states": dynamics.novel.to_dict("records"),

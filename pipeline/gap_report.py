@@ -260,7 +260,8 @@ def report_markdown(result: GapResult) -> str:
         f"the exploration table (left out: {left_out}). {dyn['pairs_seen']} (state, action) pairs "
         f"seen, {dyn['pairs_compared']} also tried in exploration, {dyn['pairs_tested']} tried "
         f"at least {opts.min_count} times and tested: Monte Carlo {opts.method} test of the "
-        f"{'G' if opts.statistic == 'g' else 'chi-square'} statistic, {opts.resamples} resamples "
+        f"{'G' if opts.statistic == 'g' else 'chi-square'} statistic, "
+        f"{dyn['resamples_per_pair']} resamples "
         f"per pair (seed {opts.seed}), Benjamini–Hochberg at FDR {opts.fdr}. "
         f"Flagged: {dyn['pairs_flagged']}.",
         "",

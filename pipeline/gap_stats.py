@@ -25,6 +25,7 @@ other pairs were tested.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Literal, NamedTuple
 
@@ -50,6 +51,7 @@ __all__ = [
     "mc_homogeneity",
     "mean_band",
     "phase_timing",
+    "resamples_needed",
     "total_variation",
 ]
 
@@ -210,6 +212,8 @@ class DynamicsComparison:
     #: (state, action, n_trial) tried in the trials, never in the exploration.
     unexplored: pd.DataFrame
     options: DynamicsOptions = field(default_factory=DynamicsOptions)
+    #: the resamples per pair actually drawn (see :func:`resamples_needed`)
+    resamples: int = 0
 
     @property
     def tested(self) -> int:
@@ -267,19 +271,20 @@ def compare_dynamics(
     tested = n_trial[s_idx, a_idx] >= options.min_count
     statistic = np.full(len(s_idx), np.nan)
     pvalue = np.full(len(s_idx), np.nan)
+    resamples = resamples_needed(int(tested.sum()), options)
     for i in np.flatnonzero(tested):
         s, a = int(s_idx[i]), int(a_idx[i])
         rng = np.random.default_rng(np.random.SeedSequence(options.seed, spawn_key=(s, a)))
         if options.method == "homogeneity":
             statistic[i], pvalue[i] = mc_homogeneity(
-                trial_rows[i], explored_rows[i], options.resamples, rng, options.statistic
+                trial_rows[i], explored_rows[i], resamples, rng, options.statistic
             )
         else:
             null = explored_rows[i] + options.pseudo_count * (
                 (trial_rows[i] > 0) & (explored_rows[i] == 0)
             )
             statistic[i], pvalue[i] = mc_goodness_of_fit(
-                trial_rows[i], null, options.resamples, rng, options.statistic
+                trial_rows[i], null, resamples, rng, options.statistic
             )
     qvalue = np.full(len(s_idx), np.nan)
     qvalue[tested] = benjamini_hochberg(pvalue[tested])
@@ -301,7 +306,17 @@ def compare_dynamics(
         }
     )
     pairs = pairs.sort_values(["js", "n_trial"], ascending=[False, False], ignore_index=True)
-    return DynamicsComparison(pairs=pairs, novel=novel, unexplored=unexplored, options=options)
+    return DynamicsComparison(
+        pairs=pairs, novel=novel, unexplored=unexplored, options=options, resamples=resamples
+    )
+
+
+def resamples_needed(tests: int, options: DynamicsOptions) -> int:
+    """Monte Carlo resamples per pair: at least ``options.resamples``, and enough that the
+    smallest attainable p-value, 1 / (B + 1), is half Benjamini–Hochberg's first threshold
+    (fdr / m): with fewer, no pair could ever be flagged however different it is."""
+    floor = math.ceil(2 * max(tests, 1) / options.fdr)
+    return max(options.resamples, floor)
 
 
 # ------------------------------------------------------------------------------- occupancy

@@ -19,6 +19,7 @@ from pipeline.gap_stats import (
     mc_homogeneity,
     mean_band,
     phase_timing,
+    resamples_needed,
     total_variation,
 )
 
@@ -241,3 +242,10 @@ def test_visitation_test_is_null_for_exchangeable_runs_and_finds_a_shift() -> No
     moved = compare_visitation(shifted, sim, resamples=999, seed=0)
     assert moved.p < 0.01
     assert moved.tv == pytest.approx(total_variation(moved.real, moved.sim))
+
+
+def test_resamples_reach_the_first_bh_threshold() -> None:
+    # 300 tests at FDR 0.05: the first BH threshold is 0.05 / 300; 1 / (B + 1) must be below it
+    assert resamples_needed(300, DynamicsOptions(resamples=999)) == 12000
+    assert resamples_needed(10, DynamicsOptions(resamples=999)) == 999
+    assert 1 / (resamples_needed(300, DynamicsOptions()) + 1) < 0.05 / 300
