@@ -14,14 +14,15 @@ Deviations:
   refreshed at every step from its current Q, before the selection, whether it is selected or
   not; the filtered time only for an expert that ran its inference (read before this step's
   inference); the winner is the argmax of the expert values, exact ties at random; on a state's
-  first visit every expert runs its inference (the winner's action is executed); entropies floor
-  probabilities at 1e-7.
+  first visit every expert the criterion can choose runs its inference (the winner's action is
+  executed; MF-only and MB-only run theirs alone); entropies floor probabilities at 1e-7.
 - Under argmax the reported probability of selecting an expert is 1 for a sole maximum and 1/k
   among k tied experts.
 """
 
 from __future__ import annotations
 
+from math import inf
 from typing import NamedTuple
 
 import numpy as np
@@ -74,7 +75,8 @@ class MetaController:
             chances = best / best.sum()
         winner = draw(chances, rng) if chances.max() < 1.0 else int(chances.argmax())
         if p.first_visit_both and not self.visited[state]:
-            run = (winner, *(k for k in range(self.n_experts) if k != winner))
+            # every expert the criterion could choose (a single-expert criterion runs one)
+            run = (winner, *(k for k in range(self.n_experts) if k != winner and values[k] > -inf))
         else:
             run = (winner,)
         self.visited[state] = True

@@ -96,7 +96,8 @@ class MCParams:
     """Filtered probabilities updated for the selected expert after its inference (paper), or
     for every expert at every step from its current Q, before the selection (public code)."""
     first_visit_both: bool = False
-    """On a state's first visit both experts run their inference (public code)."""
+    """On a state's first visit every expert the criterion can choose runs its inference
+    (public code; a single-expert agent runs its own alone)."""
     entropy_floor: float = 0.0
     """Probabilities under this are raised to it in the entropy (public code: 1e-7)."""
 

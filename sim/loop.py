@@ -37,7 +37,7 @@ from agents.mf import ModelFree
 from agents.params import PRESETS, Preset
 from sim.errors import SimError
 from sim.table import TransitionTable
-from sim.task import Task
+from sim.task import Task, validate
 from sim.world import World
 
 __all__ = [
@@ -159,12 +159,17 @@ def run_agent(
     task: Task,
     agent: str,
     *,
-    preset: str = "paper",
+    preset: str | Preset = "paper",
     cost: str = "wall",
     seed: np.random.SeedSequence,
     steps: int | None = None,
 ) -> dict[str, NDArray[np.generic]]:
     """Run ``agent`` on ``table`` with ``task`` for ``steps`` actions (default: the task's).
+
+    ``preset`` names a preset (``paper``, ``public-code``) or is a :class:`agents.params.Preset`
+    (e.g. ``agents.params.preset("paper", mc=MCParams(eta=3.0))`` for a sweep, or
+    ``MCParams(scaled=False)`` for eq. 7 unscaled). The task is validated against the table
+    (:func:`sim.task.validate`) first.
 
     Returns the columns of :data:`COLUMNS`, one entry per step. ``winner`` holds the expert
     names; ``p_mb`` the probability that MB was selected (0 for an agent without MB); ``h_mf``
@@ -172,13 +177,17 @@ def run_agent(
     ``cost_ns`` / ``cost_ops`` the inference cost of the step (both experts' on a public-code
     first visit, when both run).
     """
-    if preset not in PRESETS:
-        msg = f"unknown preset {preset!r}; choose one of {sorted(PRESETS)!r}"
-        raise SimError(msg)
+    if isinstance(preset, str):
+        if preset not in PRESETS:
+            msg = f"unknown preset {preset!r}; choose one of {sorted(PRESETS)!r}"
+            raise SimError(msg)
+        rules = PRESETS[preset]
+    else:
+        rules = preset
     if cost not in ("wall", "ops"):
         msg = f"unknown cost model {cost!r}; choose 'wall' or 'ops'"
         raise SimError(msg)
-    rules = PRESETS[preset]
+    validate(task, table)
     n_steps = task.steps if steps is None else int(steps)
     world_rng, decide_rng, mc_rng = (np.random.default_rng(s) for s in _streams(seed, 3))
     world = World(table, task, world_rng, rules.run)

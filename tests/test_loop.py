@@ -10,7 +10,7 @@ import pytest
 from agents.base import AgentSetup
 from agents.criteria import SingleExpert
 from agents.mf import ModelFree
-from agents.params import Preset
+from agents.params import MCParams, Preset, preset
 from metanav.schemas import TRACES
 from sim.errors import SimError
 from sim.loop import AGENTS, COLUMNS, NOT_MEASURED, agent_names, register_agent, run_agent
@@ -92,14 +92,27 @@ def test_single_experts_and_ops_of_mf() -> None:
 
 
 def test_public_code_run_starts_in_zero_first_visits_run_both() -> None:
-    out = run_agent(
-        _corridor(), TASK, "MF", preset="public-code", cost="ops", seed=np.random.SeedSequence(4)
-    )
+    seed = np.random.SeedSequence(4)
+    out = run_agent(_corridor(), TASK, "MC-E", preset="public-code", cost="ops", seed=seed)
     assert out["state"][0] == 0
-    assert out["cost_ops"][0] == 1  # state 0 counts as visited: only MF runs
+    # state 0 counts as visited: only the winner runs (MF's read is 1; MB backs up the phantom)
+    assert (out["winner"][0] == "MF") == (out["cost_ops"][0] == 1)
     first_visits = np.unique(out["state"], return_index=True)[1]
     later = [i for i in first_visits if out["state"][i] != 0]
-    assert all(out["cost_ops"][i] > 1 for i in later)  # MB's inference ran too
+    assert len(later) > 3
+    # both ran: MF's read (1) plus MB's backups, whoever won
+    assert all(out["cost_ops"][i] > 1 for i in later)
+    assert any(out["winner"][i] == "MF" for i in later)
+    mf_only = run_agent(_corridor(), TASK, "MF", preset="public-code", cost="ops", seed=seed)
+    assert (mf_only["cost_ops"] == 1).all()  # a single-expert agent runs its expert alone
+
+
+def test_preset_object_unscaled_criterion() -> None:
+    unscaled = preset("paper", mc=MCParams(scaled=False))
+    seed = np.random.SeedSequence(8)
+    out = run_agent(_corridor(), TASK, "MC-EC", preset=unscaled, cost="ops", seed=seed)
+    scaled = run_agent(_corridor(), TASK, "MC-EC", cost="ops", seed=seed)
+    assert not np.array_equal(out["p_mb"], scaled["p_mb"])
 
 
 def test_wall_cost_is_measured() -> None:
@@ -117,6 +130,9 @@ def test_registry() -> None:
         run_agent(_corridor(), TASK, "MF", preset="nope", seed=np.random.SeedSequence(0))
     with pytest.raises(SimError, match=r"unknown cost model 'cpu'"):
         run_agent(_corridor(), TASK, "MF", cost="cpu", seed=np.random.SeedSequence(0))
+    with pytest.raises(SimError, match=r"initial state 9 is not a state of the table"):
+        bad = Task(steps=10, initial_states=(9,), reward_state=5)
+        run_agent(_corridor(), bad, "MF", seed=np.random.SeedSequence(0))
 
     def lone_mf(n_states: int, n_actions: int, preset: Preset) -> AgentSetup:
         return AgentSetup((ModelFree(n_states, n_actions, preset.mf),), SingleExpert(0, "MF"))
