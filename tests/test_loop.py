@@ -7,7 +7,7 @@ from typing import ClassVar
 import numpy as np
 import pytest
 
-from agents.base import AgentSetup
+from agents.base import AgentSetup, Decision, Inference, Transition
 from agents.criteria import SingleExpert
 from agents.mf import ModelFree
 from agents.params import MCParams, Preset, preset
@@ -168,3 +168,62 @@ def test_experts_with_randomness_get_a_stream_of_the_run() -> None:
     register_agent("seeded-MF", seeded)
     run_agent(_corridor(), TASK, "seeded-MF", seed=np.random.SeedSequence(1, spawn_key=(7, 5)))
     assert _SeededMF.seen == [(7, 5, 3)]
+
+
+class _Scripted:
+    """An expert that plays a fixed list of actions and records what it is taught."""
+
+    name = "MF"
+
+    def __init__(self, actions: list[int], n_actions: int) -> None:
+        self.actions, self.n_actions = list(actions), n_actions
+        self.taught: list[tuple[int, int, int, float]] = []
+
+    def learn(self, transition: Transition) -> None:
+        self.taught.append(tuple(transition))  # type: ignore[arg-type]
+
+    def infer(self, state: int) -> Inference:
+        return Inference(np.zeros(self.n_actions), 1)
+
+    def policy(self, state: int) -> np.ndarray:
+        return np.full(self.n_actions, 1.0 / self.n_actions)
+
+    def decide(self, state: int, rng: np.random.Generator) -> Decision:
+        return Decision(self.actions.pop(0), self.policy(state))
+
+
+def _line(n: int = 6) -> TransitionTable:
+    counts = np.zeros((n, 2, n), dtype=np.int64)
+    for s in range(n):
+        counts[s, 0, min(s + 1, n - 1)] = 1
+        counts[s, 1, max(s - 1, 0)] = 1
+    return TransitionTable(counts=counts)
+
+
+@pytest.mark.parametrize("name", ["paper", "public-code"])
+def test_what_the_experts_are_taught_around_the_move(name: str) -> None:
+    scripted = _Scripted([1, 0, 0, 0, 1], 2)
+    register_agent(
+        "scripted", lambda n_states, n_actions, p: AgentSetup((scripted,), SingleExpert(0, "MF"))
+    )
+    task = Task(steps=5, initial_states=(0,), reward_state=2, changes=(Change(3, move_reward=3),))
+    out = run_agent(
+        _line(), task, "scripted", preset=name, cost="ops", seed=np.random.SeedSequence(0)
+    )
+    assert out["reward"].tolist() == [0.0, 0.0, 1.0, 0.0, 0.0]
+    if name == "paper":
+        # step 3 is the reset after the paid arrival (not taught); step 4 acts from 0
+        assert out["next_state"].tolist() == [0, 1, 2, 0, 0]
+        assert scripted.taught == [(0, 1, 0, 0.0), (0, 0, 1, 0.0), (1, 0, 2, 1.0), (0, 1, 0, 0.0)]
+    else:
+        # the phantom first; standing on the old goal at the move: no reset, the reward of the
+        # 1st action after the move discarded; the reset out of the new goal taught as ordinary
+        assert out["next_state"].tolist() == [0, 1, 2, 3, 0]
+        assert scripted.taught == [
+            (0, 0, 0, 0.0),
+            (0, 1, 0, 0.0),
+            (0, 0, 1, 0.0),
+            (1, 0, 2, 1.0),
+            (2, 0, 3, 0.0),
+            (3, 1, 0, 0.0),
+        ]
