@@ -22,8 +22,14 @@ Choices where the paper is silent (each a field of :class:`DQNParams`):
 
 - Optimiser: plain SGD, learning rate 0.1. The paper's alpha = 0.1 is a learning rate; the public
   implementation passed it to Adam, but Adam's steps are about lr per weight whatever the gradient,
-  so 0.1 moves each weight by up to 0.1 per minibatch — an order above the usual 1e-3 and prone to
-  diverge. For SGD on targets in [0, 1], 0.1 is an ordinary rate. ``optimizer="adam"`` is offered.
+  so 0.1 moves each weight by up to 0.1 per minibatch, two orders above Adam's usual 1e-3; for
+  SGD on targets in [0, 1], 0.1 is an ordinary rate. Measured on the real arena (6400 actions,
+  goal moved at 1600, 3 runs each, a quick harness): SGD at 0.1 earned 46 rewards,
+  Adam at 0.1 30, Adam at 1e-3 144 — against about 38 for a uniformly random policy and 235 for
+  the softmax (tau = 0.05) over the exact Q*. The paper's rate therefore leaves the DQN close to
+  random, whichever optimiser; the agent "DQN-Adam" (:data:`ADAM`) is the DQN with Adam at 1e-3,
+  the one a user would reach for, run beside it so that the comparison does not rest on one
+  learning rate. ``optimizer="adam"`` with the default rate gives the public code's choice.
 - Loss: Huber (smooth L1, delta = 1) of the TD error, Mnih et al.'s error clipping; with rewards
   in [0, 1] most errors are under 1, where it is half the squared error.
 - Replay: 1000 transitions (as the public implementation), first in first out, so that after a
@@ -43,11 +49,17 @@ Choices where the paper is silent (each a field of :class:`DQNParams`):
   that replications run in parallel processes do not fight over cores; single-threaded CPU kernels
   also make a run repeatable bit for bit.
 
-Deviations from the paper: none in what it states. From the public implementation (v1, the
-76-unit network): SGD instead of Adam, minibatch 32 instead of 128, target sync every 50 gradient
-steps instead of every 20 actions, training from the 32nd transition instead of after the first
-reward, Huber instead of squared loss, and a fixed tau (it annealed its inverse temperature and
-learning rate after the first reward).
+Deviations from the paper: none in what it states ("DQN-Adam" deviates in its learning rate,
+1e-3 for 0.1, and says so in its name). The same DQN runs under both presets. From the public
+implementation (v1, the 76-unit network): SGD instead of Adam, minibatch 32 instead of 128, target
+sync every 50 gradient steps instead of every 20 actions, training from the 32nd transition
+instead of after the first reward, Huber instead of squared loss, and a fixed tau (it annealed its
+inverse temperature and learning rate after the first reward).
+
+Costs: the inference is the forward pass alone (the softmax is not inside it); its ``ops`` count is
+the forward pass's multiply-accumulates for one state, H * H + A * H (6384 for 76 units and 8
+actions; the first layer of a one-hot input is a read, counted 0). The training steps run inside
+:meth:`DQNExpert.learn`, which the run loop times as ``learn_ns``, apart from the inference.
 
 Implementation notes (speed: a 6400-action run in a few seconds on one core): the first layer of a
 one-hot input is a column of its weight, so it is read by index (the same values and gradients as
