@@ -17,7 +17,14 @@ from metanav.errors import MetanavError
 
 __all__ = ["app", "console", "main"]
 
-_COMMAND_MODULES: tuple[str, ...] = ("world", "gap", "ingest", "replicate", "synth")
+_COMMAND_MODULES: tuple[str, ...] = (
+    "world",
+    "gap",
+    "ingest",
+    "replicate",
+    "synth",
+    "transitions",
+)
 
 for _name in _COMMAND_MODULES:
     importlib.import_module(f"metanav.cli.{_name}")

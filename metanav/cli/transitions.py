@@ -1,0 +1,183 @@
+"""``metanav transitions|map|estimate``: recordings to the map, the steps and the table."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from metanav.cli._app import app, say
+from metanav.provenance import Provenance, describe_inputs
+from metanav.schemas import STATES
+from pipeline.estimate import MapOptions, build_map, build_tables, transitions_from_bags
+from pipeline.ingest import IngestOptions
+from pipeline.segment import SegmentOptions
+from pipeline.topology import DEFAULT_SPACING
+
+_METHOD = typer.Option(
+    "--method",
+    help="Map builder: incremental (the paper's evenly spaced centres), kmeans, or grid.",
+)
+_SPACING = typer.Option(
+    "--spacing", help="Metres between centres (incremental and grid maps).", show_default=True
+)
+_STATES = typer.Option("--states", help="Number of states (k-means).")
+_SEED = typer.Option("--seed", help="Seed of the k-means start.")
+_MAP = typer.Option(
+    "--map", help="Reuse this states.parquet (e.g. the exploration's map for trial logs)."
+)
+_INFER = typer.Option(
+    "--infer-actions",
+    help="Ignore recorded action commands and infer each action from the displacement.",
+)
+_TAIL = typer.Option(
+    "--tail",
+    help="Metres of travel before a state change whose direction gives an inferred action.",
+)
+_SMOOTH = typer.Option(
+    "--smooth", help="Seconds of moving average of the positions on which state changes are found."
+)
+_SETTLE = typer.Option(
+    "--settle",
+    help="Seconds of rest before a command averaged to read the state (0: the single pose).",
+)
+_SEG = SegmentOptions()
+_INGEST = IngestOptions()
+
+
+def _options(
+    method: str, spacing: float, states: int | None, seed: int, map_path: Path | None
+) -> MapOptions:
+    return MapOptions(method=method, spacing=spacing, states=states, seed=seed, map_path=map_path)
+
+
+@app.command("map")
+def map_command(  # noqa: PLR0917 - typer reads the parameters
+    poses: Annotated[Path, typer.Argument(help="poses.parquet written by `metanav ingest`.")],
+    out: Annotated[Path, typer.Option("-o", "--out", help="Folder to write states.parquet into.")],
+    method: Annotated[str, _METHOD] = "incremental",
+    spacing: Annotated[float, _SPACING] = DEFAULT_SPACING,
+    states: Annotated[int | None, _STATES] = None,
+    seed: Annotated[int, _SEED] = 0,
+) -> None:
+    """Build the topological map of a pose stream: OUT/states.parquet."""
+    state_map = build_map(poses, _options(method, spacing, states, seed, None))
+    provenance = Provenance(STATES.name, STATES.version, inputs=describe_inputs([poses]))
+    path = state_map.write(out, provenance)
+    say(f"states: {path} ({state_map.n_states} states, frame {state_map.frame!r})")
+
+
+@app.command("estimate")
+def estimate_command(  # noqa: PLR0917 - typer reads the parameters
+    poses: Annotated[
+        Path, typer.Option("--poses", help="poses.parquet written by `metanav ingest`.")
+    ],
+    out: Annotated[
+        Path, typer.Option("-o", "--out", help="Folder for states, steps, transitions.parquet.")
+    ],
+    events: Annotated[
+        Path | None,
+        typer.Option("--events", help="events.parquet of the same ingest (actions, bumps)."),
+    ] = None,
+    map_path: Annotated[Path | None, _MAP] = None,
+    method: Annotated[str, _METHOD] = "incremental",
+    spacing: Annotated[float, _SPACING] = DEFAULT_SPACING,
+    states: Annotated[int | None, _STATES] = None,
+    seed: Annotated[int, _SEED] = 0,
+    infer: Annotated[bool, _INFER] = False,
+    tail: Annotated[float, _TAIL] = _SEG.tail,
+    smooth: Annotated[float, _SMOOTH] = _SEG.smooth,
+    settle: Annotated[float, _SETTLE] = _SEG.settle,
+) -> None:
+    """Segment poses and events into actions and count the transition table."""
+    result = build_tables(
+        poses,
+        events,
+        out,
+        _options(method, spacing, states, seed, map_path),
+        SegmentOptions(infer=infer, tail=tail, smooth=smooth, settle=settle),
+    )
+    for line in result.summary_lines():
+        say(line)
+
+
+@app.command("transitions")
+def transitions_command(  # noqa: PLR0917 - typer reads the parameters
+    bags: Annotated[
+        list[Path],
+        typer.Argument(help="Recordings: ROS 1 .bag files, ROS 2 bag folders, .mcap files."),
+    ],
+    out: Annotated[
+        Path,
+        typer.Option(
+            "-o",
+            "--out",
+            help="Output folder: poses, events, states, steps and transitions .parquet.",
+        ),
+    ],
+    map_path: Annotated[Path | None, _MAP] = None,
+    method: Annotated[str, _METHOD] = "incremental",
+    spacing: Annotated[float, _SPACING] = DEFAULT_SPACING,
+    states: Annotated[int | None, _STATES] = None,
+    seed: Annotated[int, _SEED] = 0,
+    infer: Annotated[bool, _INFER] = False,
+    tail: Annotated[float, _TAIL] = _SEG.tail,
+    smooth: Annotated[float, _SMOOTH] = _SEG.smooth,
+    settle: Annotated[float, _SETTLE] = _SEG.settle,
+    pose_topic: Annotated[
+        str | None,
+        typer.Option(
+            "--pose-topic",
+            help="Pose source: a topic, /tf (detect the chain) or tf:PARENT->CHILD. "
+            "Default: detected.",
+        ),
+    ] = None,
+    typestore: Annotated[
+        str | None,
+        typer.Option("--typestore", help="Standard typestore for types the bag does not define."),
+    ] = None,
+    msg_dir: Annotated[
+        Path | None,
+        typer.Option("--msg-dir", help="Folder of custom message definitions: PKG/msg/NAME.msg."),
+    ] = None,
+    salvage: Annotated[
+        bool,
+        typer.Option("--salvage", help="Keep what is readable of a damaged bag; report the loss."),
+    ] = False,
+    action_topic: Annotated[
+        str, typer.Option("--action-topic", help="Action commands (std_msgs/Int32, 0-7).")
+    ] = _INGEST.action_topic,
+    bump_topic: Annotated[
+        str, typer.Option("--bump-topic", help="Bumper events (kobuki_msgs/BumperEvent).")
+    ] = _INGEST.bump_topic,
+    state_topic: Annotated[
+        str, typer.Option("--state-topic", help="The robot's own state label (std_msgs/Int32).")
+    ] = _INGEST.state_topic,
+) -> None:
+    """Ingest recordings and make the map, the steps and the transition table in one go."""
+    ingest_options = IngestOptions(
+        pose_topic=pose_topic,
+        typestore=typestore,
+        msg_dir=msg_dir,
+        salvage=salvage,
+        action_topic=action_topic,
+        bump_topic=bump_topic,
+        state_topic=state_topic,
+    )
+    ingested, result = transitions_from_bags(
+        bags,
+        out,
+        ingest_options,
+        _options(method, spacing, states, seed, map_path),
+        SegmentOptions(infer=infer, tail=tail, smooth=smooth, settle=settle),
+    )
+    say(f"poses: {out / 'poses.parquet'} ({ingested.poses_written} from {ingested.pose_source})")
+    kinds = ", ".join(f"{k} {v}" for k, v in ingested.events_by_kind.items()) or "none"
+    say(f"events: {out / 'events.parquet'} ({kinds})")
+    if ingested.dropped:
+        say("dropped poses: " + ", ".join(f"{k} {v}" for k, v in ingested.dropped.items()))
+    for warning in ingested.warnings:
+        say(f"warning: {warning}")
+    for line in result.summary_lines():
+        say(line)

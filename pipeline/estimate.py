@@ -1,0 +1,246 @@
+"""The transition table from the steps, and the stage run from ingest's Parquet files.
+
+The paper (Dromnelle et al. 2020, section 5) derives its simulator's transition probabilities
+from a 13-hour exploration of the arena: n(s, a, s') counted over every completed action, and
+P(s'|s, a) = n(s, a, s') / sum_s'' n(s, a, s''). A pair (s, a) the robot never tried has no row:
+it is listed (table metadata and the run's summary), never invented.
+
+:func:`build_tables` runs map -> segmentation -> estimate on a poses file (and events file) and
+writes ``states.parquet``, ``steps.parquet`` and ``transitions.parquet``. Every check runs before
+the first file is written, so a run that fails leaves nothing behind.
+"""
+
+from __future__ import annotations
+
+import shutil
+import tempfile
+from collections.abc import Mapping, Sequence
+from dataclasses import asdict, dataclass, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from metanav.provenance import InputFile, Provenance, describe_inputs, json_safe, read_provenance
+from metanav.schemas import POSES, STATES, STEPS, TRANSITIONS
+from pipeline.errors import StepsError
+from pipeline.ingest import IngestOptions, IngestSummary, ingest
+from pipeline.segment import (
+    Events,
+    SegmentOptions,
+    SegmentSummary,
+    read_events,
+    segment,
+    write_steps,
+)
+from pipeline.topology import DEFAULT_SPACING, Poses, StateMap, make_builder, read_poses
+from sim.table import TransitionTable
+
+__all__ = [
+    "MapOptions",
+    "TablesResult",
+    "build_map",
+    "build_tables",
+    "estimate",
+    "transitions_from_bags",
+]
+
+POSES_FILE, EVENTS_FILE = "poses.parquet", "events.parquet"
+
+N_ACTIONS = 8
+
+
+def estimate(
+    steps: pd.DataFrame,
+    n_states: int,
+    n_actions: int = N_ACTIONS,
+    extra: Mapping[str, Any] | None = None,
+) -> TransitionTable:
+    """Counts n(s, a, s') over the completed actions of ``steps``, as a :class:`TransitionTable`."""
+    if len(steps) == 0:
+        msg = (
+            "no completed action in the recording: no command was followed by a state change, "
+            "a bump or another command; check the action topic (or record a longer exploration)"
+        )
+        raise StepsError(msg)
+    frame = pd.DataFrame(
+        {
+            "state": steps["state"].to_numpy(np.int64),
+            "action": steps["action"].to_numpy(np.int64),
+            "next_state": steps["next_state"].to_numpy(np.int64),
+            "count": np.ones(len(steps), dtype=np.int64),
+        }
+    )
+    return TransitionTable.from_frame(frame, n_states=n_states, n_actions=n_actions, extra=extra)
+
+
+@dataclass(frozen=True)
+class MapOptions:
+    """How to get the map: reuse ``map_path``, or build one with ``method``."""
+
+    method: str = "incremental"
+    spacing: float = DEFAULT_SPACING
+    states: int | None = None
+    seed: int = 0
+    map_path: Path | None = None
+
+
+@dataclass(frozen=True)
+class TablesResult:
+    """Where the tables went and what the run found."""
+
+    states_path: Path
+    steps_path: Path
+    table_path: Path
+    table: TransitionTable
+    state_map: StateMap
+    segments: SegmentSummary
+    map_reused: bool
+
+    def summary_lines(self) -> list[str]:
+        """The run's short summary, one line each."""
+        seg = self.segments
+        untried = self.table.untried_pairs()
+        how = (
+            "all recorded"
+            if not seg.inferred
+            else f"{seg.inferred} INFERRED from the displacement (no action topic"
+            f" in {', '.join(seg.inferred_bags)})"
+        )
+        if seg.inferred and seg.recorded:
+            how = f"{seg.recorded} recorded, " + how
+        shown = ", ".join(f"({s},{a})" for s, a in untried[:20])
+        more = f" and {len(untried) - 20} more" if len(untried) > 20 else ""
+        return [
+            f"states: {self.states_path} ({self.state_map.n_states} states, "
+            f"{'reused map' if self.map_reused else _map_text(self.state_map)})",
+            f"steps: {self.steps_path} ({seg.steps} actions completed: {how})",
+            f"  ended by a state change {seg.ended_by_state_change}, by a bump "
+            f"{seg.ended_by_bump}, by the next command {seg.ended_by_next_command}; "
+            f"unfinished {seg.unfinished}",
+            f"transitions: {self.table_path} ({int(self.table.counts.sum())} transitions; "
+            f"{int(self.table.tried.sum())} of {self.table.tried.size} (state, action) tried)",
+            f"pairs never tried: {len(untried)}" + (f": {shown}{more}" if untried else ""),
+        ]
+
+
+def _map_text(state_map: StateMap) -> str:
+    params = state_map.parameters
+    if params.get("method") == "kmeans":
+        return f"k-means, {params.get('states')} states, seed {params.get('seed')}"
+    return f"{params.get('method')}, spacing {params.get('spacing')} m"
+
+
+def build_map(poses_path: Path, options: MapOptions) -> StateMap:
+    """The map of a poses file: built with ``options``, or ``options.map_path`` reused."""
+    return _map_of(read_poses(poses_path), options)
+
+
+def _map_of(poses: Poses, options: MapOptions) -> StateMap:
+    if options.map_path is not None:
+        return StateMap.read(options.map_path).with_samples(poses)
+    builder = make_builder(options.method, options.spacing, options.states, options.seed)
+    return StateMap.build(poses, builder)
+
+
+def build_tables(
+    poses_path: Path,
+    events_path: Path | None,
+    out_dir: Path,
+    options: MapOptions | None = None,
+    segment_options: SegmentOptions | None = None,
+    *,
+    inputs: Sequence[InputFile] | None = None,
+    parameters: Mapping[str, Any] | None = None,
+) -> TablesResult:
+    """Map, segment and estimate; write the three tables into ``out_dir``.
+
+    ``inputs`` and ``parameters`` go into every file's provenance (the bags and ingest options
+    when called by ``metanav transitions``; the Parquet inputs otherwise).
+    """
+    options = options or MapOptions()
+    segment_options = segment_options or SegmentOptions()
+    poses = read_poses(poses_path)
+    events = read_events(events_path) if events_path is not None else Events.empty()
+    state_map = _map_of(poses, options)
+    steps, segments = segment(poses, state_map, events, segment_options)
+    table = estimate(steps, state_map.n_states)
+
+    if inputs is None:
+        paths = [p for p in (poses_path, events_path, options.map_path) if p is not None]
+        inputs = describe_inputs([Path(p) for p in paths])
+    params: dict[str, Any] = json_safe(asdict(options))
+    params.update({"segment": asdict(segment_options), "frame": state_map.frame})
+    params.update(dict(parameters or {}))
+
+    def provenance(schema_name: str, version: int) -> Provenance:
+        return Provenance(schema_name, version, inputs=list(inputs), parameters=dict(params))
+
+    states_path = state_map.write(out_dir, provenance(STATES.name, STATES.version))
+    steps_provenance = provenance(STEPS.name, STEPS.version)
+    steps_provenance.summary.update(segments.as_dict())
+    steps_path = write_steps(steps, out_dir, steps_provenance)
+    table_provenance = provenance(TRANSITIONS.name, TRANSITIONS.version)
+    table_provenance.summary.update(
+        {"steps": segments.steps, "recorded": segments.recorded, "inferred": segments.inferred}
+    )
+    table_path = table.write(out_dir, table_provenance)
+    return TablesResult(
+        states_path,
+        steps_path,
+        table_path,
+        table,
+        state_map,
+        segments,
+        options.map_path is not None,
+    )
+
+
+def transitions_from_bags(
+    bags: Sequence[Path],
+    out_dir: Path,
+    ingest_options: IngestOptions | None = None,
+    options: MapOptions | None = None,
+    segment_options: SegmentOptions | None = None,
+    *,
+    progress: bool | None = None,
+) -> tuple[IngestSummary, TablesResult]:
+    """Ingest ``bags``, then map, segment and estimate: the five tables in ``out_dir``.
+
+    Everything is made in a hidden folder inside ``out_dir`` and moved into place only once all
+    of it succeeded, so a failure at any stage leaves ``out_dir`` as it was.
+    """
+    ingest_options = ingest_options or IngestOptions()
+    out_dir = Path(out_dir)
+    try:
+        out_dir.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        msg = f"cannot create the output folder {str(out_dir)!r}: {err.strerror}"
+        raise StepsError(msg) from err
+    staging = Path(tempfile.mkdtemp(prefix=".transitions-", dir=out_dir))
+    try:
+        ingested = ingest(bags, staging, ingest_options, progress)
+        poses_path, events_path = staging / POSES_FILE, staging / EVENTS_FILE
+        # the bags, as ingest hashed them: no second pass over them
+        inputs = read_provenance(poses_path, POSES.name, POSES.version).inputs
+        result = build_tables(
+            poses_path,
+            events_path if events_path.exists() else None,
+            staging,
+            options,
+            segment_options,
+            inputs=inputs,
+            parameters={"ingest": json_safe(asdict(ingest_options))},
+        )
+        for made in staging.iterdir():
+            made.replace(out_dir / made.name)
+    finally:
+        shutil.rmtree(staging, ignore_errors=True)
+    moved = replace(
+        result,
+        states_path=out_dir / result.states_path.name,
+        steps_path=out_dir / result.steps_path.name,
+        table_path=out_dir / result.table_path.name,
+    )
+    return ingested, moved

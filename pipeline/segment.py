@@ -1,0 +1,472 @@
+"""Segmentation of the pose stream into completed actions: the steps (s, a, s').
+
+The paper (Dromnelle et al. 2020, section 5): "performing an action consists of going forward
+along 8 equally distributed allocentric directions. As long as the robot has not changed state,
+the action is not considered as completed. However, if [...] its contact sensors are activated
+(it bumps into a wall), then it will move back 0.15 meters and the action is considered as
+completed." And (section 4): "The current state is the closest center from the robot when its
+previous action is completed."
+
+With a recorded action topic, an action starts at its command and completes at the first of:
+the first state change after it, a bump, or the next command. A bumped action is done once the
+robot has backed off: at the bumper's release (kobuki BumperEvent RELEASED) or the next command,
+whichever is first. The last command of a bag that none of these ends is unfinished, left out.
+
+Reading the state. A robot that stops on entering a state stands on the boundary, within a
+few millimetres of it, and the recorded localisation jitters by as much: a pose-by-pose read
+would often flip the state at the stop. So (a deviation from a literal pose-by-pose read, on
+purpose) the state at a decision — the next state of one action and the state of the next
+one — is the nearest centre of the robot's *mean* position from the completion to the next
+command, over at most ``settle`` seconds before it; and state changes are detected on the
+positions smoothed by a centred moving average of ``smooth`` seconds. ``settle = smooth = 0``
+gives the literal read (the state of the single pose at each instant).
+
+Without an action topic, steps are the stretches between state changes and bumps (a bump ends an
+action whatever the state; a state change while backing off belongs to the bumped action); the
+action is the 45° sector (0 = +x, counter-clockwise) of the robot's displacement over the last
+``tail`` metres before the change or the press — the tail, because the start of a stretch can
+hold the robot's turn and the end of a back-off. Such steps are marked ``inferred``.
+
+The robot's own state labels (events of kind ``state``), where recorded, are kept beside the
+map's: ``robot_state`` is the last label at or before the command, ``robot_next_state`` the last
+label before the next command (the decision layer reads the state, then commands).
+
+All of it is array work on the pose times (``np.searchsorted``, cumulative sums), one pass per
+bag; no Python loop runs over poses or actions.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import NamedTuple
+
+import numpy as np
+import pandas as pd
+import pyarrow as pa
+import pyarrow.parquet as pq
+from numpy.typing import NDArray
+
+from metanav.provenance import Provenance, read_provenance, write_parquet_atomic
+from metanav.schemas import EVENTS, STEPS
+from pipeline.errors import StepsError
+from pipeline.topology import Poses, StateMap
+
+__all__ = [
+    "STEPS_FILE",
+    "Events",
+    "SegmentOptions",
+    "SegmentSummary",
+    "read_events",
+    "sector",
+    "segment",
+    "write_steps",
+]
+
+STEPS_FILE = "steps.parquet"
+_NEVER = np.iinfo(np.int64).max
+_NS = 1_000_000_000
+
+
+@dataclass(frozen=True)
+class SegmentOptions:
+    """How the pose stream is cut into actions (see the module docstring)."""
+
+    infer: bool = False
+    """Ignore recorded action commands; infer every action from the displacement."""
+    tail: float = 0.3
+    """Metres of travel before a change (or a bump) whose direction is an inferred action."""
+    smooth: float = 0.5
+    """Seconds of the centred moving average of positions on which state changes are found."""
+    settle: float = 3.0
+    """At most this many seconds before a command are averaged to read the state there."""
+    band: float = 0.003
+    """Metres: a stop without a bump this close to the boundary ahead has crossed it."""
+
+    def __post_init__(self) -> None:
+        for name in ("tail", "smooth", "settle", "band"):
+            value = getattr(self, name)
+            if not (np.isfinite(value) and value >= 0) or (name == "tail" and value == 0):
+                what = "a positive distance in metres" if name == "tail" else "seconds >= 0"
+                msg = f"--{name} must be {what}, not {value!r}"
+                raise StepsError(msg)
+
+
+@dataclass(frozen=True)
+class Events:
+    """Events of ingest: time, kind, value and bag (as names), time-ordered within a bag."""
+
+    t: NDArray[np.int64]
+    kind: NDArray[np.str_]
+    value: NDArray[np.float64]
+    bag: NDArray[np.str_]
+
+    @classmethod
+    def empty(cls) -> Events:
+        return cls(
+            np.zeros(0, np.int64), np.zeros(0, "U1"), np.zeros(0, np.float64), np.zeros(0, "U1")
+        )
+
+    def select(self, kind: str, bag: str) -> tuple[NDArray[np.int64], NDArray[np.float64]]:
+        """Times and values of one kind in one bag, sorted by time (stable)."""
+        mask = (self.kind == kind) & (self.bag == bag)
+        t, v = self.t[mask], self.value[mask]
+        order = np.argsort(t, kind="stable")
+        return t[order], v[order]
+
+
+def read_events(path: Path) -> Events:
+    """Read an ``events.parquet`` of ingest (refuses other schemas and newer versions)."""
+    path = Path(path)
+    read_provenance(path, EVENTS.name, EVENTS.version)
+    table = pq.read_table(path, columns=["t", "kind", "value", "bag"])
+    return Events(
+        t=table.column("t").to_numpy().astype(np.int64, copy=False),
+        kind=np.asarray(table.column("kind").to_pylist(), dtype=str),
+        value=table.column("value").to_numpy().astype(np.float64, copy=False),
+        bag=np.asarray(table.column("bag").to_pylist(), dtype=str),
+    )
+
+
+def sector(dx: NDArray[np.float64], dy: NDArray[np.float64]) -> NDArray[np.int8]:
+    """The action 0-7 whose direction (0 = +x, 45° apart, counter-clockwise) is nearest."""
+    angle = np.arctan2(dy, dx)
+    return np.asarray(np.round(angle / (np.pi / 4)).astype(np.int64) % 8, dtype=np.int8)
+
+
+@dataclass
+class SegmentSummary:
+    """What the segmentation did, for the run's summary and the steps' metadata."""
+
+    steps: int = 0
+    recorded: int = 0
+    inferred: int = 0
+    ended_by_state_change: int = 0
+    ended_by_bump: int = 0
+    ended_by_next_command: int = 0
+    unfinished: int = 0
+    commands_before_first_pose: int = 0
+    bad_action_values: int = 0
+    boundary_stops: int = 0
+    no_motion: int = 0
+    inferred_bags: list[str] = field(default_factory=list)
+
+    def as_dict(self) -> dict[str, object]:
+        return dict(vars(self))
+
+
+def segment(
+    poses: Poses,
+    state_map: StateMap,
+    events: Events | None = None,
+    options: SegmentOptions | None = None,
+) -> tuple[pd.DataFrame, SegmentSummary]:
+    """The completed actions of a recording, as rows of the STEPS schema.
+
+    A bag with action events is segmented on its commands, unless ``options.infer`` asks to
+    ignore them; a bag without is segmented on its state changes, with inferred actions.
+    """
+    options = options or SegmentOptions()
+    events = events if events is not None else Events.empty()
+    state_map.check_frame(poses)
+    summary = SegmentSummary()
+    frames = []
+    for code, name in enumerate(poses.bags):
+        rows = np.flatnonzero(poses.bag == code)
+        if len(rows) == 0:
+            continue
+        t = poses.t[rows]
+        if len(t) > 1 and (np.diff(t) < 0).any():
+            order = np.argsort(t, kind="stable")
+            rows, t = rows[order], t[order]
+        xy = np.column_stack([poses.x[rows], poses.y[rows]])
+        presses, releases = _bump_intervals(*events.select("bump", name))
+        bag = _Bag(
+            name=name,
+            t=t,
+            xy=xy,
+            states=state_map.assign(*_moving_average(t, xy, options.smooth).T),
+            commands=events.select("action", name),
+            presses=presses,
+            releases=releases,
+            labels=events.select("state", name),
+        )
+        if len(bag.commands[0]) and not options.infer:
+            frames.append(_recorded(bag, state_map, options, summary))
+        else:
+            frames.append(_inferred(bag, options.tail, summary))
+            summary.inferred_bags.append(name)
+    steps = pd.concat(frames, ignore_index=True) if frames else _frame({}, "")
+    steps = steps.sort_values(["t_start", "bag"], kind="stable", ignore_index=True)
+    summary.steps = len(steps)
+    summary.recorded = int((steps["action_source"] == "recorded").sum())
+    summary.inferred = int((steps["action_source"] == "inferred").sum())
+    return steps, summary
+
+
+class _Bag(NamedTuple):
+    """One bag's pose stream (time-ordered), its (smoothed) states, and its events."""
+
+    name: str
+    t: NDArray[np.int64]
+    xy: NDArray[np.float64]
+    states: NDArray[np.int32]
+    commands: tuple[NDArray[np.int64], NDArray[np.float64]]
+    presses: NDArray[np.int64]  # bumper pressed
+    releases: NDArray[np.int64]  # the end of each press's back-off (its release)
+    labels: tuple[NDArray[np.int64], NDArray[np.float64]]
+
+
+def _moving_average(
+    t: NDArray[np.int64], xy: NDArray[np.float64], seconds: float
+) -> NDArray[np.float64]:
+    """Each position averaged with those within ``seconds / 2`` of it (cumulative sums)."""
+    if seconds <= 0 or len(t) < 2:
+        return xy
+    half = round(seconds * _NS / 2)
+    lo = np.searchsorted(t, t - half, side="left")
+    hi = np.searchsorted(t, t + half, side="right")
+    return _window_means(xy, lo, hi)
+
+
+def _window_means(
+    xy: NDArray[np.float64], lo: NDArray[np.intp], hi: NDArray[np.intp]
+) -> NDArray[np.float64]:
+    """Mean of rows ``lo:hi`` for each window (an empty window: the row at ``lo``, clipped)."""
+    total = np.concatenate([np.zeros((1, 2)), np.cumsum(xy - xy[0], axis=0)])
+    count = (hi - lo)[:, None]
+    single = xy[np.clip(lo, 0, len(xy) - 1)]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        mean = (total[hi] - total[lo]) / count + xy[0]
+    return np.where(count > 0, mean, single)
+
+
+def _bump_intervals(
+    t: NDArray[np.int64], value: NDArray[np.float64]
+) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+    """Each press, and the first release after it (before the next press; else the press).
+
+    The robot backs off while the bumper is held and releases it when done (kobuki_msgs
+    BumperEvent RELEASED), so the release marks the end of a bumped action.
+    """
+    presses, released = t[value == 1], t[value == 0]
+    nxt = np.append(presses[1:], _NEVER)
+    release = _first_after(released, presses - 1)  # at or after the press
+    return presses, np.where(release < nxt, release, presses)
+
+
+def _state_at(
+    t: NDArray[np.int64], states: NDArray[np.int32], at: NDArray[np.int64]
+) -> NDArray[np.int32]:
+    """The state of the last pose at or before each time (times before the first pose: -1)."""
+    index = np.searchsorted(t, at, side="right") - 1
+    return np.asarray(np.where(index >= 0, states[np.maximum(index, 0)], -1), dtype=np.int32)
+
+
+def _first_after(times: NDArray[np.int64], at: NDArray[np.int64]) -> NDArray[np.int64]:
+    """The first of ``times`` strictly after each of ``at`` (never: the int64 maximum)."""
+    padded = np.append(times, _NEVER)
+    return padded[np.searchsorted(times, at, side="right")]
+
+
+def _recorded(
+    bag: _Bag, state_map: StateMap, options: SegmentOptions, summary: SegmentSummary
+) -> pd.DataFrame:
+    t, states = bag.t, bag.states
+    command_t, command_v = bag.commands
+    valid = np.isfinite(command_v) & (command_v == np.round(command_v))
+    valid &= (command_v >= 0) & (command_v <= 7)
+    summary.bad_action_values += int((~valid).sum())
+    command_t, command_v = command_t[valid], command_v[valid]
+    early = command_t < t[0]
+    summary.commands_before_first_pose += int(early.sum())
+
+    # completion: the first change of the (smoothed) state, a bump, or the next command
+    pose_at = np.searchsorted(t, command_t, side="right") - 1  # the pose at each command
+    change = np.flatnonzero(states[1:] != states[:-1]) + 1  # poses where the state changes
+    t_change = _first_after(t[change], t[np.maximum(pose_at, 0)])
+    press = np.searchsorted(bag.presses, command_t, side="right")  # first press after
+    t_bump = np.append(bag.presses, _NEVER)[press]
+    t_next = np.append(command_t[1:], _NEVER)[: len(command_t)]
+    t_end = np.minimum(np.minimum(t_change, t_bump), t_next)
+    # a bumped action is done once it has backed off: at the release, or at the next command
+    bumped = (t_bump < _NEVER) & (t_bump <= np.minimum(t_change, t_next))
+    t_release = np.append(bag.releases, _NEVER)[press]
+    t_end = np.where(bumped, np.minimum(np.maximum(t_release, t_bump), t_next), t_end)
+    done = (t_end < _NEVER) & ~early & (t_end > command_t)
+    summary.unfinished += int(((t_end == _NEVER) & ~early).sum())
+    by_bump = done & bumped
+    by_change = done & ~bumped & (t_change <= t_next)
+    summary.ended_by_bump += int(by_bump.sum())
+    summary.ended_by_state_change += int(by_change.sum())
+    summary.ended_by_next_command += int((done & ~by_bump & ~by_change).sum())
+
+    # The state at a command: the mean position from the previous completion to the command,
+    # over at most `settle` s. The next state: the mean position from the completion to the
+    # next command, over at most `settle` s before it (after the last command: `settle` s from
+    # its completion) -- the same window as the next action's start, so the two agree.
+    # settle = 0: the single pose at the command, and at the completion.
+    window = round(options.settle * _NS)
+    prev_end = np.concatenate([[np.iinfo(np.int64).min], t_end[:-1]])
+    start_lo = np.maximum(np.minimum(prev_end, command_t), command_t - window)
+    end_at = np.where(t_end < _NEVER, t_end, t[-1])
+    if window > 0:
+        end_hi = np.where(t_next < _NEVER, t_next, np.minimum(end_at, t[-1]) + window)
+        end_lo = np.where(t_next < _NEVER, np.maximum(end_at, t_next - window), end_at)
+    else:
+        end_lo = end_hi = end_at
+    start_rest = _window_mean(bag, start_lo, command_t)
+    end_rest = _window_mean(bag, end_lo, end_hi)
+    state = state_map.assign(start_rest[:, 0], start_rest[:, 1])
+    next_state = state_map.assign(end_rest[:, 0], end_rest[:, 1])
+    # An action without a bump ends when the robot leaves its state: a robot read as still in
+    # it, but standing within `band` of a boundary ahead of it (in the action's direction), has
+    # crossed that boundary: its localisation's jitter, not its position, put it back.
+    stay = np.flatnonzero(done & ~bumped & (next_state == state))
+    others, gaps = state_map.boundary_gaps(end_rest[stay], state[stay])
+    heading = np.pi / 4 * command_v[stay]
+    step = state_map.centres[others] - state_map.centres[state[stay]][:, None, :]
+    toward = step[..., 0] * np.cos(heading)[:, None] + step[..., 1] * np.sin(heading)[:, None] > 0
+    near = np.where(toward & (gaps < options.band), gaps, np.inf)
+    if near.shape[1]:
+        best = np.argmin(near, axis=1)
+        hit = np.isfinite(near[np.arange(len(stay)), best])
+        crossed = stay[hit]
+        next_state[crossed] = others[np.arange(len(stay)), best][hit]
+        follows = crossed[crossed + 1 < len(state)]
+        shared = window > 0  # the next action's start was read over the same window
+        if shared:
+            state[follows + 1] = next_state[follows]
+        summary.boundary_stops += len(crossed)
+
+    robot, robot_next = _robot_labels(bag.labels, command_t, t_next, t_end)
+    return _frame(
+        {
+            "t_start": command_t[done],
+            "t_end": t_end[done],
+            "state": state[done],
+            "action": command_v[done].astype(np.int8),
+            "next_state": next_state[done],
+            "bumped": bumped[done],
+            "action_source": np.full(int(done.sum()), "recorded"),
+            "robot_state": robot[done],
+            "robot_next_state": robot_next[done],
+        },
+        bag.name,
+    )
+
+
+def _window_mean(
+    bag: _Bag, lo_t: NDArray[np.int64], hi_t: NDArray[np.int64]
+) -> NDArray[np.float64]:
+    """The mean position over poses with ``lo_t <= t <= hi_t`` (none: the last pose before)."""
+    if len(lo_t) == 0:
+        return np.zeros((0, 2))
+    lo = np.searchsorted(bag.t, lo_t, side="left")
+    hi = np.searchsorted(bag.t, np.minimum(hi_t, _NEVER - 1), side="right")
+    lo = np.minimum(lo, np.maximum(hi - 1, 0))
+    return _window_means(bag.xy, lo, np.maximum(hi, lo + 1))
+
+
+def _inferred(bag: _Bag, tail: float, summary: SegmentSummary) -> pd.DataFrame:
+    t, xy, states = bag.t, bag.xy, bag.states
+    inside = (bag.presses >= t[0]) & (bag.presses <= t[-1])
+    presses, releases = bag.presses[inside], bag.releases[inside]
+    change_t = t[np.flatnonzero(states[1:] != states[:-1]) + 1]
+    # a state change while backing off (press..release) is part of the bumped action
+    k = np.searchsorted(presses, change_t, side="right") - 1
+    backing = np.zeros(len(change_t), dtype=bool)
+    if len(presses):
+        backing = (k >= 0) & (change_t <= releases[np.maximum(k, 0)])
+    change_t = change_t[~backing]
+    bounds = np.concatenate([change_t, presses])
+    is_press = np.concatenate([np.zeros(len(change_t), bool), np.ones(len(presses), bool)])
+    order = np.argsort(bounds, kind="stable")
+    bounds, is_press = bounds[order], is_press[order]
+    ends = np.concatenate([change_t, releases])[order]  # a bumped stretch ends at its release
+    t_start = np.concatenate([[t[0]], ends])[: len(ends)].astype(np.int64)
+    t_end = ends.astype(np.int64)
+    keep = t_end > t_start  # two boundaries at once (a press on a state change) make one step
+    first = np.searchsorted(t, t_start, side="right") - 1
+    # the direction: the last `tail` metres before the boundary (before the press, for a bump)
+    last = np.searchsorted(t, bounds, side="right") - 1
+    travelled = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(xy, axis=0).T))])
+    origin = np.searchsorted(travelled, travelled[last] - tail, side="left")
+    origin = np.clip(origin, first, last)
+    origin = np.where(origin == last, first, origin)  # a stretch shorter than one pose step
+    dx, dy = (xy[last] - xy[origin]).T
+    moved = (dx != 0) | (dy != 0)
+    summary.no_motion += int((keep & ~moved).sum())
+    keep &= moved
+    t_next = np.append(t_start[1:], _NEVER)[: len(t_start)]
+    robot, robot_next = _robot_labels(bag.labels, t_start, t_next, t_end)
+    summary.ended_by_bump += int((keep & is_press).sum())
+    summary.ended_by_state_change += int((keep & ~is_press).sum())
+    return _frame(
+        {
+            "t_start": t_start[keep],
+            "t_end": t_end[keep],
+            "state": states[first[keep]],
+            "action": sector(dx[keep], dy[keep]),
+            "next_state": _state_at(t, states, t_end[keep]),
+            "bumped": is_press[keep],
+            "action_source": np.full(int(keep.sum()), "inferred"),
+            "robot_state": robot[keep],
+            "robot_next_state": robot_next[keep],
+        },
+        bag.name,
+    )
+
+
+def _robot_labels(
+    labels: tuple[NDArray[np.int64], NDArray[np.float64]],
+    t_start: NDArray[np.int64],
+    t_next: NDArray[np.int64],
+    t_end: NDArray[np.int64],
+) -> tuple[pd.arrays.IntegerArray, pd.arrays.IntegerArray]:
+    """The robot's own label at each start, and the one it read before its next decision."""
+    label_t, label_v = labels
+    values = label_v.astype(np.int64)
+    before = np.searchsorted(label_t, t_start, side="right") - 1
+    # at or before the next command; after the last command, the last label if it came later
+    horizon = np.where(t_next < _NEVER, t_next, _NEVER - 1)
+    upto = np.searchsorted(label_t, horizon, side="right") - 1
+    if len(label_t):
+        stale = (t_next == _NEVER) & (label_t[np.maximum(upto, 0)] < t_end)
+        upto = np.where(stale, -1, upto)
+    return _labels(values, before), _labels(values, upto)
+
+
+def _labels(values: NDArray[np.int64], index: NDArray[np.intp]) -> pd.arrays.IntegerArray:
+    known = index >= 0
+    picked = values[np.maximum(index, 0)] if len(values) else np.zeros(len(index), np.int64)
+    return pd.arrays.IntegerArray(picked.astype(np.int32), ~known)
+
+
+def _frame(columns: dict[str, object], bag: str) -> pd.DataFrame:
+    """A steps frame with the STEPS columns and dtypes."""
+    frame = pd.DataFrame({f.name: columns.get(f.name, []) for f in STEPS.arrow if f.name != "bag"})
+    frame = frame.astype(
+        {
+            "t_start": "int64",
+            "t_end": "int64",
+            "state": "int32",
+            "action": "int8",
+            "next_state": "int32",
+            "bumped": "bool",
+            "action_source": "str",
+            "robot_state": "Int32",
+            "robot_next_state": "Int32",
+        }
+    )
+    frame.insert(7, "bag", pd.Series([bag] * len(frame), dtype="str"))
+    return frame
+
+
+def write_steps(steps: pd.DataFrame, directory: Path, provenance: Provenance) -> Path:
+    """Write ``directory/steps.parquet`` (schema STEPS) atomically; returns its path."""
+    provenance.schema, provenance.schema_version = STEPS.name, STEPS.version
+    table = pa.Table.from_pandas(steps[[f.name for f in STEPS.arrow]], preserve_index=False)
+    path = Path(directory) / STEPS_FILE
+    write_parquet_atomic(table.cast(STEPS.arrow), path, provenance)
+    return path

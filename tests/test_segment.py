@@ -1,0 +1,193 @@
+"""Segmentation into completed actions, on hand-made pose streams with known answers."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pyarrow.parquet as pq
+import pytest
+
+from metanav.provenance import Provenance
+from metanav.schemas import STEPS
+from pipeline.errors import StepsError
+from pipeline.segment import Events, SegmentOptions, read_events, sector, segment, write_steps
+from pipeline.topology import Poses, StateMap
+
+MS = 1_000_000
+# Two states: centres at x = 0 and x = 1, the boundary at x = 0.5.
+TWO = StateMap(np.array([[0.0, 0.0], [1.0, 0.0]]), "map", np.zeros(2, np.int64), {})
+# The literal read: the state of the single pose at each instant, no smoothing.
+LITERAL = SegmentOptions(smooth=0.0, settle=0.0)
+
+
+def _poses(t_ms: list[int], x: list[float], y: list[float] | None = None) -> Poses:
+    n = len(t_ms)
+    return Poses(
+        t=np.array(t_ms, dtype=np.int64) * MS,
+        x=np.array(x, dtype=np.float64),
+        y=np.zeros(n) if y is None else np.array(y, dtype=np.float64),
+        bag=np.zeros(n, dtype=np.int32),
+        bags=("a.bag",),
+        frame="map",
+    )
+
+
+def _events(*rows: tuple[int, str, float]) -> Events:
+    return Events(
+        t=np.array([r[0] for r in rows], dtype=np.int64) * MS,
+        kind=np.array([r[1] for r in rows], dtype=str),
+        value=np.array([r[2] for r in rows], dtype=np.float64),
+        bag=np.array(["a.bag"] * len(rows), dtype=str),
+    )
+
+
+# fmt: off
+T = [0, 100, 200, 300, 400, 500, 600, 700, 800, 900, 1000, 1100, 1200, 1300, 1400, 1500, 1600]
+X = [0.0, 0.1, 0.2, 0.3, 0.4, 0.6, 0.7, 0.7, 0.8, 0.9, 0.95, 0.8, 0.6, 0.4, 0.4, 0.4, 0.4]
+# fmt: on
+BUMPS = [(1000, "bump", 1.0), (1100, "bump", 0.0)]
+COMMANDS = [(50, "action", 0), (650, "action", 0), (1150, "action", 4), (1350, "action", 2)]
+LABELS = [(40, "state", 10), (600, "state", 11), (1120, "state", 11), (1310, "state", 10)]
+
+
+def test_recorded_actions_hand_computed() -> None:
+    poses = _poses(T, X)
+    events = _events(*COMMANDS, (1500, "action", 6), *BUMPS, *LABELS)
+    steps, summary = segment(poses, TWO, events, LITERAL)
+    rows = steps[["t_start", "t_end", "state", "action", "next_state", "bumped"]]
+    assert rows.to_numpy().tolist() == [
+        [50 * MS, 500 * MS, 0, 0, 1, False],  # the first state change
+        [650 * MS, 1100 * MS, 1, 0, 1, True],  # a bump: done at the release, after backing off
+        [1150 * MS, 1300 * MS, 1, 4, 0, False],
+        [1350 * MS, 1500 * MS, 0, 2, 0, False],  # no change: ended by the next command
+    ]
+    assert (steps["action_source"] == "recorded").all() and (steps["bag"] == "a.bag").all()
+    assert steps["robot_state"].tolist() == [10, 11, 11, 10]
+    assert steps["robot_next_state"].tolist() == [11, 11, 10, 10]
+    assert (summary.ended_by_state_change, summary.ended_by_bump) == (2, 1)
+    assert (summary.ended_by_next_command, summary.unfinished) == (1, 1)  # the last command
+
+
+def test_inferred_actions_hand_computed() -> None:
+    poses = _poses(T, X)
+    steps, summary = segment(poses, TWO, _events(*BUMPS), LITERAL)
+    rows = steps[["t_start", "t_end", "state", "action", "next_state", "bumped"]]
+    assert rows.to_numpy().tolist() == [
+        [0, 500 * MS, 0, 0, 1, False],
+        [500 * MS, 1100 * MS, 1, 0, 1, True],
+        [1100 * MS, 1300 * MS, 1, 4, 0, False],
+    ]
+    assert (steps["action_source"] == "inferred").all()
+    assert steps["robot_state"].isna().all()
+    assert summary.inferred == 3 and summary.inferred_bags == ["a.bag"]
+    # recorded actions ignored on request: the same as without them
+    infer = SegmentOptions(infer=True, smooth=0.0, settle=0.0)
+    again, _ = segment(poses, TWO, _events(*COMMANDS, *BUMPS), infer)
+    assert again.equals(steps)
+
+
+def test_back_off_across_a_boundary_belongs_to_the_bumped_action() -> None:
+    # the base touches the wall on the tick it enters state 1 (a bump), backs off into state 0
+    poses = _poses([0, 100, 200, 300, 400, 500], [0.3, 0.4, 0.52, 0.45, 0.37, 0.37])
+    bumps = [(200, "bump", 1.0), (400, "bump", 0.0)]
+    recorded, _ = segment(poses, TWO, _events((50, "action", 0), *bumps), LITERAL)
+    inferred, _ = segment(poses, TWO, _events(*bumps), LITERAL)
+    for steps in (recorded, inferred):
+        rows = steps[["t_end", "state", "action", "next_state", "bumped"]].to_numpy().tolist()
+        assert rows == [[400 * MS, 0, 0, 0, True]]
+
+
+def test_inferred_direction_uses_the_tail() -> None:
+    # one state, then a diagonal run into state 1 after a long sideways wander
+    centres = StateMap(np.array([[0.0, 0.0], [2.0, 2.0]]), "map", np.zeros(2, np.int64), {})
+    x = [0.0, 0.0, 0.0, 0.0, 0.2, 0.4, 0.6, 0.8, 1.0, 1.2]
+    y = [0.0, -0.2, -0.4, -0.6, -0.4, -0.2, 0.0, 0.2, 0.4, 1.2]
+    poses = _poses(list(range(0, 1000, 100)), x, y)
+    steps, _ = segment(poses, centres, None, SegmentOptions(tail=0.5, smooth=0.0, settle=0.0))
+    assert steps["action"].tolist() == [1]  # the last 0.5 m goes north-east, not south
+
+
+def test_sector() -> None:
+    dx = np.array([1.0, 0.0, -1.0, 0.0, 1.0, 1.0, 1.0, -1.0])
+    dy = np.array([0.0, 1.0, 0.0, -1.0, 1.0, 0.4, 0.42, -1.0])
+    assert sector(dx, dy).tolist() == [0, 2, 4, 6, 1, 0, 1, 5]
+
+
+def test_two_bags_are_segmented_apart() -> None:
+    poses = _poses([0, 100, 200, 0, 100, 200], [0.0, 0.3, 0.7, 1.0, 0.7, 0.3])
+    poses = Poses(
+        poses.t, poses.x, poses.y, np.array([0, 0, 0, 1, 1, 1], np.int32), ("a", "b"), "map"
+    )
+    events = Events(
+        np.array([10, 10], np.int64) * MS,
+        np.array(["action", "action"]),
+        np.array([0.0, 4.0]),
+        np.array(["a", "b"]),
+    )
+    steps, _ = segment(poses, TWO, events, LITERAL)
+    assert steps[["state", "action", "next_state", "bag"]].to_numpy().tolist() == [
+        [0, 0, 1, "a"],
+        [1, 4, 0, "b"],
+    ]
+
+
+def test_steps_file_is_plain_parquet(tmp_path: Path) -> None:
+    poses = _poses(T, X)
+    steps, _ = segment(poses, TWO, _events(*COMMANDS, *BUMPS, *LABELS), LITERAL)
+    path = write_steps(steps, tmp_path, Provenance(STEPS.name, STEPS.version))
+    table = pq.read_table(path)
+    assert table.schema.names == STEPS.arrow.names
+    assert table.schema.field("robot_state").type == STEPS.arrow.field("robot_state").type
+    assert table.to_pandas()["action"].tolist() == [0, 0, 4]
+
+
+def test_bad_action_values_are_dropped_and_counted() -> None:
+    poses = _poses(T, X)
+    events = _events((50, "action", 9), (60, "action", 0), *BUMPS)
+    steps, summary = segment(poses, TWO, events, LITERAL)
+    assert summary.bad_action_values == 1
+    assert steps["t_start"].tolist()[0] == 60 * MS
+
+
+def test_read_events_needs_an_events_file(tmp_path: Path) -> None:
+    from metanav.errors import SchemaError
+
+    poses = _poses(T, X)
+    steps, _ = segment(poses, TWO, _events(*COMMANDS), LITERAL)
+    write_steps(steps, tmp_path, Provenance(STEPS.name, STEPS.version))
+    with pytest.raises(SchemaError, match=r"is a 'steps' file, not a 'events' file"):
+        read_events(tmp_path / "steps.parquet")
+
+
+def _stop_near_boundary(rest_x: float, jitter: float) -> Poses:
+    """Drive +x from 0.30 m at 4 cm/s to `rest_x` (10 Hz), rest 3 s with alternating jitter."""
+    drive = [*np.arange(0.30, rest_x, 0.004).tolist(), rest_x]
+    rest = [rest_x + jitter * (-1) ** i for i in range(30)]
+    x = drive + rest + [rest_x]
+    return _poses([100 * i for i in range(len(x))], x)
+
+
+@pytest.mark.parametrize(
+    ("rest_x", "action", "expected"),
+    [
+        (0.5004, 0, 1),  # 0.4 mm past the boundary: read on the right side, despite the jitter
+        (0.4996, 0, 1),  # 0.4 mm short, heading +x without a bump: it has crossed (band 3 mm)
+        (0.4996, 4, 0),  # the same spot, but the boundary is behind: no crossing inferred
+        (0.4900, 0, 0),  # 1 cm short: beyond the band, the read stands
+    ],
+)
+def test_state_read_at_a_stop_on_the_boundary(rest_x: float, action: int, expected: int) -> None:
+    poses = _stop_near_boundary(rest_x, jitter=0.003)
+    t_last = int(poses.t[-1] // MS)
+    events = _events((0, "action", action), (t_last, "action", 2))
+    steps, summary = segment(poses, TWO, events)
+    assert steps["next_state"].tolist()[0] == expected
+    assert summary.boundary_stops == int(rest_x < 0.5 and expected == 1)
+
+
+def test_bad_segment_options() -> None:
+    with pytest.raises(StepsError, match=r"--tail must be a positive distance in metres, not 0"):
+        SegmentOptions(tail=0)
+    with pytest.raises(StepsError, match=r"--settle must be seconds >= 0, not -1"):
+        SegmentOptions(settle=-1)
