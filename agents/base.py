@@ -36,6 +36,7 @@ __all__ = [
     "Transition",
     "draw",
     "softmax",
+    "softmax_decision",
 ]
 
 
@@ -182,3 +183,17 @@ def draw(probs: NDArray[np.float64], rng: np.random.Generator) -> int:
     cumulative = list(accumulate(probs.tolist()))  # a list: numpy's per-call cost dominates here
     k = bisect_right(cumulative, rng.random() * cumulative[-1])
     return min(k, len(cumulative) - 1)
+
+
+def softmax_decision(values: NDArray[np.float64], tau: float, rng: np.random.Generator) -> Decision:
+    """Draw an action by softmax over ``values`` (eq. 3): what MF's and MB's ``decide`` do.
+
+    The same as ``draw(softmax(values, tau), rng)``, in one pass over Python floats.
+    """
+    row = values.tolist()
+    top = max(row)
+    weights = [math.exp((v - top) / tau) for v in row]
+    cumulative = list(accumulate(weights))
+    total = cumulative[-1]
+    k = min(bisect_right(cumulative, rng.random() * total), len(row) - 1)
+    return Decision(k, np.array([w / total for w in weights]))

@@ -64,11 +64,14 @@ class EntropyAndCost:
     def values(
         self, entropy: NDArray[np.float64], time: NDArray[np.float64]
     ) -> NDArray[np.float64]:
-        weight = kappa(float(entropy[self.mf_index]), self.eta)
+        # Python floats: on two experts numpy's per-call cost is most of the work
+        h, t = entropy.tolist(), time.tolist()
+        weight = math.exp(-self.eta * h[self.mf_index])
         if self.scaled:
-            longest = float(time.max())
-            time = time / longest if longest > 0.0 else np.zeros_like(time)
-        return np.asarray(-(entropy * self._h_scale + weight * time))
+            longest = max(t)
+            t = [x / longest for x in t] if longest > 0.0 else [0.0] * len(t)
+        scale = self._h_scale
+        return np.array([-(hk * scale + weight * tk) for hk, tk in zip(h, t, strict=True)])
 
 
 class EntropyOnly:

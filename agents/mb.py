@@ -39,7 +39,14 @@ import numpy as np
 from numba import njit
 from numpy.typing import NDArray
 
-from agents.base import Decision, Inference, RewardedStates, Transition, draw, softmax
+from agents.base import (
+    Decision,
+    Inference,
+    RewardedStates,
+    Transition,
+    softmax,
+    softmax_decision,
+)
 from agents.params import MBParams
 
 __all__ = ["ModelBased", "value_iteration"]
@@ -181,7 +188,10 @@ class ModelBased:
         self._action_order: list[list[int]] = [[] for _ in range(n_states)]
         self._pairs: NDArray[np.int64] | None = None
         # T's rows compressed for the kernel: successors and probabilities, padded with p = 0.
-        self._succ = np.zeros((pairs, p.window), dtype=np.int64)
+        # (the window of outcomes is already such a row: T(s,a,.) puts 1/n on each slot)
+        self._succ = (
+            self._outcomes if p.window_kind == "outcomes" else np.zeros_like(self._outcomes)
+        )
         self._prob = np.zeros((pairs, p.window), dtype=np.float64)
         self._no_state_reward = np.zeros(n_states)
         self._no_pair_reward = np.zeros(pairs)
@@ -217,14 +227,20 @@ class ModelBased:
             self._observe_bits(pair, s2)
 
     def _observe_outcome(self, pair: int, s2: int) -> None:
-        n = self.params.window
-        slot = int(self.visits[pair] % n)
-        if self.visits[pair] >= n:
-            self._counts[pair, self._outcomes[pair, slot]] -= 1
+        window = self.params.window
+        visits = int(self.visits[pair])
+        slot = visits % window
+        counts = self._counts[pair]
+        if visits >= window:
+            counts[self._outcomes[pair, slot]] -= 1
         self._outcomes[pair, slot] = s2
-        self._counts[pair, s2] += 1
-        self.visits[pair] += 1
-        self._set_row(pair, self._counts[pair] / min(int(self.visits[pair]), n))
+        counts[s2] += 1
+        visits += 1
+        self.visits[pair] = visits
+        n = min(visits, window)
+        self.t[pair] = counts / n
+        # The kernel reads the window itself: each outcome slot weighs 1/n (repeats add up).
+        self._prob[pair, :n] = 1.0 / n
 
     def _observe_bits(self, pair: int, s2: int) -> None:
         bits, seen = self._bits[pair], self._seen[pair]
@@ -323,5 +339,4 @@ class ModelBased:
         return softmax(self.q[state], self.params.tau)
 
     def decide(self, state: int, rng: np.random.Generator) -> Decision:
-        probs = self.policy(state)
-        return Decision(draw(probs, rng), probs)
+        return softmax_decision(self.q[state], self.params.tau, rng)

@@ -73,7 +73,9 @@ class MetaController:
         else:
             best = values == values.max()
             chances = best / best.sum()
-        winner = draw(chances, rng) if chances.max() < 1.0 else int(chances.argmax())
+        listed = chances.tolist()
+        top = max(listed)
+        winner = draw(chances, rng) if top < 1.0 else listed.index(top)
         if p.first_visit_both and not self.visited[state]:
             # every expert the criterion could choose (a single-expert criterion runs one)
             run = (winner, *(k for k in range(self.n_experts) if k != winner and values[k] > -inf))

@@ -21,7 +21,14 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-from agents.base import Decision, Inference, RewardedStates, Transition, draw, softmax
+from agents.base import (
+    Decision,
+    Inference,
+    RewardedStates,
+    Transition,
+    softmax,
+    softmax_decision,
+)
 from agents.params import MFParams
 
 __all__ = ["ModelFree"]
@@ -63,5 +70,4 @@ class ModelFree:
         return softmax(self.q[state], self.params.tau)
 
     def decide(self, state: int, rng: np.random.Generator) -> Decision:
-        probs = self.policy(state)
-        return Decision(draw(probs, rng), probs)
+        return softmax_decision(self.q[state], self.params.tau, rng)
