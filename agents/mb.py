@@ -15,7 +15,8 @@ Where the paper's text is silent, SPEC pins it (paper preset):
 - Warm start: each inference starts from the Q left by the previous one (the paper keeps one Q
   table, "updated according to the previous ones"). The ``ops`` cost, pairs backed up summed over
   the sweeps (the last one included), therefore counts the sweeps needed to re-converge after
-  what was learned since, not from scratch; this is what the public code's timings measure too.
+  what was learned since, not from scratch (a cold start from Q = 1 at every inference would
+  cost several times more sweeps; SPEC's ops definition counts whatever sweeps are run).
 - The rewarded state becomes known on the first arrival that pays r > 0: its Q values are 0 from
   then on, MB erases what it had learned of its outgoing transitions, and does not model the
   reset out of it. When the reward has moved away it is an ordinary state again, learned afresh
@@ -29,8 +30,10 @@ with their current probability of reaching it times its latest reward (the later
 not a sum); in-place (Gauss-Seidel) sweeps with no cap, visiting states in the order they were
 first left and actions in the order first tried.
 
-Speed: the sweeps run in one compiled kernel (numba) over a compressed copy of the tried rows
-(at most N successors each), so an inference costs microseconds, not the public code's ~13 ms.
+Speed: the sweeps run in one compiled kernel (numba, ``cache=True``) over compact rows — the
+paper's window itself (N slots weighing 1/n each), or the public code's observed next states —
+so an inference costs microseconds, not the public code's ~13 ms. Measured against synchronous
+sweeps as dense numpy products in bench/bench_agents.py.
 """
 
 from __future__ import annotations
