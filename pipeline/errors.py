@@ -13,6 +13,7 @@ __all__ = [
     "PipelineError",
     "StepsError",
     "TopicError",
+    "TrialsError",
     "UnknownTypeError",
 ]
 
@@ -23,6 +24,10 @@ class PipelineError(MetanavError):
 
 class GapError(PipelineError):
     """Trials and simulations that cannot be compared (another map, other agents, no overlap)."""
+
+
+class TrialsError(PipelineError):
+    """Trial recordings or logs that cannot be made into trial traces."""
 
 
 class IngestError(PipelineError):

@@ -206,7 +206,7 @@ def report_markdown(result: GapResult) -> str:
         f"- dynamics: {dyn['pairs_flagged']} of {dyn['pairs_tested']} tested (state, action) "
         f"pairs differ from the exploration at FDR {result.options.dynamics.fdr}"
         f" ({_fmt(dyn['flagged_rate'])}); mean JS distance {_fmt(dyn['mean_js'])};",
-        f"- state occupancy: TV {_fmt(vis['tv'])}, permutation p {_fmt(vis['permutation_p'])}.",
+        f"- state occupancy: TV {_fmt(vis['tv'])}, permutation p {_fmt(vis['permutation_p'])};",
     ]
     if sel.get("recorded"):
         for seg in sel["segments"]:

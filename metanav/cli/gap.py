@@ -9,10 +9,12 @@ from typing import Annotated
 import typer
 
 from metanav.cli._app import app, say
-from pipeline.errors import GapError
+from pipeline.errors import GapError, TrialsError
 from pipeline.gap import GapOptions, compute_gap, load_inputs
 from pipeline.gap_report import write_report
 from pipeline.gap_stats import DynamicsOptions
+from pipeline.ingest import IngestOptions
+from pipeline.trials import TrialsOptions, is_public_log, trials_from_bags, trials_from_logs
 
 
 @app.command("gap")
@@ -102,3 +104,60 @@ def gap_command(
     )
     if m["not_recorded"]:
         say(f"not recorded in the trials: {', '.join(m['not_recorded'])}")
+
+
+@app.command("trials")
+def trials_command(
+    *,
+    inputs: Annotated[
+        list[Path],
+        typer.Argument(help="Trial bags (one run each), or the public implementation's logs."),
+    ],
+    out: Annotated[Path, typer.Option("-o", "--out", help="Folder to write trials.parquet into.")],
+    map_path: Annotated[
+        Path | None,
+        typer.Option("--map", help="The exploration's states.parquet (required for bags)."),
+    ] = None,
+    agent: Annotated[
+        str, typer.Option("--agent", help="The agent that ran the trials (e.g. MC-EC).")
+    ] = "MC-EC",
+    input_format: Annotated[
+        str,
+        typer.Option(
+            "--format", help="'bags', 'logs' (the public implementation's), or 'auto' (detect)."
+        ),
+    ] = "auto",
+    reward_state: Annotated[
+        int | None,
+        typer.Option("--reward-state", help="Bags without a reward topic: the rewarded state."),
+    ] = None,
+    seed: Annotated[int, typer.Option("--seed", help="The trials' root seed, if any.")] = 0,
+    pose_topic: Annotated[
+        str | None, typer.Option("--pose-topic", help="Pose topic, tf topic or tf:PARENT->CHILD.")
+    ] = None,
+    msg_dir: Annotated[
+        Path | None, typer.Option("--msg-dir", help="Folder of .msg files for custom types.")
+    ] = None,
+) -> None:
+    """Map real trials onto the exploration's states: OUT/trials.parquet, in the traces schema."""
+    if input_format not in ("auto", "bags", "logs"):
+        msg = f"unknown --format {input_format!r}; choose 'auto', 'bags' or 'logs'"
+        raise TrialsError(msg)
+    logs = [is_public_log(p) for p in inputs]
+    if input_format == "auto" and any(logs) and not all(logs):
+        msg = "give either bags or the public implementation's logs, not both"
+        raise TrialsError(msg)
+    ingest_options = IngestOptions(pose_topic=pose_topic, msg_dir=msg_dir)
+    options = TrialsOptions(
+        agent=agent, seed=seed, reward_state=reward_state, ingest=ingest_options
+    )
+    if input_format == "logs" or (input_format == "auto" and all(logs)):
+        result = trials_from_logs(inputs, out, options, map_path)
+    else:
+        if map_path is None:
+            msg = "trial bags need the exploration's map: give --map STATES.parquet"
+            raise TrialsError(msg)
+        result = trials_from_bags(inputs, map_path, out, options)
+    say(f"trials: {result.path} ({result.runs} runs, {result.steps} steps)")
+    if result.not_recorded:
+        say(f"not recorded (null): {', '.join(result.not_recorded)}")
