@@ -23,6 +23,7 @@ _COMMAND_MODULES: tuple[str, ...] = (
     "ingest",
     "replicate",
     "synth",
+    "synth_trials",
     "transitions",
 )
 

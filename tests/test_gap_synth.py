@@ -1,0 +1,115 @@
+"""``metanav synth trials``: closed-loop trials on the stand-in, with the decision topics."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pyarrow as pa
+import pytest
+from rosbags.highlevel import AnyReader
+
+from metanav.cli import main
+from metanav.provenance import Provenance, write_parquet_atomic
+from metanav.schemas import STATES
+from sim.arena import default_arena, even_centres
+from sim.errors import SimError
+from sim.robot import RobotParams
+from sim.task import load_task
+from sim.trials import TrialsConfig, default_task, run_trial
+
+
+@pytest.fixture
+def stand_in_map(tmp_path: Path) -> Path:
+    centres = even_centres(default_arena(), 0.75, RobotParams().radius)
+    table = pa.table(
+        {
+            "state": np.arange(len(centres), dtype=np.int32),
+            "x": centres[:, 0],
+            "y": centres[:, 1],
+            "samples": np.ones(len(centres), dtype=np.int64),
+        },
+        schema=STATES.arrow,
+    )
+    path = tmp_path / "explore" / "states.parquet"
+    provenance = Provenance("states", 1, summary={"n_states": len(centres), "frame": "map"})
+    write_parquet_atomic(table, path, provenance)
+    return path
+
+
+def _topics(bag: Path) -> dict[str, list[object]]:
+    found: dict[str, list[object]] = {}
+    with AnyReader([bag]) as reader:
+        for conn, _, raw in reader.messages():
+            found.setdefault(conn.topic, []).append(reader.deserialize(raw, conn.msgtype))
+    return found
+
+
+def test_synth_trials_records_bags_with_the_decision_topics(
+    tmp_path: Path, stand_in_map: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "trials"
+    args = ["synth", "trials", "--map", str(stand_in_map), "-o", str(out), "--agent", "MC-EC",
+            "--trials", "2", "--steps", "30", "--seed", "3", "--cost", "ops",
+            "--block", "14,18"]  # fmt: skip
+    assert main(args) == 0
+    err = capsys.readouterr().err
+    assert "trial_000.bag: 30 actions" in err
+    assert "blocked: a wall at x 4.29-4.34" in err
+    record = json.loads((out / "trials.json").read_text())
+    assert record["wall"] == pytest.approx([4.295, 0.9, 4.345, 1.71], abs=0.011)
+    task = load_task(out / "task.toml")
+    assert task.initial_states == (0, 36)
+    assert task.reward_state == 24
+    topics = _topics(out / "trial_000.bag")
+    assert len(topics["/decision/action"]) == 30
+    experts = [m.data for m in topics["/decision/expert"]]  # type: ignore[attr-defined]
+    assert len(experts) == 30
+    assert set(experts) <= {"MF", "MB"}
+    # the ops cost model measures no time: no inference topic
+    assert "/decision/inference_ns" not in topics
+    assert {"/odom", "/tf", "/mobile_base/events/bumper", "/decision/state"} <= set(topics)
+    # same seed: the same bag, byte for byte
+    again = tmp_path / "again"
+    assert main([*args[:5], str(again), *args[6:]]) == 0
+    assert (again / "trial_001.bag").read_bytes() == (out / "trial_001.bag").read_bytes()
+
+
+def test_a_trial_pays_on_arrival_and_carries_the_robot_back() -> None:
+    arena = default_arena()
+    centres = even_centres(arena, 0.75, RobotParams().radius)
+    # a goal next to the start, so that a short trial reaches it
+    task = default_task(arena, centres, 120)
+    task = type(task)(120, (0,), 5, 1.0, ())
+    run = run_trial(
+        TrialsConfig(agent="MB", steps=120, seed=1, cost="ops"), task, arena, centres, 0
+    )
+    cols = run.columns
+    paid = np.flatnonzero(cols["reward"] > 0)
+    assert paid.size >= 1
+    assert (cols["next_state"][paid] == 5).all()
+    after = paid[paid + 1 < len(cols["state"])] + 1
+    assert (cols["next_state"][after] == 0).all()  # carried back to the initial state
+    assert all(run.outcomes[k].next_state == 0 for k in after)
+
+
+def test_synth_trials_refuses_table_changes_and_unknown_states(
+    tmp_path: Path, stand_in_map: Path
+) -> None:
+    task = tmp_path / "task.toml"
+    task.write_text(
+        "steps = 10\ninitial_states = [0]\n[reward]\nstate = 5\nvalue = 1.0\n"
+        "[[change]]\nat = 5\nblock = [14, 18]\n"
+    )
+    base = ["synth", "trials", "--map", str(stand_in_map), "-o", str(tmp_path / "o")]
+    assert main([*base, "--task", str(task), "--trials", "1"]) == 1
+    assert main([*base, "--block", "14,99", "--trials", "1", "--steps", "5"]) == 1
+    from sim.trials import synth_trials
+
+    with pytest.raises(SimError, match="'block' change of the table; on the robot"):
+        synth_trials(tmp_path / "o", np.zeros((38, 2)), TrialsConfig(), load_task(task))
+    with pytest.raises(SimError, match=r"--block takes two states as S1,S2, not 'x'"):
+        from sim.trials import parse_pair
+
+        parse_pair("x")
