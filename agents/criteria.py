@@ -22,7 +22,6 @@ import math
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.special import entr
 
 __all__ = [
     "EntropyAndCost",
@@ -42,7 +41,9 @@ def entropy_bits(probs: NDArray[np.float64], floor: float = 0.0) -> NDArray[np.f
     ``floor > 0`` raises smaller probabilities to it first (the public code uses 1e-7).
     """
     p = np.maximum(probs, floor) if floor > 0.0 else probs
-    return np.asarray(entr(p).sum(axis=-1) / _LN2, dtype=np.float64)
+    positive = p > 0.0
+    terms = np.where(positive, p * np.log(np.where(positive, p, 1.0)), 0.0)
+    return np.asarray(-terms.sum(axis=-1) / _LN2, dtype=np.float64)
 
 
 def kappa(h_mf: float, eta: float = 7.0) -> float:
