@@ -24,12 +24,12 @@ Choices where the paper is silent (each a field of :class:`DQNParams`):
   implementation passed it to Adam, but Adam's steps are about lr per weight whatever the gradient,
   so 0.1 moves each weight by up to 0.1 per minibatch, two orders above Adam's usual 1e-3; for
   SGD on targets in [0, 1], 0.1 is an ordinary rate. Measured on the real arena (6400 actions,
-  goal moved at 1600, 3 runs each, a quick harness): SGD at 0.1 earned 46 rewards,
-  Adam at 0.1 30, Adam at 1e-3 144 — against about 38 for a uniformly random policy and 235 for
-  the softmax (tau = 0.05) over the exact Q*. The paper's rate therefore leaves the DQN close to
-  random, whichever optimiser; the agent "DQN-Adam" (:data:`ADAM`) is the DQN with Adam at 1e-3,
-  the one a user would reach for, run beside it so that the comparison does not rest on one
-  learning rate. ``optimizer="adam"`` with the default rate gives the public code's choice.
+  goal moved at 1600, 3 runs each, a quick harness): SGD at 0.1 earned 46 rewards, Adam at 0.1
+  30, Adam at 1e-3 144 — against 34 expected of a uniformly random policy and 212 of the softmax
+  (tau = 0.05) over the exact optimal values (computed from the tables). The paper's rate leaves
+  the DQN close to random, whichever optimiser; the agent "DQN-Adam" (:data:`ADAM`) is the DQN
+  with Adam at 1e-3, the one a user would reach for, run beside it so that the comparison does not
+  rest on one learning rate. ``optimizer="adam"`` with the default rate is the public code's.
 - Loss: Huber (smooth L1, delta = 1) of the TD error, Mnih et al.'s error clipping; with rewards
   in [0, 1] most errors are under 1, where it is half the squared error.
 - Replay: 1000 transitions (as the public implementation), first in first out, so that after a
