@@ -23,6 +23,7 @@ rather than against walls.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 from typing import Any, NamedTuple
 
@@ -167,6 +168,13 @@ def even_centres(
     bands, then x, then y): lanes get a row of centres down their middle, open areas fill in from
     their middle. Every free point ends within ``spacing`` of a centre. Deterministic.
     """
+    # Cached: every recording of an arena asks for the same centres.
+    return _even_centres(arena, float(spacing), float(radius), float(step)).copy()
+
+
+@functools.lru_cache(maxsize=16)
+def _even_centres(arena: Arena, spacing: float, radius: float, step: float) -> FloatArray:
+    """:func:`even_centres`, uncached."""
     if not np.isfinite(spacing) or spacing <= 0:
         msg = f"the spacing of the centres must be a positive length in metres, not {spacing!r}"
         raise SimError(msg)

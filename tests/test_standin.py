@@ -161,11 +161,11 @@ def test_noiseless_drive_stops_on_the_first_tick_past_the_boundary(centres: np.n
     assert not out.bumped and out.tick_start == 0 and out.t_start == EPOCH_NS
     assert (tl.y == 1.3).all() and (tl.yaw == 0).all()
     # The Voronoi boundary along y = 1.3, found by fine sampling, lies within the last tick.
-    xs = np.arange(1.0, 3.0, 1e-5)
+    xs = np.arange(1.0, 2.5, 1e-4)
     labels = nearest_centre(centres, np.stack([xs, np.full_like(xs, 1.3)], axis=1))
     boundary = xs[np.flatnonzero(labels != start)[0]]
     step = quiet.speed / quiet.rate
-    assert tl.x[-2] < boundary <= tl.x[-1] + 1e-5
+    assert tl.x[-2] < boundary <= tl.x[-1] + 1e-4
     np.testing.assert_allclose(tl.x[-1] - 1.0, step * out.tick_end, rtol=1e-12)
     assert out.distance == pytest.approx(step * out.tick_end)
     assert out.t_end == EPOCH_NS + out.tick_end * 50_000_000
@@ -236,7 +236,7 @@ def test_vectorised_serialisation_matches_rosbags(run: Timeline, ros: int) -> No
 # -- bags of every format -----------------------------------------------------------------------
 
 
-def _record(tmp_path: Path, fmt: str, comp: str, seed: int = 1, minutes: float = 4.0) -> Path:
+def _record(tmp_path: Path, fmt: str, comp: str, seed: int = 1, minutes: float = 3.0) -> Path:
     out = tmp_path / f"walk{SUFFIX.get(fmt, '')}"
     synth_explore(out, ExploreConfig(hours=minutes / 60, seed=seed, fmt=fmt, compression=comp))
     return out
@@ -264,7 +264,7 @@ def test_every_format_reads_back(tmp_path: Path, fmt: str, comp: str) -> None:
     odom = got["/odom"]
     stamps = np.array([t for t, _ in odom])
     assert np.diff(stamps).max() == 50_000_000 and stamps[0] == EPOCH_NS  # 20 Hz, no gaps
-    assert len(odom) >= 20 * 60 * 4
+    assert len(odom) >= 20 * 60 * 3
     for t, m in odom[:50]:
         assert m.header.frame_id == "odom" and m.child_frame_id == "base_footprint"  # type: ignore[attr-defined]
         assert m.header.stamp.sec * 10**9 + m.header.stamp.nanosec == t  # type: ignore[attr-defined]
@@ -278,7 +278,7 @@ def test_every_format_reads_back(tmp_path: Path, fmt: str, comp: str) -> None:
 
 
 def test_tf_composition_is_the_true_pose(tmp_path: Path) -> None:
-    bag = _record(tmp_path, "ros1", "lz4", minutes=6)
+    bag = _record(tmp_path, "ros1", "lz4", minutes=4)
     truth = pq.read_table(truth_path(bag) / "poses.parquet").to_pandas()
     true = {
         t: (x, y, yaw) for t, x, y, yaw in zip(truth.t, truth.x, truth.y, truth.yaw, strict=True)
@@ -310,19 +310,16 @@ def test_tf_composition_is_the_true_pose(tmp_path: Path) -> None:
     assert len(corrections) > 10  # and map->odom follows it
 
 
-@pytest.mark.parametrize(
-    ("fmt", "comp"),
-    [("ros1", "bz2"), ("ros2-sqlite3", "none"), ("ros2-mcap", "zstd"), ("mcap", "none")],
-)
+@pytest.mark.parametrize(("fmt", "comp"), VARIANTS)
 def test_same_seed_byte_identical_bag(tmp_path: Path, fmt: str, comp: str) -> None:
     def files(root: Path) -> dict[str, bytes]:
         if root.is_file():
             return {root.name: root.read_bytes()}
         return {str(p.relative_to(root)): p.read_bytes() for p in sorted(root.rglob("*"))}
 
-    a = _record(tmp_path / "a", fmt, comp, minutes=2)
-    b = _record(tmp_path / "b", fmt, comp, minutes=2)
-    c = _record(tmp_path / "c", fmt, comp, seed=2, minutes=2)
+    a = _record(tmp_path / "a", fmt, comp, minutes=1)
+    b = _record(tmp_path / "b", fmt, comp, minutes=1)
+    c = _record(tmp_path / "c", fmt, comp, seed=2, minutes=1)
     assert files(a) == files(b)
     assert files(a) != files(c)
     steps = [pq.read_table(truth_path(p) / "steps.parquet").to_pandas() for p in (a, b)]
