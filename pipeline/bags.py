@@ -31,6 +31,7 @@ from rosbags.serde import SerdeError
 from rosbags.typesys import Stores, TypesysError, get_types_from_idl, get_types_from_msg
 from rosbags.typesys import get_typestore as _get_typestore
 
+from pipeline.chunks import ChunkPlan, mcap_plan, read_blocks, ros1_connections, ros1_plan
 from pipeline.errors import BagError, UnknownTypeError
 
 if TYPE_CHECKING:
@@ -102,6 +103,7 @@ class Recording:
         start_ns: int,
         end_ns: int,
         close: Callable[[], None],
+        planner: Callable[[set[str]], ChunkPlan | None] | None = None,
     ) -> None:
         self.path = path
         self.kind = kind
@@ -113,6 +115,11 @@ class Recording:
         self.end_ns = end_ns
         self.lost: list[LostRange] = []
         self._close = close
+        self._planner = planner
+
+    def chunk_plan(self, topics: set[str]) -> ChunkPlan | None:
+        """How to read ``topics`` chunk by chunk (:mod:`pipeline.chunks`), or None."""
+        return self._planner(topics) if self._planner is not None else None
 
     def __enter__(self) -> Recording:
         return self
@@ -195,7 +202,7 @@ def open_recording(
         raise BagError(msg) from err
     fallback = _fallback_store(path, typestore, ros1=head.startswith(_ROS1_MAGIC))
     if head.startswith(_ROS1_MAGIC):
-        return _open_rosbags(path, Reader1, "ros1", fallback, extra, salvage=salvage)
+        return _open_ros1(path, fallback, extra, salvage=salvage)
     if head.startswith(_MCAP_MAGIC):
         if path.suffix == ".mcap":
             with suppress(BagError):
@@ -353,6 +360,16 @@ def _open_rosbags(
     start = reader.start_time if connections else 0
     end = reader.end_time if connections else 0
     encoding: Encoding = "ros1" if kind == "ros1" else "cdr"
+    storage = reader.storage
+    if hasattr(storage, "storages"):  # a ROS 2 folder: chunk reading for one mcap file only
+        storage = storage.storages[0] if len(storage.storages) == 1 else None
+    planner = None
+    if storage is not None and hasattr(storage, "chunks"):
+        mcap = storage
+
+        def planner(wanted: set[str]) -> ChunkPlan | None:
+            return mcap_plan(Path(mcap.path), mcap, wanted)
+
     return Recording(
         path=path,
         kind=kind,
@@ -363,7 +380,97 @@ def _open_rosbags(
         start_ns=start,
         end_ns=end,
         close=reader.close,
+        planner=planner,
     )
+
+
+def _open_ros1(path: Path, fallback: Typestore, extra: Typesdict, *, salvage: bool) -> Recording:
+    """A ROS 1 bag: connections and chunk infos from its index section, messages chunk by
+    chunk (rosbags' reader, which holds the whole message index in memory, only where the
+    chunks overlap in time)."""
+    try:
+        connections, chunk_infos = ros1_connections(path)
+    except (*_READ_ERRORS, KeyError) as err:
+        if salvage:
+            from pipeline.salvage import open_ros1_salvage
+
+            return open_ros1_salvage(path, fallback, extra)
+        raise _damaged(path, err) from err
+    topic_of = {c: f["topic"].decode() for c, f in connections.items()}
+    type_of = {c: _ros1_type(f["type"].decode()) for c, f in connections.items()}
+    definitions = [
+        (type_of[c], "msg", f.get("message_definition", b"").decode(errors="replace"))
+        for c, f in connections.items()
+    ]
+    store = build_typestore(definitions, fallback, extra, path, set(type_of.values()))
+    counts: dict[int, int] = {}
+    for _, _, _, per_conn in chunk_infos:
+        for conn, n in per_conn.items():
+            counts[conn] = counts.get(conn, 0) + n
+    topics: dict[str, TopicInfo] = {}
+    for c in connections:
+        known = topics.get(topic_of[c])
+        total = counts.get(c, 0) + (known.messages if known else 0)
+        topics[topic_of[c]] = TopicInfo(topic_of[c], type_of[c], total)
+
+    def planner(wanted: set[str]) -> ChunkPlan | None:
+        chosen = {c: t for c, t in topic_of.items() if t in wanted}
+        return ros1_plan(path, chunk_infos, chosen) if chosen else None
+
+    def stream(wanted: set[str]) -> Iterator[RawMessage]:
+        plan = planner(wanted)
+        if plan is None:
+            yield from _rosbags_ros1(path, wanted)
+            return
+        try:
+            for block in read_blocks(plan, 4096):
+                ends = (block.starts + block.lengths).tolist()
+                data = block.buf
+                for t, cid, start, end in zip(
+                    block.t_log.tolist(),
+                    block.ids.tolist(),
+                    block.starts.tolist(),
+                    ends,
+                    strict=True,
+                ):
+                    yield t, topic_of[cid], data[start:end].tobytes()
+        except (*_READ_ERRORS, KeyError) as err:
+            raise _damaged(path, err, "while reading messages") from err
+
+    starts = [s for _, s, _, _ in chunk_infos]
+    ends = [e for _, _, e, _ in chunk_infos]
+    return Recording(
+        path=path,
+        kind="ros1",
+        encoding="ros1",
+        topics=topics,
+        typestore=store,
+        stream=stream,
+        start_ns=min(starts, default=0),
+        end_ns=max(ends, default=0),
+        close=_nothing,
+        planner=planner,
+    )
+
+
+def _ros1_type(name: str) -> str:
+    pkg, _, rest = name.partition("/")
+    return name if rest.startswith("msg/") else f"{pkg}/msg/{rest}"
+
+
+def _rosbags_ros1(path: Path, wanted: set[str]) -> Iterator[RawMessage]:
+    reader = Reader1(path)
+    try:
+        reader.open()
+        chosen = [c for c in reader.connections if c.topic in wanted]
+        if chosen:
+            for connection, t, raw in reader.messages(connections=chosen):
+                yield t, connection.topic, raw
+    except _READ_ERRORS as err:
+        raise _damaged(path, err, "while reading messages") from err
+    finally:
+        with suppress(Exception):
+            reader.close()
 
 
 def _storage(path: Path) -> str | None:

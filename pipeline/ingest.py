@@ -19,8 +19,10 @@ memory stays bounded whatever the bags' size, and both files are written atomica
 
 from __future__ import annotations
 
+import itertools
 from collections import Counter
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
+from concurrent.futures import ThreadPoolExecutor
 from contextlib import ExitStack
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -33,13 +35,16 @@ from metanav.progress import progress_bar
 from metanav.provenance import ParquetStream, Provenance, describe_inputs, json_safe
 from metanav.schemas import EVENTS, POSES
 from pipeline.bags import LostRange, Recording, merged_messages, open_recording
+from pipeline.chunks import ChunkPlan, read_blocks
 from pipeline.errors import NoPoseSourceError, TopicError
 from pipeline.poses import (
     PoseBatch,
     TfBatch,
     TfChain,
+    decode_pose_block,
     decode_poses,
     decode_tf,
+    decode_tf_block,
     standard_layout,
 )
 from pipeline.sources import PoseSource, choose_pose_source
@@ -64,7 +69,7 @@ class IngestOptions:
     expert_topic: str = "/decision/expert"
     inference_topic: str = "/decision/inference_ns"
     stamps: str = "auto"  #: pose times: "header", "log" (receive time) or "auto" (see module)
-    batch_size: int = 65_536  #: messages decoded (and rows written) at a time
+    batch_size: int = 32_768  #: messages decoded (and rows written) at a time
 
     def event_topics(self) -> dict[str, str]:
         """Event topic → kind."""
@@ -290,7 +295,9 @@ class _Run:
                 "yaw": pa.array(batch.yaw[keep], pa.float64()),
                 "frame": frames.cast(pa.string()),
                 "bag": bags.cast(pa.string()),
-                "topic": pa.array([self.source.name] * n, pa.string()),
+                "topic": pa.DictionaryArray.from_arrays(
+                    pa.array(np.zeros(n, np.int32)), pa.array([self.source.name])
+                ).cast(pa.string()),
             }
         )
 
@@ -413,39 +420,24 @@ def _stream(
     run = _Run(recordings, source, options)
     wanted = set(source.topics) | set(options.event_topics())
     parameters = json_safe(asdict(options))
-    inputs = describe_inputs([r.path for r in recordings])
-    poses_prov = Provenance(POSES.name, POSES.version, inputs, parameters)
-    events_prov = Provenance(EVENTS.name, EVENTS.version, inputs, parameters)
+    poses_prov = Provenance(POSES.name, POSES.version, [], parameters)
+    events_prov = Provenance(EVENTS.name, EVENTS.version, [], parameters)
     total = sum(t.messages for r in recordings for name, t in r.topics.items() if name in wanted)
-    streams = [r.messages(wanted & set(r.topics)) for r in recordings]
-    pose_topics = set(source.topics)
-    batch = options.batch_size
+    plans = [r.chunk_plan(wanted & set(r.topics)) for r in recordings]
+    apart = all(a.end_ns <= b.start_ns for a, b in itertools.pairwise(recordings))
     with (
+        # the inputs' sha256 is computed beside the reading (hashlib releases the GIL)
+        ThreadPoolExecutor(max_workers=1) as pool,
         ParquetStream(out_dir / "poses.parquet", POSES.arrow, poses_prov) as poses,
         ParquetStream(out_dir / "events.parquet", EVENTS.arrow, events_prov) as events,
         progress_bar(progress) as bar,
     ):
+        hashing = pool.submit(describe_inputs, [r.path for r in recordings])
         task = bar.add_task("ingest", total=total)
-        done = pending = 0
-        raws, t_logs, seqs = run.raws, run.t_logs, run.seqs
-        # the hot loop: one append per pose message, decoding is done per batch
-        for t, index, topic, raw in merged_messages(streams):
-            done += 1
-            if topic in pose_topics:
-                raws[index].append(raw)
-                t_logs[index].append(t)
-                seqs[index].append(done)
-                pending += 1
-                if pending >= batch:
-                    poses.write(run.flush_poses())
-                    events.write(run.flush_events())
-                    bar.update(task, completed=done)
-                    raws, t_logs, seqs, pending = run.raws, run.t_logs, run.seqs, 0
-            else:
-                run.add_event(t, index, topic, raw)
-        poses.write(run.flush_poses())
-        events.write(run.flush_events())
-        bar.update(task, completed=done)
+        if apart and all(plan is not None for plan in plans):
+            _by_chunks(run, plans, poses, events, lambda n: bar.advance(task, n))
+        else:
+            _by_messages(run, wanted, poses, events, lambda n: bar.advance(task, n))
         if poses.rows == 0:
             msg = (
                 f"no pose could be read from {source.name!r} in "
@@ -455,7 +447,94 @@ def _stream(
             raise NoPoseSourceError(msg)
         summary = _summary(run, poses.rows, events.rows)
         poses_prov.summary = events_prov.summary = summary.to_dict()
+        poses_prov.inputs = events_prov.inputs = hashing.result()
     return summary
+
+
+def _by_chunks(
+    run: _Run,
+    plans: Sequence[ChunkPlan | None],
+    poses: ParquetStream,
+    events: ParquetStream,
+    advance: Callable[[int], None],
+) -> None:
+    """The fast path: each bag read a run of whole chunks at a time; its pose messages decoded
+    together from the chunks' bytes, its (few) events one by one."""
+    batch = run.options.batch_size
+    pose_topics = set(run.source.topics)
+    for index, (recording, plan) in enumerate(zip(run.recordings, plans, strict=True)):
+        assert plan is not None
+        pose_ids = np.array([i for i, t in plan.topics.items() if t in pose_topics], np.int64)
+        for block in read_blocks(plan, batch):
+            is_pose = np.isin(block.ids, pose_ids)
+            if run.chain is not None:
+                tf = decode_tf_block(
+                    block.buf,
+                    block.starts[is_pose],
+                    block.lengths[is_pose],
+                    block.t_log[is_pose],
+                    encoding=recording.encoding,
+                    fast=run.fast[index],
+                    deserialize=recording.deserialize,
+                    msgtype=run.pose_types[index],
+                )
+                run.dropped["malformed"] += tf.malformed
+                composed, incomplete = run.chain.compose(tf)
+                run.dropped["tf_chain_incomplete"] += incomplete
+                poses.write(run._table(composed, np.full(len(composed.x), index, np.int32)))
+            else:
+                decoded = decode_pose_block(
+                    block.buf,
+                    block.starts[is_pose],
+                    block.lengths[is_pose],
+                    block.t_log[is_pose],
+                    shape=run.source.shape,
+                    encoding=recording.encoding,
+                    fast=run.fast[index],
+                    deserialize=recording.deserialize,
+                    msgtype=run.pose_types[index],
+                )
+                run.dropped["malformed"] += decoded.malformed
+                poses.write(run._table(decoded, np.full(len(decoded.x), index, np.int32)))
+            for k in np.flatnonzero(~is_pose).tolist():
+                start, length = int(block.starts[k]), int(block.lengths[k])
+                raw = block.buf[start : start + length].tobytes()
+                run.add_event(int(block.t_log[k]), index, plan.topics[int(block.ids[k])], raw)
+            events.write(run.flush_events())
+            advance(len(block.starts))
+
+
+def _by_messages(
+    run: _Run,
+    wanted: set[str],
+    poses: ParquetStream,
+    events: ParquetStream,
+    advance: Callable[[int], None],
+) -> None:
+    """The general path: all bags as one stream in log-time order, poses decoded per batch."""
+    streams = [r.messages(wanted & set(r.topics)) for r in run.recordings]
+    pose_topics = set(run.source.topics)
+    batch = run.options.batch_size
+    pending = 0
+    raws, t_logs, seqs = run.raws, run.t_logs, run.seqs
+    # the hot loop: one append per pose message, decoding is done per batch
+    for done, (t, index, topic, raw) in enumerate(merged_messages(streams)):
+        if topic in pose_topics:
+            raws[index].append(raw)
+            t_logs[index].append(t)
+            seqs[index].append(done)
+            pending += 1
+            if pending >= batch:
+                poses.write(run.flush_poses())
+                events.write(run.flush_events())
+                advance(pending)
+                raws, t_logs, seqs, pending = run.raws, run.t_logs, run.seqs, 0
+        else:
+            run.add_event(t, index, topic, raw)
+            advance(1)
+    poses.write(run.flush_poses())
+    events.write(run.flush_events())
+    advance(pending)
 
 
 def _summary(run: _Run, poses: int, events: int) -> IngestSummary:

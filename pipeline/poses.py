@@ -38,8 +38,10 @@ __all__ = [
     "PoseBatch",
     "TfBatch",
     "TfChain",
+    "decode_pose_block",
     "decode_poses",
     "decode_tf",
+    "decode_tf_block",
     "find_chain",
     "yaw_of",
 ]
@@ -131,8 +133,46 @@ def _gather(buf: NDArray[np.uint8], offsets: NDArray[np.int64], width: int) -> N
     return gathered
 
 
+def words(
+    buf: NDArray[np.uint8], offsets: NDArray[np.int64], dtype: str, count: int = 1
+) -> NDArray[Any]:
+    """``count`` values of ``dtype`` (e.g. ``<f8``) at each of ``offsets`` in ``buf``.
+
+    Gathering whole words from views of the buffer at each byte phase is much cheaper than
+    gathering their bytes one by one; a batch's offsets usually share one phase.
+    """
+    size = np.dtype(dtype).itemsize
+    phase = offsets % size
+    out = np.empty((len(offsets), count), dtype=dtype)
+    for p in np.unique(phase).tolist():
+        rows = np.flatnonzero(phase == p) if len(offsets) and np.any(phase != p) else slice(None)
+        usable = (len(buf) - p) // size * size
+        view = buf[p : p + usable].view(dtype)
+        out[rows] = view[((offsets[rows] - p) // size)[:, None] + np.arange(count)]
+    return out
+
+
 def _u32(buf: NDArray[np.uint8], offsets: NDArray[np.int64]) -> NDArray[np.int64]:
-    return _gather(buf, offsets, 4).view("<u4").ravel().astype(np.int64)
+    return words(buf, offsets, "<u4").ravel().astype(np.int64)
+
+
+def _distinct_rows(rows: NDArray[np.uint8]) -> tuple[NDArray[np.uint8], NDArray[np.int64]]:
+    """``numpy.unique(rows, axis=0, return_inverse=True)``, fast: rows are hashed to one
+    64-bit word each (checked afterwards; a collision falls back to numpy's row sort)."""
+    n, width = rows.shape
+    padded = np.zeros((n, -(-width // 8) * 8), dtype=np.uint8)
+    padded[:, :width] = rows
+    packed = padded.view("<u8")
+    digest = np.zeros(n, dtype=np.uint64)
+    with np.errstate(over="ignore"):
+        for column in packed.T:
+            digest = digest * np.uint64(0x100000001B3) ^ column
+    _, first, inverse = np.unique(digest, return_index=True, return_inverse=True)
+    distinct = rows[first]
+    if not np.array_equal(distinct[inverse.ravel()], rows):
+        unique_rows, inverse = np.unique(rows, axis=0, return_inverse=True)
+        return unique_rows, inverse.ravel().astype(np.int64)
+    return distinct, inverse.ravel().astype(np.int64)
 
 
 def _frame_names(
@@ -153,9 +193,7 @@ def _frame_names(
         if length == 0:
             distinct, inverse = np.zeros((1, 0), dtype=np.uint8), np.zeros(len(rows), np.int64)
         else:
-            distinct, inverse = np.unique(
-                _gather(buf, offsets[rows], int(length)), axis=0, return_inverse=True
-            )
+            distinct, inverse = _distinct_rows(_gather(buf, offsets[rows], int(length)))
         base = len(names)
         names.extend(bytes(row).decode("utf-8", "replace").lstrip("/") for row in distinct)
         codes[rows] = base + inverse.ravel().astype(np.int32)
@@ -177,9 +215,36 @@ def decode_poses(
     lengths = np.fromiter(map(len, raws), dtype=np.int64, count=n)
     starts = np.zeros(n, dtype=np.int64)
     np.cumsum(lengths[:-1], out=starts[1:])
-    ends = starts + lengths
     # one copy of the batch; the padding keeps the reads of a short message inside the buffer
     buf = np.frombuffer(b"".join(itertools.chain(raws, (_PAD,))), dtype=np.uint8)
+    return decode_pose_block(
+        buf,
+        starts,
+        lengths,
+        t_log,
+        shape=shape,
+        encoding=encoding,
+        fast=fast,
+        deserialize=deserialize,
+        msgtype=msgtype,
+    )
+
+
+def decode_pose_block(
+    buf: NDArray[np.uint8],
+    starts: NDArray[np.int64],
+    lengths: NDArray[np.int64],
+    t_log: NDArray[np.int64],
+    *,
+    shape: str,
+    encoding: Encoding,
+    fast: bool,
+    deserialize: Any,
+    msgtype: str,
+) -> PoseBatch:
+    """Decode pose messages lying at ``starts`` (``lengths`` bytes each) in ``buf``, which must
+    extend at least 64 bytes past the last message."""
+    ends = starts + lengths
     ok = lengths >= 16
     if encoding == "cdr":
         ok &= buf[np.minimum(starts + 1, len(buf) - 1)] == 1  # CDR little-endian only
@@ -193,7 +258,7 @@ def decode_poses(
         cursor = fstart + flen
         name_len = flen
     else:
-        sec = _gather(buf, s + 4, 4).view("<i4").ravel().astype(np.int64)
+        sec = words(buf, s + 4, "<i4").ravel().astype(np.int64)
         cursor = fstart + flen
         name_len = np.maximum(flen - 1, 0)
     nsec = _u32(buf, s + 8)
@@ -210,7 +275,7 @@ def decode_poses(
         cursor = s + 4 + ((cursor - s - 4 + 7) // 8) * 8  # CDR aligns from byte 4
     valid &= cursor + 56 <= ends[good]
     cursor = np.where(valid, cursor, s)
-    values = _gather(buf, cursor, 56).view("<f8").reshape(-1, 7)
+    values = words(buf, cursor, "<f8", 7)
     codes, names = _frame_names(buf, fstart, np.where(valid, name_len, 0))
     keep = good[valid]
     stamp = sec[valid] * 1_000_000_000 + nsec[valid]
@@ -220,7 +285,10 @@ def decode_poses(
     malformed = int((~valid).sum())
     slow = np.flatnonzero(~ok)
     if len(slow):
-        extra = [_slow_pose(deserialize(raws[i], msgtype), shape) for i in slow.tolist()]
+        extra = [
+            _slow_pose(deserialize(buf[starts[i] : ends[i]].tobytes(), msgtype), shape)
+            for i in slow.tolist()
+        ]
         base = len(names)
         names.extend(sorted({e[4] for e in extra}))
         index = {name: base + k for k, name in enumerate(names[base:])}
@@ -251,6 +319,90 @@ def _slow_pose(msg: Any, shape: str) -> tuple[int, float, float, float, str]:
     stamp = msg.header.stamp
     t = int(stamp.sec) * 1_000_000_000 + int(getattr(stamp, "nanosec", 0))
     return t, float(pose.position.x), float(pose.position.y), yaw, msg.header.frame_id.lstrip("/")
+
+
+def decode_tf_block(
+    buf: NDArray[np.uint8],
+    starts: NDArray[np.int64],
+    lengths: NDArray[np.int64],
+    t_log: NDArray[np.int64],
+    *,
+    encoding: Encoding,
+    fast: bool,
+    deserialize: Any,
+    msgtype: str,
+) -> TfBatch:
+    """Decode tf messages lying in ``buf`` (see :func:`decode_pose_block`). Messages holding
+    one transform, the usual case, are decoded together; the others one by one."""
+    n = len(starts)
+    ends = starts + lengths
+    cdr = encoding == "cdr"
+    ok = np.full(n, fast) & (lengths >= 24)
+    if cdr:
+        ok &= buf[np.minimum(starts + 1, len(buf) - 1)] == 1
+    ok &= np.where(ok, _u32(buf, np.where(ok, starts + (4 if cdr else 0), 0)), 0) == 1
+    single = np.flatnonzero(ok)
+    s = starts[single]
+    base = s + (8 if cdr else 4)  # the TransformStamped: ROS 1 has a seq first
+    stamp_at = base if cdr else base + 4
+    sec = (words(buf, stamp_at, "<i4") if cdr else words(buf, stamp_at, "<u4")).ravel()
+    nsec = _u32(buf, stamp_at + 4)
+    flen = _u32(buf, stamp_at + 8)
+    fstart = stamp_at + 12
+    cursor = np.minimum(fstart + flen, ends[single])
+    if cdr:
+        cursor = s + 4 + ((cursor - s - 4 + 3) // 4) * 4
+    clen = _u32(buf, cursor)
+    cstart = cursor + 4
+    cursor = np.minimum(cstart + clen, ends[single])
+    if cdr:
+        cursor = s + 4 + ((cursor - s - 4 + 7) // 8) * 8
+    valid = cursor + 56 <= ends[single]
+    cursor = np.where(valid, cursor, s)
+    values = words(buf, cursor, "<f8", 7)[valid]
+    trim = 1 if cdr else 0
+    pcodes, pnames = _frame_names(buf, fstart, np.where(valid, np.maximum(flen - trim, 0), 0))
+    ccodes, cnames = _frame_names(buf, cstart, np.where(valid, np.maximum(clen - trim, 0), 0))
+    fast_rows = single[valid]
+    parents = [pnames[c] for c in pcodes[valid].tolist()]
+    children = [cnames[c] for c in ccodes[valid].tolist()]
+    stamps = (sec[valid].astype(np.int64) * 1_000_000_000 + nsec[valid]).tolist()
+    rest = np.ones(n, dtype=bool)
+    rest[fast_rows] = False
+    others = np.flatnonzero(rest)
+    if len(others) == 0:
+        return TfBatch(
+            np.array(stamps, np.int64),
+            t_log[fast_rows],
+            parents,
+            children,
+            values[:, :3],
+            values[:, 3:],
+            fast_rows.astype(np.int64),
+            0,
+        )
+    raws = [buf[starts[i] : ends[i]].tobytes() for i in others.tolist()]
+    slow = decode_tf(
+        raws,
+        t_log[others],
+        encoding=encoding,
+        fast=fast,
+        deserialize=deserialize,
+        msgtype=msgtype,
+    )
+    message = np.concatenate([fast_rows, others[slow.message]]).astype(np.int64)
+    order = np.argsort(message, kind="stable")
+    both_p, both_c = parents + slow.parent, children + slow.child
+    return TfBatch(
+        np.concatenate([np.array(stamps, np.int64), slow.stamp])[order],
+        np.concatenate([t_log[fast_rows], slow.t_log])[order],
+        [both_p[i] for i in order.tolist()],
+        [both_c[i] for i in order.tolist()],
+        np.concatenate([values[:, :3], slow.translation])[order],
+        np.concatenate([values[:, 3:], slow.rotation])[order],
+        message[order],
+        slow.malformed,
+    )
 
 
 def decode_tf(
