@@ -3,6 +3,7 @@ atomic traces with their provenance, and the CLI (its one-line errors included).
 
 from __future__ import annotations
 
+import importlib
 import re
 import sys
 from pathlib import Path
@@ -13,13 +14,15 @@ import pyarrow.dataset as ds
 import pyarrow.parquet as pq
 import pytest
 
-import sim.replicate as replicate_module
 from metanav.cli import main
 from metanav.provenance import InputFile, Provenance
 from metanav.schemas import TRACES
 from sim.errors import SimError
 from sim.replicate import read_traces, read_traces_provenance, replicate, run_seed
 from sim.table import TransitionTable
+
+# `sim` re-exports the function `replicate`, which hides the submodule of the same name.
+replicate_module = importlib.import_module("sim.replicate")
 
 STEPS = 150
 
@@ -133,6 +136,7 @@ def test_provenance_names_inputs_parameters_and_seed_scheme(
     assert p["change_steps"] == [80] and p["agent_index"] == {"MF": 0, "MB": 1, "MC-EC": 2}
     assert "spawn_key=(run, agent_names().index(agent))" in p["seed_scheme"]
     assert provenance.summary["rows"] == 3 * 2 * STEPS
+    assert provenance.summary["cpu_seconds_runs"] > 0
 
 
 def test_a_failed_replication_leaves_the_old_traces(
@@ -187,7 +191,7 @@ def test_cli_replicate_then_figures(
     )
     assert code == 0, capsys.readouterr().err
     err = capsys.readouterr().err
-    assert f"{4 * 2 * STEPS} steps of 2 runs" in err
+    assert f"{4 * 2 * STEPS} steps of 2 runs in" in err and "s CPU in the workers" in err
     assert "MC-Rnd" in (out / "summary.md").read_text()
     figures = sorted(p.name for p in (out / "figures").glob("*.png"))
     assert figures == ["cost.png", "figure3.png", "reward.png", "selection.png", "single_runs.png"]
