@@ -54,9 +54,6 @@ from agents.params import MBParams
 
 __all__ = ["ModelBased", "value_iteration"]
 
-#: Number of ones in each 10-bit history (the public code's binary window).
-_POPCOUNT = np.array([bin(i).count("1") for i in range(1 << 16)], dtype=np.int64)
-
 
 @njit(cache=True)
 def _sweeps(  # noqa: PLR0917 - a compiled kernel takes positional arguments
@@ -184,8 +181,7 @@ class ModelBased:
         self._counts = np.zeros((pairs, n_states), dtype=np.int64)
         self.visits = np.zeros(pairs, dtype=np.int64)
         # Binary histories (public code): one bit per execution, per observed next state.
-        self._bits = np.zeros((pairs, n_states), dtype=np.int64)
-        self._seen = np.zeros((pairs, n_states), dtype=bool)
+        self._histories: list[dict[int, int]] = [{} for _ in range(pairs)]
         # Sweep order: states in the order first left, actions in the order first tried.
         self._state_order: list[int] = []
         self._action_order: list[list[int]] = [[] for _ in range(n_states)]
@@ -246,35 +242,34 @@ class ModelBased:
         self._prob[pair, :n] = 1.0 / n
 
     def _observe_bits(self, pair: int, s2: int) -> None:
-        bits, seen = self._bits[pair], self._seen[pair]
-        if not seen[s2]:
-            seen[s2] = True
-            bits[s2] = 1  # the other histories are not shifted on this execution
+        # A few observed next states per pair: Python ints beat numpy rows of S entries here.
+        histories = self._histories[pair]
+        if s2 not in histories:
+            histories[s2] = 1  # the other histories are not shifted on this execution
         else:
             mask = (1 << self.params.window) - 1
-            bits[seen] = (bits[seen] << 1) & mask
-            bits[s2] |= 1
+            for state, bits in histories.items():
+                histories[state] = ((bits << 1) | (state == s2)) & mask
         self.visits[pair] += 1
-        ones = _POPCOUNT[bits]
-        self._set_row(pair, ones / ones.sum())
-
-    def _set_row(self, pair: int, row: NDArray[np.float64]) -> None:
-        self.t[pair] = row
-        successors = row.nonzero()[0]
-        k = len(successors)
-        if k > self._succ.shape[1]:  # a binary history can hold more next states than N
+        states = list(histories)
+        ones = [bits.bit_count() for bits in histories.values()]
+        total = sum(ones)
+        probs = [k / total for k in ones]
+        k = len(states)
+        if k > self._succ.shape[1]:  # more next states seen than the arrays' width
             grow = ((0, 0), (0, k - self._succ.shape[1]))
             self._succ, self._prob = np.pad(self._succ, grow), np.pad(self._prob, grow)
-        self._succ[pair, :k] = successors
-        self._succ[pair, k:] = 0
-        self._prob[pair, :k] = row[successors]
-        self._prob[pair, k:] = 0.0
+        self.t[pair] = 0.0
+        self.t[pair, states] = probs
+        self._succ[pair, :k] = states
+        self._prob[pair, :k] = probs
 
     def _erase(self, state: int) -> None:
         rows = slice(state * self.n_actions, (state + 1) * self.n_actions)
-        arrays = (self.t, self._counts, self._outcomes, self._bits, self._seen, self._prob)
-        for array in arrays:
+        for array in (self.t, self._counts, self._outcomes, self._prob):
             array[rows] = 0
+        for pair in range(rows.start, rows.stop):
+            self._histories[pair] = {}
         self.visits[rows] = 0
         self.paid_goal[rows] = -1
         self._credited = None
