@@ -10,11 +10,6 @@ import typer
 
 from metanav.cli._app import app, say
 from pipeline.errors import GapError, TrialsError
-from pipeline.gap import GapOptions, compute_gap, load_inputs
-from pipeline.gap_report import write_report
-from pipeline.gap_stats import DynamicsOptions
-from pipeline.ingest import IngestOptions
-from pipeline.trials import TrialsOptions, is_public_log, trials_from_bags, trials_from_logs
 
 
 @app.command("gap")
@@ -61,6 +56,11 @@ def gap_command(
 ) -> None:
     """Set real trials against the replications and the exploration table: report.md, PNGs and
     metrics.json."""
+    # Imported here: matplotlib and scipy.stats are not needed by the other commands.
+    from pipeline.gap import GapOptions, compute_gap, load_inputs
+    from pipeline.gap_report import write_report
+    from pipeline.gap_stats import DynamicsOptions
+
     if method not in ("homogeneity", "goodness-of-fit"):
         msg = f"unknown --method {method!r}; choose 'homogeneity' or 'goodness-of-fit'"
         raise GapError(msg)
@@ -140,6 +140,9 @@ def trials_command(
     ] = None,
 ) -> None:
     """Map real trials onto the exploration's states: OUT/trials.parquet, in the traces schema."""
+    from pipeline.ingest import IngestOptions
+    from pipeline.trials import TrialsOptions, is_public_log, trials_from_bags, trials_from_logs
+
     if input_format not in ("auto", "bags", "logs"):
         msg = f"unknown --format {input_format!r}; choose 'auto', 'bags' or 'logs'"
         raise TrialsError(msg)

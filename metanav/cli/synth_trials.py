@@ -13,10 +13,6 @@ import typer
 from metanav.cli._app import say
 from metanav.cli.synth import synth
 from metanav.progress import progress_bar
-from sim.task import load_task
-from sim.trials import TrialsConfig, parse_pair, read_centres, synth_trials
-
-_DEFAULTS = TrialsConfig()
 
 
 @synth.command("trials")
@@ -31,8 +27,8 @@ def trials_command(
     ],
     agent: Annotated[
         str, typer.Option("--agent", help="MF, MB, MC-EC, MC-E, MC-Rnd (DQN if installed).")
-    ] = _DEFAULTS.agent,
-    trials: Annotated[int, typer.Option("--trials", help="Number of trials.")] = _DEFAULTS.trials,
+    ] = "MC-EC",
+    trials: Annotated[int, typer.Option("--trials", help="Number of trials.")] = 10,
     steps: Annotated[
         int | None, typer.Option("--steps", help="Actions per trial (default: the task's).")
     ] = None,
@@ -67,6 +63,10 @@ def trials_command(
     ] = None,
 ) -> None:
     """Run an agent closed-loop on the stand-in robot and record each trial as a bag."""
+    # Imported here: the agents and the robot are not needed by the other commands.
+    from sim.task import load_task
+    from sim.trials import TrialsConfig, parse_pair, read_centres, synth_trials
+
     config = TrialsConfig(
         agent=agent,
         trials=trials,
