@@ -65,6 +65,7 @@ __all__ = [
     "parse_agents",
     "read_traces",
     "read_traces_provenance",
+    "read_traces_table",
     "replicate",
     "run_one",
     "run_seed",
@@ -85,11 +86,13 @@ _LOOP_COLUMNS = tuple(f.name for f in _FILE_SCHEMA if f.name not in ("run", "see
 
 
 class ReplicationResult(NamedTuple):
-    """Where the traces went, how many rows, and the wall time of the runs (s)."""
+    """Where the traces went, how many rows, the wall time of the runs and their summed CPU
+    time in the workers (s)."""
 
     traces: Path
     rows: int
     seconds: float
+    cpu_seconds: float
     parameters: dict[str, Any]
 
 
@@ -133,6 +136,17 @@ def run_one(setup: _Setup, job: _Job) -> dict[str, np.ndarray]:
     )
 
 
+_Result = tuple[dict[str, np.ndarray], float]
+
+
+def _timed_run(setup: _Setup, job: _Job) -> _Result:
+    """:func:`run_one` and the CPU seconds it took in its worker (a loaded machine's wall time
+    says little about the runs' own cost)."""
+    began = time.process_time()
+    columns = run_one(setup, job)
+    return columns, time.process_time() - began
+
+
 def _warm_up(setup: _Setup) -> None:
     """Run each agent briefly, once per worker, before the measured runs (cost ``wall`` only).
 
@@ -164,8 +178,8 @@ def _init_worker(setup: _Setup) -> None:
     _warm_up(setup)
 
 
-def _run_in_worker(job: _Job) -> dict[str, np.ndarray]:
-    return run_one(_WORKER_SETUP[0], job)
+def _run_in_worker(job: _Job) -> _Result:
+    return _timed_run(_WORKER_SETUP[0], job)
 
 
 def parse_agents(agents: str | Sequence[str]) -> tuple[str, ...]:
@@ -230,7 +244,7 @@ def _to_arrow(columns: dict[str, np.ndarray], run: int, root: int) -> pa.Table:
 class _Pending(Protocol):
     """A job's future: a concurrent.futures or a dask.distributed one."""
 
-    def result(self) -> dict[str, np.ndarray]: ...
+    def result(self) -> _Result: ...
 
 
 _Submit = Callable[[_Job], _Pending]
@@ -241,9 +255,9 @@ def _local(setup: _Setup, workers: int) -> Iterator[_Submit]:
     if workers == 1:
         _warm_up(setup)
 
-        def submit_here(job: _Job) -> Future[dict[str, np.ndarray]]:
-            done: Future[dict[str, np.ndarray]] = Future()
-            done.set_result(run_one(setup, job))
+        def submit_here(job: _Job) -> Future[_Result]:
+            done: Future[_Result] = Future()
+            done.set_result(_timed_run(setup, job))
             return done
 
         yield submit_here
@@ -280,7 +294,7 @@ def _dask(setup: _Setup, address: str) -> Iterator[_Submit]:
     try:
         [shared] = client.scatter([setup], broadcast=True)
         client.run(_warm_up, setup)
-        yield lambda job: client.submit(run_one, shared, job, pure=False)
+        yield lambda job: client.submit(_timed_run, shared, job, pure=False)
     finally:
         client.close()
 
@@ -357,12 +371,14 @@ def replicate(
         progress_task = bar.add_task(f"{len(names)} agents × {runs} runs", total=len(jobs))
         queue = iter(jobs)
         window = 4 * (8 if scheduler else workers)
+        cpu_seconds = 0.0
         pending = deque((job, submit(job)) for job in itertools.islice(queue, window))
         while pending:
             # Consumed in submission order, so that each agent's file holds its runs in order
             # whichever worker finished first; the window bounds the results held in memory.
             job, future = pending.popleft()
-            columns = future.result()
+            columns, cpu = future.result()
+            cpu_seconds += cpu
             upcoming = next(queue, None)
             if upcoming is not None:
                 pending.append((upcoming, submit(upcoming)))
@@ -371,8 +387,14 @@ def replicate(
         seconds = time.perf_counter() - started
         rows = sum(s.rows for s in streams.values())
         # Before the files close: the provenance is written at close.
-        provenance.summary.update({"rows": rows, "wall_seconds": round(seconds, 3)})
-    return ReplicationResult(target, rows, seconds, parameters)
+        provenance.summary.update(
+            {
+                "rows": rows,
+                "wall_seconds": round(seconds, 3),
+                "cpu_seconds_runs": round(cpu_seconds, 3),
+            }
+        )
+    return ReplicationResult(target, rows, seconds, cpu_seconds, parameters)
 
 
 @contextmanager
@@ -434,14 +456,15 @@ def _traces_dataset(path: Path) -> ds.Dataset:
     return ds.dataset(path, format="parquet")
 
 
-def read_traces(
+def read_traces_table(
     path: Path,
     *,
     agents: Sequence[str] | None = None,
     runs: Sequence[int] | None = None,
     columns: Sequence[str] | None = None,
-) -> pd.DataFrame:
-    """Traces as a frame in the TRACES column order; ``agents``/``runs`` filter before reading.
+) -> pa.Table:
+    """Traces as an Arrow table in the TRACES column order; ``agents``/``runs`` filter before
+    reading (a filter on agents reads only their partitions).
 
     ``path`` is a replication's ``traces.parquet`` directory (or a single traces file, as real
     trials write).
@@ -454,7 +477,19 @@ def read_traces(
     if runs is not None:
         by_run = ds.field("run").isin([int(r) for r in runs])
         condition = by_run if condition is None else condition & by_run
-    frame: pd.DataFrame = dataset.to_table(columns=wanted, filter=condition).to_pandas()
+    return dataset.to_table(columns=wanted, filter=condition)
+
+
+def read_traces(
+    path: Path,
+    *,
+    agents: Sequence[str] | None = None,
+    runs: Sequence[int] | None = None,
+    columns: Sequence[str] | None = None,
+) -> pd.DataFrame:
+    """:func:`read_traces_table` as a pandas frame."""
+    table = read_traces_table(path, agents=agents, runs=runs, columns=columns)
+    frame: pd.DataFrame = table.to_pandas()
     return frame
 
 

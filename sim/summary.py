@@ -53,6 +53,8 @@ from typing import Any
 
 import numpy as np
 import pandas as pd
+import pyarrow as pa
+import pyarrow.compute as pc
 from numpy.typing import NDArray
 from scipy import stats
 from scipy.ndimage import uniform_filter1d
@@ -64,6 +66,7 @@ __all__ = [
     "PAPER_FIGURES",
     "AgentCurves",
     "curves_from_frame",
+    "curves_from_table",
     "load_curves",
     "summarize",
     "summary_from_traces",
@@ -117,49 +120,66 @@ class AgentCurves:
 
 
 def curves_from_frame(frame: pd.DataFrame) -> dict[str, AgentCurves]:
-    """Arrange a traces frame (one row per step) as :class:`AgentCurves` per agent.
+    """Arrange a traces frame (one row per step, any order) as :class:`AgentCurves` per agent.
 
     Every run of an agent must have the same steps ``0 .. T - 1``.
     """
     curves: dict[str, AgentCurves] = {}
     for agent, group in frame.groupby("agent", sort=False, observed=True):
-        rows = group.sort_values(["run", "step"], kind="stable")
-        runs = np.unique(rows["run"].to_numpy(np.int64))
-        if len(rows) % len(runs):
-            msg = f"agent {agent!r}: runs of different lengths; give complete traces"
-            raise SimError(msg)
-        shape = (len(runs), len(rows) // len(runs))
-        steps = rows["step"].to_numpy(np.int64).reshape(shape)
-        if not (steps == np.arange(shape[1])).all():
-            msg = f"agent {agent!r}: each run must have the steps 0..{shape[1] - 1} once each"
-            raise SimError(msg)
-        winner = rows["winner"].astype("string") if "winner" in rows else None
-        others = []
-        if winner is None:
-            winner_mb = np.full(shape, np.nan)
-        else:
-            others = sorted(set(winner.dropna().unique()) - {"MB"})
-            is_mb = (winner == "MB").fillna(False).to_numpy(bool)
-            winner_mb = np.where(winner.isna().to_numpy(), np.nan, is_mb).reshape(shape)
-        curves[str(agent)] = AgentCurves(
-            agent=str(agent),
-            runs=runs,
-            reward=_column(rows, "reward", shape),
-            winner_mb=winner_mb.astype(np.float64),
-            p_mb=_column(rows, "p_mb", shape),
-            cost_ns=_column(rows, "cost_ns", shape),
-            cost_ops=_column(rows, "cost_ops", shape),
-            mc_ns=_column(rows, "mc_ns", shape),
-            other_expert="/".join(others) or "MF",
-        )
+        table = pa.Table.from_pandas(group.drop(columns="agent"), preserve_index=False)
+        curves[str(agent)] = curves_from_table(str(agent), table)
     return curves
 
 
-def _column(rows: pd.DataFrame, name: str, shape: tuple[int, int]) -> NDArray[np.float64]:
-    if name not in rows:
-        return np.full(shape, np.nan)
-    values = pd.to_numeric(rows[name], errors="coerce").astype("float64")
-    return np.asarray(values.to_numpy(np.float64, na_value=np.nan), np.float64).reshape(shape)
+def curves_from_table(agent: str, table: pa.Table) -> AgentCurves:
+    """One agent's traces (an Arrow table: run, step and the value columns) as arrays.
+
+    Straight from Arrow to numpy: a replication's files are already in (run, step) order, so
+    this is a reshape; any other order is sorted first.
+    """
+    run = table.column("run").to_numpy().astype(np.int64)
+    step = table.column("step").to_numpy().astype(np.int64)
+    n_steps = int(step.max()) + 1 if len(step) else 0
+    order = None
+    if len(run) > 1 and not (np.diff(run * n_steps + step) > 0).all():
+        order = np.lexsort((step, run))
+        run, step = run[order], step[order]
+    runs = np.unique(run)
+    if len(runs) == 0 or len(run) % len(runs):
+        msg = f"agent {agent!r}: runs of different lengths; give complete traces"
+        raise SimError(msg)
+    shape = (len(runs), len(run) // len(runs))
+    if not (step.reshape(shape) == np.arange(shape[1])).all():
+        msg = f"agent {agent!r}: each run must have the steps 0..{shape[1] - 1} once each"
+        raise SimError(msg)
+
+    def column(name: str) -> NDArray[np.float64]:
+        if name not in table.column_names:
+            return np.full(shape, np.nan)
+        values = table.column(name).cast(pa.float64()).to_numpy(zero_copy_only=False)
+        values = np.asarray(values, dtype=np.float64)
+        return (values if order is None else values[order]).reshape(shape)
+
+    others: list[str] = []
+    winner_mb = np.full(shape, np.nan)
+    if "winner" in table.column_names:
+        winner = table.column("winner").cast(pa.string())
+        others = sorted({w for w in pc.unique(winner).to_pylist() if w is not None} - {"MB"})
+        is_mb = pc.fill_null(pc.equal(winner, "MB"), False).to_numpy(zero_copy_only=False)
+        missing = pc.is_null(winner).to_numpy(zero_copy_only=False)
+        flat = np.where(missing, np.nan, is_mb.astype(np.float64))
+        winner_mb = (flat if order is None else flat[order]).reshape(shape)
+    return AgentCurves(
+        agent=agent,
+        runs=runs,
+        reward=column("reward"),
+        winner_mb=winner_mb,
+        p_mb=column("p_mb"),
+        cost_ns=column("cost_ns"),
+        cost_ops=column("cost_ops"),
+        mc_ns=column("mc_ns"),
+        other_expert="/".join(others) or "MF",
+    )
 
 
 # ------------------------------------------------------------------------------ statistics
@@ -384,7 +404,18 @@ def summary_markdown(summary: Mapping[str, Any], title: str = "Replication summa
     if params:
         shown = ", ".join(
             f"{k} = {params[k]}"
-            for k in ("table", "task", "preset", "cost", "runs", "steps", "seed")
+            for k in (
+                "table",
+                "task",
+                "preset",
+                "cost",
+                "runs",
+                "steps",
+                "seed",
+                "workers",
+                "wall_seconds",
+                "cpu_seconds_runs",
+            )
             if k in params
         )
         lines += [shown, ""]
@@ -484,17 +515,17 @@ def write_summary(summary: Mapping[str, Any], out_dir: Path, title: str | None =
 
 def load_curves(traces: Path, agents: Sequence[str] | None = None) -> dict[str, AgentCurves]:
     """Read a replication's traces one agent at a time (each read touches its partition only)."""
-    from sim.replicate import read_traces  # the reader lives with the writer
+    from sim.replicate import read_traces_table  # the reader lives with the writer
 
     names = agents if agents is not None else _agents_in(traces)
-    columns = ["run", "agent", "step", "reward", "winner", "p_mb", "cost_ns", "cost_ops", "mc_ns"]
+    columns = ["run", "step", "reward", "winner", "p_mb", "cost_ns", "cost_ops", "mc_ns"]
     curves: dict[str, AgentCurves] = {}
     for name in names:
-        frame = read_traces(traces, agents=[name], columns=columns)
-        if frame.empty:
+        table = read_traces_table(traces, agents=[name], columns=columns)
+        if table.num_rows == 0:
             msg = f"no traces of agent {name!r} in {str(traces)!r}"
             raise SimError(msg)
-        curves.update(curves_from_frame(frame))
+        curves[name] = curves_from_table(name, table)
     return curves
 
 
@@ -523,6 +554,7 @@ def summary_from_traces(out_dir: Path, *, window: int = 50, hold: int = 100) -> 
     provenance = read_traces_provenance(traces)
     parameters = dict(provenance.parameters)
     parameters["wall_seconds"] = provenance.summary.get("wall_seconds")
+    parameters["cpu_seconds_runs"] = provenance.summary.get("cpu_seconds_runs")
     summary = summarize(
         load_curves(traces),
         parameters.get("change_steps", []),

@@ -78,7 +78,10 @@ def replicate_command(  # noqa: PLR0917 - typer reads the parameters
         workers=workers,
         scheduler=scheduler,
     )
-    say(f"{result.rows} steps of {runs} runs in {result.seconds:.1f} s -> {result.traces}")
+    say(
+        f"{result.rows} steps of {runs} runs in {result.seconds:.1f} s wall "
+        f"({result.cpu_seconds:.1f} s CPU in the workers) -> {result.traces}"
+    )
     summary = summary_from_traces(out, window=window, hold=hold)
     for name, entry in summary["agents"].items():
         reward, ratio = entry["reward"]["end"], entry["ratio_to_MB"]
