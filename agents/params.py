@@ -100,6 +100,9 @@ class MCParams:
     (public code; a single-expert agent runs its own alone)."""
     entropy_floor: float = 0.0
     """Probabilities under this are raised to it in the entropy (public code: 1e-7)."""
+    clock_ns: int = 1
+    """Resolution of the clock whose readings the MC filters, under the wall cost model (public
+    code: 1 us; the cost_ns column keeps the nanoseconds)."""
 
 
 @dataclass(frozen=True)
@@ -147,7 +150,11 @@ PUBLIC_CODE = Preset(
         goal_memory="single",
     ),
     mc=MCParams(
-        selection="argmax", refresh="every-step", first_visit_both=True, entropy_floor=1e-7
+        selection="argmax",
+        refresh="every-step",
+        first_visit_both=True,
+        entropy_floor=1e-7,
+        clock_ns=1000,
     ),
     run=RunRules(
         start_state=0,

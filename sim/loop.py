@@ -16,7 +16,8 @@ and is given a stream of its own (4th, 5th, ... in expert order).
 Cost models: ``wall`` (default, as in the paper) measures ``time.perf_counter_ns`` around each
 inference and feeds the MC seconds; ``ops`` feeds it counted backups (MF's read = 1), which makes
 a run bit-for-bit repeatable from its seed — the measured columns (``cost_ns``, ``mc_ns``,
-``learn_ns``) then hold :data:`NOT_MEASURED`.
+``learn_ns``) then hold :data:`NOT_MEASURED`. Under ``wall`` the MC reads the clock at the
+preset's resolution (``MCParams.clock_ns``: 1 us in the public code); the columns keep ns.
 """
 
 from __future__ import annotations
@@ -227,6 +228,7 @@ def _loop(
     clock = perf_counter_ns if wall else _no_clock
     n_experts = len(experts)
     refresh_all = rules.mc.refresh == "every-step"
+    tick = max(int(rules.mc.clock_ns), 1)  # the resolution of the clock the MC reads
     learn_resets = rules.run.reset_on != "paid"  # public code: the experts decide what to learn
     mf = names.index("MF") if "MF" in names else -1
     mb = names.index("MB") if "MB" in names else -1
@@ -256,7 +258,7 @@ def _loop(
             elapsed = clock() - started
             cost_ns += elapsed
             cost_ops += inference.ops
-            costs[k] = elapsed * 1e-9 if wall else float(inference.ops)
+            costs[k] = (elapsed - elapsed % tick) * 1e-9 if wall else float(inference.ops)
         decision = experts[choice.winner].decide(state, decide_rng)
         began = clock()
         for k in choice.run:
