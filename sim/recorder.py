@@ -161,7 +161,8 @@ def odometry(timeline: Timeline, model: OdometryModel, rng: np.random.Generator)
 
     The odom frame starts at the robot's first pose (odometry reads zero when the base starts).
     Each tick's true motion is split into a signed forward distance and a rotation, corrupted,
-    and integrated at the mid-heading: vectorised with cumulative sums.
+    and integrated at the mid-heading: vectorised with cumulative sums. Ticks the robot was
+    carried to (:meth:`sim.robot.Robot.place`) add no odometric motion.
     """
     dt = 1.0 / timeline.rate
     dx, dy = np.diff(timeline.x), np.diff(timeline.y)
@@ -172,6 +173,9 @@ def odometry(timeline: Timeline, model: OdometryModel, rng: np.random.Generator)
     noise = rng.standard_normal((5, n))
     d_odo = forward * (1.0 + model.distance_scale + model.distance_noise * noise[0])
     t_odo = turn * (1.0 + model.turn_scale + model.turn_noise * noise[1]) + model.gyro_bias * dt
+    # Carried by hand (Robot.place): the wheels do not turn, the odometry stays put.
+    lifted = timeline.carried[timeline.carried > 0] - 1
+    d_odo[lifted], t_odo[lifted] = 0.0, 0.0
     yaw = np.concatenate([[0.0], np.cumsum(t_odo)])
     heading = yaw[:-1] + t_odo / 2
     x = np.concatenate([[0.0], np.cumsum(d_odo * np.cos(heading))])

@@ -149,6 +149,7 @@ class Timeline(NamedTuple):
     yaw: FloatArray
     outcomes: tuple[Outcome, ...]
     bumps: NDArray[np.int64]  # (B, 3): tick, bumper, 1 pressed / 0 released
+    carried: NDArray[np.int64] = np.zeros(0, dtype=np.int64)  # ticks reached by :meth:`Robot.place`
 
     @property
     def n_ticks(self) -> int:
@@ -203,6 +204,7 @@ class Robot:
         self._tick = 0  # index of the last tick simulated: the robot's present
         self._outcomes: list[Outcome] = []
         self._bumps: list[tuple[int, int, int]] = []
+        self._carried: list[int] = []
         # The OU wobble's per-tick coefficients.
         self._phi = math.exp(-self.params.dt / self.params.heading_tau)
         self._wobble_gain = self.params.heading_wobble * math.sqrt(1.0 - self._phi**2)
@@ -243,6 +245,21 @@ class Robot:
         self._x, self._y, self._yaw = float(x[-1]), float(y[-1]), float(yaw[-1])
 
     # -- motion --------------------------------------------------------------------------------
+    def place(self, x: float, y: float, yaw: float | None = None) -> None:
+        """The experimenter's hand: the robot is at (x, y) on the next tick (heading kept if None).
+
+        Its wheels do not turn, so the odometry does not move (:func:`sim.recorder.odometry`);
+        the SLAM estimate follows the robot, so ``map -> odom`` jumps, as after a relocalisation.
+        """
+        yaw = self._yaw if yaw is None else _wrap(float(yaw))
+        if self.arena.clearance(np.array([[x, y]]))[0] < self.params.radius:
+            msg = (
+                f"cannot place the robot at {(x, y)!r}: inside or against a wall; pick a free spot"
+            )
+            raise SimError(msg)
+        self._append(np.array([float(x)]), np.array([float(y)]), np.array([yaw]))
+        self._carried.append(self._tick)
+
     def idle(self, seconds: float) -> None:
         """Stand still for ``seconds`` (rounded to whole ticks)."""
         n = round(seconds * self.params.rate)
@@ -391,7 +408,8 @@ class Robot:
         """The whole run so far, as arrays."""
         x, y, yaw = (np.concatenate([c[i] for c in self._chunks]) for i in range(3))
         bumps = np.array(self._bumps, dtype=np.int64).reshape(-1, 3)
-        return Timeline(self.t0, self.params.rate, x, y, yaw, tuple(self._outcomes), bumps)
+        carried = np.array(self._carried, dtype=np.int64)
+        return Timeline(self.t0, self.params.rate, x, y, yaw, tuple(self._outcomes), bumps, carried)
 
     def describe(self) -> dict[str, Any]:
         return asdict(self.params)

@@ -26,6 +26,7 @@ from sim.recorder import (
     OdometryModel,
     make_typestore,
     messages,
+    odometry,
     write_bag,
 )
 from sim.robot import (
@@ -189,6 +190,23 @@ def test_the_turn_leaves_the_position_alone(centres: np.ndarray) -> None:
     turning = np.flatnonzero(np.abs(_wrap(np.diff(tl.yaw))) > 0.02)
     assert turning.size >= math.pi / (0.8 / 20) - 2
     assert (tl.x[turning + 1] == 1.0).all()
+
+
+def test_a_carried_robot_leaves_the_odometry_alone(centres: np.ndarray) -> None:
+    robot = Robot(default_arena(), centres, rng=np.random.default_rng(2), start=(1.0, 1.3, 0.0))
+    robot.execute(0)
+    robot.place(8.0, 1.3)
+    robot.execute(4)
+    tl = robot.timeline()
+    (k,) = tl.carried
+    assert (tl.x[k], tl.y[k]) == (8.0, 1.3) and tl.yaw[k] == tl.yaw[k - 1]
+    odo = odometry(tl, OdometryModel(), np.random.default_rng(0))
+    assert (odo.x[k], odo.y[k], odo.yaw[k]) == (odo.x[k - 1], odo.y[k - 1], odo.yaw[k - 1])
+    assert odo.v[k] == odo.w[k] == 0.0
+    assert odo.x[-1] != odo.x[k]  # it drives on afterwards
+    assert abs(odo.est_x[k] - 8.0) <= 0.005  # the SLAM estimate follows the robot
+    with pytest.raises(SimError, match=r"cannot place the robot at \(0.1, 0.1\): inside"):
+        robot.place(0.1, 0.1)
 
 
 def test_same_seed_same_run(centres: np.ndarray) -> None:
