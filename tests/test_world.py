@@ -155,3 +155,11 @@ def test_untried_pair_stays_and_gymnasium_p() -> None:
     assert p[1][0] == [(1.0, 2, 1.0, True)]
     assert p[2][1] == [(1.0, 0, 0.0, False)]  # the rewarded state's row is the reset
     assert (world.n_states, world.n_actions) == (3, 2)
+
+
+def test_first_state_drawn_uniformly_paper_fixed_public() -> None:
+    task = _task(reward=2, initial=(0, 4))
+    starts = [World(_line(), task, np.random.default_rng(seed)).state for seed in range(400)]
+    assert set(starts) == {0, 4}
+    assert np.mean(np.asarray(starts) == 4) == pytest.approx(0.5, abs=0.08)
+    assert World(_line(), task, np.random.default_rng(1), PUBLIC).state == 0
