@@ -21,11 +21,14 @@ command, over at most ``settle`` seconds before it; and state changes are detect
 positions smoothed by a centred moving average of ``smooth`` seconds. ``settle = smooth = 0``
 gives the literal read (the state of the single pose at each instant).
 
-Without an action topic, steps are the stretches between state changes and bumps (a bump ends an
-action whatever the state; a state change while backing off belongs to the bumped action); the
-action is the 45° sector (0 = +x, counter-clockwise) of the robot's displacement over the last
-``tail`` metres before the change or the press — the tail, because the start of a stretch can
-hold the robot's turn and the end of a back-off. Such steps are marked ``inferred``.
+Without an action topic, an action is a stretch of activity between the decision layer's pauses:
+the base turns in place to the action's direction, drives, and after a bump backs off, then rests.
+Its direction is the 45° sector (0 = +x, counter-clockwise) of the heading at its end (the base
+drives forward along its heading and backs off without turning) -- or, with ``infer_from =
+"displacement"``, of the displacement from its start to its bump or end. The states around it are
+read from the pauses, as above. Such steps are marked ``inferred``. (Reading the heading rather
+than the displacement matters: about a third of a random exploration's actions start on a
+boundary and cross it within a few millimetres.)
 
 The robot's own state labels (events of kind ``state``), where recorded, are kept beside the
 map's: ``robot_state`` is the last label at or before the command, ``robot_next_state`` the last
@@ -74,21 +77,29 @@ class SegmentOptions:
 
     infer: bool = False
     """Ignore recorded action commands; infer every action from the displacement."""
-    tail: float = 0.3
-    """Metres of travel before a change (or a bump) whose direction is an inferred action."""
     smooth: float = 0.5
     """Seconds of the centred moving average of positions on which state changes are found."""
     settle: float = 3.0
     """At most this many seconds before a command are averaged to read the state there."""
     band: float = 0.003
     """Metres: a stop without a bump this close to the boundary ahead has crossed it."""
+    dwell: float = 0.5
+    """Seconds: without an action topic, a shorter pause does not end an action."""
+    rest_speed: float = 0.02
+    """Metres per second under which the base is not driving (inferred actions only)."""
+    rest_turn: float = 0.05
+    """Radians per second under which the base is not turning (inferred actions only)."""
+    infer_from: str = "heading"
+    """Inferred direction: "heading" (the base's yaw as it crosses) or "displacement"."""
 
     def __post_init__(self) -> None:
-        for name in ("tail", "smooth", "settle", "band"):
+        if self.infer_from not in ("heading", "displacement"):
+            msg = f"--infer-from must be heading or displacement, not {self.infer_from!r}"
+            raise StepsError(msg)
+        for name in ("smooth", "settle", "band", "dwell", "rest_speed", "rest_turn"):
             value = getattr(self, name)
-            if not (np.isfinite(value) and value >= 0) or (name == "tail" and value == 0):
-                what = "a positive distance in metres" if name == "tail" else "seconds >= 0"
-                msg = f"--{name} must be {what}, not {value!r}"
+            if not (np.isfinite(value) and value >= 0):
+                msg = f"--{name.replace('_', '-')} must be a number >= 0, not {value!r}"
                 raise StepsError(msg)
 
 
@@ -144,6 +155,7 @@ class SegmentSummary:
     ended_by_state_change: int = 0
     ended_by_bump: int = 0
     ended_by_next_command: int = 0
+    ended_in_place: int = 0
     unfinished: int = 0
     commands_before_first_pose: int = 0
     bad_action_values: int = 0
@@ -185,6 +197,7 @@ def segment(
             name=name,
             t=t,
             xy=xy,
+            yaw=None if poses.yaw is None else poses.yaw[rows],
             states=state_map.assign(*_moving_average(t, xy, options.smooth).T),
             commands=events.select("action", name),
             presses=presses,
@@ -194,7 +207,7 @@ def segment(
         if len(bag.commands[0]) and not options.infer:
             frames.append(_recorded(bag, state_map, options, summary))
         else:
-            frames.append(_inferred(bag, options.tail, summary))
+            frames.append(_inferred(bag, state_map, options, summary))
             summary.inferred_bags.append(name)
     steps = pd.concat(frames, ignore_index=True) if frames else _frame({}, "")
     steps = steps.sort_values(["t_start", "bag"], kind="stable", ignore_index=True)
@@ -210,6 +223,7 @@ class _Bag(NamedTuple):
     name: str
     t: NDArray[np.int64]
     xy: NDArray[np.float64]
+    yaw: NDArray[np.float64] | None
     states: NDArray[np.int32]
     commands: tuple[NDArray[np.int64], NDArray[np.float64]]
     presses: NDArray[np.int64]  # bumper pressed
@@ -315,29 +329,17 @@ def _recorded(
         end_lo = np.where(t_next < _NEVER, np.maximum(end_at, t_next - window), end_at)
     else:
         end_lo = end_hi = end_at
-    start_rest = _window_mean(bag, start_lo, command_t)
-    end_rest = _window_mean(bag, end_lo, end_hi)
-    state = state_map.assign(start_rest[:, 0], start_rest[:, 1])
-    next_state = state_map.assign(end_rest[:, 0], end_rest[:, 1])
-    # An action without a bump ends when the robot leaves its state: a robot read as still in
-    # it, but standing within `band` of a boundary ahead of it (in the action's direction), has
-    # crossed that boundary: its localisation's jitter, not its position, put it back.
-    stay = np.flatnonzero(done & ~bumped & (next_state == state))
-    others, gaps = state_map.boundary_gaps(end_rest[stay], state[stay])
-    heading = np.pi / 4 * command_v[stay]
-    step = state_map.centres[others] - state_map.centres[state[stay]][:, None, :]
-    toward = step[..., 0] * np.cos(heading)[:, None] + step[..., 1] * np.sin(heading)[:, None] > 0
-    near = np.where(toward & (gaps < options.band), gaps, np.inf)
-    if near.shape[1]:
-        best = np.argmin(near, axis=1)
-        hit = np.isfinite(near[np.arange(len(stay)), best])
-        crossed = stay[hit]
-        next_state[crossed] = others[np.arange(len(stay)), best][hit]
-        follows = crossed[crossed + 1 < len(state)]
-        shared = window > 0  # the next action's start was read over the same window
-        if shared:
-            state[follows + 1] = next_state[follows]
-        summary.boundary_stops += len(crossed)
+    state, next_state = _read_states(
+        bag,
+        state_map,
+        start=(start_lo, command_t),
+        end=(end_lo, end_hi),
+        unbumped=done & ~bumped,
+        heading=np.pi / 4 * command_v,
+        band=options.band,
+        summary=summary,
+        shared=window > 0,
+    )
 
     robot, robot_next = _robot_labels(bag.labels, command_t, t_next, t_end)
     return _frame(
@@ -356,6 +358,49 @@ def _recorded(
     )
 
 
+def _read_states(
+    bag: _Bag,
+    state_map: StateMap,
+    *,
+    start: tuple[NDArray[np.int64], NDArray[np.int64]],
+    end: tuple[NDArray[np.int64], NDArray[np.int64]],
+    unbumped: NDArray[np.bool_],
+    heading: NDArray[np.float64],
+    band: float,
+    summary: SegmentSummary,
+    shared: bool,
+) -> tuple[NDArray[np.int32], NDArray[np.int32]]:
+    """The state before and after each action, read from the mean position over its windows.
+
+    An action without a bump ends when the robot leaves its state: a robot read as still in it,
+    but standing within ``band`` of a boundary ahead of it (in the action's direction), has
+    crossed that boundary -- its localisation's jitter, not its position, put it back. With
+    ``shared`` windows (an action's end window is the next one's start window) the correction
+    carries over to the next action's state.
+    """
+    start_rest = _window_mean(bag, *start)
+    end_rest = _window_mean(bag, *end)
+    state = state_map.assign(start_rest[:, 0], start_rest[:, 1])
+    next_state = state_map.assign(end_rest[:, 0], end_rest[:, 1])
+    stay = np.flatnonzero(unbumped & (next_state == state))
+    others, gaps = state_map.boundary_gaps(end_rest[stay], state[stay])
+    if others.shape[1] == 0:
+        return state, next_state
+    step = state_map.centres[others] - state_map.centres[state[stay]][:, None, :]
+    ahead = np.cos(heading[stay])[:, None] * step[..., 0]
+    ahead += np.sin(heading[stay])[:, None] * step[..., 1]
+    near = np.where((ahead > 0) & (gaps < band), gaps, np.inf)
+    best = np.argmin(near, axis=1)
+    hit = np.isfinite(near[np.arange(len(stay)), best])
+    crossed = stay[hit]
+    next_state[crossed] = others[np.arange(len(stay)), best][hit]
+    if shared:
+        follows = crossed[crossed + 1 < len(state)]
+        state[follows + 1] = next_state[follows]
+    summary.boundary_stops += len(crossed)
+    return state, next_state
+
+
 def _window_mean(
     bag: _Bag, lo_t: NDArray[np.int64], hi_t: NDArray[np.int64]
 ) -> NDArray[np.float64]:
@@ -368,54 +413,100 @@ def _window_mean(
     return _window_means(bag.xy, lo, np.maximum(hi, lo + 1))
 
 
-def _inferred(bag: _Bag, tail: float, summary: SegmentSummary) -> pd.DataFrame:
-    t, xy, states = bag.t, bag.xy, bag.states
-    inside = (bag.presses >= t[0]) & (bag.presses <= t[-1])
-    presses, releases = bag.presses[inside], bag.releases[inside]
-    change_t = t[np.flatnonzero(states[1:] != states[:-1]) + 1]
-    # a state change while backing off (press..release) is part of the bumped action
-    k = np.searchsorted(presses, change_t, side="right") - 1
-    backing = np.zeros(len(change_t), dtype=bool)
-    if len(presses):
-        backing = (k >= 0) & (change_t <= releases[np.maximum(k, 0)])
-    change_t = change_t[~backing]
-    bounds = np.concatenate([change_t, presses])
-    is_press = np.concatenate([np.zeros(len(change_t), bool), np.ones(len(presses), bool)])
-    order = np.argsort(bounds, kind="stable")
-    bounds, is_press = bounds[order], is_press[order]
-    ends = np.concatenate([change_t, releases])[order]  # a bumped stretch ends at its release
-    t_start = np.concatenate([[t[0]], ends])[: len(ends)].astype(np.int64)
-    t_end = ends.astype(np.int64)
-    keep = t_end > t_start  # two boundaries at once (a press on a state change) make one step
-    first = np.searchsorted(t, t_start, side="right") - 1
-    # the direction: the last `tail` metres before the boundary (before the press, for a bump)
-    last = np.searchsorted(t, bounds, side="right") - 1
-    travelled = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(xy, axis=0).T))])
-    origin = np.searchsorted(travelled, travelled[last] - tail, side="left")
-    origin = np.clip(origin, first, last)
-    origin = np.where(origin == last, first, origin)  # a stretch shorter than one pose step
-    dx, dy = (xy[last] - xy[origin]).T
-    moved = (dx != 0) | (dy != 0)
-    summary.no_motion += int((keep & ~moved).sum())
-    keep &= moved
-    t_next = np.append(t_start[1:], _NEVER)[: len(t_start)]
-    robot, robot_next = _robot_labels(bag.labels, t_start, t_next, t_end)
-    summary.ended_by_bump += int((keep & is_press).sum())
-    summary.ended_by_state_change += int((keep & ~is_press).sum())
+def _inferred(
+    bag: _Bag, state_map: StateMap, options: SegmentOptions, summary: SegmentSummary
+) -> pd.DataFrame:
+    """Actions from the motion alone: one per stretch of activity between pauses.
+
+    The decision layer pauses between actions; an action turns the base in place, drives it,
+    and after a bump backs it off. So an action is a stretch of activity -- the smoothed position
+    moving faster than ``rest_speed``, or the heading turning faster than ``rest_turn`` -- between
+    pauses of at least ``dwell`` seconds. Its direction is the heading at its end (the base drives
+    forward along it and backs off without turning), or the displacement from its start to its
+    bump or end. Its states are read as for recorded actions, from the pauses around it.
+    """
+    t, xy, n = bag.t, bag.xy, len(bag.t)
+    smooth = _moving_average(t, xy, options.smooth)
+    half = _NS // 4
+    lo = np.searchsorted(t, t - half, side="left")
+    hi = np.searchsorted(t, t + half, side="right") - 1
+    span = np.maximum(t[hi] - t[lo], 1) / _NS
+    active = np.hypot(*(smooth[hi] - smooth[lo]).T) / span > options.rest_speed
+    if bag.yaw is not None and len(bag.yaw):
+        heading = np.unwrap(bag.yaw)
+        active |= np.abs(heading[hi] - heading[lo]) / span > options.rest_turn
+    edges = np.diff(np.concatenate([[0], active.astype(np.int8), [0]]))
+    first, last = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1) - 1
+    # pauses shorter than `dwell` do not end an action (the base stops as it reverses)
+    if len(first) > 1:
+        joined = (t[first[1:]] - t[last[:-1]]) < round(options.dwell * _NS)
+        first = first[np.concatenate([[True], ~joined])]
+        last = last[np.concatenate([~joined, [True]])]
+    t0, t1 = t[first], t[last]
+    press = np.searchsorted(bag.presses, t0, side="left")  # first press at or after the start
+    t_press = np.append(bag.presses, _NEVER)[press]
+    bumped = t_press <= t1 + half
+    t_release = np.append(bag.releases, _NEVER)[press]
+    t_end = np.where(bumped, np.maximum(np.minimum(t_release, _NEVER - 1), t1), t1)
+    # a source without orientation (every yaw the same) leaves only the displacement
+    has_heading = bag.yaw is not None and len(bag.yaw) > 1 and np.ptp(bag.yaw) > 0
+    if options.infer_from == "heading" and has_heading and bag.yaw is not None:
+        tail_from = np.searchsorted(t, t1 - half, side="left")
+        s_cos = _window_sum(np.cos(bag.yaw), tail_from, last + 1)
+        s_sin = _window_sum(np.sin(bag.yaw), tail_from, last + 1)
+        dx, dy = s_cos, s_sin
+    else:
+        until = np.where(bumped, np.searchsorted(t, t_press, side="right") - 1, last)
+        dx, dy = (smooth[np.clip(until, 0, n - 1)] - smooth[first]).T
+    keep = np.hypot(dx, dy) > 0
+    summary.no_motion += int((~keep).sum())
+    t0, t_end, bumped, dx, dy = t0[keep], t_end[keep], bumped[keep], dx[keep], dy[keep]
+    action = sector(dx, dy)
+    window = round(options.settle * _NS)
+    prev_end = np.concatenate([[np.iinfo(np.int64).min], t_end[:-1]])
+    next_t0 = np.append(t0[1:], _NEVER)[: len(t0)]
+    if window > 0:
+        start_lo = np.maximum(np.minimum(prev_end, t0), t0 - window)
+        end_lo = np.where(next_t0 < _NEVER, np.maximum(t_end, next_t0 - window), t_end)
+        end_hi = np.where(next_t0 < _NEVER, next_t0, np.minimum(t_end, t[-1]) + window)
+    else:
+        start_lo, end_lo, end_hi = t0, t_end, t_end
+    state, next_state = _read_states(
+        bag,
+        state_map,
+        start=(start_lo, t0),
+        end=(end_lo, end_hi),
+        unbumped=~bumped,
+        heading=np.arctan2(dy, dx),
+        band=options.band,
+        summary=summary,
+        shared=window > 0,
+    )
+    summary.ended_by_bump += int(bumped.sum())
+    summary.ended_by_state_change += int((~bumped & (next_state != state)).sum())
+    summary.ended_in_place += int((~bumped & (next_state == state)).sum())
+    robot, robot_next = _robot_labels(bag.labels, t0, next_t0, t_end)
     return _frame(
         {
-            "t_start": t_start[keep],
-            "t_end": t_end[keep],
-            "state": states[first[keep]],
-            "action": sector(dx[keep], dy[keep]),
-            "next_state": _state_at(t, states, t_end[keep]),
-            "bumped": is_press[keep],
-            "action_source": np.full(int(keep.sum()), "inferred"),
-            "robot_state": robot[keep],
-            "robot_next_state": robot_next[keep],
+            "t_start": t0,
+            "t_end": t_end,
+            "state": state,
+            "action": action,
+            "next_state": next_state,
+            "bumped": bumped,
+            "action_source": np.full(len(t0), "inferred"),
+            "robot_state": robot,
+            "robot_next_state": robot_next,
         },
         bag.name,
     )
+
+
+def _window_sum(
+    values: NDArray[np.float64], lo: NDArray[np.intp], hi: NDArray[np.intp]
+) -> NDArray[np.float64]:
+    total = np.concatenate([[0.0], np.cumsum(values)])
+    return np.asarray(total[hi] - total[lo], dtype=np.float64)
 
 
 def _robot_labels(

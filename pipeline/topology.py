@@ -68,6 +68,7 @@ class Poses:
     bags: tuple[str, ...]
     frame: str
     source: Path | None = None
+    yaw: NDArray[np.float64] | None = None  #: heading (rad), where the source gives it
 
     def __len__(self) -> int:
         return len(self.t)
@@ -83,7 +84,7 @@ def read_poses(path: Path) -> Poses:
     read_provenance(path, POSES.name, POSES.version)
     try:
         table = pq.read_table(
-            path, columns=["t", "x", "y", "frame", "bag"], read_dictionary=["frame", "bag"]
+            path, columns=["t", "x", "y", "yaw", "frame", "bag"], read_dictionary=["frame", "bag"]
         )
     except (pa.ArrowInvalid, KeyError) as err:
         msg = f"{str(path)!r} lacks the poses columns t, x, y, frame, bag ({err}); re-run ingest"
@@ -104,6 +105,7 @@ def read_poses(path: Path) -> Poses:
         bags=bags,
         frame=frames[1][0] if frames[1] else "",
         source=path,
+        yaw=table.column("yaw").to_numpy().astype(np.float64, copy=False),
     )
 
 

@@ -122,13 +122,15 @@ def test_build_tables_writes_three_plain_parquet_tables(tmp_path: Path) -> None:
 
 
 def test_build_tables_infers_without_an_action_topic(tmp_path: Path) -> None:
-    poses = write_poses(tmp_path / "poses.parquet", T, X)
+    # the same moves with 2 s pauses between them, and no orientation in the source
+    x = [0.0] * 20 + [0.2, 0.4, 0.6, 0.8, 1.0] + [1.0] * 20 + [0.8, 0.6, 0.4, 0.3] + [0.3] * 20
+    poses = write_poses(tmp_path / "poses.parquet", [100 * i for i in range(len(x))], x)
     result = build_tables(poses, None, tmp_path / "out", MapOptions(spacing=0.9))
-    assert result.segments.inferred == result.segments.steps > 0
-    assert "INFERRED from the displacement" in "\n".join(result.summary_lines())
+    assert result.segments.inferred == result.segments.steps == 2
+    assert "2 INFERRED from the displacement" in "\n".join(result.summary_lines())
     steps = pq.read_table(tmp_path / "out" / "steps.parquet").to_pandas()
     assert set(steps["action_source"]) == {"inferred"}
-    assert steps["action"].tolist()[:2] == [0, 4]
+    assert steps[["state", "action", "next_state"]].to_numpy().tolist() == [[0, 0, 1], [1, 4, 0]]
 
 
 def test_a_failed_run_writes_nothing(tmp_path: Path) -> None:

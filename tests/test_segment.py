@@ -69,21 +69,46 @@ def test_recorded_actions_hand_computed() -> None:
     assert (summary.ended_by_next_command, summary.unfinished) == (1, 1)  # the last command
 
 
+def _explore_without_topic() -> tuple[Poses, Events]:
+    """Three actions at 10 Hz with 1.5 s pauses: +x into state 1, -x back, +x into a bump."""
+    x: list[float] = [0.2] * 10  # rest
+    yaw: list[float] = [0.0] * 10
+    x += [0.3, 0.4, 0.5 + 1e-3, 0.6, 0.7] + [0.7] * 15  # drive +x across the boundary, rest
+    yaw += [0.0] * 20
+    x += [0.7] * 3 + [0.6, 0.5 - 1e-3, 0.4, 0.3] + [0.3] * 15  # turn to pi, drive -x, rest
+    yaw += [np.pi / 3, 2 * np.pi / 3, np.pi] + [np.pi] * 19
+    x += [0.3] * 3 + [0.45, 0.6, 0.75, 0.9, 0.85, 0.8] + [0.8] * 15  # turn, drive, bump, back off
+    yaw += [2 * np.pi / 3, np.pi / 3, 0.0] + [0.0] * 21
+    t = [100 * i for i in range(len(x))]
+    poses = _poses(t, x)
+    poses = Poses(poses.t, poses.x, poses.y, poses.bag, poses.bags, "map", yaw=np.array(yaw))
+    press, release = t[58], t[60]  # at x = 0.9, and once backed off to 0.8
+    return poses, _events((press, "bump", 1.0), (release, "bump", 0.0), (30, "state", 5))
+
+
 def test_inferred_actions_hand_computed() -> None:
-    poses = _poses(T, X)
-    steps, summary = segment(poses, TWO, _events(*BUMPS), LITERAL)
-    rows = steps[["t_start", "t_end", "state", "action", "next_state", "bumped"]]
-    assert rows.to_numpy().tolist() == [
-        [0, 500 * MS, 0, 0, 1, False],
-        [500 * MS, 1100 * MS, 1, 0, 1, True],
-        [1100 * MS, 1300 * MS, 1, 4, 0, False],
-    ]
+    poses, events = _explore_without_topic()
+    steps, summary = segment(poses, TWO, events)
+    rows = steps[["state", "action", "next_state", "bumped"]].to_numpy().tolist()
+    assert rows == [[0, 0, 1, False], [1, 4, 0, False], [0, 0, 1, True]]
     assert (steps["action_source"] == "inferred").all()
-    assert steps["robot_state"].isna().all()
+    # done once backed off: the release, or the end of the motion it is smoothed into
+    assert 6000 * MS <= steps["t_end"].tolist()[2] <= 6500 * MS
+    assert steps["robot_state"].tolist() == [5, 5, 5]
     assert summary.inferred == 3 and summary.inferred_bags == ["a.bag"]
+    assert (summary.ended_by_state_change, summary.ended_by_bump) == (2, 1)
+    # the displacement gives the same directions here
+    by_motion, _ = segment(poses, TWO, events, SegmentOptions(infer_from="displacement"))
+    assert by_motion["action"].tolist() == [0, 4, 0]
     # recorded actions ignored on request: the same as without them
-    infer = SegmentOptions(infer=True, smooth=0.0, settle=0.0)
-    again, _ = segment(poses, TWO, _events(*COMMANDS, *BUMPS), infer)
+    commands = _events((950, "action", 0), (2950, "action", 4), (5000, "action", 2))
+    both = Events(
+        *(
+            np.concatenate([getattr(events, f), getattr(commands, f)])
+            for f in ["t", "kind", "value", "bag"]
+        )
+    )
+    again, _ = segment(poses, TWO, both, SegmentOptions(infer=True))
     assert again.equals(steps)
 
 
@@ -92,20 +117,8 @@ def test_back_off_across_a_boundary_belongs_to_the_bumped_action() -> None:
     poses = _poses([0, 100, 200, 300, 400, 500], [0.3, 0.4, 0.52, 0.45, 0.37, 0.37])
     bumps = [(200, "bump", 1.0), (400, "bump", 0.0)]
     recorded, _ = segment(poses, TWO, _events((50, "action", 0), *bumps), LITERAL)
-    inferred, _ = segment(poses, TWO, _events(*bumps), LITERAL)
-    for steps in (recorded, inferred):
-        rows = steps[["t_end", "state", "action", "next_state", "bumped"]].to_numpy().tolist()
-        assert rows == [[400 * MS, 0, 0, 0, True]]
-
-
-def test_inferred_direction_uses_the_tail() -> None:
-    # one state, then a diagonal run into state 1 after a long sideways wander
-    centres = StateMap(np.array([[0.0, 0.0], [2.0, 2.0]]), "map", np.zeros(2, np.int64), {})
-    x = [0.0, 0.0, 0.0, 0.0, 0.2, 0.4, 0.6, 0.8, 1.0, 1.2]
-    y = [0.0, -0.2, -0.4, -0.6, -0.4, -0.2, 0.0, 0.2, 0.4, 1.2]
-    poses = _poses(list(range(0, 1000, 100)), x, y)
-    steps, _ = segment(poses, centres, None, SegmentOptions(tail=0.5, smooth=0.0, settle=0.0))
-    assert steps["action"].tolist() == [1]  # the last 0.5 m goes north-east, not south
+    rows = recorded[["t_end", "state", "action", "next_state", "bumped"]].to_numpy().tolist()
+    assert rows == [[400 * MS, 0, 0, 0, True]]
 
 
 def test_sector() -> None:
@@ -187,7 +200,9 @@ def test_state_read_at_a_stop_on_the_boundary(rest_x: float, action: int, expect
 
 
 def test_bad_segment_options() -> None:
-    with pytest.raises(StepsError, match=r"--tail must be a positive distance in metres, not 0"):
-        SegmentOptions(tail=0)
-    with pytest.raises(StepsError, match=r"--settle must be seconds >= 0, not -1"):
-        SegmentOptions(settle=-1)
+    with pytest.raises(StepsError, match=r"--rest-speed must be a number >= 0, not -1"):
+        SegmentOptions(rest_speed=-1)
+    with pytest.raises(StepsError, match=r"--settle must be a number >= 0, not nan"):
+        SegmentOptions(settle=float("nan"))
+    with pytest.raises(StepsError, match=r"--infer-from must be heading or displacement"):
+        SegmentOptions(infer_from="yaw")

@@ -31,9 +31,9 @@ _INFER = typer.Option(
     "--infer-actions",
     help="Ignore recorded action commands and infer each action from the displacement.",
 )
-_TAIL = typer.Option(
-    "--tail",
-    help="Metres of travel before a state change whose direction gives an inferred action.",
+_INFER_FROM = typer.Option(
+    "--infer-from",
+    help="Inferred direction: heading (the base's yaw at the action's end) or displacement.",
 )
 _SMOOTH = typer.Option(
     "--smooth", help="Seconds of moving average of the positions on which state changes are found."
@@ -86,7 +86,7 @@ def estimate_command(  # noqa: PLR0917 - typer reads the parameters
     states: Annotated[int | None, _STATES] = None,
     seed: Annotated[int, _SEED] = 0,
     infer: Annotated[bool, _INFER] = False,
-    tail: Annotated[float, _TAIL] = _SEG.tail,
+    infer_from: Annotated[str, _INFER_FROM] = _SEG.infer_from,
     smooth: Annotated[float, _SMOOTH] = _SEG.smooth,
     settle: Annotated[float, _SETTLE] = _SEG.settle,
 ) -> None:
@@ -96,7 +96,7 @@ def estimate_command(  # noqa: PLR0917 - typer reads the parameters
         events,
         out,
         _options(method, spacing, states, seed, map_path),
-        SegmentOptions(infer=infer, tail=tail, smooth=smooth, settle=settle),
+        SegmentOptions(infer=infer, infer_from=infer_from, smooth=smooth, settle=settle),
     )
     for line in result.summary_lines():
         say(line)
@@ -122,7 +122,7 @@ def transitions_command(  # noqa: PLR0917 - typer reads the parameters
     states: Annotated[int | None, _STATES] = None,
     seed: Annotated[int, _SEED] = 0,
     infer: Annotated[bool, _INFER] = False,
-    tail: Annotated[float, _TAIL] = _SEG.tail,
+    infer_from: Annotated[str, _INFER_FROM] = _SEG.infer_from,
     smooth: Annotated[float, _SMOOTH] = _SEG.smooth,
     settle: Annotated[float, _SETTLE] = _SEG.settle,
     pose_topic: Annotated[
@@ -170,7 +170,7 @@ def transitions_command(  # noqa: PLR0917 - typer reads the parameters
         out,
         ingest_options,
         _options(method, spacing, states, seed, map_path),
-        SegmentOptions(infer=infer, tail=tail, smooth=smooth, settle=settle),
+        SegmentOptions(infer=infer, infer_from=infer_from, smooth=smooth, settle=settle),
     )
     say(f"poses: {out / 'poses.parquet'} ({ingested.poses_written} from {ingested.pose_source})")
     kinds = ", ".join(f"{k} {v}" for k, v in ingested.events_by_kind.items()) or "none"

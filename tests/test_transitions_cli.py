@@ -1,0 +1,247 @@
+"""`metanav transitions|map|estimate`, and stage 2 against the robot stand-in's ground truth.
+
+The ground-truth checks use one stand-in exploration of 2 hours (recorded once per module) at
+the stand-in's own spacing. To check the segmentation apart from the map, the recording is mapped
+onto the stand-in's own centres with ``--map``; the map itself is checked on its own.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+from pathlib import Path
+from typing import NamedTuple
+
+import numpy as np
+import pandas as pd
+import pyarrow as pa
+import pyarrow.compute as pc
+import pyarrow.parquet as pq
+import pytest
+
+from metanav.cli import main
+from metanav.provenance import Provenance, read_provenance, write_parquet_atomic
+from metanav.schemas import EVENTS, POSES, STATES, TRANSITIONS
+from pipeline.ingest import IngestOptions, ingest
+from sim.standin import ExploreConfig, synth_explore
+
+SECOND = 1_000_000_000
+
+
+class Exploration(NamedTuple):
+    bag: Path
+    truth: Path
+    poses: Path
+    events: Path
+    no_actions: Path
+    spacing: float
+
+
+@pytest.fixture(scope="module")
+def exploration(tmp_path_factory: pytest.TempPathFactory) -> Exploration:
+    root = tmp_path_factory.mktemp("standin")
+    made = synth_explore(
+        root / "explore.bag", ExploreConfig(hours=2.0, seed=7), show_progress=False
+    )
+    ingest([made.bag], root / "ingested", IngestOptions(), progress=False)
+    events = root / "ingested" / "events.parquet"
+    # the same recording with its action topic removed
+    table = pq.read_table(events)
+    no_actions = root / "no_actions.parquet"
+    provenance = read_provenance(events, EVENTS.name, EVENTS.version)
+    write_parquet_atomic(
+        table.filter(pc.not_equal(table["kind"], "action")), no_actions, provenance
+    )
+    spacing = float(json.loads((made.truth / "truth.json").read_text())["spacing"])
+    return Exploration(
+        made.bag, made.truth, root / "ingested" / "poses.parquet", events, no_actions, spacing
+    )
+
+
+def _estimate(x: Exploration, out: Path, events: Path, *extra: str) -> pd.DataFrame:
+    argv = ["estimate", "--poses", str(x.poses), "--events", str(events), "-o", str(out)]
+    assert main([*argv, "--map", str(x.truth / "centres.parquet"), *extra]) == 0
+    return pq.read_table(out / "steps.parquet").to_pandas()
+
+
+def test_recorded_actions_recover_the_standin_steps(
+    exploration: Exploration, tmp_path: Path
+) -> None:
+    truth = pq.read_table(exploration.truth / "steps.parquet").to_pandas()
+    steps = _estimate(exploration, tmp_path, exploration.events)
+    assert len(truth) > 700 and (steps["action_source"] == "recorded").all()
+    both = truth.merge(steps, on="t_start", how="left", suffixes=("", "_got"))
+    same = (
+        (both["state"] == both["state_got"])
+        & (both["action"] == both["action_got"])
+        & (both["next_state"] == both["next_state_got"])
+    )
+    recovered = float(same.mean())
+    print(f"\nrecovered {same.sum()} of {len(truth)} stand-in steps (s, a, s'): {recovered:.3f}")
+    assert recovered >= 0.95
+    assert float((both["bumped"] == both["bumped_got"]).mean()) >= 0.95
+    # the robot's own labels are kept beside the map's (here the same map, so they agree)
+    assert float((both["robot_state_got"] == both["state"]).mean()) >= 0.99
+
+
+def test_inferred_actions_agree_with_the_recorded_ones(
+    exploration: Exploration, tmp_path: Path
+) -> None:
+    recorded = _estimate(exploration, tmp_path / "recorded", exploration.events)
+    inferred = _estimate(exploration, tmp_path / "inferred", exploration.no_actions)
+    assert (inferred["action_source"] == "inferred").all()
+    matched = pd.merge_asof(
+        recorded.sort_values("t_start"),
+        inferred[["t_start", "action", "state", "next_state"]]
+        .rename(columns={"t_start": "t_inferred"})
+        .sort_values("t_inferred"),
+        left_on="t_start",
+        right_on="t_inferred",
+        direction="nearest",
+        tolerance=SECOND,
+        suffixes=("", "_inferred"),
+    )
+    agree = float((matched["action"] == matched["action_inferred"]).mean())
+    print(f"\ninferred {len(inferred)} actions for {len(recorded)} recorded; agree {agree:.3f}")
+    assert abs(len(inferred) - len(recorded)) <= 0.02 * len(recorded)
+    assert agree >= 0.90
+    # --infer-actions on the full events does the same as removing the topic
+    again = _estimate(exploration, tmp_path / "again", exploration.events, "--infer-actions")
+    assert again["action"].tolist() == inferred["action"].tolist()
+
+
+def test_map_at_the_standin_spacing(exploration: Exploration, tmp_path: Path) -> None:
+    argv = [
+        "map",
+        str(exploration.poses),
+        "-o",
+        str(tmp_path),
+        "--spacing",
+        str(exploration.spacing),
+    ]
+    assert main(argv) == 0
+    ours = pq.read_table(tmp_path / "states.parquet").to_pandas()[["x", "y"]].to_numpy()
+    theirs = pq.read_table(exploration.truth / "centres.parquet").to_pandas()[["x", "y"]]
+    theirs = theirs.to_numpy()
+    poses = pq.read_table(exploration.poses, columns=["x", "y"]).to_pandas().to_numpy()[::20]
+    # stand-in centres the robot passed over (a pose within 5 cm)
+    passed = np.min(np.hypot(*(theirs[:, None] - poses[None]).transpose(2, 0, 1)), axis=1) < 0.05
+    gap = np.min(np.hypot(*(theirs[:, None] - ours[None]).transpose(2, 0, 1)), axis=1)
+    gap = gap[passed] / exploration.spacing
+    print(
+        f"\n{len(ours)} map states; {passed.sum()} stand-in centres passed over; nearest map "
+        f"centre / spacing: median {np.median(gap):.2f}, max {gap.max():.2f}, "
+        f"within 0.5: {(gap <= 0.5).mean():.2f}"
+    )
+    assert passed.sum() >= 10
+    assert gap.max() <= 1.0 + 0.05 / exploration.spacing  # every visited point within d
+
+
+class Short(NamedTuple):
+    bag: Path
+    out: Path
+
+
+@pytest.fixture(scope="module")
+def short(tmp_path_factory: pytest.TempPathFactory) -> Short:
+    root = tmp_path_factory.mktemp("short")
+    made = synth_explore(root / "short.bag", ExploreConfig(hours=0.2, seed=3), show_progress=False)
+    return Short(made.bag, root / "out")
+
+
+def test_transitions_writes_five_plain_tables(
+    short: Short, capsys: pytest.CaptureFixture[str]
+) -> None:
+    assert main(["transitions", str(short.bag), "-o", str(short.out)]) == 0
+    err = capsys.readouterr().err
+    names = sorted(p.name for p in short.out.iterdir())
+    assert names == [
+        "events.parquet",
+        "poses.parquet",
+        "states.parquet",
+        "steps.parquet",
+        "transitions.parquet",
+    ]
+    for line in ("states: ", "steps: ", "transitions: ", "pairs never tried: "):
+        assert line in err
+    assert "actions completed: all recorded" in err
+    # plain Parquet: pandas reads every table without metanav
+    table = pd.read_parquet(short.out / "transitions.parquet")
+    assert list(table.columns) == ["state", "action", "next_state", "count", "probability"]
+    sums = table.groupby(["state", "action"])["probability"].sum().to_numpy()
+    np.testing.assert_allclose(sums, 1.0)
+    steps = pd.read_parquet(short.out / "steps.parquet")
+    assert table["count"].sum() == len(steps) > 0
+    assert pd.read_parquet(short.out / "states.parquet")["samples"].sum() == len(
+        pd.read_parquet(short.out / "poses.parquet")
+    )
+    meta = read_provenance(short.out / "transitions.parquet", TRANSITIONS.name, 1)
+    assert [Path(i.path).name for i in meta.inputs] == ["short.bag"]
+    assert meta.parameters["ingest"]["action_topic"] == "/decision/action"
+    assert meta.parameters["spacing"] == 0.7
+
+
+def test_a_failing_transitions_run_leaves_nothing(
+    short: Short, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "out"
+    assert main(["transitions", str(short.bag), "-o", str(out), "--spacing", "0"]) == 1
+    err = capsys.readouterr().err
+    assert err == "error: spacing must be a positive distance in metres, not 0.0\n"
+    assert list(out.iterdir()) == []
+
+
+def _poses_file(
+    path: Path, frame: str = "map", version: int = POSES.version, still: bool = False
+) -> Path:
+    n = 50
+    table = pa.table(
+        {
+            "t": np.arange(n, dtype=np.int64) * SECOND // 10,
+            "x": np.zeros(n) if still else np.linspace(0.0, 3.0, n),
+            "y": np.zeros(n),
+            "yaw": np.zeros(n),
+            "frame": [frame] * n,
+            "bag": ["a.bag"] * n,
+            "topic": ["/odom"] * n,
+        },
+        schema=POSES.arrow,
+    )
+    write_parquet_atomic(table, path, Provenance(POSES.name, version))
+    return path
+
+
+@pytest.mark.parametrize(
+    ("setup", "message"),
+    [
+        ("version", r"has poses schema version 2, newer than the 1 this metanav .* knows"),
+        ("frame", r"the map is in frame 'map' but the poses of .* are in 'odom'; ingest"),
+        ("empty", r"has no states; build one with `metanav map POSES -o DIR`"),
+        ("kmeans", r"--method kmeans needs --states K"),
+        ("no action", r"no completed action in the recording"),
+    ],
+)
+def test_bad_input_is_one_line(
+    setup: str, message: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    poses = _poses_file(tmp_path / "poses.parquet")
+    assert main(["map", str(poses), "-o", str(tmp_path / "map"), "--spacing", "0.5"]) == 0
+    capsys.readouterr()
+    map_path = tmp_path / "map" / "states.parquet"
+    argv = ["estimate", "--poses", str(poses), "-o", str(tmp_path / "out"), "--map", str(map_path)]
+    if setup == "version":
+        argv[2] = str(_poses_file(tmp_path / "new.parquet", version=2))
+    elif setup == "frame":
+        argv[2] = str(_poses_file(tmp_path / "odom.parquet", frame="odom"))
+    elif setup == "empty":
+        empty = pa.table({"state": [], "x": [], "y": [], "samples": []}, schema=STATES.arrow)
+        write_parquet_atomic(empty, map_path, Provenance(STATES.name, STATES.version))
+    elif setup == "kmeans":
+        argv = ["map", str(poses), "-o", str(tmp_path / "k"), "--method", "kmeans"]
+    elif setup == "no action":  # the robot never moves, and no action was recorded
+        argv[2] = str(_poses_file(tmp_path / "still.parquet", still=True))
+    assert main(argv) == 1
+    err = capsys.readouterr().err
+    assert err.startswith("error: ") and err.count("\n") == 1
+    assert re.search(message, err), err
+    assert not (tmp_path / "out").exists() or not any((tmp_path / "out").iterdir())
