@@ -30,7 +30,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
-from typing import Any, NamedTuple
+from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
@@ -410,9 +410,6 @@ class Robot:
         bumps = np.array(self._bumps, dtype=np.int64).reshape(-1, 3)
         carried = np.array(self._carried, dtype=np.int64)
         return Timeline(self.t0, self.params.rate, x, y, yaw, tuple(self._outcomes), bumps, carried)
-
-    def describe(self) -> dict[str, Any]:
-        return asdict(self.params)
 
 
 def explore(
