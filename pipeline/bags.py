@@ -418,6 +418,8 @@ def _open_ros1(path: Path, fallback: Typestore, extra: Typesdict, *, salvage: bo
         return ros1_plan(path, chunk_infos, chosen) if chosen else None
 
     def stream(wanted: set[str]) -> Iterator[RawMessage]:
+        if not any(t in wanted for t in topic_of.values()):
+            return
         plan = planner(wanted)
         if plan is None:
             yield from _rosbags_ros1(path, wanted)

@@ -249,7 +249,7 @@ def _mcap_chunk(stream: Any, chunk: _Chunk, plan: ChunkPlan) -> _Part:
     return data, (off + 31)[order], (length - 22)[order], t[order], chan[order]
 
 
-def read_blocks(plan: ChunkPlan, batch: int, max_bytes: int = 32 << 20) -> Iterator[Block]:
+def read_blocks(plan: ChunkPlan, batch: int, max_bytes: int = 16 << 20) -> Iterator[Block]:
     """The topics' messages in time order, about ``batch`` at a time (or ``max_bytes`` of
     chunks, whichever comes first, so that a sparse topic does not hold many chunks)."""
     pending: list[_Part] = []
@@ -264,8 +264,9 @@ def read_blocks(plan: ChunkPlan, batch: int, max_bytes: int = 32 << 20) -> Itera
             count += len(part[1])
             size += len(part[0])
             if count >= batch or size >= max_bytes:
-                yield _join(pending)
-                pending, count, size = [], 0, 0
+                block = _join(pending)
+                pending, count, size = [], 0, 0  # the chunks go before the block is used
+                yield block
     if pending:
         yield _join(pending)
 

@@ -69,7 +69,7 @@ class IngestOptions:
     expert_topic: str = "/decision/expert"
     inference_topic: str = "/decision/inference_ns"
     stamps: str = "auto"  #: pose times: "header", "log" (receive time) or "auto" (see module)
-    batch_size: int = 32_768  #: messages decoded (and rows written) at a time
+    batch_size: int = 16_384  #: messages decoded (and rows written) at a time
 
     def event_topics(self) -> dict[str, str]:
         """Event topic → kind."""

@@ -571,7 +571,10 @@ class TfChain:
         upper edge had not been seen yet."""
         parent = np.array(tf.parent, dtype=object)
         child = np.array(tf.child, dtype=object)
-        last_edge = self.edges[-1]
+        # the driver: the last edge that moves; static edges below it (e.g. base_footprint ->
+        # base_link) are applied as they are
+        moving = [e for e in self.edges if e not in self.static]
+        last_edge = moving[-1] if moving else self.edges[-1]
         driver = np.flatnonzero((parent == last_edge[0]) & (child == last_edge[1]))
         n = len(driver)
         trans = np.zeros((n, 3))

@@ -9,6 +9,7 @@ and from the first :data:`TF_SCAN` messages of the tf topic.
 
 from __future__ import annotations
 
+import itertools
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
@@ -110,7 +111,8 @@ def _tf_source(
 ) -> PoseSource | None:
     edges, dynamic, static = _scan_tf(recordings)
     chain = find_chain(edges, dynamic, root, base)
-    if chain is None or (chain[-2], chain[-1]) not in dynamic:
+    moving = [e for e in itertools.pairwise(chain) if e not in static] if chain else []
+    if chain is None or not moving or moving[-1] not in dynamic:
         return None
     topics = tuple(t for t in TF_TOPICS if any(t in r.topics for r in recordings))
     msgtype = next(r.topics[t].msgtype for r in recordings for t in topics if t in r.topics)

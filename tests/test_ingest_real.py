@@ -1,0 +1,187 @@
+"""The real recordings of ../shared/data/real/ (bags no one here wrote), and the stand-in's."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pyarrow.parquet as pq
+import pytest
+import test_ingest_bags as bm
+
+from pipeline.errors import NoPoseSourceError
+from pipeline.ingest import IngestOptions, ingest
+from pipeline.poses import TfBatch, TfChain
+
+pytestmark = pytest.mark.shared
+
+
+def test_husky_odometry_bz2(shared_data: Path, tmp_path: Path) -> None:
+    bag = shared_data / "real" / "husky_odom_bz2.bag"
+    summary = ingest([bag], tmp_path)
+    assert summary.pose_source == "/husky_velocity_controller/odom"
+    assert summary.pose_type == "nav_msgs/msg/Odometry"
+    assert summary.poses_written == 3952
+    assert summary.frames == ("odom",)
+    assert summary.time_basis == "header"
+    poses = pq.read_table(tmp_path / "poses.parquet").to_pandas()
+    # the first message, read with rosbags' full deserialiser: x 8.2516, yaw from z -0.13599
+    assert poses["t"].iloc[0] == 1432235498027976030
+    assert poses["x"].iloc[0] == pytest.approx(8.251562792367952, abs=1e-12)
+    assert poses["y"].iloc[0] == pytest.approx(-0.30489320435155026, abs=1e-12)
+    z, w = -0.1359940102210928, 0.9907096593775521
+    assert poses["yaw"].iloc[0] == pytest.approx(math.atan2(2 * w * z, w * w - z * z), abs=1e-12)
+
+
+def test_turtlebot3_posestamped_with_empty_frame(shared_data: Path, tmp_path: Path) -> None:
+    bag = shared_data / "real" / "turtlebot3_nav_posestamped.bag"
+    summary = ingest([bag], tmp_path)
+    assert summary.pose_source == "/location"
+    assert summary.frames == ("unknown",)
+    # its header stamps have whole seconds only: poses are timed by log time
+    assert summary.time_basis == "log"
+    assert summary.poses_written == 5273
+    assert any("empty header.frame_id" in w for w in summary.warnings)
+    poses = pq.read_table(tmp_path / "poses.parquet").to_pandas()
+    assert poses["t"].iloc[0] == 1625525130357239385
+    assert poses["x"].iloc[0] == pytest.approx(-0.17493332211418194, abs=1e-12)
+
+
+def test_turtlesim_legacy_tf_has_no_map_chain(shared_data: Path, tmp_path: Path) -> None:
+    bag = shared_data / "real" / "turtlesim_tf_lz4.bag"
+    with pytest.raises(
+        NoPoseSourceError,
+        match=r"no pose source.*tf edges: turtle1->carrot, world->turtle1, world->turtle2; "
+        r".*'/tf' \(tf/msg/tfMessage, 2688\).*--pose-topic",
+    ):
+        ingest([bag], tmp_path)
+    assert not (tmp_path / "poses.parquet").exists()
+    # an explicit chain: the legacy tf/tfMessage type on /tf, lz4 chunks
+    summary = ingest([bag], tmp_path, IngestOptions(pose_topic="tf:world->turtle1"))
+    assert summary.pose_source == "tf:world->turtle1"
+    assert summary.poses_written == 1344
+    assert summary.frames == ("world",)
+
+
+@pytest.mark.parametrize("name", ["rosbag2_mcap_custom_types", "rosbag2_sqlite3_custom_types"])
+def test_rosbag2_custom_types_have_no_pose_source(
+    shared_data: Path, tmp_path: Path, name: str
+) -> None:
+    with pytest.raises(
+        NoPoseSourceError,
+        match=r"no pose source.*'/array_topic' \(test_msgs/msg/Arrays, 4\), "
+        r"'/test_topic' \(test_msgs/msg/BasicTypes, 3\)",
+    ):
+        ingest([shared_data / "real" / name], tmp_path)
+
+
+def test_tf_chain_hand_computed() -> None:
+    # map->odom: (1, 2), yaw 90 deg; odom->base: (3, 0), yaw 30 deg; base in map: (1, 5), 120 deg
+    chain = TfChain(("map", "odom", "base_link"), {})
+    q = lambda yaw: [0.0, 0.0, math.sin(yaw / 2), math.cos(yaw / 2)]  # noqa: E731
+    tf = TfBatch(
+        np.array([10, 20, 30], np.int64),
+        np.array([10, 20, 30], np.int64),
+        ["odom", "map", "odom"],
+        ["base_link", "odom", "base_link"],
+        np.array([[3.0, 0, 0], [1.0, 2.0, 0], [3.0, 0, 0]]),
+        np.array([q(math.radians(30)), q(math.radians(90)), q(math.radians(30))]),
+        np.array([0, 1, 2], np.int64),
+        0,
+    )
+    poses, incomplete = chain.compose(tf)
+    assert incomplete == 1  # the first odom->base came before any map->odom
+    np.testing.assert_array_equal(poses.stamp, [30])
+    assert poses.x[0] == pytest.approx(1.0, abs=1e-12)
+    assert poses.y[0] == pytest.approx(5.0, abs=1e-12)
+    assert poses.yaw[0] == pytest.approx(math.radians(120), abs=1e-12)
+    assert poses.names == ["map"]
+
+
+def test_static_transforms_are_timeless(tmp_path: Path) -> None:
+    # base_footprint->base_link static, sent once at the end: it still applies to every pose
+    ts = bm.store("ros1")
+    t0 = 1_000_000_000
+    messages = [
+        (
+            "/tf",
+            "tf2_msgs/msg/TFMessage",
+            t0 + i,
+            bm.tf_message(
+                ts,
+                t0 + i,
+                [
+                    ("odom", "base_footprint", float(i), 0.0, 0.0, 0.0),
+                    *([("map", "odom", 0.0, 1.0, 0.0, 0.0)] if i == 0 else []),
+                ],
+            ),
+        )
+        for i in range(5)
+    ]
+    messages.append(
+        (
+            "/tf_static",
+            "tf2_msgs/msg/TFMessage",
+            t0 + 9,
+            bm.tf_message(ts, t0 + 9, [("base_footprint", "base_link", 0.5, 0.0, 0.0, 0.0)]),
+        )
+    )
+    bag = bm.write_bag(tmp_path / "s", "ros1", messages, ts)
+    summary = ingest([bag], tmp_path / "out", IngestOptions(pose_topic="tf:map->base_link"))
+    assert summary.pose_source == "tf:map->odom->base_footprint->base_link"
+    poses = pq.read_table(tmp_path / "out" / "poses.parquet").to_pandas()
+    np.testing.assert_allclose(poses["x"], [0.5, 1.5, 2.5, 3.5, 4.5], atol=1e-12)
+    np.testing.assert_allclose(poses["y"], 1.0, atol=1e-12)
+
+
+def test_overlapping_bags_merge_by_time(tmp_path: Path) -> None:
+    # map->odom in one bag, odom->base in another, recorded at the same time
+    ts = bm.store("ros1")
+    t0 = 1_000_000_000
+    base = [
+        (
+            "/tf",
+            "tf2_msgs/msg/TFMessage",
+            t0 + 10 * i + 5,
+            bm.tf_message(
+                ts, t0 + 10 * i + 5, [("odom", "base_footprint", float(i), 0.0, 0.0, 0.0)]
+            ),
+        )
+        for i in range(6)
+    ]
+    slam = [
+        (
+            "/tf",
+            "tf2_msgs/msg/TFMessage",
+            t0 + 10 * i,
+            bm.tf_message(ts, t0 + 10 * i, [("map", "odom", 0.0, 10.0 * i, 0.0, 0.0)]),
+        )
+        for i in range(6)
+    ]
+    a = bm.write_bag(tmp_path / "base", "ros1", base, ts)
+    b = bm.write_bag(tmp_path / "slam", "ros1", slam, ts)
+    summary = ingest([a, b], tmp_path / "out")
+    assert summary.pose_source == "tf:map->odom->base_footprint"
+    poses = pq.read_table(tmp_path / "out" / "poses.parquet").to_pandas()
+    np.testing.assert_allclose(poses["x"], np.arange(6.0), atol=1e-12)
+    np.testing.assert_allclose(poses["y"], 10.0 * np.arange(6.0), atol=1e-12)
+
+
+def test_standin_recording(tmp_path: Path) -> None:
+    from sim.standin import ExploreConfig, synth_explore
+
+    made = synth_explore(
+        tmp_path / "e.mcap", ExploreConfig(hours=0.02, fmt="mcap"), show_progress=False
+    )
+    summary = ingest([made.bag], tmp_path / "out")
+    odom = ingest([made.bag], tmp_path / "odom", IngestOptions(pose_topic="/odom"))
+    assert summary.pose_source == "tf:map->odom->base_footprint"
+    assert summary.poses_written == odom.poses_written == made.counts["odom"]
+    assert summary.events_by_kind["action"] == made.actions == made.counts["action"]
+    assert summary.events_by_kind.get("bump", 0) == made.counts["bumper"]
+    # the tf chain composes map->odom (SLAM) with odom->base: not the drifting odometry
+    tf_poses = pq.read_table(tmp_path / "out" / "poses.parquet").to_pandas()
+    odom_poses = pq.read_table(tmp_path / "odom" / "poses.parquet").to_pandas()
+    np.testing.assert_array_equal(tf_poses["t"], odom_poses["t"])
+    assert set(tf_poses["frame"]) == {"map"} and set(odom_poses["frame"]) == {"odom"}
