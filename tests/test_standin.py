@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 import pyarrow.parquet as pq
 import pytest
+from mcap.reader import make_reader
 from rosbags.highlevel import AnyReader
 from rosbags.typesys import Stores, get_typestore
 
@@ -293,6 +294,31 @@ def test_every_format_reads_back(tmp_path: Path, fmt: str, comp: str) -> None:
     assert [t for t, _ in got["/decision/action"]] == steps.t_start.tolist()
     assert [m.data for _, m in got["/decision/state"]] == steps.next_state.tolist()  # type: ignore[attr-defined]
     assert [t for t, _ in got["/decision/state"]] == steps.t_end.tolist()
+
+
+def test_bags_look_recorded(tmp_path: Path) -> None:
+    """ROS 1: a connection per publisher, named by its node; mcap: the mcap library reads it."""
+    bag = _record(tmp_path, "ros1", "none", minutes=1)
+    with AnyReader([bag], default_typestore=get_typestore(Stores.EMPTY)) as reader:
+        tf = sorted(c.ext.callerid for c in reader.connections if c.topic == "/tf")  # type: ignore[union-attr]
+        md5 = {c.msgtype: c.digest for c in reader.connections}
+    assert tf == ["/mobile_base_nodelet_manager", "/slam_gmapping"]
+    assert md5["nav_msgs/msg/Odometry"] == "cd5e73d190d741a2f92e81eda573aca7"  # ROS's own sums
+    assert md5["tf2_msgs/msg/TFMessage"] == "94810edda583a504dfda3829e70d7eec"
+    bare = _record(tmp_path / "bare", "mcap", "zstd", minutes=1)  # walk.truth is taken here
+    with bare.open("rb") as stream:
+        reader = make_reader(stream)
+        assert reader.get_header().profile == "ros2"
+        summary = reader.get_summary()
+        assert summary is not None
+        schemas = {sc.name: sc for sc in summary.schemas.values()}
+        assert schemas[BUMPER_TYPE].encoding == "ros2msg"
+        assert b"uint8 bumper" in schemas[BUMPER_TYPE].data
+        assert {c.topic for c in summary.channels.values()} == set(TOPICS)
+        stats = summary.statistics
+        assert stats is not None
+        ticks = (stats.message_end_time - stats.message_start_time) // 50_000_000 + 1
+        assert sum(1 for _ in reader.iter_messages(topics=["/odom"])) == ticks  # one per tick
 
 
 def test_tf_composition_is_the_true_pose(tmp_path: Path) -> None:
