@@ -3,9 +3,9 @@ estimation, trial traces and the reality-gap report."""
 
 from __future__ import annotations
 
-from pipeline.estimate import MapOptions, build_tables, estimate, transitions_from_bags
+from pipeline.estimate import MapOptions, build_tables, transitions_from_bags
 from pipeline.ingest import IngestOptions, IngestSummary, ingest
-from pipeline.segment import SegmentOptions, segment
+from pipeline.segment import SegmentOptions
 from pipeline.topology import StateMap
 from pipeline.trials import TrialsOptions, trials_from_bags, trials_from_logs
 
@@ -17,9 +17,7 @@ __all__: list[str] = [
     "StateMap",
     "TrialsOptions",
     "build_tables",
-    "estimate",
     "ingest",
-    "segment",
     "transitions_from_bags",
     "trials_from_bags",
     "trials_from_logs",
