@@ -3,7 +3,9 @@
 Target (issue 4): ≤ 120 s wall on the 2-core machine, local processes (``workers=2``), the
 paper's preset and the measured-time cost model. ``quick=True`` runs 10 runs per agent. Reports
 the median wall time of the repetitions (the runs alone, and end to end with the summary), the
-throughput in actions per second, and the mean measured cost of one inference per expert.
+workers' CPU time (on a shared machine, CPU time over two cores is what two idle cores would
+take), the throughput in actions per second, and the mean measured cost of one inference per
+expert.
 
 Needs ../shared/data/realisticNavWorld.json (the paper's arena); skipped with a reason without it.
 """
@@ -35,7 +37,7 @@ def run(quick: bool = False) -> dict[str, Any]:
     with tempfile.TemporaryDirectory(prefix="bench_replicate.") as tmp:
         table_dir = Path(tmp) / "table"
         import_world(WORLD).write(table_dir, Provenance("transitions", 1))
-        walls, totals = [], []
+        walls, totals, cpus = [], [], []
         summary: dict[str, Any] = {}
         for repetition in range(repetitions):
             out = Path(tmp) / f"out{repetition}"
@@ -55,6 +57,7 @@ def run(quick: bool = False) -> dict[str, Any]:
             summary = summary_from_traces(out)
             totals.append(time.perf_counter() - started)
             walls.append(result.seconds)
+            cpus.append(result.cpu_seconds)
             print(
                 f"   repetition {repetition}: runs {result.seconds:.1f} s, "
                 f"with summary {totals[-1]:.1f} s",
@@ -76,6 +79,11 @@ def run(quick: bool = False) -> dict[str, Any]:
         "target_s_full_protocol": TARGET_S,
         "projected_full_protocol_s": round(wall * (100 / runs), 1),
         "meets_target": wall * (100 / runs) <= TARGET_S,
+        # The machine is shared: the workers' CPU time over 2 cores is what 2 idle cores take.
+        "cpu_s_runs": [round(c, 2) for c in cpus],
+        "projected_full_protocol_s_on_2_idle_cores": round(
+            statistics.median(cpus) * (100 / runs) / 2, 1
+        ),
         "per_inference_s_last_repetition": per_inference,
     }
     print(

@@ -146,7 +146,7 @@ def plot_cost(
 def _selection(c: AgentCurves) -> tuple[NDArray[np.float64], str]:
     """Per-step P(select MB) of every run: the criterion's probability, else the winner."""
     if not np.isnan(c.p_mb).all():
-        return np.nan_to_num(c.p_mb, nan=0.5), "softmax probability"
+        return np.nan_to_num(c.p_mb, nan=0.5), "criterion's probability"
     return np.nan_to_num(c.winner_mb, nan=0.5), "share of steps won"
 
 
