@@ -6,7 +6,7 @@ from __future__ import annotations
 from sim.arena import Arena, default_arena, even_centres
 from sim.env import ENV_ID, TableEnv
 from sim.recorder import write_bag
-from sim.replicate import read_traces, replicate
+from sim.replicate import ReplicationResult, read_traces
 from sim.robot import Outcome, Robot, RobotParams, explore
 from sim.standin import ExploreConfig, synth_explore
 from sim.summary import summarize
@@ -22,6 +22,7 @@ __all__ = [
     "Change",
     "ExploreConfig",
     "Outcome",
+    "ReplicationResult",
     "Robot",
     "RobotParams",
     "Step",
@@ -36,7 +37,6 @@ __all__ = [
     "import_world",
     "load_task",
     "read_traces",
-    "replicate",
     "summarize",
     "synth_explore",
     "validate",
