@@ -69,6 +69,7 @@ __all__ = [
 STEPS_FILE = "steps.parquet"
 _NEVER = np.iinfo(np.int64).max
 _NS = 1_000_000_000
+_CHUNK = 1 << 17  # rows at a time in the large array steps
 
 
 @dataclass(frozen=True)
@@ -184,14 +185,17 @@ def segment(
     summary = SegmentSummary()
     frames = []
     for code, name in enumerate(poses.bags):
-        rows = np.flatnonzero(poses.bag == code)
-        if len(rows) == 0:
+        found = np.flatnonzero(poses.bag == code)
+        if len(found) == 0:
             continue
+        # one bag: views, not copies
+        rows: NDArray[np.intp] | slice = slice(None) if len(found) == len(poses) else found
         t = poses.t[rows]
         if len(t) > 1 and (np.diff(t) < 0).any():
             order = np.argsort(t, kind="stable")
-            rows, t = rows[order], t[order]
-        xy = np.column_stack([poses.x[rows], poses.y[rows]])
+            rows = np.arange(len(poses))[rows][order]
+            t = poses.t[rows]
+        xy = poses.xy[rows]
         presses, releases = _bump_intervals(*events.select("bump", name))
         bag = _Bag(
             name=name,
@@ -238,16 +242,31 @@ def _moving_average(
     if seconds <= 0 or len(t) < 2:
         return xy
     half = round(seconds * _NS / 2)
-    lo = np.searchsorted(t, t - half, side="left")
-    hi = np.searchsorted(t, t + half, side="right")
-    return _window_means(xy, lo, hi)
+    total = _running_total(xy)
+    out = np.empty_like(xy)
+    for start in range(0, len(t), _CHUNK):  # in chunks: the index arrays stay small
+        part = t[start : start + _CHUNK]
+        lo = np.searchsorted(t, part - half, side="left")
+        hi = np.searchsorted(t, part + half, side="right")
+        out[start : start + _CHUNK] = _window_means(xy, lo, hi, total)
+    return out
+
+
+def _running_total(xy: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Cumulative sums of the positions relative to the first (row 0: zeros)."""
+    total = np.zeros((len(xy) + 1, 2))
+    np.cumsum(xy - xy[0], axis=0, out=total[1:])
+    return total
 
 
 def _window_means(
-    xy: NDArray[np.float64], lo: NDArray[np.intp], hi: NDArray[np.intp]
+    xy: NDArray[np.float64],
+    lo: NDArray[np.intp],
+    hi: NDArray[np.intp],
+    total: NDArray[np.float64] | None = None,
 ) -> NDArray[np.float64]:
     """Mean of rows ``lo:hi`` for each window (an empty window: the row at ``lo``, clipped)."""
-    total = np.concatenate([np.zeros((1, 2)), np.cumsum(xy - xy[0], axis=0)])
+    total = _running_total(xy) if total is None else total
     count = (hi - lo)[:, None]
     single = xy[np.clip(lo, 0, len(xy) - 1)]
     with np.errstate(invalid="ignore", divide="ignore"):

@@ -24,6 +24,7 @@ metadata. A pose's state is its nearest centre, found with scipy's KD-tree.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 from pathlib import Path
 from typing import Any, Protocol
 
@@ -54,6 +55,7 @@ __all__ = [
 #: Metres between centres by default (see the module docstring for the choice).
 DEFAULT_SPACING = 0.7
 STATES_FILE = "states.parquet"
+_CHUNK = 1 << 17  # rows at a time in the large array steps
 METHODS = ("incremental", "kmeans", "grid")
 
 
@@ -73,8 +75,9 @@ class Poses:
     def __len__(self) -> int:
         return len(self.t)
 
-    @property
+    @cached_property
     def xy(self) -> NDArray[np.float64]:
+        """Positions as one (N, 2) array, made once."""
         return np.column_stack([self.x, self.y])
 
 
@@ -82,31 +85,56 @@ def read_poses(path: Path) -> Poses:
     """Read a ``poses.parquet`` of ingest; refuses other schemas, versions and mixed frames."""
     path = Path(path)
     read_provenance(path, POSES.name, POSES.version)
+    names = ["t", "x", "y", "yaw", "frame", "bag"]
     try:
-        table = pq.read_table(
-            path, columns=["t", "x", "y", "yaw", "frame", "bag"], read_dictionary=["frame", "bag"]
-        )
+        source = pq.ParquetFile(path, read_dictionary=["frame", "bag"])
+        missing = sorted(set(names) - set(source.schema_arrow.names))
+        if missing:
+            raise KeyError(", ".join(missing))
+        n = source.metadata.num_rows
+        t, yaw = np.empty(n, np.int64), np.empty(n, np.float64)
+        xy = np.empty((n, 2), np.float64)
+        frame_parts, bag_parts = [], []
+        at = 0
+        # row group by row group into arrays made once: no second copy of the whole table
+        for batch in source.iter_batches(batch_size=_CHUNK, columns=names):
+            m = batch.num_rows
+            t[at : at + m] = batch.column("t").to_numpy()
+            xy[at : at + m, 0] = batch.column("x").to_numpy()
+            xy[at : at + m, 1] = batch.column("y").to_numpy()
+            yaw[at : at + m] = batch.column("yaw").to_numpy()
+            frame_parts.append(batch.column("frame"))
+            bag_parts.append(batch.column("bag"))
+            at += m
     except (pa.ArrowInvalid, KeyError) as err:
-        msg = f"{str(path)!r} lacks the poses columns t, x, y, frame, bag ({err}); re-run ingest"
+        msg = (
+            f"{str(path)!r} lacks the poses columns t, x, y, yaw, frame, bag ({err}); re-run ingest"
+        )
         raise MapError(msg) from err
-    frames = _dictionary(table.column("frame"))
+    frames = _dictionary(
+        pa.chunked_array(frame_parts, type=source.schema_arrow.field("frame").type)
+    )
     if len(frames[1]) > 1:
         msg = (
             f"{str(path)!r} mixes poses of the frames {frames[1]!r}; ingest one pose source "
             "(--pose-topic) so that all poses share one frame"
         )
         raise MapError(msg)
-    bag_codes, bags = _dictionary(table.column("bag"))
-    return Poses(
-        t=table.column("t").to_numpy().astype(np.int64, copy=False),
-        x=table.column("x").to_numpy().astype(np.float64, copy=False),
-        y=table.column("y").to_numpy().astype(np.float64, copy=False),
+    bag_codes, bags = _dictionary(
+        pa.chunked_array(bag_parts, type=source.schema_arrow.field("bag").type)
+    )
+    poses = Poses(
+        t=t,
+        x=xy[:, 0],
+        y=xy[:, 1],
         bag=bag_codes,
         bags=bags,
         frame=frames[1][0] if frames[1] else "",
         source=path,
-        yaw=table.column("yaw").to_numpy().astype(np.float64, copy=False),
+        yaw=yaw,
     )
+    poses.__dict__["xy"] = xy  # the cached (N, 2) positions are the arrays read
+    return poses
 
 
 def _dictionary(column: pa.ChunkedArray) -> tuple[NDArray[np.int32], tuple[str, ...]]:
@@ -283,8 +311,12 @@ class StateMap:
         if self.n_states == 0:
             msg = "the map has no states; build it from a recording with poses"
             raise MapError(msg)
-        _, index = cKDTree(self.centres).query(np.column_stack([x, y]), k=1)
-        return np.asarray(index, dtype=np.int32)
+        tree = cKDTree(self.centres)
+        states = np.empty(len(x), dtype=np.int32)
+        for lo in range(0, len(x), _CHUNK):  # in chunks: the query's own arrays stay small
+            part = np.column_stack([x[lo : lo + _CHUNK], y[lo : lo + _CHUNK]])
+            states[lo : lo + _CHUNK] = tree.query(part, k=1)[1]
+        return states
 
     def boundary_gaps(
         self, points: NDArray[np.float64], state: NDArray[np.int32], k: int = 3
