@@ -31,7 +31,14 @@ from rosbags.serde import SerdeError
 from rosbags.typesys import Stores, TypesysError, get_types_from_idl, get_types_from_msg
 from rosbags.typesys import get_typestore as _get_typestore
 
-from pipeline.chunks import ChunkPlan, mcap_plan, read_blocks, ros1_connections, ros1_plan
+from pipeline.chunks import (
+    ChunkPlan,
+    LostRange,
+    mcap_plan,
+    read_blocks,
+    ros1_connections,
+    ros1_plan,
+)
 from pipeline.errors import BagError, UnknownTypeError
 
 if TYPE_CHECKING:
@@ -69,16 +76,6 @@ class TopicInfo(NamedTuple):
 #: One message as stored: (log (receive) time in ns, topic, serialised bytes). A plain tuple:
 #: millions are made, and heapq merges them by time.
 RawMessage = tuple[int, str, bytes]
-
-
-class LostRange(NamedTuple):
-    """A stretch of a damaged recording that could not be read (``end_ns`` None: to the end)."""
-
-    bag: str
-    start_ns: int | None
-    end_ns: int | None
-    byte_offset: int
-    reason: str
 
 
 def _nothing() -> None:
@@ -413,6 +410,8 @@ def _open_ros1(path: Path, fallback: Typestore, extra: Typesdict, *, salvage: bo
         total = counts.get(c, 0) + (known.messages if known else 0)
         topics[topic_of[c]] = TopicInfo(topic_of[c], type_of[c], total)
 
+    lost: list[LostRange] = []  # the recording's, once made
+
     def planner(wanted: set[str]) -> ChunkPlan | None:
         chosen = {c: t for c, t in topic_of.items() if t in wanted}
         return ros1_plan(path, chunk_infos, chosen) if chosen else None
@@ -425,7 +424,7 @@ def _open_ros1(path: Path, fallback: Typestore, extra: Typesdict, *, salvage: bo
             yield from _rosbags_ros1(path, wanted)
             return
         try:
-            for block in read_blocks(plan, 4096):
+            for block in read_blocks(plan, 4096, lost=lost if salvage else None):
                 ends = (block.starts + block.lengths).tolist()
                 data = block.buf
                 for t, cid, start, end in zip(
@@ -441,7 +440,7 @@ def _open_ros1(path: Path, fallback: Typestore, extra: Typesdict, *, salvage: bo
 
     starts = [s for _, s, _, _ in chunk_infos]
     ends = [e for _, _, e, _ in chunk_infos]
-    return Recording(
+    recording = Recording(
         path=path,
         kind="ros1",
         encoding="ros1",
@@ -453,6 +452,8 @@ def _open_ros1(path: Path, fallback: Typestore, extra: Typesdict, *, salvage: bo
         close=_nothing,
         planner=planner,
     )
+    recording.lost = lost
+    return recording
 
 
 def _ros1_type(name: str) -> str:

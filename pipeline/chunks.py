@@ -28,11 +28,23 @@ import lz4.frame  # type: ignore[import-untyped]
 import numpy as np
 from numpy.typing import NDArray
 
+from pipeline.errors import BagError
 from pipeline.poses import words
 
 __all__ = ["Block", "ChunkPlan", "mcap_plan", "read_blocks", "ros1_connections", "ros1_plan"]
 
 _PAD = bytes(64)
+_CHUNK_ERRORS = (OSError, ValueError, EOFError, RuntimeError, struct.error, IndexError, KeyError)
+
+
+class LostRange(NamedTuple):
+    """A stretch of a damaged recording that could not be read (``end_ns`` None: to the end)."""
+
+    bag: str
+    start_ns: int | None
+    end_ns: int | None
+    byte_offset: int
+    reason: str
 
 
 class Block(NamedTuple):
@@ -223,10 +235,11 @@ def _mcap_chunk(stream: Any, chunk: _Chunk, plan: ChunkPlan) -> _Part:
     from rosbags.rosbag2.storage_mcap import decompress
 
     info = plan.extra[chunk.pos]
+    stream.seek(info.chunk_start_offset + 9 + 24)  # the records' CRC: damage is caught
+    (crc,) = struct.unpack("<I", stream.read(4))
     stream.seek(info.chunk_start_offset + 9 + 40 + len(info.compression))
-    data = decompress(
-        stream.read(info.compressed_size), info.compression, info.uncompressed_size, 0
-    )
+    size = info.uncompressed_size
+    data = decompress(stream.read(info.compressed_size), info.compression, size, crc)
     offsets, channels = [], []
     for cid in plan.ids:
         if not info.channel_count.get(cid, 0):
@@ -249,17 +262,40 @@ def _mcap_chunk(stream: Any, chunk: _Chunk, plan: ChunkPlan) -> _Part:
     return data, (off + 31)[order], (length - 22)[order], t[order], chan[order]
 
 
-def read_blocks(plan: ChunkPlan, batch: int, max_bytes: int = 16 << 20) -> Iterator[Block]:
+def read_blocks(
+    plan: ChunkPlan,
+    batch: int,
+    max_bytes: int = 16 << 20,
+    lost: list[LostRange] | None = None,
+) -> Iterator[Block]:
     """The topics' messages in time order, about ``batch`` at a time (or ``max_bytes`` of
-    chunks, whichever comes first, so that a sparse topic does not hold many chunks)."""
+    chunks, whichever comes first, so that a sparse topic does not hold many chunks).
+
+    A chunk that cannot be read raises :class:`BagError` (file, byte offset, time range), or,
+    given a ``lost`` list (salvage), is skipped and recorded there.
+    """
     pending: list[_Part] = []
     count = size = 0
     with plan.path.open("rb") as stream:
         for chunk in plan.chunks:
-            if plan.kind == "ros1":
-                part = _ros1_chunk(stream, chunk, plan.ids)
-            else:
-                part = _mcap_chunk(stream, chunk, plan)
+            try:
+                if plan.kind == "ros1":
+                    part = _ros1_chunk(stream, chunk, plan.ids)
+                else:
+                    part = _mcap_chunk(stream, chunk, plan)
+            except _CHUNK_ERRORS as err:
+                cause = str(err).strip().rstrip(".") or type(err).__name__
+                if lost is None:
+                    msg = (
+                        f"{str(plan.path)!r} is corrupt at byte {chunk.pos} (the chunk of "
+                        f"{chunk.start_ns}..{chunk.end_ns} ns): {cause}; run with --salvage to "
+                        "skip it"
+                    )
+                    raise BagError(msg) from err
+                lost.append(
+                    LostRange(str(plan.path), chunk.start_ns, chunk.end_ns, chunk.pos, cause)
+                )
+                continue
             pending.append(part)
             count += len(part[1])
             size += len(part[0])

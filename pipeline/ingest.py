@@ -465,7 +465,8 @@ def _by_chunks(
     for index, (recording, plan) in enumerate(zip(run.recordings, plans, strict=True)):
         assert plan is not None
         pose_ids = np.array([i for i, t in plan.topics.items() if t in pose_topics], np.int64)
-        for block in read_blocks(plan, batch):
+        lost = recording.lost if run.options.salvage else None
+        for block in read_blocks(plan, batch, lost=lost):
             is_pose = np.isin(block.ids, pose_ids)
             if run.chain is not None:
                 tf = decode_tf_block(
@@ -541,7 +542,7 @@ def _summary(run: _Run, poses: int, events: int) -> IngestSummary:
     dropped = Counter(run.dropped)
     if run.cleaner is not None:
         dropped.update(run.cleaner.dropped)
-    lost = tuple(r for rec in run.recordings for r in rec.lost)
+    lost = tuple(dict.fromkeys(r for rec in run.recordings for r in rec.lost))  # read twice
     if lost:
         run.warnings.append(
             f"salvaged: {len(lost)} damaged stretch(es) lost; see 'lost' for their time ranges"

@@ -70,6 +70,29 @@ def test_truncated_bag_fails_then_salvages(tmp_path: Path, fmt: str) -> None:
     np.testing.assert_allclose(poses["x"], 0.1 * np.arange(len(poses)), atol=1e-12)
 
 
+@pytest.mark.parametrize("fmt", ["ros1-bz2", "mcap"])
+def test_corrupt_chunk_fails_with_position_then_salvages(tmp_path: Path, fmt: str) -> None:
+    from pipeline.bags import open_recording
+
+    bag = _odom_bag(tmp_path, fmt, n=6000)
+    with open_recording(bag) as recording:
+        plan = recording.chunk_plan({"/odom"})
+    assert plan is not None and len(plan.chunks) >= 3
+    bad = plan.chunks[1]
+    data = bytearray(bag.read_bytes())
+    if fmt == "mcap":  # uncompressed records, no CRC written: break the first record's opcode
+        data[bad.pos + 49] = 0
+    else:  # zeros over the bz2 stream
+        data[bad.pos + 200 : bad.pos + 264] = bytes(64)
+    bag.write_bytes(bytes(data))
+    with pytest.raises(BagError, match=rf"is corrupt at byte {bad.pos} \(the chunk of "):
+        ingest([bag], tmp_path / "out", IngestOptions(pose_topic="/odom"))
+    summary = ingest([bag], tmp_path / "out", IngestOptions(pose_topic="/odom", salvage=True))
+    (lost,) = summary.lost
+    assert (lost.start_ns, lost.end_ns, lost.byte_offset) == (bad.start_ns, bad.end_ns, bad.pos)
+    assert summary.poses_written == 6000 - bad.messages
+
+
 def test_no_pose_source_lists_topics(tmp_path: Path) -> None:
     ts = bm.store("ros1")
     bag = bm.write_bag(
