@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 from pathlib import Path
 
 import numpy as np
@@ -34,6 +35,16 @@ def test_input_file_hashes_content(tmp_path: Path) -> None:
     # sha256("abc") is a published test vector (FIPS 180-2).
     assert entry.sha256 == "ba7816bf8f01cfea414140de5dae2223b00361a396177a9cb410ff61f20015ad"
     assert entry.size == 3
+
+
+def test_atomic_output_has_the_usual_mode(tmp_path: Path) -> None:
+    target = tmp_path / "out.txt"
+    with atomic_output(target) as tmp:
+        tmp.write_text("whole")
+    mask = os.umask(0)
+    os.umask(mask)
+    assert target.stat().st_mode & 0o777 == 0o666 & ~mask
+    assert target.read_text() == "whole"
 
 
 def test_atomic_output_leaves_nothing_on_failure(tmp_path: Path) -> None:
