@@ -88,3 +88,44 @@ def test_events_and_provenance(tmp_path: Path, fmt: str) -> None:
     assert len(provenance.inputs[0].sha256) == 64
     assert provenance.parameters["pose_topic"] is None
     assert provenance.summary["poses_written"] == 40
+
+
+def test_pose_source_preference_and_every_pose_type(tmp_path: Path, fmt: str) -> None:
+    ts = bm.store(fmt)
+    messages: list[tuple[str, str, int, object]] = []
+    for i in range(10):
+        t = T0 + i * STEP
+        messages.append(("/odom", ODOM, t, bm.odometry(ts, t, 1.0 * i, 0.0, 0.0)))
+        messages.append(
+            (
+                "/location",
+                "geometry_msgs/msg/PoseStamped",
+                t,
+                bm.pose_stamped(ts, t, 2.0 * i, 1.0, 0.5),
+            )
+        )
+        messages.append(
+            (
+                "/amcl_pose",
+                "geometry_msgs/msg/PoseWithCovarianceStamped",
+                t,
+                bm.pose_cov(ts, t, 3.0 * i, -1.0, -0.5),
+            )
+        )
+    bag = bm.write_bag(tmp_path / "three", fmt, messages, ts)
+    i = np.arange(10)
+    for topic, scale, y, yaw in (
+        ("", 3.0, -1.0, -0.5),
+        ("/location", 2.0, 1.0, 0.5),
+        ("/odom", 1.0, 0.0, 0.0),
+    ):
+        summary = ingest([bag], tmp_path / "out", IngestOptions(pose_topic=topic or None))
+        assert summary.pose_source == (topic or "/amcl_pose")
+        poses = pq.read_table(tmp_path / "out" / "poses.parquet").to_pandas()
+        np.testing.assert_allclose(poses["x"], scale * i, atol=1e-12)
+        np.testing.assert_allclose(poses["y"], y, atol=1e-12)
+        np.testing.assert_allclose(poses["yaw"], yaw, atol=1e-12)
+    assert (
+        "also found: '/location' (geometry_msgs/msg/PoseStamped), '/odom'"
+        in ingest([bag], tmp_path / "out").reason
+    )

@@ -140,6 +140,11 @@ def test_unknown_type_says_msg_dir(tmp_path: Path) -> None:
     (msgs / "BumperEvent.msg").write_text(bm.BUMPER_MSG)
     summary = ingest([bag], tmp_path / "out", IngestOptions(msg_dir=tmp_path / "msgs"))
     assert summary.events_by_kind == {"bump": 1}
+    assert summary.poses_written == 1  # Odometry from the fallback typestore (ROS 2 Humble)
+    with pytest.raises(BagError, match=r"unknown typestore 'ros3_nope'; use one of: .*ros2_humble"):
+        ingest([bag], tmp_path / "out", IngestOptions(typestore="ros3_nope"))
+    jazzy = IngestOptions(typestore="ros2_jazzy", msg_dir=tmp_path / "msgs")
+    assert ingest([bag], tmp_path / "out", jazzy).poses_written == 1
 
 
 def test_nan_duplicate_and_out_of_order_are_dropped_and_counted(tmp_path: Path) -> None:
