@@ -402,7 +402,13 @@ def _selection(real: Runs, sim: Runs, change: int | None, options: GapOptions) -
         _segments(real.steps, change), real_phases, sim_phases, delays, strict=True
     ):
         delay = rp[1] - sp[1] if rp[1] is not None and sp[1] is not None else None
-        ci = np.percentile(boot, [tail, 100 - tail]).tolist() if boot else [None, None]
+        # A CI only where there is an estimate: without a takeover in the real or the simulated
+        # mean curve, resamples that happen to have one do not describe a delay.
+        ci = (
+            np.percentile(boot, [tail, 100 - tail]).tolist()
+            if boot and delay is not None
+            else [None, None]
+        )
         segments.append(
             {
                 "from": a,
