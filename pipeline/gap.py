@@ -54,6 +54,7 @@ from sim.table import TABLE_FILE, TransitionTable
 __all__ = ["GapInputs", "GapOptions", "GapResult", "Runs", "compute_gap", "load_inputs"]
 
 TRACES_NAME = "traces.parquet"
+TRIALS_NAME = "trials.parquet"
 STATES_FILE = "states.parquet"
 _RECORDED = ("winner", "p_mb", "h_mf", "h_mb", "cost_ns", "cost_ops", "mc_ns")
 
@@ -143,9 +144,11 @@ class GapResult:
 
 
 def _traces_path(path: Path) -> Path:
+    """A traces file or dataset: ``path`` itself, or the trials/traces inside a folder."""
     path = Path(path)
-    if path.is_dir() and (path / TRACES_NAME).exists():
-        return path / TRACES_NAME
+    for name in (TRIALS_NAME, TRACES_NAME):
+        if path.is_dir() and (path / name).exists():
+            return path / name
     return path
 
 

@@ -160,7 +160,7 @@ def test_gap_command_writes_the_report_and_the_same_numbers(
     inputs: dict[str, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     out = tmp_path / "report"
-    args = ["gap", "--trials", str(inputs["trials"]), "--sim", str(inputs["sim"]),
+    args = ["gap", "--trials", str(inputs["trials"].parent), "--sim", str(inputs["sim"]),
             "--table", str(inputs["table"]), "-o", str(out), "--resamples", "199"]  # fmt: skip
     assert main(args) == 0
     assert "pairs flagged" in capsys.readouterr().err
