@@ -105,8 +105,13 @@ class TablesResult:
         how = (
             "all recorded"
             if not seg.inferred
-            else f"{seg.inferred} INFERRED from the displacement (no action topic"
-            f" in {', '.join(seg.inferred_bags)})"
+            else f"{seg.inferred} INFERRED from the motion ("
+            + (
+                "recorded actions ignored on request"
+                if seg.actions_ignored
+                else f"no action topic in {', '.join(seg.inferred_bags)}"
+            )
+            + ")"
         )
         if seg.inferred and seg.recorded:
             how = f"{seg.recorded} recorded, " + how
@@ -118,7 +123,8 @@ class TablesResult:
             f"steps: {self.steps_path} ({seg.steps} actions completed: {how})",
             f"  ended by a state change {seg.ended_by_state_change}, by a bump "
             f"{seg.ended_by_bump}, by the next command {seg.ended_by_next_command}; "
-            f"unfinished {seg.unfinished}",
+            f"unfinished {seg.unfinished}; stops on a boundary read as crossed "
+            f"{seg.boundary_stops}",
             f"transitions: {self.table_path} ({int(self.table.counts.sum())} transitions; "
             f"{int(self.table.tried.sum())} of {self.table.tried.size} (state, action) tried)",
             f"pairs never tried: {len(untried)}" + (f": {shown}{more}" if untried else ""),

@@ -163,6 +163,7 @@ class SegmentSummary:
     boundary_stops: int = 0
     no_motion: int = 0
     inferred_bags: list[str] = field(default_factory=list)
+    actions_ignored: bool = False  # recorded actions ignored on request (``infer``)
 
     def as_dict(self) -> dict[str, object]:
         return dict(vars(self))
@@ -182,7 +183,7 @@ def segment(
     options = options or SegmentOptions()
     events = events if events is not None else Events.empty()
     state_map.check_frame(poses)
-    summary = SegmentSummary()
+    summary = SegmentSummary(actions_ignored=options.infer)
     frames = []
     for code, name in enumerate(poses.bags):
         found = np.flatnonzero(poses.bag == code)

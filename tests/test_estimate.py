@@ -127,7 +127,7 @@ def test_build_tables_infers_without_an_action_topic(tmp_path: Path) -> None:
     poses = write_poses(tmp_path / "poses.parquet", [100 * i for i in range(len(x))], x)
     result = build_tables(poses, None, tmp_path / "out", MapOptions(spacing=0.9))
     assert result.segments.inferred == result.segments.steps == 2
-    assert "2 INFERRED from the displacement" in "\n".join(result.summary_lines())
+    assert "2 INFERRED from the motion" in "\n".join(result.summary_lines())
     steps = pq.read_table(tmp_path / "out" / "steps.parquet").to_pandas()
     assert set(steps["action_source"]) == {"inferred"}
     assert steps[["state", "action", "next_state"]].to_numpy().tolist() == [[0, 0, 1], [1, 4, 0]]

@@ -29,7 +29,7 @@ _MAP = typer.Option(
 )
 _INFER = typer.Option(
     "--infer-actions",
-    help="Ignore recorded action commands and infer each action from the displacement.",
+    help="Ignore recorded action commands and infer each action from the motion.",
 )
 _INFER_FROM = typer.Option(
     "--infer-from",
