@@ -26,6 +26,7 @@ if TYPE_CHECKING:
 __all__ = ["FIGURES", "report_markdown", "write_report"]
 
 FIGURES = ("reward.png", "cost.png", "selection.png", "dynamics.png", "visitation.png")
+_LISTED = 20  # entries of a list shown in the report (metrics.json has them all)
 
 
 def _mark_change(ax: Axes, change: int | None) -> None:
@@ -157,6 +158,10 @@ def _fmt(value: Any, digits: int = 3) -> str:
     return str(value)
 
 
+def _percent(value: float | None) -> str:
+    return "—" if value is None else f"{100 * value:.1f} %"
+
+
 def _curve_section(name: str, metrics: dict[str, Any], figure: str) -> list[str]:
     if metrics.get("recorded") is False:
         return [f"## {name}", "", f"Not compared: {metrics['note']}.", ""]
@@ -205,7 +210,7 @@ def report_markdown(result: GapResult) -> str:
         f" (Mann–Whitney p {_fmt(reward_end['mann_whitney_p'])});",
         f"- dynamics: {dyn['pairs_flagged']} of {dyn['pairs_tested']} tested (state, action) "
         f"pairs differ from the exploration at FDR {result.options.dynamics.fdr}"
-        f" ({_fmt(dyn['flagged_rate'])}); mean JS distance {_fmt(dyn['mean_js'])};",
+        f" ({_percent(dyn['flagged_rate'])}); mean JS distance {_fmt(dyn['mean_js'])};",
         f"- state occupancy: TV {_fmt(vis['tv'])}, permutation p {_fmt(vis['permutation_p'])};",
     ]
     if sel.get("recorded"):
@@ -279,15 +284,26 @@ def report_markdown(result: GapResult) -> str:
             f"{row['novel'] or ''} |"
         )
     lines.append("")
-    novel = result.dynamics.novel
+    novel = result.dynamics.novel.sort_values("count", ascending=False, kind="stable")
     if len(novel):
+        shown = novel.head(_LISTED)
         listed = ", ".join(
-            f"({r.state}, {r.action}) → {r.next_state} ×{r.count}" for r in novel.itertuples()
+            f"({r.state}, {r.action}) → {r.next_state} ×{r.count}" for r in shown.itertuples()
         )
-        lines += [f"Next states never seen in exploration: {listed}.", ""]
+        more = (
+            f" and {len(novel) - _LISTED} more (all in metrics.json)"
+            if len(novel) > _LISTED
+            else ""
+        )
+        lines += [
+            f"Next states never seen in exploration ({len(novel)} (s, a, s') in "
+            f"{int(novel['count'].sum())} trial steps), most frequent first: {listed}{more}.",
+            "",
+        ]
     if len(result.dynamics.unexplored):
         listed = ", ".join(
-            f"({r.state}, {r.action}) ×{r.n_trial}" for r in result.dynamics.unexplored.itertuples()
+            f"({r.state}, {r.action}) ×{r.n_trial}"
+            for r in result.dynamics.unexplored.head(_LISTED).itertuples()
         )
         lines += [f"Pairs tried in the trials, never in exploration (not tested): {listed}.", ""]
     lines += [
