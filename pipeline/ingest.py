@@ -37,17 +37,9 @@ from metanav.schemas import EVENTS, POSES
 from pipeline.bags import LostRange, Recording, merged_messages, open_recording
 from pipeline.chunks import ChunkPlan, read_blocks
 from pipeline.errors import NoPoseSourceError, TopicError
-from pipeline.poses import (
-    PoseBatch,
-    TfBatch,
-    TfChain,
-    decode_pose_block,
-    decode_poses,
-    decode_tf,
-    decode_tf_block,
-    standard_layout,
-)
+from pipeline.poses import PoseBatch, decode_pose_block, decode_poses, standard_layout
 from pipeline.sources import PoseSource, choose_pose_source
+from pipeline.tf import TfBatch, TfChain, decode_tf, decode_tf_block
 
 __all__ = ["BagCount", "IngestOptions", "IngestSummary", "ingest"]
 

@@ -17,15 +17,8 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from pipeline.errors import NoPoseSourceError, TopicError
-from pipeline.poses import (
-    POSE_TYPES,
-    STATIC_TF_TOPICS,
-    TF_TOPICS,
-    TF_TYPES,
-    decode_tf,
-    find_chain,
-    standard_layout,
-)
+from pipeline.poses import POSE_TYPES, standard_layout
+from pipeline.tf import STATIC_TF_TOPICS, TF_TOPICS, TF_TYPES, decode_tf, find_chain
 
 if TYPE_CHECKING:
     from numpy.typing import NDArray

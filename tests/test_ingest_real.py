@@ -12,7 +12,7 @@ import test_ingest_bags as bm
 
 from pipeline.errors import NoPoseSourceError
 from pipeline.ingest import IngestOptions, ingest
-from pipeline.poses import TfBatch, TfChain
+from pipeline.tf import TfBatch, TfChain
 
 pytestmark = pytest.mark.shared
 
