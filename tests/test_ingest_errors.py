@@ -186,3 +186,30 @@ def test_cli_exit_codes_and_messages(tmp_path: Path, capsys: pytest.CaptureFixtu
     err = capsys.readouterr().err
     assert err.startswith("error: ") and err.count("\n") == 1 and "gone.bag' does not exist" in err
     assert not (tmp_path / "o2" / "poses.parquet").exists()
+
+
+def test_bare_mcap_of_another_profile_reads_through_the_mcap_library(tmp_path: Path) -> None:
+    from mcap.writer import Writer
+
+    ts = bm.store("mcap")
+    text, _ = ts.generate_msgdef(ODOM, ros_version=2)
+    path = tmp_path / "other.mcap"
+    with path.open("wb") as stream:
+        writer = Writer(stream)
+        writer.start(profile="", library="test")  # not "ros2": rosbags refuses it
+        schema = writer.register_schema(ODOM, "ros2msg", text.encode())
+        channel = writer.register_channel("/odom", "cdr", schema)
+        for i in range(5):
+            t = T0 + i * STEP
+            raw = bytes(ts.serialize_cdr(bm.odometry(ts, t, 0.5 * i, 1.0, 0.0), ODOM))
+            writer.add_message(channel, log_time=t, data=raw, publish_time=t)
+        writer.finish()
+    from rosbags.rosbag2 import Reader, ReaderError
+
+    with pytest.raises(ReaderError, match="Profile is not ros2"):
+        Reader(path).open()
+    summary = ingest([path], tmp_path / "out")
+    assert summary.pose_source == "/odom"
+    poses = pq.read_table(tmp_path / "out" / "poses.parquet").to_pandas()
+    np.testing.assert_allclose(poses["x"], 0.5 * np.arange(5), atol=1e-12)
+    np.testing.assert_array_equal(poses["t"], T0 + np.arange(5) * STEP)
