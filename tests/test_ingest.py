@@ -129,3 +129,55 @@ def test_pose_source_preference_and_every_pose_type(tmp_path: Path, fmt: str) ->
         "also found: '/location' (geometry_msgs/msg/PoseStamped), '/odom'"
         in ingest([bag], tmp_path / "out").reason
     )
+
+
+def test_trial_events_and_invalid_ones(tmp_path: Path) -> None:
+    ts = bm.store("ros2-mcap")
+    messages: list[tuple[str, str, int, object]] = [
+        ("/odom", ODOM, T0, bm.odometry(ts, T0, 0.0, 0.0, 0.0)),
+        ("/decision/action", INT32, T0 + 1, bm.std(ts, INT32, 3)),
+        ("/decision/action", INT32, T0 + 2, bm.std(ts, INT32, 9)),  # not one of the 8
+        (
+            "/decision/reward",
+            "std_msgs/msg/Float64",
+            T0 + 3,
+            bm.std(ts, "std_msgs/msg/Float64", 1.0),
+        ),
+        (
+            "/decision/expert",
+            "std_msgs/msg/String",
+            T0 + 4,
+            bm.std(ts, "std_msgs/msg/String", "MB"),
+        ),
+        (
+            "/decision/expert",
+            "std_msgs/msg/String",
+            T0 + 5,
+            bm.std(ts, "std_msgs/msg/String", "??"),
+        ),
+        (
+            "/decision/expert",
+            "std_msgs/msg/String",
+            T0 + 6,
+            bm.std(ts, "std_msgs/msg/String", "DQN"),
+        ),
+        (
+            "/decision/inference_ns",
+            "std_msgs/msg/Int64",
+            T0 + 7,
+            bm.std(ts, "std_msgs/msg/Int64", 123_456),
+        ),
+    ]
+    bag = bm.write_bag(tmp_path / "trial", "ros2-mcap", messages, ts)
+    summary = ingest([bag], tmp_path / "out")
+    assert summary.events_by_kind == {"action": 1, "expert": 2, "inference_ns": 1, "reward": 1}
+    assert summary.dropped == {"action_invalid": 1, "expert_invalid": 1}
+    events = pq.read_table(tmp_path / "out" / "events.parquet").to_pandas()
+    assert list(zip(events["kind"], events["value"], strict=True)) == [
+        ("action", 3.0),
+        ("reward", 1.0),
+        ("expert", 1.0),
+        ("expert", 2.0),
+        ("inference_ns", 123456.0),
+    ]
+    np.testing.assert_array_equal(events["t"], T0 + np.array([1, 3, 4, 6, 7]))
