@@ -1,11 +1,15 @@
 """Open any recording: a ROS 1 ``.bag``, a ROS 2 bag folder (``metadata.yaml`` with ``.db3`` or
 ``.mcap`` files) or a bare ``.mcap``, and stream its raw messages.
 
-The format is told by the file's magic bytes, not its name. Reading goes through rosbags'
-readers; a bare MCAP that rosbags refuses (another profile, or no ``.mcap`` suffix) and damaged
-files under ``salvage`` go through a sequential scan instead (the ``mcap`` library's stream
-reader, or a scan of the ROS 1 records), which keeps whatever is readable and records the
-stretches it lost.
+The format is told by the file's magic bytes, not its name. ROS 2 bags and MCAP files are
+opened with rosbags' readers; their chunks are then read whole by :mod:`pipeline.chunks` where
+the MCAP message indexes allow it (else through rosbags, message by message). A ROS 1 bag's
+connections and chunk infos are read from its index section here, and its chunks by
+:mod:`pipeline.chunks` too: rosbags' ROS 1 reader loads the whole per-message index into memory
+(it is used only for a bag whose chunks overlap in time). A bare MCAP that rosbags refuses
+(another profile, or no ``.mcap`` suffix) and damaged files under ``salvage`` go through a
+sequential scan instead (:mod:`pipeline.salvage`: the ``mcap`` library's stream reader, or a
+scan of the ROS 1 records), which keeps whatever is readable and records the stretches it lost.
 
 Message definitions come from the bag itself (ROS 1 connection headers, MCAP schemas, rosbag2
 ``message_definitions``); a type the bag does not define is taken from a ``--msg-dir`` folder of
