@@ -129,13 +129,15 @@ def test_a_blocked_passage_is_found_and_the_rest_stays_at_the_control_rate() -> 
     must = blocked[(blocked["crossed"] >= CROSSED_SHARE) & (blocked["n_trial"] >= OFTEN_ENOUGH)]
     assert len(must) >= 2, "the trials should try the blocked passage's pairs"
     assert must["flagged"].all(), must.to_string()
-    rates = {
-        name: float(p.loc[p["tested"] & (p["near"] == 0), "flagged"].mean())
-        for name, p in results.items()
-    }
+    untouched = {name: p[p["tested"] & (p["near"] == 0)] for name, p in results.items()}
+    rates = {name: float(u["flagged"].mean()) for name, u in untouched.items()}
     print(
-        f"flagged among untouched pairs: control {rates['control']:.3f}, "
-        f"blocked {rates['blocked']:.3f}; crossed pairs flagged {len(must)}/{len(must)}"
+        "flagged among untouched pairs: "
+        + ", ".join(
+            f"{n} {int(u['flagged'].sum())}/{len(u)} = {rates[n]:.3f}" for n, u in untouched.items()
+        )
+        + f"; crossed pairs tried >= {OFTEN_ENOUGH} times flagged "
+        + f"{int(must['flagged'].sum())}/{len(must)}"
     )
     assert abs(rates["blocked"] - rates["control"]) <= 0.05
     assert control.loc[control["crossed"] >= CROSSED_SHARE, "flagged"].sum() == 0
