@@ -215,14 +215,17 @@ def open_recording(
     raise BagError(msg)
 
 
-def _damaged(path: Path, err: BaseException, where: str = "") -> BagError:
+def _damaged(
+    path: Path, err: BaseException, where: str = "", *, salvageable: bool = True
+) -> BagError:
     cause = str(err).strip().rstrip(".") or type(err).__name__
     at = f" {where}" if where else ""
-    msg = (
-        f"{str(path)!r} is truncated or corrupt{at}: {cause}; "
+    fix = (
         "run with --salvage to keep what is readable"
+        if salvageable
+        else "repair or re-record it (--salvage reads damaged ROS 1 bags and MCAP files only)"
     )
-    return BagError(msg)
+    return BagError(f"{str(path)!r} is truncated or corrupt{at}: {cause}; {fix}")
 
 
 def _fallback_store(path: Path, name: str | None, *, ros1: bool) -> Typestore:
@@ -327,9 +330,10 @@ def _open_rosbags(
             from pipeline.salvage import open_ros1_salvage
 
             return open_ros1_salvage(path, fallback, extra)
-        if salvage and (kind == "mcap" or _storage(path) == "mcap"):
+        mcap = kind == "mcap" or _storage(path) == "mcap"
+        if salvage and mcap:
             return _open_mcap_stream(_mcap_file(path), fallback, extra, salvage=True)
-        raise _damaged(path, err) from err
+        raise _damaged(path, err, salvageable=mcap) from err
     connections = reader.connections
     fmt = {MessageDefinitionFormat.MSG: "msg", MessageDefinitionFormat.IDL: "idl"}
     definitions = [

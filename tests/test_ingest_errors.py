@@ -213,3 +213,13 @@ def test_bare_mcap_of_another_profile_reads_through_the_mcap_library(tmp_path: P
     poses = pq.read_table(tmp_path / "out" / "poses.parquet").to_pandas()
     np.testing.assert_allclose(poses["x"], 0.5 * np.arange(5), atol=1e-12)
     np.testing.assert_array_equal(poses["t"], T0 + np.arange(5) * STEP)
+
+
+def test_damaged_sqlite3_bag_says_salvage_cannot_help(tmp_path: Path) -> None:
+    bag = _odom_bag(tmp_path, "ros2-sqlite3", n=300)
+    db = next(bag.glob("*.db3"))
+    db.write_bytes(db.read_bytes()[: db.stat().st_size // 2])
+    with pytest.raises(
+        BagError, match=r"is truncated or corrupt: .*malformed; repair or re-record"
+    ):
+        ingest([bag], tmp_path / "out", IngestOptions(salvage=True))
