@@ -113,3 +113,30 @@ def test_synth_trials_refuses_table_changes_and_unknown_states(
         from sim.trials import parse_pair
 
         parse_pair("x")
+
+
+def test_synth_trials_read_back_through_metanav_trials(tmp_path: Path, stand_in_map: Path) -> None:
+    """The recorder's conventions (expert before its command, reward at the action's end) are
+    the ones `metanav trials` reads: winners and rewards come back step for step."""
+    out, task = tmp_path / "bags", str(_near_goal(tmp_path))
+    assert main(["synth", "trials", "--map", str(stand_in_map), "-o", str(out), "--agent", "MB",
+                 "--trials", "1", "--steps", "60", "--seed", "4", "--task", task]) == 0  # fmt: skip
+    record = json.loads((out / "trials.json").read_text())
+    assert main(["trials", str(out / "trial_000.bag"), "--map", str(stand_in_map), "--agent", "MB",
+                 "-o", str(tmp_path / "traces")]) == 0  # fmt: skip
+    import pyarrow.parquet as pq
+
+    frame = pq.read_table(tmp_path / "traces" / "trials.parquet").to_pandas()
+    topics = _topics(out / "trial_000.bag")
+    assert len(frame) == 60
+    assert frame["winner"].tolist() == [m.data for m in topics["/decision/expert"]]  # type: ignore[attr-defined]
+    assert frame["cost_ns"].tolist() == [m.data for m in topics["/decision/inference_ns"]]  # type: ignore[attr-defined]
+    assert frame["reward"].sum() == record["trials"][0]["reward"] > 0
+    states = [m.data for m in topics["/decision/state"]]  # type: ignore[attr-defined]
+    assert frame["next_state"].tolist() == states
+
+
+def _near_goal(tmp_path: Path) -> Path:
+    task = tmp_path / "near.toml"
+    task.write_text("steps = 60\ninitial_states = [0]\n[reward]\nstate = 5\nvalue = 1.0\n")
+    return task
