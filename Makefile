@@ -8,7 +8,7 @@ STAMP  := $(VENV)/.installed
 BAGS   ?= data/sample_explore.bag
 OUT    ?= out/transitions
 TABLE  ?= $(OUT)
-TASK   ?= data/tasks/paper_goal_change.toml
+TASK   ?= data/tasks/sample_goal_change.toml
 REPLICATE_OUT ?= out/replicate
 
 .PHONY: install test lint type bench transitions replicate clean help
