@@ -35,11 +35,14 @@ from scipy.ndimage import uniform_filter1d
 
 from metanav.provenance import atomic_output
 from sim.summary import AgentCurves
+from sim.table import TransitionTable
+from sim.task import read_any_table
 
 __all__ = [
     "COLOURS",
     "draw_figures",
     "figures_from_traces",
+    "layout_from_directions",
     "plot_cost",
     "plot_reward",
     "plot_selection",
@@ -240,6 +243,7 @@ def plot_map(
     changes: Sequence[int],
     n_steps: int,
     marks: Mapping[int, str],
+    unit: str = "m",
 ) -> Any:
     """Per state, the share of the arbiter's decisions taken by MB, one panel per segment."""
     bounds = [0, *changes, n_steps]
@@ -280,10 +284,39 @@ def plot_map(
                 )
         ax.set_aspect("equal")
         ax.set_title(f"actions {lo}–{hi - 1}")
-        ax.set_xlabel("x (m)")
-        ax.set_ylabel("y (m)")
+        ax.set_xlabel(f"x ({unit})")
+        ax.set_ylabel(f"y ({unit})")
         ax.grid(alpha=0.3)
     return image
+
+
+def layout_from_directions(table: TransitionTable) -> pd.DataFrame:
+    """States laid out from the table alone, for a map where no coordinates were recorded.
+
+    Actions are allocentric directions (action a points at a · 45°, 0 = +x, counter-clockwise)
+    and the paper's centres are evenly spaced, so each observed move s -> s' (s' ≠ s) under a
+    says p(s') − p(s) ≈ (cos 45°a, sin 45°a) in units of the spacing. The positions solve that
+    in least squares, each (s, a, s') weighted by √count, state 0 anchored at the origin; rows
+    that encode a reset (``table.reset_rows``) are left out. An inferred layout, not a survey:
+    figures that use it say so.
+    """
+    counts = np.array(table.counts)
+    counts[list(table.reset_rows)] = 0
+    s, a, s2 = np.nonzero(counts)
+    moved = s != s2
+    s, a, s2 = s[moved], a[moved], s2[moved]
+    weight = np.sqrt(counts[s, a, s2])[:, None]
+    n = table.n_states
+    system = np.zeros((len(s) + 1, n))
+    system[np.arange(len(s)), s2] = 1.0
+    system[np.arange(len(s)), s] -= 1.0
+    system[len(s), 0] = 1.0  # the anchor
+    angle = a * (np.pi / 4)
+    target = np.zeros((len(s) + 1, 2))
+    target[: len(s)] = np.column_stack([np.cos(angle), np.sin(angle)])
+    weights = np.vstack([weight, [[10.0]]])
+    solution, *_ = np.linalg.lstsq(system * weights, target * weights, rcond=None)
+    return pd.DataFrame({"state": np.arange(n), "x": solution[:, 0], "y": solution[:, 1]})
 
 
 def _runs_text(curves: Mapping[str, AgentCurves]) -> str:
@@ -309,11 +342,13 @@ def draw_figures(
     marks: Mapping[int, str] | None = None,
     title: str = "",
     window: int = 50,
+    map_unit: str = "m",
 ) -> list[Path]:
     """Write the figures into ``out_dir``; returns their paths.
 
-    ``visits`` (columns step, state, mb: 1.0 when MB won) and ``states`` (state, x, y) make the
-    map; ``summary`` (from :func:`sim.summary.summarize`) adds the phase marks to panel C.
+    ``visits`` (columns step, state, mb: 1.0 when MB won) and ``states`` (state, x, y, in
+    ``map_unit``) make the map; ``summary`` (from :func:`sim.summary.summarize`) adds the phase
+    marks to panel C.
     """
     out_dir = Path(out_dir)
     changes = list(changes)
@@ -358,27 +393,40 @@ def draw_figures(
 
     if arbiter is not None and states is not None and visits is not None and len(states):
         n_steps = arbiter.n_steps
-        fig, axes = plt.subplots(
-            1,
-            len(changes) + 1,
-            figsize=(3.6 * (len(changes) + 1) + 1.5, 7),
+        panels = len(changes) + 1
+        width = float(np.ptp(states["x"])) or 1.0
+        height = float(np.ptp(states["y"])) or 1.0
+        wide = width > height  # a long arena: one panel above the other
+        size = 9.0 / max(width, height)  # inches per unit along the long side
+        panel = (9.0, max(2.0, height * size)) if wide else (max(2.0, width * size), 9.0)
+        fig, map_axes = plt.subplots(
+            panels if wide else 1,
+            1 if wide else panels,
+            figsize=(panel[0] + 1.8, panel[1] * panels + 1.2)
+            if wide
+            else (panel[0] * panels + 1.8, panel[1] + 1.2),
             layout="constrained",
             squeeze=False,
         )
+        axes = list(map_axes.ravel())
         image = plot_map(
-            list(axes[0]),
+            axes,
             states,
             visits=visits,
             changes=changes,
             n_steps=n_steps,
             marks=marks or {},
+            unit=map_unit,
         )
         if image is not None:
-            bar = fig.colorbar(image, ax=list(axes[0]), shrink=0.8)
-            bar.set_label("share of decisions by MB (0 = all MF, 1 = all MB)")
+            bar = fig.colorbar(image, ax=axes, shrink=0.8)
+            bar.set_label("share of decisions by MB\n(0 = all MF, 1 = all MB)")
+        inferred = (
+            "" if map_unit != "state spacings" else "\nlayout inferred from the action directions"
+        )
         fig.suptitle(
             f"{arbiter.agent}: which expert leads in each state "
-            f"(size: visits, {arbiter.n_runs} runs)"
+            f"(size: visits, {arbiter.n_runs} runs){inferred}"
         )
         written.append(_save(fig, out_dir / "map.png"))
     return written
@@ -404,8 +452,14 @@ def figures_from_traces(out_dir: Path, *, window: int = 50) -> list[Path]:
     states = visits = None
     table = Path(str(parameters.get("table", "")))
     arbiter = _ARBITER if _ARBITER in curves else None
+    map_unit = "m"
     if arbiter and table.is_dir() and (table / STATES_FILE).exists():
         states = pd.read_parquet(table / STATES_FILE, columns=["state", "x", "y"])
+    elif arbiter and table.exists():
+        # No recorded coordinates (a world file's import): lay the states out from the moves.
+        states = layout_from_directions(read_any_table(table))
+        map_unit = "state spacings"
+    if arbiter and states is not None:
         frame = read_traces(traces, agents=[arbiter], columns=["step", "state", "winner"])
         visits = pd.DataFrame(
             {
@@ -436,4 +490,5 @@ def figures_from_traces(out_dir: Path, *, window: int = 50) -> list[Path]:
         marks=marks,
         title=title,
         window=window,
+        map_unit=map_unit,
     )

@@ -10,8 +10,15 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from sim.figures import draw_figures, plot_cost, plot_reward, plot_selection
+from sim.figures import (
+    draw_figures,
+    layout_from_directions,
+    plot_cost,
+    plot_reward,
+    plot_selection,
+)
 from sim.summary import AgentCurves, summarize
+from sim.table import TransitionTable
 
 
 def _curves(agent: str, reward: list[list[float]], mb: list[list[float]]) -> AgentCurves:
@@ -111,3 +118,17 @@ def test_cost_panel_in_backups() -> None:
     assert len(ax.lines) == 2  # no overhead line: the arbitration is not counted in backups
     assert "backups" in ax.get_ylabel()
     plt.close(fig)
+
+
+def test_layout_from_directions_recovers_a_grid() -> None:
+    # A 3 x 3 grid, state = 3 * row + column; action 0 = +x, 2 = +y, 4 = -x, 6 = -y.
+    counts = np.zeros((9, 8, 9), dtype=np.int64)
+    for state in range(9):
+        row, col = divmod(state, 3)
+        for action, (dx, dy) in {0: (1, 0), 2: (0, 1), 4: (-1, 0), 6: (0, -1)}.items():
+            c, r = col + dx, row + dy
+            target = 3 * r + c if 0 <= c < 3 and 0 <= r < 3 else state  # a wall: no move
+            counts[state, action, target] = 2
+    layout = layout_from_directions(TransitionTable(counts))
+    assert layout["x"].to_numpy() == pytest.approx([0, 1, 2] * 3, abs=1e-9)
+    assert layout["y"].to_numpy() == pytest.approx([0, 0, 0, 1, 1, 1, 2, 2, 2], abs=1e-9)
