@@ -194,7 +194,15 @@ def test_cli_replicate_then_figures(
     assert f"{4 * 2 * STEPS} steps of 2 runs in" in err and "s CPU in the workers" in err
     assert "MC-Rnd" in (out / "summary.md").read_text()
     figures = sorted(p.name for p in (out / "figures").glob("*.png"))
-    assert figures == ["cost.png", "figure3.png", "reward.png", "selection.png", "single_runs.png"]
+    # No cost.png in seconds under the ops model; the map from the inferred layout.
+    assert figures == [
+        "cost.png",
+        "figure3.png",
+        "map.png",
+        "reward.png",
+        "selection.png",
+        "single_runs.png",
+    ]
     (out / "figures" / "reward.png").unlink()
     assert main(["figures", str(out), "--summary"]) == 0
     assert (out / "figures" / "reward.png").exists()
