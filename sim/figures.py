@@ -138,7 +138,7 @@ def plot_cost(
                 label=f"{name}: arbitration overhead",
             )
     _mark_changes(ax, changes)
-    what = "time of the inference, s" if unit == "s" else "Bellman backups (ops cost model)"
+    what = "time of the inference, s" if unit == "s" else "Bellman backups, counted"
     ax.set_title(f"B. Cumulative inference cost (mean, {_runs_text(curves)})")
     ax.set_xlabel("action")
     ax.set_ylabel(f"cumulative inference cost ({what})")
