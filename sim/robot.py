@@ -34,7 +34,6 @@ from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.signal import lfilter
 
 from sim.arena import Arena, nearest_centre
 from sim.errors import SimError
@@ -320,6 +319,9 @@ class Robot:
         wobble = 0.0
         distance = 0.0
         driven = 0
+        # imported here: scipy.signal costs a second or more, and `import sim.robot` must be cheap
+        from scipy.signal import lfilter
+
         while driven < limit:
             noise = self.rng.standard_normal((2, _BLOCK))
             wob, _ = lfilter(

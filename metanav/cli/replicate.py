@@ -8,9 +8,7 @@ from typing import Annotated
 import typer
 
 from metanav.cli._app import app, say
-from sim.figures import figures_from_traces
 from sim.replicate import PAPER_AGENTS, replicate
-from sim.summary import summary_from_traces
 
 
 @app.command("replicate")
@@ -65,6 +63,9 @@ def replicate_command(  # noqa: PLR0917 - typer reads the parameters
     ] = 100,
 ) -> None:
     """Run the chosen agents RUNS times each on TABLE and TASK; write traces, summary, figures."""
+    from sim.figures import figures_from_traces  # matplotlib: only when drawing
+    from sim.summary import summary_from_traces  # scipy.stats: only when summarising
+
     result = replicate(
         table,
         task,
@@ -110,6 +111,9 @@ def figures_command(
     ] = 100,
 ) -> None:
     """Redraw the figures of a replication from its traces."""
+    from sim.figures import figures_from_traces  # matplotlib: only when drawing
+    from sim.summary import summary_from_traces  # scipy.stats: only when summarising
+
     if summary:
         summary_from_traces(out, window=window, hold=hold)
     written = figures_from_traces(out, window=window)
