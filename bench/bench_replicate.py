@@ -59,8 +59,8 @@ def run(quick: bool = False) -> dict[str, Any]:
             walls.append(result.seconds)
             cpus.append(result.cpu_seconds)
             print(
-                f"   repetition {repetition}: runs {result.seconds:.1f} s, "
-                f"with summary {totals[-1]:.1f} s",
+                f"   repetition {repetition}: runs {result.seconds:.1f} s wall "
+                f"({result.cpu_seconds:.1f} s CPU), with summary {totals[-1]:.1f} s",
                 flush=True,
             )
     steps = runs * len(PAPER_AGENTS) * 6400
@@ -84,11 +84,14 @@ def run(quick: bool = False) -> dict[str, Any]:
         "projected_full_protocol_s_on_2_idle_cores": round(
             statistics.median(cpus) * (100 / runs) / 2, 1
         ),
+        "meets_target_on_2_idle_cores": statistics.median(cpus) * (100 / runs) / 2 <= TARGET_S,
         "per_inference_s_last_repetition": per_inference,
     }
     print(
         f"   median {wall:.1f} s for {runs} runs -> full protocol "
-        f"~{figures['projected_full_protocol_s']} s (target {TARGET_S:.0f} s)",
+        f"~{figures['projected_full_protocol_s']} s wall here, "
+        f"~{figures['projected_full_protocol_s_on_2_idle_cores']} s on 2 idle cores "
+        f"(target {TARGET_S:.0f} s)",
         flush=True,
     )
     return figures
