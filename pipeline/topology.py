@@ -5,8 +5,9 @@ phase, the robot incrementally builds a topological map by adding evenly spaced 
 The current state is the closest center from the robot when its previous action is completed."
 :class:`IncrementalMap` is that builder: centres are added in the order the robot visited, a new
 one at the first pose that is farther than ``spacing`` from every existing centre. States are
-numbered in the order their centres were created. :class:`KMeansMap` and :class:`GridMap` are
-alternatives behind the same :class:`MapBuilder` protocol.
+numbered in the order their centres were created. :class:`EvenMap` (the same rule over the explored
+space, widest-first), :class:`KMeansMap` and :class:`GridMap` are alternatives behind the same
+:class:`MapBuilder` protocol.
 
 Default spacing, :data:`DEFAULT_SPACING` = 0.7 m: the paper's 2.6 m x 9.5 m arena got 38 states,
 i.e. 0.65 m² of arena per state. Centres made by this rule are more than ``d`` apart and every
@@ -32,6 +33,7 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 from numpy.typing import NDArray
+from scipy import ndimage
 from scipy.cluster.vq import kmeans2
 from scipy.spatial import cKDTree
 
@@ -42,6 +44,7 @@ from pipeline.errors import MapError
 __all__ = [
     "DEFAULT_SPACING",
     "STATES_FILE",
+    "EvenMap",
     "GridMap",
     "IncrementalMap",
     "KMeansMap",
@@ -56,7 +59,9 @@ __all__ = [
 DEFAULT_SPACING = 0.7
 STATES_FILE = "states.parquet"
 _CHUNK = 1 << 17  # rows at a time in the large array steps
-METHODS = ("incremental", "kmeans", "grid")
+METHODS = ("incremental", "even", "kmeans", "grid")
+_MAX_CELLS = 10_000_000  # cells of an even map's grid (~25 bytes each while it is made)
+_MAY_BE_0 = ("closing", "radius")  # of the even map's lengths
 
 
 @dataclass(frozen=True)
@@ -211,6 +216,104 @@ class IncrementalMap:
 
 
 @dataclass(frozen=True)
+class EvenMap:
+    """The paper's "evenly spaced centers" (section 4) over the explored space, widest-first.
+
+    :class:`IncrementalMap` lays centres in visiting order, so where they fall depends on the
+    walk. This builder applies the same rule -- a new centre wherever a point lies farther than
+    ``spacing`` from every centre -- to the explored space taken widest-first, as the stand-in
+    places its centres over its free space (:func:`sim.arena.even_centres`): a row of centres
+    down each lane's middle, open areas filled from their middle.
+
+    Poses are rasterised onto ``cell`` m cells (explored if a pose fell in one), closed by a disk
+    of ``closing`` m to bridge gaps between paths without growing the explored space. A cell's
+    clearance is its distance to the nearest unexplored cell (Euclidean distance transform) plus
+    the robot's ``radius`` (its centre stays that far from the walls; 0.177 m, the paper's
+    TurtleBot), so that the bands are measured from the walls as the stand-in's are. Cells are
+    taken by clearance in ``band`` m bands, widest first, then by x, then y; each centre added
+    is one O(cells) numpy update, for a few dozen centres. Centres are cell centres, numbered
+    along +x, then y. Deterministic. Where the robot explored all around them, the stand-in's
+    centres are found again to a few cm; holes and unexplored corners change the order, and so
+    the centres that follow.
+    """
+
+    spacing: float = DEFAULT_SPACING
+    cell: float = 0.02  #: m; a coarser cell drifts centres along a lane (a cell per centre)
+    closing: float = 0.1  #: m; under half a wall's unexplored strip (2 radii + wall)
+    band: float = 0.1  #: m of clearance counted as equally wide
+    radius: float = 0.177  #: m, the robot's: the walls lie this far beyond the explored space
+    method: str = "even"
+
+    def __post_init__(self) -> None:
+        IncrementalMap(self.spacing)  # the same check of the spacing
+        for name in ("cell", "band", "closing", "radius"):
+            value = getattr(self, name)
+            # closing and radius may be 0: no closing, walls at the explored space's edge
+            if not (np.isfinite(value) and (value > 0 or (value == 0 and name in _MAY_BE_0))):
+                msg = f"the even map's {name} must be a positive length in metres, not {value!r}"
+                raise MapError(msg)
+
+    def centres(self, xy: NDArray[np.float64]) -> NDArray[np.float64]:
+        points, clearance = self._explored(xy)
+        if len(points) == 0:
+            return np.zeros((0, 2))
+        # widest first; np.nonzero gave the cells by x then y, which a stable sort keeps
+        order = np.argsort(-np.round((clearance + self.radius) / self.band), kind="stable")
+        points = points[order]
+        nearest = np.full(len(points), np.inf)  # squared distance to the nearest centre
+        limit, chosen, i = self.spacing**2, [], 0
+        while True:
+            # nearest only shrinks: no point before the last centre can be too far again
+            far = nearest[i:] > limit
+            step = int(np.argmax(far))
+            if not far[step]:
+                break
+            i += step
+            chosen.append(i)
+            d = points - points[i]
+            np.minimum(nearest, (d * d).sum(axis=1), out=nearest)
+        centres = points[chosen]
+        order = np.lexsort((centres[:, 1], np.round(centres[:, 0], 6)))  # along +x, then y
+        return np.asarray(centres[order], dtype=np.float64)
+
+    def _explored(self, xy: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Centres (M, 2) of the explored cells by x then y, and their clearance (m)."""
+        finite = np.isfinite(xy).all(axis=1)
+        if not finite.all():
+            xy = xy[finite]
+        if len(xy) == 0:
+            return np.zeros((0, 2)), np.zeros(0)
+        disk = round(self.closing / self.cell)  # cells
+        pad = disk + 2  # room for the closing and an unexplored rim for the distances
+        origin = (np.floor(xy.min(axis=0) / self.cell) - pad) * self.cell
+        shape = np.floor((xy.max(axis=0) - origin) / self.cell).astype(np.int64) + pad + 1
+        if int(shape.prod()) > _MAX_CELLS:
+            w, h = (shape * self.cell).tolist()
+            msg = (
+                f"the poses span {w:.0f} m x {h:.0f} m, {int(shape.prod())} cells of "
+                f"{self.cell} m, more than the even map's {_MAX_CELLS}; check the poses' frame "
+                "or use --method incremental"
+            )
+            raise MapError(msg)
+        visited = np.zeros((int(shape[0]), int(shape[1])), dtype=bool)
+        for lo in range(0, len(xy), _CHUNK):
+            cells = np.floor((xy[lo : lo + _CHUNK] - origin) / self.cell).astype(np.int64)
+            visited[cells[:, 0], cells[:, 1]] = True
+        if disk > 0:
+            u, v = np.ogrid[-disk : disk + 1, -disk : disk + 1]
+            visited |= ndimage.binary_closing(visited, structure=u * u + v * v <= disk * disk)
+        # the distance transform measures to the centre of the nearest unexplored cell
+        clearance = ndimage.distance_transform_edt(visited) * self.cell - self.cell / 2
+        ix, iy = np.nonzero(visited)
+        points = origin + (np.column_stack([ix, iy]) + 0.5) * self.cell
+        return np.asarray(points, dtype=np.float64), np.asarray(clearance[ix, iy])
+
+    def parameters(self) -> dict[str, Any]:
+        names = ("method", "spacing", "cell", "closing", "band", "radius")
+        return {name: getattr(self, name) for name in names}
+
+
+@dataclass(frozen=True)
 class KMeansMap:
     """``states`` centres by k-means (k-means++ start, fixed seed), numbered by first visit."""
 
@@ -269,9 +372,12 @@ def make_builder(
     states: int | None = None,
     seed: int = 0,
 ) -> MapBuilder:
-    """The builder a command line names: ``incremental`` (the paper's), ``kmeans`` or ``grid``."""
+    """The builder a command line names: ``incremental`` (the paper's), ``even``, ``kmeans`` or
+    ``grid``."""
     if method == "incremental":
         return IncrementalMap(spacing)
+    if method == "even":
+        return EvenMap(spacing)
     if method == "grid":
         return GridMap(spacing)
     if method == "kmeans":
@@ -402,7 +508,8 @@ class StateMap:
         ).astype(np.float64)
         frame = str(provenance.summary.get("frame", provenance.parameters.get("frame", "")))
         params = {k: v for k, v in provenance.parameters.items() if k in ("method", "spacing")}
-        params.update({k: v for k, v in provenance.parameters.items() if k in ("states", "seed")})
+        kept = ("states", "seed", "cell", "closing", "band", "radius")
+        params.update({k: v for k, v in provenance.parameters.items() if k in kept})
         params["map"] = str(path)
         samples = table.column("samples").to_numpy().astype(np.int64)[order]
         return cls(centres, frame, samples, params)

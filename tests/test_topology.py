@@ -15,6 +15,7 @@ from metanav.schemas import POSES, STATES
 from pipeline.errors import MapError
 from pipeline.topology import (
     DEFAULT_SPACING,
+    EvenMap,
     GridMap,
     IncrementalMap,
     KMeansMap,
@@ -23,6 +24,7 @@ from pipeline.topology import (
     make_builder,
     read_poses,
 )
+from sim.arena import default_arena, even_centres
 
 
 def _poses(xy: np.ndarray, frame: str = "map") -> Poses:
@@ -108,6 +110,55 @@ def test_kmeans_and_grid() -> None:
     assert (np.diff(where) > 0).all()  # numbered by first visit
     grid = GridMap(1.0).centres(np.array([[0.2, 0.3], [1.5, 0.2], [0.9, 0.9], [-0.1, 0.5]]))
     np.testing.assert_allclose(grid, [[0.5, 0.5], [1.5, 0.5], [-0.5, 0.5]])
+
+
+def test_even_map_down_a_corridor_hand_computed() -> None:
+    # poses filling a 4 m x 1 m corridor on a 1 cm grid; the walls are at its edge (radius 0).
+    # 2 cm cells: the widest band (clearance > 0.45 m) is x in [0.47, 3.53], y in [0.47, 0.53];
+    # its first cell by x then y is (0.47, 0.47), then every 38 cells the first one farther
+    # than 0.75 m (0.76 m on); the corners are then within 0.75 m (0.70 m and 0.72 m).
+    xy = np.stack(
+        np.meshgrid(np.arange(0.005, 4, 0.01), np.arange(0.005, 1, 0.01), indexing="ij"), -1
+    ).reshape(-1, 2)
+    centres = EvenMap(0.75, radius=0.0).centres(xy)
+    np.testing.assert_allclose(centres, [[0.47 + 0.76 * k, 0.47] for k in range(5)], atol=1e-9)
+    # the visiting order plays no part
+    shuffled = xy[np.random.default_rng(0).permutation(len(xy))]
+    np.testing.assert_array_equal(EvenMap(0.75, radius=0.0).centres(shuffled), centres)
+    assert make_builder("even", 0.75).parameters() == {
+        "method": "even", "spacing": 0.75, "cell": 0.02, "closing": 0.1, "band": 0.1,
+        "radius": 0.177,
+    }  # fmt: skip
+
+
+def test_even_map_finds_the_standin_centres_over_its_whole_free_space() -> None:
+    arena = default_arena()
+    theirs = even_centres(arena, 0.75, 0.177)
+    ours = EvenMap(0.75).centres(arena.free_samples(0.177))  # every place the robot can stand
+    gap = np.hypot(*(theirs[:, None] - ours[None]).transpose(2, 0, 1)).min(axis=1) / 0.75
+    # measured: 36 states for 38; 17 centres exactly, 35 within 0.25 x spacing, the other three
+    # at 0.30, 0.82, 0.88: two fill gaps along the top wall, where a cm of clearance (the grid's
+    # distance transform against the stand-in's exact one) changes which cell comes first
+    assert (len(ours), int((gap < 1e-6).sum()), int((gap <= 0.25).sum())) == (36, 17, 35)
+    assert np.all(np.diff(ours[:, 0]) >= 0)  # numbered along +x
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "message"),
+    [
+        ({"cell": 0.0}, r"the even map's cell must be a positive length in metres, not 0\.0"),
+        ({"closing": -0.1}, r"closing must be a positive length in metres, not -0\.1"),
+        ({"radius": float("nan")}, r"radius must be a positive length in metres, not nan"),
+    ],
+)
+def test_even_map_bad_parameters(kwargs: dict[str, float], message: str) -> None:
+    with pytest.raises(MapError, match=message):
+        EvenMap(0.75, **kwargs)
+
+
+def test_even_map_refuses_a_huge_extent() -> None:
+    with pytest.raises(MapError, match=r"the poses span 100 m x 100 m, 25150225 cells of 0\.02"):
+        EvenMap(0.75).centres(np.array([[0.0, 0.0], [100.0, 100.0]]))
 
 
 @pytest.mark.parametrize(

@@ -17,10 +17,11 @@ from pipeline.topology import DEFAULT_SPACING
 
 _METHOD = typer.Option(
     "--method",
-    help="Map builder: incremental (the paper's evenly spaced centres), kmeans, or grid.",
+    help="Map builder: incremental (the paper's evenly spaced centres, in visiting order), "
+    "even (the same rule over the explored space, widest first), kmeans, or grid.",
 )
 _SPACING = typer.Option(
-    "--spacing", help="Metres between centres (incremental and grid maps).", show_default=True
+    "--spacing", help="Metres between centres (incremental, even, grid maps).", show_default=True
 )
 _STATES = typer.Option("--states", help="Number of states (k-means).")
 _SEED = typer.Option("--seed", help="Seed of the k-means start.")
