@@ -396,9 +396,9 @@ def draw_figures(
         panels = len(changes) + 1
         width = float(np.ptp(states["x"])) or 1.0
         height = float(np.ptp(states["y"])) or 1.0
-        wide = width > height  # a long arena: one panel above the other
-        size = 9.0 / max(width, height)  # inches per unit along the long side
-        panel = (9.0, max(2.0, height * size)) if wide else (max(2.0, width * size), 9.0)
+        wide = width > 1.5 * height  # a long arena: one panel above the other
+        size = 9.0 / width if wide else 5.0 / max(width, height)  # inches per unit
+        panel = (max(2.0, width * size), max(2.0, height * size))
         fig, map_axes = plt.subplots(
             panels if wide else 1,
             1 if wide else panels,
