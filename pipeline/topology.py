@@ -226,7 +226,8 @@ class EvenMap:
     down each lane's middle, open areas filled from their middle.
 
     Poses are rasterised onto ``cell`` m cells (explored if a pose fell in one), closed by a disk
-    of ``closing`` m to bridge gaps between paths without growing the explored space. A cell's
+    of ``closing`` m to bridge gaps between paths without growing the explored space; holes
+    smaller than the robot's disk are filled (an obstacle leaves a larger one). A cell's
     clearance is its distance to the nearest unexplored cell (Euclidean distance transform) plus
     the robot's ``radius`` (its centre stays that far from the walls; 0.177 m, the paper's
     TurtleBot), so that the bands are measured from the walls as the stand-in's are. Cells are
@@ -302,6 +303,12 @@ class EvenMap:
         if disk > 0:
             u, v = np.ogrid[-disk : disk + 1, -disk : disk + 1]
             visited |= ndimage.binary_closing(visited, structure=u * u + v * v <= disk * disk)
+        # an obstacle leaves a hole at least the robot's disk in the explored space: smaller
+        # holes are gaps between paths, not walls
+        holes, _ = ndimage.label(~visited)
+        fill = np.bincount(holes.ravel()) * self.cell**2 < np.pi * self.radius**2
+        fill[[0, holes[0, 0]]] = False  # the explored cells, and the outside (the padded rim)
+        visited |= fill[holes]
         # the distance transform measures to the centre of the nearest unexplored cell
         clearance = ndimage.distance_transform_edt(visited) * self.cell - self.cell / 2
         ix, iy = np.nonzero(visited)

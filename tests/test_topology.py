@@ -125,6 +125,15 @@ def test_even_map_down_a_corridor_hand_computed() -> None:
     # the visiting order plays no part
     shuffled = xy[np.random.default_rng(0).permutation(len(xy))]
     np.testing.assert_array_equal(EvenMap(0.75, radius=0.0).centres(shuffled), centres)
+    # unclosed, a hole smaller than the robot's disk (pi 0.177^2 = 0.098 m^2) is a gap, filled;
+    # a larger one is an obstacle that the centres go around
+    unclosed = EvenMap(0.75, closing=0.0)
+    whole = unclosed.centres(xy)
+    for side, same in ((0.2, True), (0.4, False)):
+        hole = (np.abs(xy[:, 0] - 2.0) < side / 2) & (np.abs(xy[:, 1] - 0.5) < side / 2)
+        got = unclosed.centres(xy[~hole])
+        assert np.array_equal(got, whole) == same
+        assert same or np.hypot(*(got - [2.0, 0.5]).T).min() > side / 2
     assert make_builder("even", 0.75).parameters() == {
         "method": "even", "spacing": 0.75, "cell": 0.02, "closing": 0.1, "band": 0.1,
         "radius": 0.177,

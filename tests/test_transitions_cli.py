@@ -160,8 +160,9 @@ def test_even_map_at_the_standin_spacing(exploration: Exploration, tmp_path: Pat
         f"within 0.5: {within:.2f}"
     )
     # The issue asks for every passed-over centre within 0.5 x spacing: not met on 2 hours
-    # (seed 7: 11 of 13, max 0.83; seeds 11 and 3: 0.76 and 0.65, max 0.87 and 0.78), as
-    # the 2-hour exploration leaves holes that change the widest-first order. What holds:
+    # (seed 7: 11 of 13, max 0.78; seeds 11 and 3: 0.88 and 0.70, max 0.80 and 0.72): the
+    # 2-hour exploration leaves gaps and corners unexplored, which change the widest-first
+    # order (13 hours, seed 3: 32 of 33, max 0.75). What holds:
     assert passed.sum() >= 10
     assert within >= 0.8
     assert gap.max() <= 1.0 + 0.05 / exploration.spacing  # every visited point within d
