@@ -496,6 +496,9 @@ def read_traces(
 def read_traces_provenance(path: Path) -> Provenance:
     """The provenance of a replication's traces (checked: schema ``traces``, known version)."""
     path = Path(path)
+    if not path.exists():
+        msg = f"no traces at {str(path)!r}; run `metanav replicate` into that folder first"
+        raise SimError(msg)
     files = sorted(path.glob("agent=*/*.parquet")) if path.is_dir() else [path]
     if not files:
         msg = f"{str(path)!r} holds no traces files; run `metanav replicate` first"

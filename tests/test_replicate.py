@@ -249,3 +249,12 @@ def test_scheduler_without_dask_says_how_to_install(
     monkeypatch.setitem(sys.modules, "distributed", None)  # import fails as if absent
     with pytest.raises(SimError, match=r"install it with `pip install 'metanav\[dask\]'`"):
         _run(arena, tmp_path, scheduler="tcp://127.0.0.1:1")
+
+
+def test_cli_figures_without_traces(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["figures", str(tmp_path)]) == 1
+    err = capsys.readouterr().err
+    assert err == (
+        f"error: no traces at {str(tmp_path / 'traces.parquet')!r}; run `metanav replicate` "
+        "into that folder first\n"
+    )
