@@ -10,8 +10,9 @@ OUT    ?= out/transitions
 TABLE  ?= $(OUT)
 TASK   ?= data/tasks/sample_goal_change.toml
 REPLICATE_OUT ?= out/replicate
+GAP_OUT ?= out/gap
 
-.PHONY: install test lint type bench transitions replicate clean help
+.PHONY: install test lint type bench transitions replicate gap clean help
 
 help:  ## list the targets
 	@grep -E '^[a-z-]+:.*## ' $(MAKEFILE_LIST) | sed 's/:.*## /\t/'
@@ -44,6 +45,18 @@ transitions: $(STAMP)  ## bags -> states/steps/transitions tables (BAGS="a.bag b
 
 replicate: $(STAMP)  ## the paper's protocol on the table of `make transitions` (TABLE=dir TASK=file)
 	$(BIN)/metanav replicate $(TABLE) --task $(TASK) -o $(REPLICATE_OUT)
+
+# The whole loop on the robot stand-in. The 1-hour sample in data/ never reaches the goal region, so
+# this records the paper's 13 hours first (lz4, about 120 MB, a minute); about 10 minutes in all.
+# The map is the robot's own (explore.truth/centres.parquet): the robot decided on those states.
+gap: $(STAMP)  ## stand-in exploration -> transitions -> replications -> stand-in trials -> reality-gap report
+	$(BIN)/metanav synth explore --hours 13 --seed 0 --compression lz4 --force -o $(GAP_OUT)/explore.bag
+	$(BIN)/metanav transitions $(GAP_OUT)/explore.bag --map $(GAP_OUT)/explore.truth/centres.parquet -o $(GAP_OUT)/transitions
+	$(BIN)/metanav synth trials --map $(GAP_OUT)/transitions/states.parquet --agent MC-EC --trials 10 --steps 1600 --seed 1 -o $(GAP_OUT)/trial_bags
+	$(BIN)/metanav replicate $(GAP_OUT)/transitions --task $(GAP_OUT)/trial_bags/task.toml --agents MC-EC --runs 100 --seed 2 -o $(GAP_OUT)/replicate
+	$(BIN)/metanav trials $(GAP_OUT)/trial_bags/trial_*.bag --map $(GAP_OUT)/transitions/states.parquet --agent MC-EC --seed 1 -o $(GAP_OUT)/trials
+	$(BIN)/metanav gap --trials $(GAP_OUT)/trials --sim $(GAP_OUT)/replicate --table $(GAP_OUT)/transitions -o $(GAP_OUT)/report
+	@echo "report: $(GAP_OUT)/report/report.md"
 
 clean:  ## remove outputs and the virtual environment
 	rm -rf out $(VENV) .mypy_cache .ruff_cache .pytest_cache
