@@ -107,6 +107,8 @@ class AgentCurves:
     cost_ns: NDArray[np.float64]
     cost_ops: NDArray[np.float64]
     mc_ns: NDArray[np.float64]
+    learn_ns: NDArray[np.float64]
+    """The experts' learning, timed apart (the DQN's training steps); NaN where not measured."""
     other_expert: str = "MF"
     """The expert(s) that won where ``winner_mb`` is 0 (MF; DQN for the DQN agent)."""
 
@@ -178,6 +180,7 @@ def curves_from_table(agent: str, table: pa.Table) -> AgentCurves:
         cost_ns=column("cost_ns"),
         cost_ops=column("cost_ops"),
         mc_ns=column("mc_ns"),
+        learn_ns=column("learn_ns"),
         other_expert="/".join(others) or "MF",
     )
 
@@ -329,6 +332,7 @@ def summarize(
                 "end": _stat(_total(c.cost_ops)),
             },
             "mc_s": {"end": _stat(_total(c.mc_ns) / 1e9)},
+            "learn_s": {"end": _stat(_total(c.learn_ns) / 1e9)},
             "per_inference": _per_inference(c),
         }
     reference = agents.get(_REFERENCE)
@@ -426,8 +430,8 @@ def summary_markdown(summary: Mapping[str, Any], title: str = "Replication summa
         "## Cumulative reward and inference cost",
         "",
         "| agent | runs | reward at change | reward at end | inference cost (s) | "
-        "backups | MC overhead (s) | reward / MB | cost (s) / MB | backups / MB |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        "backups | MC overhead (s) | learning (s) | reward / MB | cost (s) / MB | backups / MB |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for name, entry in summary["agents"].items():
         at_change = " · ".join(_fmt_stat(s) for s in entry["reward"]["at_change"]) or "–"
@@ -435,7 +439,8 @@ def summary_markdown(summary: Mapping[str, Any], title: str = "Replication summa
         lines.append(
             f"| {name} | {entry['runs']} | {at_change} | {_fmt_stat(entry['reward']['end'])} | "
             f"{_fmt_stat(entry['cost_s']['end'])} | {_fmt_stat(entry['cost_ops']['end'])} | "
-            f"{_fmt_stat(entry['mc_s']['end'])} | {_fmt(ratio['reward'])} | "
+            f"{_fmt_stat(entry['mc_s']['end'])} | "
+            f"{_fmt_stat(entry.get('learn_s', {}).get('end'))} | {_fmt(ratio['reward'])} | "
             f"{_fmt(ratio['cost_s'])} | {_fmt(ratio['cost_ops'])} |"
         )
     lines += [
@@ -518,7 +523,17 @@ def load_curves(traces: Path, agents: Sequence[str] | None = None) -> dict[str, 
     from sim.replicate import read_traces_table  # the reader lives with the writer
 
     names = agents if agents is not None else _agents_in(traces)
-    columns = ["run", "step", "reward", "winner", "p_mb", "cost_ns", "cost_ops", "mc_ns"]
+    columns = [
+        "run",
+        "step",
+        "reward",
+        "winner",
+        "p_mb",
+        "cost_ns",
+        "cost_ops",
+        "mc_ns",
+        "learn_ns",
+    ]
     curves: dict[str, AgentCurves] = {}
     for name in names:
         table = read_traces_table(traces, agents=[name], columns=columns)

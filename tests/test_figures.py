@@ -33,6 +33,7 @@ def _curves(agent: str, reward: list[list[float]], mb: list[list[float]]) -> Age
         cost_ns=np.where(w == 1, 2e9, 1e6),
         cost_ops=np.where(w == 1, 10.0, 1.0),
         mc_ns=np.full(r.shape, 1e3) if agent.startswith("MC") else np.full(r.shape, np.nan),
+        learn_ns=np.full(r.shape, np.nan),
     )
 
 

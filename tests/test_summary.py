@@ -54,6 +54,8 @@ def _frame() -> pd.DataFrame:
                         "cost_ns": np.where(mb, 1_000_000, 1_000),
                         "cost_ops": np.where(mb, 5, 1),
                         "mc_ns": 500 if agent == "MC-EC" else pd.NA,
+                        # learning timed apart (the DQN's training): MF only, 2 us a step
+                        "learn_ns": 2_000 if agent == "MF" else pd.NA,
                     }
                 )
             )
@@ -88,6 +90,8 @@ def test_costs_and_ratios_to_mb(summary: dict) -> None:
     assert mc["cost_ops"]["end"]["mean"] == pytest.approx((26 + 22 + 22) / 3)
     assert mc["mc_s"]["end"]["mean"] == pytest.approx(5e-6)
     assert mf["mc_s"]["end"] is None  # no arbitration: no overhead column
+    assert mf["learn_s"]["end"]["mean"] == pytest.approx(20e-6)  # 10 x 2 us
+    assert mb["learn_s"]["end"] is None  # not measured: no learning column
     assert mc["ratio_to_MB"]["reward"] == pytest.approx(0.75)
     assert mc["ratio_to_MB"]["cost_s"] == pytest.approx(0.334)
     assert mc["ratio_to_MB"]["cost_ops"] == pytest.approx(70 / 150)
@@ -137,6 +141,7 @@ def test_smoothing_stays_inside_a_segment() -> None:
 def test_markdown_quotes_the_papers_inconsistent_figures(summary: dict, tmp_path: Path) -> None:
     text = summary_markdown(summary)
     assert "| MC-EC | 3 |" in text
+    assert "| learning (s) |" in text
     assert "1750 s over 6400 actions is 0.273 s per inference, not ~0.01 s" in text
     write_summary(summary, tmp_path)
     assert (tmp_path / "summary.md").read_text() == text

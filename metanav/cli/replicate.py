@@ -29,7 +29,12 @@ def replicate_command(  # noqa: PLR0917 - typer reads the parameters
     ],
     agents: Annotated[
         str,
-        typer.Option(help="Comma list of agents among MF, MB, MC-EC, MC-E, MC-Rnd."),
+        typer.Option(
+            help=(
+                "Comma list of agents among MF, MB, MC-EC, MC-E, MC-Rnd, and DQN, DQN-Adam "
+                "(with PyTorch installed)."
+            )
+        ),
     ] = ",".join(PAPER_AGENTS),
     runs: Annotated[int, typer.Option(help="Runs per agent.")] = 100,
     steps: Annotated[
