@@ -31,7 +31,15 @@ from numpy.typing import NDArray
 from pipeline.errors import BagError
 from pipeline.poses import words
 
-__all__ = ["Block", "ChunkPlan", "mcap_plan", "read_blocks", "ros1_connections", "ros1_plan"]
+__all__ = [
+    "Block",
+    "ChunkPlan",
+    "header_fields",
+    "mcap_plan",
+    "read_blocks",
+    "ros1_connections",
+    "ros1_plan",
+]
 
 _PAD = bytes(64)
 _CHUNK_ERRORS = (OSError, ValueError, EOFError, RuntimeError, struct.error, IndexError, KeyError)
@@ -80,7 +88,8 @@ class ChunkPlan(NamedTuple):
     extra: Any  # mcap: the chunk infos by position
 
 
-def _fields(header: bytes) -> dict[str, bytes]:
+def header_fields(header: bytes) -> dict[str, bytes]:
+    """A ROS 1 record header (or connection header) as ``name -> value`` bytes."""
     fields: dict[str, bytes] = {}
     pos = 0
     while pos + 4 <= len(header):
@@ -99,7 +108,7 @@ def _record(stream: Any) -> tuple[dict[str, bytes], bytes]:
     if len(header) != hlen or len(data) != dlen:
         msg = "truncated record"
         raise EOFError(msg)
-    return _fields(header), data
+    return header_fields(header), data
 
 
 def _time(value: bytes) -> int:
@@ -125,7 +134,7 @@ def ros1_connections(
         connections: dict[int, dict[str, bytes]] = {}
         for _ in range(conn_count):
             fields, data = _record(stream)
-            connections[struct.unpack("<I", fields["conn"])[0]] = {**_fields(data), **fields}
+            connections[struct.unpack("<I", fields["conn"])[0]] = {**header_fields(data), **fields}
         chunks = []
         for _ in range(chunk_count):
             fields, data = _record(stream)
@@ -224,7 +233,7 @@ def _ros1_chunk(stream: Any, chunk: _Chunk, ids: frozenset[int]) -> _Part:
     hlen = words(buf, off, "<u4").ravel().astype(np.int64)
     dpos = off + 4 + hlen
     dlen = words(buf, dpos, "<u4").ravel().astype(np.int64)
-    first = _fields(data[off[0] + 4 : off[0] + 4 + hlen[0]]) if len(off) else {"op": b"\x02"}
+    first = header_fields(data[off[0] + 4 : off[0] + 4 + hlen[0]]) if len(off) else {"op": b"\x02"}
     if first.get("op") != b"\x02" or np.any(hlen != hlen[:1]) or np.any(dpos + 4 + dlen > len(buf)):
         msg = f"unexpected records in the chunk at byte {chunk.pos}"
         raise ValueError(msg)

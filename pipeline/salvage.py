@@ -19,6 +19,7 @@ from typing import IO, TYPE_CHECKING, Any
 import lz4.frame  # type: ignore[import-untyped]
 
 from pipeline.bags import Encoding, LostRange, RawMessage, Recording, TopicInfo, build_typestore
+from pipeline.chunks import header_fields
 
 if TYPE_CHECKING:
     from rosbags.interfaces.typing import Typesdict
@@ -33,17 +34,6 @@ def _msgtype(name: str) -> str:
     """``pkg/Name`` (ROS 1) as ``pkg/msg/Name``."""
     pkg, _, rest = name.partition("/")
     return name if rest.startswith("msg/") else f"{pkg}/msg/{rest}"
-
-
-def _fields(header: bytes) -> dict[str, bytes]:
-    fields: dict[str, bytes] = {}
-    pos = 0
-    while pos + 4 <= len(header):
-        (size,) = struct.unpack_from("<I", header, pos)
-        name, _, value = header[pos + 4 : pos + 4 + size].partition(b"=")
-        fields[name.decode()] = value
-        pos += 4 + size
-    return fields
 
 
 class _Damage:
@@ -106,13 +96,13 @@ def _scan_ros1(
                 (dlen,) = struct.unpack("<I", stream.read(4))
                 data = stream.read(dlen)
                 complete = len(header) == hlen and len(data) == dlen
-                fields = _fields(header)
+                fields = header_fields(header)
                 op = fields.get("op", b"\x00")[0]
             except (struct.error, IndexError, UnicodeDecodeError):
                 damage.fail(offset, "truncated record")
                 break
             if op == _OP_CONN and complete:
-                connections.setdefault(struct.unpack("<I", fields["conn"])[0], _fields(data))
+                connections.setdefault(struct.unpack("<I", fields["conn"])[0], header_fields(data))
             elif op == _OP_CHUNK:
                 try:
                     inner = _decompress(fields.get("compression", b"none"), data, complete)
@@ -141,7 +131,7 @@ def _chunk_messages(
         if pos + 8 + hlen > len(inner):
             damage.fail(offset, "truncated chunk")
             return
-        fields = _fields(inner[pos + 4 : pos + 4 + hlen])
+        fields = header_fields(inner[pos + 4 : pos + 4 + hlen])
         (dlen,) = struct.unpack_from("<I", inner, pos + 4 + hlen)
         start = pos + 8 + hlen
         if start + dlen > len(inner):
@@ -157,7 +147,7 @@ def _chunk_messages(
                 yield t, conn, inner[start : start + dlen]
         elif op == _OP_CONN:
             conn = struct.unpack("<I", fields["conn"])[0]
-            connections.setdefault(conn, _fields(inner[start : start + dlen]))
+            connections.setdefault(conn, header_fields(inner[start : start + dlen]))
         pos = start + dlen
 
 
