@@ -258,3 +258,10 @@ def test_cli_figures_without_traces(tmp_path: Path, capsys: pytest.CaptureFixtur
         f"error: no traces at {str(tmp_path / 'traces.parquet')!r}; run `metanav replicate` "
         "into that folder first\n"
     )
+
+
+def test_cli_default_agents_are_the_papers_four() -> None:
+    from metanav.cli import replicate as cli_replicate
+    from sim.replicate import PAPER_AGENTS
+
+    assert cli_replicate.PAPER_AGENTS == PAPER_AGENTS

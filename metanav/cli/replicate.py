@@ -8,7 +8,10 @@ from typing import Annotated
 import typer
 
 from metanav.cli._app import app, say
-from sim.replicate import PAPER_AGENTS, replicate
+
+# The paper's four agents, as sim.replicate.PAPER_AGENTS (a test keeps the two equal): written out
+# so that building the CLI does not import the replication machinery (numba, pyarrow.dataset).
+PAPER_AGENTS = ("MF", "MB", "MC-EC", "MC-Rnd")
 
 
 @app.command("replicate")
@@ -69,6 +72,7 @@ def replicate_command(  # noqa: PLR0917 - typer reads the parameters
 ) -> None:
     """Run the chosen agents RUNS times each on TABLE and TASK; write traces, summary, figures."""
     from sim.figures import figures_from_traces  # matplotlib: only when drawing
+    from sim.replicate import replicate
     from sim.summary import summary_from_traces  # scipy.stats: only when summarising
 
     result = replicate(
