@@ -100,7 +100,6 @@ def _trials(arena: Any, centres: np.ndarray, n: int, steps: int) -> pd.DataFrame
     return pd.concat(frames, ignore_index=True)
 
 
-@pytest.mark.slow
 def test_a_blocked_passage_is_found_and_the_rest_stays_at_the_control_rate() -> None:
     arena = default_arena()
     centres = even_centres(arena, 0.75, RobotParams().radius)
