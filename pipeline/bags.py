@@ -56,6 +56,7 @@ __all__ = [
     "Recording",
     "TopicInfo",
     "build_typestore",
+    "full_msgtype",
     "merged_messages",
     "open_recording",
 ]
@@ -271,6 +272,12 @@ def _types_from_msg_dir(msg_dir: Path) -> Typesdict:
     return types
 
 
+def full_msgtype(name: str) -> str:
+    """A message type as ``pkg/msg/Name``: a ROS 1 ``pkg/Name`` gets its ``msg/``."""
+    pkg, _, rest = name.partition("/")
+    return name if rest.startswith("msg/") else f"{pkg}/msg/{rest}"
+
+
 def build_typestore(
     definitions: Sequence[tuple[str, str, str]],
     fallback: Typestore,
@@ -402,7 +409,7 @@ def _open_ros1(path: Path, fallback: Typestore, extra: Typesdict, *, salvage: bo
             return open_ros1_salvage(path, fallback, extra)
         raise _damaged(path, err) from err
     topic_of = {c: f["topic"].decode() for c, f in connections.items()}
-    type_of = {c: _ros1_type(f["type"].decode()) for c, f in connections.items()}
+    type_of = {c: full_msgtype(f["type"].decode()) for c, f in connections.items()}
     definitions = [
         (type_of[c], "msg", f.get("message_definition", b"").decode(errors="replace"))
         for c, f in connections.items()
@@ -462,11 +469,6 @@ def _open_ros1(path: Path, fallback: Typestore, extra: Typesdict, *, salvage: bo
     )
     recording.lost = lost
     return recording
-
-
-def _ros1_type(name: str) -> str:
-    pkg, _, rest = name.partition("/")
-    return name if rest.startswith("msg/") else f"{pkg}/msg/{rest}"
 
 
 def _rosbags_ros1(path: Path, wanted: set[str]) -> Iterator[RawMessage]:

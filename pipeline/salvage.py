@@ -18,7 +18,15 @@ from typing import IO, TYPE_CHECKING, Any
 
 import lz4.frame  # type: ignore[import-untyped]
 
-from pipeline.bags import Encoding, LostRange, RawMessage, Recording, TopicInfo, build_typestore
+from pipeline.bags import (
+    Encoding,
+    LostRange,
+    RawMessage,
+    Recording,
+    TopicInfo,
+    build_typestore,
+    full_msgtype,
+)
 from pipeline.chunks import header_fields
 
 if TYPE_CHECKING:
@@ -28,12 +36,6 @@ if TYPE_CHECKING:
 __all__ = ["open_mcap_stream", "open_ros1_salvage"]
 
 _OP_MSG, _OP_CHUNK, _OP_CONN = 0x02, 0x05, 0x07
-
-
-def _msgtype(name: str) -> str:
-    """``pkg/Name`` (ROS 1) as ``pkg/msg/Name``."""
-    pkg, _, rest = name.partition("/")
-    return name if rest.startswith("msg/") else f"{pkg}/msg/{rest}"
 
 
 class _Damage:
@@ -162,7 +164,7 @@ def open_ros1_salvage(path: Path, fallback: Typestore, extra: Typesdict) -> Reco
         first = t if first is None else min(first, t)
         last = t if last is None else max(last, t)
     topic_of = {c: f["topic"].decode() for c, f in connections.items()}
-    type_of = {c: _msgtype(f["type"].decode()) for c, f in connections.items()}
+    type_of = {c: full_msgtype(f["type"].decode()) for c, f in connections.items()}
     definitions = [
         (type_of[c], "msg", f.get("message_definition", b"").decode(errors="replace"))
         for c, f in connections.items()
@@ -242,7 +244,7 @@ def open_mcap_stream(path: Path, fallback: Typestore, extra: Typesdict, salvage:
     encoding: Encoding = "ros1" if encodings == {"ros1"} else "cdr"
     forms = {"ros2msg": "msg", "ros1msg": "msg", "ros2idl": "idl", "omgidl": "idl"}
     type_of = {
-        c.id: _msgtype(schemas[c.schema_id].name)
+        c.id: full_msgtype(schemas[c.schema_id].name)
         if c.schema_id in schemas
         else "unknown/msg/Unknown"
         for c in channels.values()
