@@ -59,6 +59,7 @@ __all__ = [
     "full_msgtype",
     "merged_messages",
     "open_recording",
+    "ros1_catalogue",
 ]
 
 Encoding = Literal["ros1", "cdr"]
@@ -317,6 +318,30 @@ def build_typestore(
     return store
 
 
+def ros1_catalogue(
+    path: Path,
+    connections: dict[int, dict[str, bytes]],
+    counts: dict[int, int],
+    fallback: Typestore,
+    extra: Typesdict,
+) -> tuple[dict[int, str], dict[str, TopicInfo], Typestore]:
+    """A ROS 1 bag's topic of each connection, its topics (``counts``: messages per
+    connection) and its typestore, from the connection headers."""
+    topic_of = {c: f["topic"].decode() for c, f in connections.items()}
+    type_of = {c: full_msgtype(f["type"].decode()) for c, f in connections.items()}
+    definitions = [
+        (type_of[c], "msg", f.get("message_definition", b"").decode(errors="replace"))
+        for c, f in connections.items()
+    ]
+    store = build_typestore(definitions, fallback, extra, path, set(type_of.values()))
+    topics: dict[str, TopicInfo] = {}
+    for c in connections:
+        known = topics.get(topic_of[c])
+        total = counts.get(c, 0) + (known.messages if known else 0)
+        topics[topic_of[c]] = TopicInfo(topic_of[c], type_of[c], total)
+    return topic_of, topics, store
+
+
 def _open_rosbags(
     path: Path,
     reader_type: Any,
@@ -408,22 +433,11 @@ def _open_ros1(path: Path, fallback: Typestore, extra: Typesdict, *, salvage: bo
 
             return open_ros1_salvage(path, fallback, extra)
         raise _damaged(path, err) from err
-    topic_of = {c: f["topic"].decode() for c, f in connections.items()}
-    type_of = {c: full_msgtype(f["type"].decode()) for c, f in connections.items()}
-    definitions = [
-        (type_of[c], "msg", f.get("message_definition", b"").decode(errors="replace"))
-        for c, f in connections.items()
-    ]
-    store = build_typestore(definitions, fallback, extra, path, set(type_of.values()))
     counts: dict[int, int] = {}
     for _, _, _, per_conn in chunk_infos:
         for conn, n in per_conn.items():
             counts[conn] = counts.get(conn, 0) + n
-    topics: dict[str, TopicInfo] = {}
-    for c in connections:
-        known = topics.get(topic_of[c])
-        total = counts.get(c, 0) + (known.messages if known else 0)
-        topics[topic_of[c]] = TopicInfo(topic_of[c], type_of[c], total)
+    topic_of, topics, store = ros1_catalogue(path, connections, counts, fallback, extra)
 
     lost: list[LostRange] = []  # the recording's, once made
 

@@ -26,6 +26,7 @@ from pipeline.bags import (
     TopicInfo,
     build_typestore,
     full_msgtype,
+    ros1_catalogue,
 )
 from pipeline.chunks import header_fields
 
@@ -163,18 +164,7 @@ def open_ros1_salvage(path: Path, fallback: Typestore, extra: Typesdict) -> Reco
         counts[conn] = counts.get(conn, 0) + 1
         first = t if first is None else min(first, t)
         last = t if last is None else max(last, t)
-    topic_of = {c: f["topic"].decode() for c, f in connections.items()}
-    type_of = {c: full_msgtype(f["type"].decode()) for c, f in connections.items()}
-    definitions = [
-        (type_of[c], "msg", f.get("message_definition", b"").decode(errors="replace"))
-        for c, f in connections.items()
-    ]
-    store = build_typestore(definitions, fallback, extra, path, set(type_of.values()))
-    topics: dict[str, TopicInfo] = {}
-    for c in connections:
-        known = topics.get(topic_of[c])
-        total = counts.get(c, 0) + (known.messages if known else 0)
-        topics[topic_of[c]] = TopicInfo(topic_of[c], type_of[c], total)
+    topic_of, topics, store = ros1_catalogue(path, connections, counts, fallback, extra)
 
     def stream(wanted: set[str]) -> Iterator[RawMessage]:
         ids = {c for c, topic in topic_of.items() if topic in wanted}
