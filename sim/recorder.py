@@ -21,7 +21,9 @@ connection header, ROS 2 ``message_definitions`` table or mcap schema).
 
 The three high-rate streams (about 2.5 messages per tick) are serialised in blocks with numpy
 (:class:`sim.rosmsgs.FixedLayout`), and written in log-time order with rosbags' writers
-(:func:`write_bag`): ROS 1, ROS 2 with sqlite3 or mcap storage, or a bare mcap file.
+(:func:`write_bag`): ROS 1, ROS 2 with sqlite3 or mcap storage, or a bare mcap file. A caller
+with topics of its own (the trials' decision layer, :mod:`sim.trials`) passes them as an
+:class:`Extra`, merged in by log time.
 """
 
 from __future__ import annotations
@@ -55,10 +57,12 @@ if TYPE_CHECKING:
 __all__ = [
     "BUMPER_MSG",
     "BUMPER_TYPE",
+    "CALLERIDS",
     "FORMATS",
     "ROSBAG2_VERSION",
     "STREAMS",
     "TOPICS",
+    "Extra",
     "FixedLayout",
     "Messages",
     "Odometry",
@@ -212,7 +216,7 @@ class Messages:
         # Events: (tick, payload) per stream, few enough to serialise one by one.
         int32 = store.types["std_msgs/msg/Int32"]
         bumper_t = store.types[BUMPER_TYPE]
-        ser = self._serializer()
+        ser = self.serialize
         out = timeline.outcomes
         self.events: dict[str, tuple[IntArray, list[bytes]]] = {
             "action": (
@@ -232,12 +236,11 @@ class Messages:
             ),
         }
 
-    def _serializer(self) -> Callable[[Any, str], bytes]:
+    def serialize(self, message: Any, typename: str) -> bytes:
+        """One message serialised for this recording's ROS version (ROS 1 or little-endian CDR)."""
         if self.ros_version == 1:
-            return lambda msg, typename: bytes(self.store.serialize_ros1(msg, typename))
-        return lambda msg, typename: bytes(
-            self.store.serialize_cdr(msg, typename, little_endian=True)
-        )
+            return bytes(self.store.serialize_ros1(message, typename))
+        return bytes(self.store.serialize_cdr(message, typename, little_endian=True))
 
     @property
     def count(self) -> dict[str, int]:
@@ -355,14 +358,36 @@ def check_format(fmt: str, compression: str) -> None:
         raise SimError(msg)
 
 
+class Extra(NamedTuple):
+    """Messages on topics beyond :data:`TOPICS`, written into the same bag by log time.
+
+    One publisher (``callerid``) for all of them; at a log time shared with the recording's own
+    messages, they come after those.
+    """
+
+    topics: Mapping[str, str]
+    """Topic -> message type; their connections are added in this order, after the recording's."""
+    callerid: str
+    """The node publishing them (ROS 1 connection headers name it)."""
+    stream: IntArray
+    """Per message, the index of its topic in ``topics``."""
+    time: IntArray
+    """Per message, its log time (ns), non-decreasing."""
+    payload: list[bytes]
+    """Per message, its serialised bytes (:meth:`Messages.serialize`)."""
+
+
 def write_bag(
     msgs: Messages,
     path: Path,
     fmt: str,
     compression: str = "none",
     on_progress: Callable[[int], None] | None = None,
+    *,
+    extra: Extra | None = None,
 ) -> None:
-    """Write ``msgs`` as a bag of format ``fmt`` at ``path``, which must not exist.
+    """Write ``msgs`` (and ``extra``'s messages) as a bag of format ``fmt`` at ``path``, which
+    must not exist.
 
     ``ros1`` writes the file ``path``; ``ros2-sqlite3`` and ``ros2-mcap`` the folder ``path``
     (metadata.yaml and ``<name>.db3`` or ``<name>.mcap``); ``mcap`` the bare file ``path``
@@ -371,34 +396,65 @@ def write_bag(
     check_format(fmt, compression)
     try:
         if fmt == "ros1":
-            _write_ros1(msgs, path, compression, on_progress)
+            _write_ros1(msgs, path, compression, on_progress, extra=extra)
         elif fmt == "mcap":
             with tempfile.TemporaryDirectory(prefix=f".{path.name}.", dir=path.parent) as tmp:
                 folder = Path(tmp) / path.stem
-                _write_ros2(msgs, folder, "mcap", compression, on_progress)
+                _write_ros2(msgs, folder, "mcap", compression, on_progress, extra=extra)
                 (folder / f"{path.stem}.mcap").replace(path)
         else:
-            _write_ros2(msgs, path, fmt.removeprefix("ros2-"), compression, on_progress)
+            storage = fmt.removeprefix("ros2-")
+            _write_ros2(msgs, path, storage, compression, on_progress, extra=extra)
     except (rosbag1.WriterError, rosbag2.WriterError, OSError) as err:
         msg = f"cannot write the bag {str(path)!r}: {err}"
         raise OutputError(msg) from err
 
 
+def _blocks(
+    msgs: Messages, extra: Extra | None
+) -> Iterator[tuple[list[int], list[int], list[bytes]]]:
+    """The recording's blocks, with ``extra``'s messages (stream indices after STREAMS') merged
+    into the first block that reaches their log time; what is left after the last comes last."""
+    if extra is None:
+        for streams, stamps, payloads in msgs:
+            yield streams.tolist(), stamps.tolist(), payloads
+        return
+    e_stream = extra.stream + len(STREAMS)
+    done = 0
+    for streams, stamps, payloads in msgs:
+        last = int(stamps[-1]) if len(stamps) else -1
+        upto = int(np.searchsorted(extra.time, last, side="right"))
+        s = np.concatenate([streams, e_stream[done:upto]])
+        t = np.concatenate([stamps, extra.time[done:upto]])
+        p = payloads + extra.payload[done:upto]
+        order = np.argsort(t, kind="stable")  # stable: the recording's own messages first
+        yield s[order].tolist(), t[order].tolist(), [p[i] for i in order.tolist()]
+        done = upto
+    if done < len(extra.time):
+        yield e_stream[done:].tolist(), extra.time[done:].tolist(), extra.payload[done:]
+
+
 def _pump(
     msgs: Messages,
+    extra: Extra | None,
     conns: list[Any],
     write: Callable[[Any, int, bytes], None],
     on_progress: Callable[[int], None] | None,
 ) -> None:
-    for streams, times, payloads in msgs:
-        for stream, stamp, payload in zip(streams.tolist(), times.tolist(), payloads, strict=True):
+    for streams, stamps, payloads in _blocks(msgs, extra):
+        for stream, stamp, payload in zip(streams, stamps, payloads, strict=True):
             write(conns[stream], stamp, payload)
         if on_progress is not None:
             on_progress(len(payloads))
 
 
 def _write_ros1(
-    msgs: Messages, path: Path, compression: str, on_progress: Callable[[int], None] | None
+    msgs: Messages,
+    path: Path,
+    compression: str,
+    on_progress: Callable[[int], None] | None,
+    *,
+    extra: Extra | None,
 ) -> None:
     writer = rosbag1.Writer(path)
     if compression != "none":
@@ -411,7 +467,12 @@ def _write_ros1(
             )
             for s in STREAMS
         ]
-        _pump(msgs, conns, writer.write, on_progress)
+        if extra is not None:
+            conns += [
+                writer.add_connection(t, m, typestore=msgs.store, callerid=extra.callerid)
+                for t, m in extra.topics.items()
+            ]
+        _pump(msgs, extra, conns, writer.write, on_progress)
 
 
 def _write_ros2(
@@ -420,15 +481,18 @@ def _write_ros2(
     storage: str,
     compression: str,
     on_progress: Callable[[int], None] | None,
+    *,
+    extra: Extra | None,
 ) -> None:
     plugin = rosbag2.StoragePlugin.MCAP if storage == "mcap" else rosbag2.StoragePlugin.SQLITE3
     writer = rosbag2.Writer(path, version=ROSBAG2_VERSION, storage_plugin=plugin)
     if compression == "zstd":
         writer.set_compression(rosbag2.CompressionMode.STORAGE, rosbag2.CompressionFormat.ZSTD)
+    extra_topics = extra.topics if extra is not None else {}
     with writer:
         by_topic = {
             topic: writer.add_connection(topic, msgtype, typestore=msgs.store)
-            for topic, msgtype in TOPICS.items()
+            for topic, msgtype in {**TOPICS, **extra_topics}.items()
         }
-        conns = [by_topic[s.topic] for s in STREAMS]
-        _pump(msgs, conns, writer.write, on_progress)
+        conns = [by_topic[s.topic] for s in STREAMS] + [by_topic[t] for t in extra_topics]
+        _pump(msgs, extra, conns, writer.write, on_progress)

@@ -33,29 +33,27 @@ from __future__ import annotations
 
 import shutil
 import tempfile
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any, NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
-from rosbags import rosbag1, rosbag2
 
-from metanav.errors import OutputError
 from metanav.provenance import write_json_atomic
 from sim.arena import Arena, Rect, default_arena
 from sim.errors import SimError
 from sim.loop import _loop, build_agent
 from sim.recorder import (
-    ROSBAG2_VERSION,
-    STREAMS,
-    TOPICS,
+    CALLERIDS,
+    Extra,
     Messages,
     OdometryModel,
     check_format,
     messages,
     ros_version,
+    write_bag,
 )
 from sim.robot import EPOCH_NS, N_ACTIONS, Outcome, Robot, RobotParams
 from sim.task import Change, Task
@@ -329,25 +327,12 @@ def run_trial(
 # -------------------------------------------------------------------------------- recording
 
 
-class _Decisions(NamedTuple):
-    """The decision layer's messages: stream index (after STREAMS), tick, payload, sorted."""
-
-    stream: NDArray[np.int64]
-    tick: NDArray[np.int64]
-    payload: list[bytes]
-
-
-def _decisions(run: TrialsRun, msgs: Messages) -> _Decisions:
-    store = msgs.store
-
-    def ser(message: Any, typename: str) -> bytes:
-        if msgs.ros_version == 1:
-            return bytes(store.serialize_ros1(message, typename))
-        return bytes(store.serialize_cdr(message, typename, little_endian=True))
-
+def _decisions(run: TrialsRun, msgs: Messages) -> Extra:
+    """The decision layer's messages of a trial, on :data:`DECISION_TOPICS`, in log-time order."""
+    ser, store = msgs.serialize, msgs.store
     float64, string, int64 = (store.types[t] for t in DECISION_TOPICS.values())
     cols = run.columns
-    rows: list[tuple[int, int, int, bytes]] = []  # (tick, order, stream, payload)
+    rows: list[tuple[int, int, int, bytes]] = []  # (tick, order, topic index, payload)
     for k, outcome in enumerate(run.outcomes):
         # Decided just before the command (one tick earlier: the command's own tick is the
         # recorder's), rewarded at the action's end.
@@ -361,86 +346,14 @@ def _decisions(run: TrialsRun, msgs: Messages) -> _Decisions:
         if reward != 0.0:
             rows.append((outcome.tick_end, 2, 0, ser(float64(data=reward), "std_msgs/msg/Float64")))
     rows.sort(key=lambda r: (r[0], r[1]))
-    base = len(STREAMS)
-    return _Decisions(
-        np.array([base + r[2] for r in rows], dtype=np.int64),
-        np.array([r[0] for r in rows], dtype=np.int64),
+    ticks = np.array([r[0] for r in rows], dtype=np.int64)
+    return Extra(
+        DECISION_TOPICS,
+        CALLERIDS["decision"],
+        np.array([r[2] for r in rows], dtype=np.int64),
+        msgs.timeline.times()[ticks],
         [r[3] for r in rows],
     )
-
-
-def _merged(
-    msgs: Messages, decisions: _Decisions
-) -> Iterator[tuple[list[int], list[int], list[bytes]]]:
-    """The recorder's blocks with the decision messages merged in, in log-time order."""
-    times = msgs.timeline.times()
-    d_times = times[decisions.tick]
-    done = 0
-    for streams, stamps, payloads in msgs:
-        last = int(stamps[-1]) if len(stamps) else -1
-        upto = int(np.searchsorted(d_times, last, side="right"))
-        s = np.concatenate([streams, decisions.stream[done:upto]])
-        t = np.concatenate([stamps, d_times[done:upto]])
-        p = payloads + decisions.payload[done:upto]
-        order = np.argsort(t, kind="stable")
-        yield s[order].tolist(), t[order].tolist(), [p[i] for i in order.tolist()]
-        done = upto
-    if done < len(d_times):
-        yield (
-            decisions.stream[done:].tolist(),
-            d_times[done:].tolist(),
-            decisions.payload[done:],
-        )
-
-
-def _write(msgs: Messages, decisions: _Decisions, path: Path, fmt: str, compression: str) -> None:
-    topics = {**TOPICS, **DECISION_TOPICS}
-    extra = list(DECISION_TOPICS)
-    try:
-        if fmt == "ros1":
-            writer = rosbag1.Writer(path)
-            if compression != "none":
-                writer.set_compression(rosbag1.Writer.CompressionFormat[compression.upper()])
-            with writer:
-                conns = [
-                    writer.add_connection(
-                        s.topic, TOPICS[s.topic], typestore=msgs.store, callerid=s.callerid
-                    )
-                    for s in STREAMS
-                ] + [
-                    writer.add_connection(
-                        t, DECISION_TOPICS[t], typestore=msgs.store, callerid="/decision_layer"
-                    )
-                    for t in extra
-                ]
-                for streams, stamps, payloads in _merged(msgs, decisions):
-                    for i, stamp, payload in zip(streams, stamps, payloads, strict=True):
-                        writer.write(conns[i], stamp, payload)
-            return
-        target = path
-        with tempfile.TemporaryDirectory(prefix=f".{path.name}.", dir=path.parent) as tmp:
-            if fmt == "mcap":
-                target = Path(tmp) / path.stem
-            mcap = fmt in ("mcap", "ros2-mcap")
-            plugin = rosbag2.StoragePlugin.MCAP if mcap else rosbag2.StoragePlugin.SQLITE3
-            writer2 = rosbag2.Writer(target, version=ROSBAG2_VERSION, storage_plugin=plugin)
-            if compression == "zstd":
-                writer2.set_compression(
-                    rosbag2.CompressionMode.STORAGE, rosbag2.CompressionFormat.ZSTD
-                )
-            with writer2:
-                by_topic = {
-                    t: writer2.add_connection(t, m, typestore=msgs.store) for t, m in topics.items()
-                }
-                conns = [by_topic[s.topic] for s in STREAMS] + [by_topic[t] for t in extra]
-                for streams, stamps, payloads in _merged(msgs, decisions):
-                    for i, stamp, payload in zip(streams, stamps, payloads, strict=True):
-                        writer2.write(conns[i], stamp, payload)
-            if fmt == "mcap":
-                (target / f"{path.stem}.mcap").replace(path)
-    except (rosbag1.WriterError, rosbag2.WriterError, OSError) as err:
-        msg = f"cannot write the trial bag {str(path)!r}: {err}"
-        raise OutputError(msg) from err
 
 
 def _bag_name(trial: int, fmt: str) -> str:
@@ -513,7 +426,7 @@ def synth_trials(
         path = out_dir / _bag_name(trial, config.fmt)
         with tempfile.TemporaryDirectory(prefix=".trial.", dir=out_dir) as tmp:
             staged = Path(tmp) / path.name
-            _write(msgs, _decisions(run, msgs), staged, config.fmt, config.compression)
+            write_bag(msgs, staged, config.fmt, config.compression, extra=_decisions(run, msgs))
             if path.is_dir():
                 shutil.rmtree(path)
             path.unlink(missing_ok=True)
