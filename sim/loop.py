@@ -25,7 +25,7 @@ from __future__ import annotations
 import importlib
 from collections.abc import Callable
 from time import perf_counter_ns
-from typing import Literal
+from typing import Literal, Protocol
 
 import numpy as np
 from numpy.typing import NDArray
@@ -39,17 +39,19 @@ from agents.params import PRESETS, Preset
 from sim.errors import SimError
 from sim.table import TransitionTable
 from sim.task import Task, validate
-from sim.world import World
+from sim.world import Step, World
 
 __all__ = [
     "AGENTS",
     "COLUMNS",
     "NOT_MEASURED",
     "AgentFactory",
+    "Environment",
     "agent_names",
     "build_agent",
     "register_agent",
     "run_agent",
+    "run_agent_in",
 ]
 
 #: The paper's agents, in their canonical order (a run's seed uses the index in this tuple).
@@ -79,6 +81,18 @@ Cost = Literal["wall", "ops"]
 
 #: Builds an agent for a table of (n_states, n_actions) under a preset.
 AgentFactory = Callable[[int, int, Preset], AgentSetup]
+
+
+class Environment(Protocol):
+    """What the loop needs of a world: the table's (:class:`sim.world.World`) or another."""
+
+    @property
+    def state(self) -> int: ...
+    @property
+    def n_states(self) -> int: ...
+    @property
+    def n_actions(self) -> int: ...
+    def step(self, action: int) -> Step: ...
 
 
 def _experts(n_states: int, n_actions: int, preset: Preset) -> tuple[ModelFree, ModelBased]:
@@ -213,8 +227,41 @@ def run_agent(
     )
 
 
+def run_agent_in(
+    world: Environment,
+    setup: AgentSetup,
+    rules: Preset,
+    *,
+    wall: bool,
+    n_steps: int,
+    decide_rng: np.random.Generator,
+    mc_rng: np.random.Generator,
+) -> dict[str, NDArray[np.generic]]:
+    """Run the built agent ``setup`` in a world of the caller's (the stand-in robot's trials,
+    :mod:`sim.trials`) for ``n_steps`` actions; the loop and the columns of :func:`run_agent`.
+
+    Nothing is validated or reseeded: the caller gives the decision and MC streams, and seeds
+    experts with randomness of their own. ``wall``: measured inference time, else counted ops.
+    """
+    names = [e.name for e in setup.experts]
+    mc = MetaController(
+        len(setup.experts), world.n_states, world.n_actions, setup.criterion, rules.mc
+    )
+    return _loop(
+        world,
+        experts=setup.experts,
+        names=names,
+        mc=mc,
+        rules=rules,
+        wall=wall,
+        n_steps=n_steps,
+        decide_rng=decide_rng,
+        mc_rng=mc_rng,
+    )
+
+
 def _loop(
-    world: World,
+    world: Environment,
     *,
     experts: tuple[Expert, ...],
     names: list[str],

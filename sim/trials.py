@@ -4,9 +4,10 @@ The real-robot experiment of Dromnelle et al. (2020, section 5 and figure 4): th
 from the state on the map built during exploration, the robot executes the action in the arena,
 and the decision layer logs the reward, the winning expert and the inference time. Here the
 agent is any of the run loop's (:func:`sim.loop.build_agent`: MF, MB, MC-EC, MC-E, MC-Rnd, and
-DQN where registered), driven by the *same* loop as the replications (:func:`sim.loop._loop`),
-with the stand-in robot (:mod:`sim.robot`) in place of the table-driven world: the continuous
-dynamics differ from the table's, so the trials have a genuine reality gap.
+DQN where registered), driven by the *same* loop as the replications
+(:func:`sim.loop.run_agent_in`), with the stand-in robot (:mod:`sim.robot`) in place of the
+table-driven world: the continuous dynamics differ from the table's, so the trials have a
+genuine reality gap.
 
 - States are the exploration map's (``--map``, the ``states.parquet`` of ``metanav
   transitions``): the robot's action ends when the nearest of *those* centres changes (or on a
@@ -44,7 +45,7 @@ from numpy.typing import NDArray
 from metanav.provenance import write_json_atomic
 from sim.arena import Arena, Rect, default_arena
 from sim.errors import SimError
-from sim.loop import _loop, build_agent
+from sim.loop import build_agent, run_agent_in
 from sim.recorder import (
     CALLERIDS,
     Extra,
@@ -273,7 +274,6 @@ def run_trial(
     trial: int,
 ) -> TrialsRun:
     """Run one closed-loop trial of ``config.agent`` (no recording)."""
-    from agents.metacontroller import MetaController
     from agents.params import PRESETS
 
     if config.preset not in PRESETS:
@@ -298,10 +298,6 @@ def run_trial(
     for expert in build_agent(config.agent, world.n_states, world.n_actions, rules).experts:
         expert.infer(start)
     setup = build_agent(config.agent, world.n_states, world.n_actions, rules)
-    names = [e.name for e in setup.experts]
-    mc = MetaController(
-        len(setup.experts), world.n_states, world.n_actions, setup.criterion, rules.mc
-    )
     agent_seed = _stream(config.seed, trial, 1)
     decide_rng, mc_rng = (
         np.random.default_rng(
@@ -309,12 +305,10 @@ def run_trial(
         )
         for i in (0, 1)
     )
-    columns = _loop(
-        world,  # type: ignore[arg-type]  # the loop needs only state, step, n_states, n_actions
-        experts=setup.experts,
-        names=names,
-        mc=mc,
-        rules=rules,
+    columns = run_agent_in(
+        world,
+        setup,
+        rules,
         wall=config.cost == "wall",
         n_steps=task.steps if config.steps is None else config.steps,
         decide_rng=decide_rng,
