@@ -23,7 +23,7 @@ preset's resolution (``MCParams.clock_ns``: 1 us in the public code); the column
 from __future__ import annotations
 
 import importlib
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from time import perf_counter_ns
 from typing import Literal, Protocol
 
@@ -52,6 +52,7 @@ __all__ = [
     "register_agent",
     "run_agent",
     "run_agent_in",
+    "seed_experts",
 ]
 
 #: The paper's agents, in their canonical order (a run's seed uses the index in this tuple).
@@ -161,6 +162,14 @@ def build_agent(name: str, n_states: int, n_actions: int, preset: Preset) -> Age
         raise SimError(str(err)) from err
 
 
+def seed_experts(experts: Sequence[Expert], seed: np.random.SeedSequence, *, first: int) -> None:
+    """Seed each expert ``i`` that has randomness of its own (the DQN): stream ``first + i``."""
+    for expert, own in zip(experts, _streams(seed, first + len(experts))[first:], strict=True):
+        reseed = getattr(expert, "seed", None)
+        if callable(reseed):
+            reseed(own)
+
+
 def _streams(seed: np.random.SeedSequence, n: int) -> list[np.random.SeedSequence]:
     """The run's child streams 0..n-1: world, decisions, MC, then one per expert.
 
@@ -208,10 +217,7 @@ def run_agent(
     world = World(table, task, world_rng, rules.run)
     setup = build_agent(agent, world.n_states, world.n_actions, rules)
     experts = setup.experts
-    for expert, own in zip(experts, _streams(seed, 3 + len(experts))[3:], strict=True):
-        reseed = getattr(expert, "seed", None)  # an expert with randomness of its own (DQN)
-        if callable(reseed):
-            reseed(own)
+    seed_experts(experts, seed, first=3)
     names = [e.name for e in experts]
     mc = MetaController(len(experts), world.n_states, world.n_actions, setup.criterion, rules.mc)
     return _loop(

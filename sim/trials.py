@@ -27,7 +27,8 @@ genuine reality gap.
   (std_msgs/Int64), both published just before the action command they decided.
 
 Seeds: trial ``i`` uses ``SeedSequence(seed, spawn_key=(i, k))`` for k = 0 physics, 1 agent
-(the run loop's own streams), 2 odometry noise, 3 carrying: a trial does not depend on the others.
+(the run loop's own streams: decisions, MC, then the experts' own), 2 odometry noise,
+3 carrying: a trial does not depend on the others.
 """
 
 from __future__ import annotations
@@ -45,7 +46,7 @@ from numpy.typing import NDArray
 from metanav.provenance import write_json_atomic
 from sim.arena import Arena, Rect, default_arena
 from sim.errors import SimError
-from sim.loop import build_agent, run_agent_in
+from sim.loop import build_agent, run_agent_in, seed_experts
 from sim.recorder import (
     CALLERIDS,
     Extra,
@@ -299,6 +300,7 @@ def run_trial(
         expert.infer(start)
     setup = build_agent(config.agent, world.n_states, world.n_actions, rules)
     agent_seed = _stream(config.seed, trial, 1)
+    seed_experts(setup.experts, agent_seed, first=2)  # the DQN's weights and minibatches
     decide_rng, mc_rng = (
         np.random.default_rng(
             np.random.SeedSequence(agent_seed.entropy, spawn_key=(*agent_seed.spawn_key, i))

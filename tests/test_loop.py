@@ -227,3 +227,25 @@ def test_what_the_experts_are_taught_around_the_move(name: str) -> None:
             (2, 0, 3, 0.0),
             (3, 1, 0, 0.0),
         ]
+
+
+def test_seed_experts_gives_each_seeded_expert_its_own_stream() -> None:
+    from sim.loop import seed_experts
+
+    class Seeded:
+        def __init__(self) -> None:
+            self.got: np.random.SeedSequence | None = None
+
+        def seed(self, seed: np.random.SeedSequence) -> None:
+            self.got = seed
+
+    class Plain:  # no randomness of its own: left alone
+        pass
+
+    experts = [Seeded(), Plain(), Seeded()]
+    seed_experts(experts, np.random.SeedSequence(11, spawn_key=(4, 2)), first=2)  # type: ignore[arg-type]
+    first, _, third = experts
+    assert isinstance(first, Seeded) and isinstance(third, Seeded)
+    assert first.got is not None and third.got is not None
+    assert (first.got.entropy, first.got.spawn_key) == (11, (4, 2, 2))
+    assert third.got.spawn_key == (4, 2, 4)
