@@ -8,6 +8,15 @@ from typing import Annotated
 import typer
 
 from metanav.cli._app import app, say
+from metanav.cli._options import (
+    ACTION_TOPIC,
+    BUMP_TOPIC,
+    MSG_DIR,
+    POSE_TOPIC,
+    SALVAGE,
+    STATE_TOPIC,
+    TYPESTORE,
+)
 from pipeline.ingest import IngestOptions, ingest
 
 _DEFAULTS = IngestOptions()
@@ -26,47 +35,19 @@ def ingest_command(  # noqa: PLR0917 - typer reads the parameters
         Path,
         typer.Option("-o", "--out", help="Output folder for poses.parquet, events.parquet."),
     ],
-    pose_topic: Annotated[
-        str | None,
-        typer.Option(
-            "--pose-topic",
-            help="Pose source: a topic (Odometry, PoseStamped, PoseWithCovarianceStamped), /tf "
-            "(detect the chain), or tf:PARENT->CHILD. Default: detected.",
-        ),
-    ] = None,
-    typestore: Annotated[
-        str | None,
-        typer.Option(
-            "--typestore",
-            help="Standard typestore for types the bag does not define (e.g. ros2_humble, "
-            "ros1_noetic). Default: from the bag's metadata.",
-        ),
-    ] = None,
-    msg_dir: Annotated[
-        Path | None,
-        typer.Option("--msg-dir", help="Folder of custom message definitions: PKG/msg/NAME.msg."),
-    ] = None,
-    salvage: Annotated[
-        bool,
-        typer.Option(
-            "--salvage", help="Keep what is readable of a damaged bag and report what was lost."
-        ),
-    ] = False,
+    pose_topic: Annotated[str | None, POSE_TOPIC] = None,
+    typestore: Annotated[str | None, TYPESTORE] = None,
+    msg_dir: Annotated[Path | None, MSG_DIR] = None,
+    salvage: Annotated[bool, SALVAGE] = False,
     stamps: Annotated[
         str,
         typer.Option(
             "--stamps", help="Pose times: header, log (receive time) or auto (header if usable)."
         ),
     ] = _DEFAULTS.stamps,
-    action_topic: Annotated[
-        str, typer.Option(help="Action commands (std_msgs/Int32, 0-7).")
-    ] = _DEFAULTS.action_topic,
-    bump_topic: Annotated[
-        str, typer.Option(help="Bumper events (kobuki_msgs/BumperEvent).")
-    ] = _DEFAULTS.bump_topic,
-    state_topic: Annotated[
-        str, typer.Option(help="The robot's own state label (std_msgs/Int32).")
-    ] = _DEFAULTS.state_topic,
+    action_topic: Annotated[str, ACTION_TOPIC] = _DEFAULTS.action_topic,
+    bump_topic: Annotated[str, BUMP_TOPIC] = _DEFAULTS.bump_topic,
+    state_topic: Annotated[str, STATE_TOPIC] = _DEFAULTS.state_topic,
     reward_topic: Annotated[
         str, typer.Option(help="Rewards (std_msgs/Float64).")
     ] = _DEFAULTS.reward_topic,

@@ -8,6 +8,15 @@ from typing import Annotated
 import typer
 
 from metanav.cli._app import app, say
+from metanav.cli._options import (
+    ACTION_TOPIC,
+    BUMP_TOPIC,
+    MSG_DIR,
+    POSE_TOPIC,
+    SALVAGE,
+    STATE_TOPIC,
+    TYPESTORE,
+)
 from metanav.provenance import Provenance, describe_inputs
 from metanav.schemas import STATES
 from pipeline.estimate import MapOptions, build_map, build_tables, transitions_from_bags
@@ -126,35 +135,13 @@ def transitions_command(  # noqa: PLR0917 - typer reads the parameters
     infer_from: Annotated[str, _INFER_FROM] = _SEG.infer_from,
     smooth: Annotated[float, _SMOOTH] = _SEG.smooth,
     settle: Annotated[float, _SETTLE] = _SEG.settle,
-    pose_topic: Annotated[
-        str | None,
-        typer.Option(
-            "--pose-topic",
-            help="Pose source: a topic, /tf (detect the chain) or tf:PARENT->CHILD. "
-            "Default: detected.",
-        ),
-    ] = None,
-    typestore: Annotated[
-        str | None,
-        typer.Option("--typestore", help="Standard typestore for types the bag does not define."),
-    ] = None,
-    msg_dir: Annotated[
-        Path | None,
-        typer.Option("--msg-dir", help="Folder of custom message definitions: PKG/msg/NAME.msg."),
-    ] = None,
-    salvage: Annotated[
-        bool,
-        typer.Option("--salvage", help="Keep what is readable of a damaged bag; report the loss."),
-    ] = False,
-    action_topic: Annotated[
-        str, typer.Option("--action-topic", help="Action commands (std_msgs/Int32, 0-7).")
-    ] = _INGEST.action_topic,
-    bump_topic: Annotated[
-        str, typer.Option("--bump-topic", help="Bumper events (kobuki_msgs/BumperEvent).")
-    ] = _INGEST.bump_topic,
-    state_topic: Annotated[
-        str, typer.Option("--state-topic", help="The robot's own state label (std_msgs/Int32).")
-    ] = _INGEST.state_topic,
+    pose_topic: Annotated[str | None, POSE_TOPIC] = None,
+    typestore: Annotated[str | None, TYPESTORE] = None,
+    msg_dir: Annotated[Path | None, MSG_DIR] = None,
+    salvage: Annotated[bool, SALVAGE] = False,
+    action_topic: Annotated[str, ACTION_TOPIC] = _INGEST.action_topic,
+    bump_topic: Annotated[str, BUMP_TOPIC] = _INGEST.bump_topic,
+    state_topic: Annotated[str, STATE_TOPIC] = _INGEST.state_topic,
 ) -> None:
     """Ingest recordings and make the map, the steps and the transition table in one go."""
     ingest_options = IngestOptions(

@@ -1,0 +1,33 @@
+"""Command-line options that several commands share (ingest, transitions): one declaration each."""
+
+from __future__ import annotations
+
+import typer
+
+__all__ = [
+    "ACTION_TOPIC",
+    "BUMP_TOPIC",
+    "MSG_DIR",
+    "POSE_TOPIC",
+    "SALVAGE",
+    "STATE_TOPIC",
+    "TYPESTORE",
+]
+
+POSE_TOPIC = typer.Option(
+    "--pose-topic",
+    help="Pose source: a topic (Odometry, PoseStamped, PoseWithCovarianceStamped), /tf "
+    "(detect the chain), or tf:PARENT->CHILD. Default: detected.",
+)
+TYPESTORE = typer.Option(
+    "--typestore",
+    help="Standard typestore for types the bag does not define (e.g. ros2_humble, "
+    "ros1_noetic). Default: from the bag's metadata.",
+)
+MSG_DIR = typer.Option("--msg-dir", help="Folder of custom message definitions: PKG/msg/NAME.msg.")
+SALVAGE = typer.Option(
+    "--salvage", help="Keep what is readable of a damaged bag and report what was lost."
+)
+ACTION_TOPIC = typer.Option("--action-topic", help="Action commands (std_msgs/Int32, 0-7).")
+BUMP_TOPIC = typer.Option("--bump-topic", help="Bumper events (kobuki_msgs/BumperEvent).")
+STATE_TOPIC = typer.Option("--state-topic", help="The robot's own state label (std_msgs/Int32).")
