@@ -34,21 +34,10 @@ ODOM = "nav_msgs/msg/Odometry"
 INT32 = "std_msgs/msg/Int32"
 
 _CHILD = """
-import json, resource, sys, time
+import json, sys, time
 from pathlib import Path
 
-
-def peak_mb():
-    # VmHWM is this process's own peak: ru_maxrss keeps the parent's from before the exec
-    try:
-        for line in Path("/proc/self/status").read_text().splitlines():
-            if line.startswith("VmHWM:"):
-                return int(line.split()[1]) / 1024
-    except OSError:
-        pass
-    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-
-
+from bench._rss import peak_mb  # the child runs in the repository's root (cwd)
 from pipeline.ingest import IngestOptions, ingest
 
 imported_mb = peak_mb()

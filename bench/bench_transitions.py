@@ -27,20 +27,10 @@ from pathlib import Path
 from typing import Any
 
 _CHILD = """
-import json, resource, sys, time
+import json, sys, time
 from pathlib import Path
 
-
-def peak_mb():
-    try:
-        for line in Path("/proc/self/status").read_text().splitlines():
-            if line.startswith("VmHWM:"):
-                return int(line.split()[1]) / 1024
-    except OSError:
-        pass
-    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-
-
+from bench._rss import peak_mb  # the child runs in the repository's root (cwd)
 from pipeline.estimate import transitions_from_bags
 from pipeline.ingest import IngestOptions, ingest
 
@@ -67,6 +57,7 @@ def _child(bag: Path, out: Path, what: str) -> dict[str, Any]:
         check=True,
         capture_output=True,
         text=True,
+        cwd=Path(__file__).resolve().parents[1],
     )
     figures: dict[str, Any] = json.loads(done.stdout.strip().splitlines()[-1])
     return figures
