@@ -18,6 +18,12 @@ One action, at the fixed control rate (:attr:`RobotParams.rate`, also the odomet
    the side of the contact, back off 0.15 m in a straight line, release it: the action is done,
    possibly in the state it started from.
 
+The robot's map is either given (fixed for the whole run) or grown as it moves, ``grow=spacing``:
+the paper's preliminary exploration, where "the robot incrementally builds a topological map by
+adding evenly spaced centers" (section 4). Then the first tick on which the robot stands farther
+than the spacing from every centre adds a centre there: a new state, and so a state change that
+ends the action. States are numbered in the order they were created and never move.
+
 The robot keeps its whole timeline (true pose at every tick, action, bumper and state events),
 which :mod:`sim.recorder` turns into ROS messages. Its step-wise API, :meth:`Robot.execute`,
 is what any policy drives: :func:`explore` is the uniformly random one of the paper's
@@ -186,9 +192,17 @@ class Robot:
         rng: np.random.Generator,
         start: tuple[float, float, float] = (1.0, 1.3, 0.0),
         t0: int = EPOCH_NS,
+        grow: float | None = None,
     ) -> None:
         self.arena = arena
         self.centres = np.asarray(centres, dtype=np.float64).reshape(-1, 2)
+        if grow is not None and not (math.isfinite(grow) and grow > 0):
+            msg = f"the spacing of a grown map must be a positive length in metres, not {grow!r}"
+            raise SimError(msg)
+        if grow is None and self.centres.shape[0] == 0:
+            msg = "the robot needs at least one centre, or a map to grow (grow=spacing)"
+            raise SimError(msg)
+        self.grow = grow
         self.params = params or RobotParams()
         self.rng = rng
         self.t0 = t0
@@ -200,6 +214,7 @@ class Robot:
         self._chunks: list[tuple[FloatArray, FloatArray, FloatArray]] = [
             (np.array([x]), np.array([y]), np.array([self._yaw]))
         ]
+        self._grow_at(np.array([x]), np.array([y]))
         self._tick = 0  # index of the last tick simulated: the robot's present
         self._outcomes: list[Outcome] = []
         self._bumps: list[tuple[int, int, int]] = []
@@ -236,9 +251,30 @@ class Robot:
     def _time_of(self, tick: int) -> int:
         return self.t0 + round(tick * (1e9 / self.params.rate))
 
+    def _first_beyond(self, x: FloatArray, y: FloatArray) -> int:
+        """Index of the first point farther than the growth spacing from every centre, or -1."""
+        if self.grow is None or x.size == 0:
+            return -1
+        if self.centres.shape[0] == 0:
+            return 0
+        dx = x[:, None] - self.centres[None, :, 0]
+        dy = y[:, None] - self.centres[None, :, 1]
+        beyond = (dx * dx + dy * dy).min(axis=1) > self.grow**2
+        i = int(np.argmax(beyond))
+        return i if beyond[i] else -1
+
+    def _grow_at(self, x: FloatArray, y: FloatArray) -> None:
+        """Grow the map along a path, in order: a centre at each point beyond every centre."""
+        start = 0
+        while (i := self._first_beyond(x[start:], y[start:])) >= 0:
+            start += i
+            self.centres = np.vstack([self.centres, [[x[start], y[start]]]])
+            start += 1
+
     def _append(self, x: FloatArray, y: FloatArray, yaw: FloatArray) -> None:
         if x.size == 0:
             return
+        self._grow_at(x, y)
         self._chunks.append((x, y, yaw))
         self._tick += int(x.size)
         self._x, self._y, self._yaw = float(x[-1]), float(y[-1]), float(yaw[-1])
@@ -338,6 +374,9 @@ class Robot:
             moved = np.flatnonzero(nearest_centre(self.centres, pts) != state)
             first_hit = int(hit[0]) if hit.size else _BLOCK
             first_move = int(moved[0]) if moved.size else _BLOCK
+            # a grown map: the first tick beyond every centre founds a new state (in _append)
+            if (beyond := self._first_beyond(x[:first_move], y[:first_move])) >= 0:
+                first_move = beyond
             room = min(_BLOCK, limit - driven)
             yaw = _wrap_array(heading)
             if first_hit <= first_move and first_hit < room:

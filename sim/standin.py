@@ -7,7 +7,12 @@ default arena (:mod:`sim.arena`), with actions drawn uniformly at random, and re
 stand-in's ground truth, ``X.truth/``:
 
 - ``centres.parquet`` -- the stand-in's states (schema ``states``: state, x, y, samples = ticks
-  spent nearest to the centre); it can be given to stage 2 as its map;
+  spent nearest to the centre); it can be given to stage 2 as its map. With ``robot_map="even"``
+  (the default) they are laid over the arena's free space before the run
+  (:func:`sim.arena.even_centres`: all 38 at 0.75 m, whatever the robot visits); with
+  ``"incremental"`` the robot builds them as it explores, as the paper's robot did in its
+  preliminary exploration (:class:`sim.robot.Robot`, ``grow``), numbered in the order they were
+  created;
 - ``steps.parquet`` -- the actions the robot executed (schema ``steps``; t_start and t_end are
   the stamps of its /decision/action and /decision/state messages; action_source "recorded");
 - ``poses.parquet`` -- the true pose in the map frame at every odometry tick (schema ``poses``,
@@ -57,6 +62,7 @@ from sim.robot import EPOCH_NS, Robot, RobotParams, Timeline, explore
 
 __all__ = [
     "MAX_HOURS",
+    "ROBOT_MAPS",
     "ExploreConfig",
     "ExploreResult",
     "simulate_exploration",
@@ -68,6 +74,8 @@ __all__ = [
 MAX_HOURS = 48.0
 #: Odometry rates accepted (Hz): a TurtleBot 2 publishes at 20-50 Hz.
 RATE_RANGE = (20.0, 200.0)
+#: How the robot's own map is made: laid over the free space before the run, or grown during it.
+ROBOT_MAPS = ("even", "incremental")
 
 
 @dataclass(frozen=True)
@@ -86,6 +94,8 @@ class ExploreConfig:
     """Bag format: ros1, ros2-sqlite3, ros2-mcap or mcap."""
     compression: str = "none"
     """Compression: none, bz2 or lz4 for ros1; none or zstd for the mcap formats."""
+    robot_map: str = "even"
+    """The robot's own map: "even" (laid before the run) or "incremental" (built as it goes)."""
 
     def check(self) -> None:
         """One-line errors for values that cannot be recorded."""
@@ -103,6 +113,9 @@ class ExploreConfig:
             msg = f"--rate must be between {lo:g} and {hi:g} Hz, not {self.rate!r}"
             raise SimError(msg)
         check_format(self.fmt, self.compression)
+        if self.robot_map not in ROBOT_MAPS:
+            msg = f"--robot-map must be one of {', '.join(ROBOT_MAPS)}, not {self.robot_map!r}"
+            raise SimError(msg)
 
 
 class ExploreResult(NamedTuple):
@@ -150,8 +163,11 @@ def simulate_exploration(
     )
     arena = default_arena()
     params = RobotParams(rate=config.rate)
-    centres = even_centres(arena, config.spacing, params.radius)
-    robot = Robot(arena, centres, params, rng=physics)
+    if config.robot_map == "incremental":
+        robot = Robot(arena, np.zeros((0, 2)), params, rng=physics, grow=config.spacing)
+    else:
+        centres = even_centres(arena, config.spacing, params.radius)
+        robot = Robot(arena, centres, params, rng=physics)
     explore(robot, config.hours * 3600.0, policy, on_progress)
     return arena, robot, robot.timeline()
 

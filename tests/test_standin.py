@@ -229,6 +229,48 @@ def test_bad_actions_and_starts_are_refused(centres: np.ndarray) -> None:
         Robot(default_arena(), centres, rng=np.random.default_rng(0), start=(0.05, 1.0, 0.0))
 
 
+def test_a_grown_map_founds_a_state_a_spacing_away_and_the_action_ends_there() -> None:
+    quiet = RobotParams(speed_noise=0, speed_jitter=0, heading_bias=0, heading_wobble=0)
+    robot = Robot(default_arena(), np.zeros((0, 2)), quiet, rng=np.random.default_rng(0), grow=0.75)
+    np.testing.assert_array_equal(robot.centres, [[1.0, 1.3]])  # the start founds state 0
+    out = robot.execute(0)  # +x along y = 1.3: open floor up to the lanes at x = 2.5
+    tl = robot.timeline()
+    step = quiet.speed / quiet.rate  # 4 mm a tick
+    # the first tick farther than 0.75 m from (1, 1.3): x = 1 + 4 mm * ceil(0.75 / 4 mm + eps)
+    ticks = math.floor(0.75 / step) + 1
+    assert (out.state, out.next_state, out.bumped) == (0, 1, False)
+    assert out.tick_end == ticks
+    np.testing.assert_allclose(robot.centres[1], [1.0 + ticks * step, 1.3], atol=1e-12)
+    assert tl.x[-1] == robot.centres[1, 0]  # it stops on the new centre
+    robot.execute(4)  # back -x: the boundary of states 0 and 1 is crossed, nothing is founded
+    assert len(robot.centres) == 2 and robot.state == 0
+
+
+def test_a_grown_map_covers_every_tick_within_the_spacing() -> None:
+    robot = Robot(default_arena(), np.zeros((0, 2)), rng=np.random.default_rng(4), grow=0.75)
+    explore(robot, 1800.0, np.random.default_rng(5))
+    tl = robot.timeline()
+    xy = np.stack([tl.x, tl.y], axis=1)
+    c = robot.centres
+    nearest = np.sqrt(((xy[:, None] - c[None]) ** 2).sum(axis=2)).min(axis=1)
+    assert len(c) >= 5 and nearest.max() <= 0.75
+    # centres lie more than a spacing apart, in the order the robot reached them
+    apart = np.sqrt(((c[:, None] - c[None]) ** 2).sum(axis=2))[np.triu_indices(len(c), 1)]
+    assert apart.min() > 0.75
+    founded = [int(np.flatnonzero((tl.x == x) & (tl.y == y))[0]) for x, y in c]
+    assert founded == sorted(founded)
+    # the states recorded are the map's at the time: never a state not founded yet
+    for o in tl.outcomes:
+        assert max(o.state, o.next_state) < sum(f <= o.tick_end for f in founded)
+
+
+def test_grown_maps_are_refused_bad_spacings() -> None:
+    with pytest.raises(SimError, match=r"grown map must be a positive length .* not 0.0"):
+        Robot(default_arena(), np.zeros((0, 2)), rng=np.random.default_rng(0), grow=0.0)
+    with pytest.raises(SimError, match=r"at least one centre, or a map to grow"):
+        Robot(default_arena(), np.zeros((0, 2)), rng=np.random.default_rng(0))
+
+
 # -- the messages -------------------------------------------------------------------------------
 
 
@@ -419,6 +461,7 @@ def test_bumper_definition_is_kobukis() -> None:
         (ExploreConfig(compression="zstd"), "x.bag", r"'ros1' does not take compression 'zstd'"),
         (ExploreConfig(), "x.db", r"ros1 recording is a file ending in .bag, not '.*x.db'"),
         (ExploreConfig(fmt="ros2-mcap"), "x.mcap", r"ros2-mcap bag is a folder"),
+        (ExploreConfig(robot_map="x"), "x.bag", r"--robot-map must be one of even, incremental"),
     ],
 )
 def test_bad_options_are_one_line_errors(
@@ -428,6 +471,20 @@ def test_bad_options_are_one_line_errors(
         synth_explore(tmp_path / output, config)
     assert "\n" not in str(err.value)
     assert list(tmp_path.iterdir()) == []
+
+
+def test_synth_explore_with_a_grown_map(tmp_path: Path) -> None:
+    bag = tmp_path / "grown.bag"
+    argv = ["synth", "explore", "-o", str(bag), "--hours", "0.25", "--robot-map", "incremental"]
+    assert main(argv) == 0
+    truth = json.loads((tmp_path / "grown.truth" / "truth.json").read_text())
+    centres = pq.read_table(tmp_path / "grown.truth" / "centres.parquet").to_pandas()
+    steps = pq.read_table(tmp_path / "grown.truth" / "steps.parquet").to_pandas()
+    assert truth["robot_map"] == "incremental" and 2 <= truth["states"] < 38
+    assert len(centres) == truth["states"] and truth["start_state"] == 0
+    # state 0 is where the robot started; the labels name only states of the map
+    assert (centres.x[0], centres.y[0]) == (1.0, 1.3)
+    assert steps.next_state.max() == len(centres) - 1
 
 
 def test_existing_output_needs_force(tmp_path: Path) -> None:

@@ -1,8 +1,12 @@
 """`metanav transitions|map|estimate`, and stage 2 against the robot stand-in's ground truth.
 
-The ground-truth checks use one stand-in exploration of 2 hours (recorded once per module) at
-the stand-in's own spacing. To check the segmentation apart from the map, the recording is mapped
-onto the stand-in's own centres with ``--map``; the map itself is checked on its own.
+The ground-truth checks use stand-in explorations of 2 hours (recorded once per module) at the
+stand-in's own spacing. To check the segmentation apart from the map, the recording is mapped
+onto the stand-in's own centres with ``--map``. The map is checked on its own, twice: against a
+robot whose map was built as the paper's was (``--robot-map incremental``: a new centre wherever
+it stands farther than the spacing from every centre), which the default map must find again;
+and against the stand-in's default centres, laid widest-first over the whole arena before the
+run, which no map built from 2 hours of poses can know all of.
 """
 
 from __future__ import annotations
@@ -110,6 +114,39 @@ def test_inferred_actions_agree_with_the_recorded_ones(
     assert again["action"].tolist() == inferred["action"].tolist()
 
 
+@pytest.fixture(scope="module")
+def grown(tmp_path_factory: pytest.TempPathFactory) -> Exploration:
+    """Two hours of a robot that built its own map as it explored, as the paper's robot did."""
+    root = tmp_path_factory.mktemp("grown")
+    config = ExploreConfig(hours=2.0, seed=7, robot_map="incremental")
+    made = synth_explore(root / "explore.bag", config, show_progress=False)
+    ingest([made.bag], root / "ingested", IngestOptions(), progress=False)
+    spacing = float(json.loads((made.truth / "truth.json").read_text())["spacing"])
+    ingested = root / "ingested"
+    events = ingested / "events.parquet"
+    return Exploration(made.bag, made.truth, ingested / "poses.parquet", events, events, spacing)
+
+
+def test_the_default_map_finds_the_robots_own_map_again(grown: Exploration, tmp_path: Path) -> None:
+    argv = ["map", str(grown.poses), "-o", str(tmp_path), "--spacing", str(grown.spacing)]
+    assert main(argv) == 0
+    ours = pq.read_table(tmp_path / "states.parquet").to_pandas()[["x", "y"]].to_numpy()
+    theirs = pq.read_table(grown.truth / "centres.parquet").to_pandas()[["x", "y"]].to_numpy()
+    gap = np.hypot(*(theirs[:, None] - ours[None]).transpose(2, 0, 1))
+    print(
+        f"\nrobot's map {len(theirs)} states, ours {len(ours)}; nearest map centre of each of "
+        f"the robot's: max {gap.min(axis=1).max() * 100:.1f} cm"
+    )
+    assert len(theirs) >= 15  # 2 hours reach about half of the arena (seed 7: 22 states)
+    # the issue's criterion: every stand-in centre has a map centre within 0.5 x spacing
+    assert gap.min(axis=1).max() <= 0.5 * grown.spacing
+    # and more: the same states, numbered alike, a localisation error apart (seed 7: 1.0 cm;
+    # the bag's tf chain is the true pose within 7.2 mm)
+    assert len(ours) == len(theirs)
+    assert (gap.argmin(axis=1) == np.arange(len(theirs))).all()
+    assert gap.min(axis=1).max() <= 0.02
+
+
 def test_map_at_the_standin_spacing(exploration: Exploration, tmp_path: Path) -> None:
     argv = [
         "map",
@@ -159,10 +196,11 @@ def test_even_map_at_the_standin_spacing(exploration: Exploration, tmp_path: Pat
         f"map centre / spacing: median {np.median(gap):.2f}, max {gap.max():.2f}, "
         f"within 0.5: {within:.2f}"
     )
-    # The issue asks for every passed-over centre within 0.5 x spacing: not met on 2 hours
-    # (seed 7: 11 of 13, max 0.78; seeds 11 and 3: 0.88 and 0.70, max 0.80 and 0.72): the
-    # 2-hour exploration leaves gaps and corners unexplored, which change the widest-first
-    # order (13 hours, seed 3: 32 of 33, max 0.75). What holds:
+    # Against centres laid over the whole arena before the run, a map of the poses cannot have
+    # them all: in 2 hours the robot passes over 11-20 of the 38 (seed 7: 11 of 13 passed-over
+    # centres within 0.5 x spacing, max 0.78; seeds 11 and 3: 0.88 and 0.70), and even in 13
+    # hours the widest-first order over the explored space differs near walls and corners
+    # (seeds 3, 5, 7, 9, 11: 82-97 % of all 38). What holds:
     assert passed.sum() >= 10
     assert within >= 0.8
     assert gap.max() <= 1.0 + 0.05 / exploration.spacing  # every visited point within d

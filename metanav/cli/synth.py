@@ -56,13 +56,28 @@ def explore_command(  # noqa: PLR0917 - typer reads the parameters
     rate: Annotated[
         float, typer.Option(help="Odometry and control rate, Hz (20-200).")
     ] = _DEFAULTS.rate,
+    robot_map: Annotated[
+        str,
+        typer.Option(
+            help="The robot's own map (its /decision/state labels): even lays the centres "
+            "widest-first over the arena before the run; incremental builds them as it "
+            "explores, a new one wherever it is farther than --spacing from all, as the "
+            "paper's robot did."
+        ),
+    ] = _DEFAULTS.robot_map,
     force: Annotated[
         bool, typer.Option("--force", help="Replace an existing bag and its ground truth.")
     ] = False,
 ) -> None:
     """Explore the arena with random actions and record it as a ROS bag, with ground truth."""
     config = ExploreConfig(
-        hours=hours, seed=seed, spacing=spacing, rate=rate, fmt=fmt, compression=compression
+        hours=hours,
+        seed=seed,
+        spacing=spacing,
+        rate=rate,
+        fmt=fmt,
+        compression=compression,
+        robot_map=robot_map,
     )
     config.check()
     bag = output if output is not None else Path(_DEFAULT_OUTPUT.get(fmt, "explore"))
