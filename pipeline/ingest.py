@@ -13,12 +13,18 @@ no header (std_msgs, kobuki_msgs/BumperEvent): their ``t`` is the log time. Pose
 infinite coordinate, or whose time repeats (``duplicate_stamp``) or goes back
 (``out_of_order``) against the last kept pose, are dropped and counted.
 
-Several bags are read as one stream in log-time order; everything is streamed in batches, so
-memory stays bounded whatever the bags' size, and both files are written atomically.
+Several bags are read as one stream in log-time order -- a recording split into consecutive
+bags, or one whose topics went to several bags at once (tf in one, odometry in another). Bags
+whose clocks overlap and that each hold the whole pose source are separate sessions instead (two
+runs of a simulator, both on sim time from 0; two stand-in recordings): they are read one after
+the other, each with its own tf chain and its own duplicate and out-of-order checks, so that no
+session's poses are dropped against another's. Everything is streamed in batches, so memory
+stays bounded whatever the bags' size, and both files are written atomically.
 """
 
 from __future__ import annotations
 
+import functools
 import itertools
 from collections import Counter
 from collections.abc import Callable, Sequence
@@ -38,7 +44,7 @@ from pipeline.bags import LostRange, Recording, merged_messages, open_recording
 from pipeline.chunks import ChunkPlan, read_blocks
 from pipeline.errors import NoPoseSourceError, TopicError
 from pipeline.poses import PoseBatch, decode_pose_block, decode_poses, standard_layout
-from pipeline.sources import PoseSource, choose_pose_source
+from pipeline.sources import PoseSource, carries, choose_pose_source
 from pipeline.tf import TfBatch, TfChain, decode_tf, decode_tf_block
 
 __all__ = ["BagCount", "IngestOptions", "IngestSummary", "ingest"]
@@ -108,12 +114,16 @@ class IngestSummary:
         return json_safe(raw)
 
 
+#: Before any pose: every stamp is later.
+_NEVER = -(2**63)
+
+
 @dataclass
 class _Cleaner:
     """Drops NaN, duplicate and out-of-order poses, keeping its state across batches."""
 
     basis: str
-    last_t: int = -(2**63)
+    last_t: int = _NEVER
     dropped: Counter[str] = field(default_factory=Counter)
 
     def clean(self, batch: PoseBatch, t: np.ndarray) -> np.ndarray:
@@ -187,6 +197,13 @@ class _Run:
             for r in recordings
         ]
         self.events: list[tuple[int, str, float, int, str]] = []
+
+    def new_session(self) -> None:
+        """Start a separate session: no tf transform or pose time carries over from the last."""
+        if self.chain is not None:
+            self.chain = TfChain(self.source.chain, self.source.static)
+        if self.cleaner is not None:
+            self.cleaner.last_t = _NEVER
 
     def add_event(self, t: int, index: int, topic: str, raw: bytes) -> None:
         kind = self.event_kinds.get(topic)
@@ -417,6 +434,13 @@ def _stream(
     total = sum(t.messages for r in recordings for name, t in r.topics.items() if name in wanted)
     plans = [r.chunk_plan(wanted & set(r.topics)) for r in recordings]
     apart = all(a.end_ns <= b.start_ns for a, b in itertools.pairwise(recordings))
+    sessions: list[list[int]] = [list(range(len(recordings)))]
+    if not apart and all(carries(r, source) for r in recordings):
+        sessions = [[i] for i in range(len(recordings))]
+        run.warnings.append(
+            f"the clocks of the {len(recordings)} bags overlap and each holds {source.name!r}: "
+            "read as separate sessions, one after the other"
+        )
     with (
         # the inputs' sha256 is computed beside the reading (hashlib releases the GIL)
         ThreadPoolExecutor(max_workers=1) as pool,
@@ -426,10 +450,13 @@ def _stream(
     ):
         hashing = pool.submit(describe_inputs, [r.path for r in recordings])
         task = bar.add_task("ingest", total=total)
-        if apart and all(plan is not None for plan in plans):
-            _by_chunks(run, plans, poses, events, lambda n: bar.advance(task, n))
-        else:
-            _by_messages(run, wanted, poses, events, lambda n: bar.advance(task, n))
+        advance = functools.partial(bar.advance, task)
+        for session in sessions:
+            run.new_session()
+            if (apart or len(session) == 1) and all(plans[i] is not None for i in session):
+                _by_chunks(run, plans, poses, events, advance, session=session)
+            else:
+                _by_messages(run, wanted, poses, events, advance, session=session)
         if poses.rows == 0:
             msg = (
                 f"no pose could be read from {source.name!r} in "
@@ -449,12 +476,15 @@ def _by_chunks(
     poses: ParquetStream,
     events: ParquetStream,
     advance: Callable[[int], None],
+    *,
+    session: Sequence[int],
 ) -> None:
     """The fast path: each bag read a run of whole chunks at a time; its pose messages decoded
     together from the chunks' bytes, its (few) events one by one."""
     batch = run.options.batch_size
     pose_topics = set(run.source.topics)
-    for index, (recording, plan) in enumerate(zip(run.recordings, plans, strict=True)):
+    for index in session:
+        recording, plan = run.recordings[index], plans[index]
         assert plan is not None
         pose_ids = np.array([i for i, t in plan.topics.items() if t in pose_topics], np.int64)
         lost = recording.lost if run.options.salvage else None
@@ -503,9 +533,17 @@ def _by_messages(
     poses: ParquetStream,
     events: ParquetStream,
     advance: Callable[[int], None],
+    *,
+    session: Sequence[int],
 ) -> None:
-    """The general path: all bags as one stream in log-time order, poses decoded per batch."""
-    streams = [r.messages(wanted & set(r.topics)) for r in run.recordings]
+    """The general path: a session's bags as one stream in log-time order, poses decoded per
+    batch."""
+    streams = [
+        run.recordings[i].messages(wanted & set(run.recordings[i].topics))
+        if i in session
+        else iter(())
+        for i in range(len(run.recordings))
+    ]
     pose_topics = set(run.source.topics)
     batch = run.options.batch_size
     pending = 0

@@ -25,7 +25,7 @@ if TYPE_CHECKING:
 
     from pipeline.bags import Recording
 
-__all__ = ["TF_SCAN", "PoseSource", "choose_pose_source"]
+__all__ = ["TF_SCAN", "PoseSource", "carries", "choose_pose_source"]
 
 #: How many tf messages are read to learn the tf tree's edges.
 TF_SCAN = 2000
@@ -111,6 +111,15 @@ def _tf_source(
     msgtype = next(r.topics[t].msgtype for r in recordings for t in topics if t in r.topics)
     name = "tf:" + "->".join(chain)
     return PoseSource(name, msgtype, "tf", topics, reason, chain, static)
+
+
+def carries(recording: Recording, source: PoseSource) -> bool:
+    """Whether ``recording`` holds ``source`` on its own: its topic, or every link of its chain."""
+    if not source.chain:
+        return any(t in recording.topics for t in source.topics)
+    root, base = source.chain[0], source.chain[-1]
+    found = _tf_source([recording], root, base, source.reason)
+    return found is not None and found.chain == source.chain
 
 
 def _tf_edges_text(recordings: Sequence[Recording]) -> str:

@@ -168,6 +168,43 @@ def test_overlapping_bags_merge_by_time(tmp_path: Path) -> None:
     np.testing.assert_allclose(poses["y"], 10.0 * np.arange(6.0), atol=1e-12)
 
 
+@pytest.mark.parametrize(
+    ("fmt", "pose_topic"),
+    [("ros1", None), ("ros1", "/odom"), ("ros2-sqlite3", None)],
+)
+def test_bags_of_separate_sessions_on_the_same_clock_are_read_apart(
+    tmp_path: Path, fmt: str, pose_topic: str | None
+) -> None:
+    # two stand-in recordings: both start at the same instant, so their clocks overlap entirely
+    from sim.standin import ExploreConfig, synth_explore
+
+    suffix = ".bag" if fmt == "ros1" else ""
+    bags = [
+        synth_explore(
+            tmp_path / f"s{seed}{suffix}",
+            ExploreConfig(hours=0.02, seed=seed, fmt=fmt),
+            show_progress=False,
+        ).bag
+        for seed in (1, 2)
+    ]
+    options = IngestOptions(pose_topic=pose_topic)
+    alone = []
+    for bag in bags:
+        ingest([bag], tmp_path / bag.stem, options, progress=False)
+        alone.append(pq.read_table(tmp_path / bag.stem / "poses.parquet").to_pandas())
+    summary = ingest(bags, tmp_path / "both", options, progress=False)
+    both = pq.read_table(tmp_path / "both" / "poses.parquet").to_pandas()
+    assert summary.dropped == {}
+    assert [b.poses for b in summary.bags] == [len(a) for a in alone]
+    assert any("read as separate sessions" in w for w in summary.warnings)
+    for name, poses in zip((str(b) for b in bags), alone, strict=True):
+        mine = both[both["bag"] == name].reset_index(drop=True)
+        np.testing.assert_array_equal(mine["t"], poses["t"])
+        np.testing.assert_allclose(mine[["x", "y"]], poses[["x", "y"]], atol=1e-12)
+    events = pq.read_table(tmp_path / "both" / "events.parquet").to_pandas()
+    assert summary.events_written == len(events) > 0
+
+
 def test_standin_recording(tmp_path: Path) -> None:
     from sim.standin import ExploreConfig, synth_explore
 
