@@ -34,7 +34,7 @@ from numpy.typing import NDArray
 from scipy.ndimage import uniform_filter1d
 
 from metanav.provenance import atomic_output
-from sim.summary import AgentCurves
+from sim.curves import AgentCurves
 from sim.table import TransitionTable
 from sim.task import read_any_table
 
@@ -438,8 +438,8 @@ def figures_from_traces(out_dir: Path, *, window: int = 50) -> list[Path]:
     The change steps, the task's states and the table directory (for ``states.parquet``) come
     from the traces' provenance; the phase marks from ``out_dir/summary.json`` when present.
     """
+    from sim.curves import load_curves
     from sim.replicate import TRACES_DIR, read_traces, read_traces_provenance
-    from sim.summary import load_curves
 
     out_dir = Path(out_dir)
     traces = out_dir / TRACES_DIR

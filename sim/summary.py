@@ -2,7 +2,8 @@
 
 Everything here is computed from the traces alone (``traces.parquet``, schema
 :data:`metanav.schemas.TRACES`), arranged per agent as arrays of shape (runs, steps)
-(:class:`AgentCurves`), so that a summary can be recomputed from any replication's output.
+(:class:`sim.curves.AgentCurves`), so that a summary can be recomputed from any replication's
+output.
 
 Per agent (Dromnelle et al. 2020, section 4.1 and figure 3):
 
@@ -47,27 +48,20 @@ from __future__ import annotations
 import itertools
 import math
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-import pandas as pd
-import pyarrow as pa
-import pyarrow.compute as pc
 from numpy.typing import NDArray
 from scipy import stats
 from scipy.ndimage import uniform_filter1d
 
 from metanav.provenance import atomic_output, json_safe, write_json_atomic
+from sim.curves import AgentCurves, load_curves
 from sim.errors import SimError
 
 __all__ = [
     "PAPER_FIGURES",
-    "AgentCurves",
-    "curves_from_frame",
-    "curves_from_table",
-    "load_curves",
     "summarize",
     "summary_from_traces",
     "summary_markdown",
@@ -90,99 +84,6 @@ PAPER_FIGURES: dict[str, Any] = {
 
 _REFERENCE = "MB"
 _RANK_TESTS = (("MC-EC", "MB"), ("MC-EC", "MC-Rnd"), ("MF", "MB"))
-
-
-@dataclass(frozen=True)
-class AgentCurves:
-    """One agent's traces as (runs, steps) arrays; NaN where a column was null.
-
-    ``winner_mb`` is 1.0 where MB won the step, 0.0 where another expert did, NaN without a winner.
-    """
-
-    agent: str
-    runs: NDArray[np.int64]
-    reward: NDArray[np.float64]
-    winner_mb: NDArray[np.float64]
-    p_mb: NDArray[np.float64]
-    cost_ns: NDArray[np.float64]
-    cost_ops: NDArray[np.float64]
-    mc_ns: NDArray[np.float64]
-    learn_ns: NDArray[np.float64]
-    """The experts' learning, timed apart (the DQN's training steps); NaN where not measured."""
-    other_expert: str = "MF"
-    """The expert(s) that won where ``winner_mb`` is 0 (MF; DQN for the DQN agent)."""
-
-    @property
-    def n_runs(self) -> int:
-        return int(self.reward.shape[0])
-
-    @property
-    def n_steps(self) -> int:
-        return int(self.reward.shape[1])
-
-
-def curves_from_frame(frame: pd.DataFrame) -> dict[str, AgentCurves]:
-    """Arrange a traces frame (one row per step, any order) as :class:`AgentCurves` per agent.
-
-    Every run of an agent must have the same steps ``0 .. T - 1``.
-    """
-    curves: dict[str, AgentCurves] = {}
-    for agent, group in frame.groupby("agent", sort=False, observed=True):
-        table = pa.Table.from_pandas(group.drop(columns="agent"), preserve_index=False)
-        curves[str(agent)] = curves_from_table(str(agent), table)
-    return curves
-
-
-def curves_from_table(agent: str, table: pa.Table) -> AgentCurves:
-    """One agent's traces (an Arrow table: run, step and the value columns) as arrays.
-
-    Straight from Arrow to numpy: a replication's files are already in (run, step) order, so
-    this is a reshape; any other order is sorted first.
-    """
-    run = table.column("run").to_numpy().astype(np.int64)
-    step = table.column("step").to_numpy().astype(np.int64)
-    n_steps = int(step.max()) + 1 if len(step) else 0
-    order = None
-    if len(run) > 1 and not (np.diff(run * n_steps + step) > 0).all():
-        order = np.lexsort((step, run))
-        run, step = run[order], step[order]
-    runs = np.unique(run)
-    if len(runs) == 0 or len(run) % len(runs):
-        msg = f"agent {agent!r}: runs of different lengths; give complete traces"
-        raise SimError(msg)
-    shape = (len(runs), len(run) // len(runs))
-    if not (step.reshape(shape) == np.arange(shape[1])).all():
-        msg = f"agent {agent!r}: each run must have the steps 0..{shape[1] - 1} once each"
-        raise SimError(msg)
-
-    def column(name: str) -> NDArray[np.float64]:
-        if name not in table.column_names:
-            return np.full(shape, np.nan)
-        values = table.column(name).cast(pa.float64()).to_numpy(zero_copy_only=False)
-        values = np.asarray(values, dtype=np.float64)
-        return (values if order is None else values[order]).reshape(shape)
-
-    others: list[str] = []
-    winner_mb = np.full(shape, np.nan)
-    if "winner" in table.column_names:
-        winner = table.column("winner").cast(pa.string())
-        others = sorted({w for w in pc.unique(winner).to_pylist() if w is not None} - {"MB"})
-        is_mb = pc.fill_null(pc.equal(winner, "MB"), False).to_numpy(zero_copy_only=False)
-        missing = pc.is_null(winner).to_numpy(zero_copy_only=False)
-        flat = np.where(missing, np.nan, is_mb.astype(np.float64))
-        winner_mb = (flat if order is None else flat[order]).reshape(shape)
-    return AgentCurves(
-        agent=agent,
-        runs=runs,
-        reward=column("reward"),
-        winner_mb=winner_mb,
-        p_mb=column("p_mb"),
-        cost_ns=column("cost_ns"),
-        cost_ops=column("cost_ops"),
-        mc_ns=column("mc_ns"),
-        learn_ns=column("learn_ns"),
-        other_expert="/".join(others) or "MF",
-    )
 
 
 # ------------------------------------------------------------------------------ statistics
@@ -516,48 +417,6 @@ def write_summary(summary: Mapping[str, Any], out_dir: Path, title: str | None =
     write_json_atomic(dict(summary), out_dir / "summary.json")
     with atomic_output(out_dir / "summary.md") as tmp:
         tmp.write_text(summary_markdown(summary, title or "Replication summary"))
-
-
-def load_curves(traces: Path, agents: Sequence[str] | None = None) -> dict[str, AgentCurves]:
-    """Read a replication's traces one agent at a time (each read touches its partition only)."""
-    from sim.replicate import read_traces_table  # the reader lives with the writer
-
-    names = agents if agents is not None else _agents_in(traces)
-    columns = [
-        "run",
-        "step",
-        "reward",
-        "winner",
-        "p_mb",
-        "cost_ns",
-        "cost_ops",
-        "mc_ns",
-        "learn_ns",
-    ]
-    curves: dict[str, AgentCurves] = {}
-    for name in names:
-        table = read_traces_table(traces, agents=[name], columns=columns)
-        if table.num_rows == 0:
-            msg = f"no traces of agent {name!r} in {str(traces)!r}"
-            raise SimError(msg)
-        curves[name] = curves_from_table(name, table)
-    return curves
-
-
-def _agents_in(traces: Path) -> list[str]:
-    """The agents of a traces directory (from its partitions), or of a single traces file."""
-    traces = Path(traces)
-    if traces.is_dir():
-        found = sorted(p.name.removeprefix("agent=") for p in traces.glob("agent=*"))
-        return _canonical_order(found)
-    from sim.replicate import read_traces
-
-    return _canonical_order(read_traces(traces, columns=["agent"])["agent"].unique().tolist())
-
-
-def _canonical_order(names: Sequence[str]) -> list[str]:
-    order = ("MF", "MB", "MC-EC", "MC-E", "MC-Rnd", "DQN")
-    return sorted(names, key=lambda n: (order.index(n) if n in order else len(order), n))
 
 
 def summary_from_traces(out_dir: Path, *, window: int = 50, hold: int = 100) -> dict[str, Any]:

@@ -9,6 +9,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
 import pytest
+from sim.curves import AgentCurves
 
 from sim.figures import (
     draw_figures,
@@ -17,7 +18,7 @@ from sim.figures import (
     plot_reward,
     plot_selection,
 )
-from sim.summary import AgentCurves, summarize
+from sim.summary import summarize
 from sim.table import TransitionTable
 
 

@@ -7,9 +7,10 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
+from sim.curves import curves_from_frame
 
 from sim.errors import SimError
-from sim.summary import curves_from_frame, summarize, summary_markdown, write_summary
+from sim.summary import summarize, summary_markdown, write_summary
 
 T_975_2 = 4.302652729911275  # Student's t, 97.5 % quantile, 2 degrees of freedom (tables)
 
