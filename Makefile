@@ -30,8 +30,8 @@ test: $(STAMP)  ## run the unit tests
 	$(BIN)/python -m pytest -q -m "not slow"
 
 lint: $(STAMP)  ## ruff and mypy
-	$(BIN)/ruff check .
-	$(BIN)/ruff format --check .
+	$(BIN)/ruff check --no-cache .  # no cache: the same verdict as on a fresh clone
+	$(BIN)/ruff format --no-cache --check .
 	$(BIN)/mypy
 
 type: $(STAMP)  ## mypy alone

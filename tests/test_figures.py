@@ -9,8 +9,8 @@ import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
 import pytest
-from sim.curves import AgentCurves
 
+from sim.curves import AgentCurves
 from sim.figures import (
     draw_figures,
     layout_from_directions,

@@ -7,8 +7,8 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
-from sim.curves import curves_from_frame
 
+from sim.curves import curves_from_frame
 from sim.errors import SimError
 from sim.summary import summarize, summary_markdown, write_summary
 
