@@ -38,10 +38,12 @@ from pipeline.topology import DEFAULT_SPACING, Poses, StateMap, make_builder, re
 from sim.table import TransitionTable
 
 __all__ = [
+    "LabelAgreement",
     "MapOptions",
     "TablesResult",
     "build_map",
     "build_tables",
+    "compare_labels",
     "estimate",
     "transitions_from_bags",
 ]
@@ -87,6 +89,50 @@ class MapOptions:
 
 
 @dataclass(frozen=True)
+class LabelAgreement:
+    """How the map's states compare with the robot's own labels, at each recorded decision.
+
+    ``same``: the share of decisions where the robot's label is the map's state (meaningful when
+    the map is the robot's, or was built by its rule from the same poses: the same numbering).
+    ``matched``: the same share once each robot label is paired with one map state so that the
+    most decisions agree (a one-to-one assignment, :func:`scipy.optimize.linear_sum_assignment`):
+    how far the two maps cut the arena alike, whatever their numbering.
+    """
+
+    decisions: int
+    robot_states: int
+    same: float
+    matched: float
+
+    def as_dict(self) -> dict[str, float | int]:
+        return asdict(self)
+
+
+def compare_labels(steps: pd.DataFrame) -> LabelAgreement | None:
+    """The map's states against the robot's labels (``robot_next_state`` against
+    ``next_state``, the state read at each decision); None where no label was recorded."""
+    from scipy.optimize import linear_sum_assignment  # only where labels were recorded
+
+    labelled = steps["robot_next_state"].notna().to_numpy()
+    if not labelled.any():
+        return None
+    robot = steps["robot_next_state"].to_numpy()[labelled].astype(np.int64)
+    ours = steps["next_state"].to_numpy()[labelled].astype(np.int64)
+    robot_ids, robot_index = np.unique(robot, return_inverse=True)
+    our_ids, our_index = np.unique(ours, return_inverse=True)
+    together = np.zeros((len(robot_ids), len(our_ids)), dtype=np.int64)
+    np.add.at(together, (robot_index, our_index), 1)
+    rows, cols = linear_sum_assignment(together, maximize=True)
+    n = len(robot)
+    return LabelAgreement(
+        decisions=n,
+        robot_states=len(robot_ids),
+        same=float((robot == ours).mean()),
+        matched=float(together[rows, cols].sum() / n),
+    )
+
+
+@dataclass(frozen=True)
 class TablesResult:
     """Where the tables went and what the run found."""
 
@@ -97,6 +143,7 @@ class TablesResult:
     state_map: StateMap
     segments: SegmentSummary
     map_reused: bool
+    labels: LabelAgreement | None = None
 
     def summary_lines(self) -> list[str]:
         """The run's short summary, one line each."""
@@ -128,6 +175,17 @@ class TablesResult:
             f"transitions: {self.table_path} ({int(self.table.counts.sum())} transitions; "
             f"{int(self.table.tried.sum())} of {self.table.tried.size} (state, action) tried)",
             f"pairs never tried: {len(untried)}" + (f": {shown}{more}" if untried else ""),
+            *self._labels_lines(),
+        ]
+
+    def _labels_lines(self) -> list[str]:
+        if self.labels is None:
+            return []
+        lab = self.labels
+        return [
+            f"robot's own labels: {lab.robot_states} states over {lab.decisions} decisions; the "
+            f"map's state is the robot's on {lab.same:.1%} (same numbers), {lab.matched:.1%} "
+            "once each label is paired with one map state"
         ]
 
 
@@ -172,6 +230,7 @@ def build_tables(
     state_map = _map_of(poses, options)
     steps, segments = segment(poses, state_map, events, segment_options)
     table = estimate(steps, state_map.n_states)
+    labels = compare_labels(steps)
 
     if inputs is None:
         paths = [p for p in (poses_path, events_path, options.map_path) if p is not None]
@@ -186,6 +245,8 @@ def build_tables(
     states_path = state_map.write(out_dir, provenance(STATES.name, STATES.version))
     steps_provenance = provenance(STEPS.name, STEPS.version)
     steps_provenance.summary.update(segments.as_dict())
+    if labels is not None:
+        steps_provenance.summary["robot_labels"] = labels.as_dict()
     steps_path = write_steps(steps, out_dir, steps_provenance)
     table_provenance = provenance(TRANSITIONS.name, TRANSITIONS.version)
     table_provenance.summary.update(
@@ -200,6 +261,7 @@ def build_tables(
         state_map,
         segments,
         options.map_path is not None,
+        labels,
     )
 
 

@@ -13,7 +13,7 @@ import pytest
 from metanav.provenance import Provenance, read_provenance, write_parquet_atomic
 from metanav.schemas import EVENTS, POSES, TRANSITIONS
 from pipeline.errors import StepsError
-from pipeline.estimate import MapOptions, build_tables, estimate
+from pipeline.estimate import MapOptions, build_tables, compare_labels, estimate
 from pipeline.segment import SegmentOptions
 from sim.table import TransitionTable
 
@@ -36,6 +36,26 @@ def test_estimate_hand_computed() -> None:
     assert table.counts.sum() == 6
     assert len(table.untried_pairs()) == 3 * 8 - 3
     assert (2, 7) not in table.untried_pairs() and (2, 6) in table.untried_pairs()
+
+
+def test_labels_compared_hand_computed() -> None:
+    steps = pd.DataFrame(
+        {
+            # the robot's labels 0, 1, 2 against map states 5, 6, 7; one decision unlabelled
+            "robot_next_state": pd.array([0, 0, 1, 1, 2, 2, None], dtype="Int32"),
+            "next_state": [5, 5, 6, 6, 6, 7, 7],
+        }
+    )
+    found = compare_labels(steps)
+    assert found is not None
+    assert (found.decisions, found.robot_states, found.same) == (6, 3, 0.0)
+    # best one-to-one pairing: 0-5 (2 decisions), 1-6 (2), 2-7 (1); 2-6 is taken by 1
+    assert found.matched == pytest.approx(5 / 6)
+    steps["robot_next_state"] = pd.array([5, 5, 6, 7, 6, 7, 7], dtype="Int32")
+    again = compare_labels(steps)
+    assert again is not None and (again.same, again.matched) == (6 / 7, 6 / 7)
+    steps["robot_next_state"] = pd.array([None] * 7, dtype="Int32")
+    assert compare_labels(steps) is None
 
 
 def test_no_completed_action_is_an_error() -> None:

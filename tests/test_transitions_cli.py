@@ -147,6 +147,34 @@ def test_the_default_map_finds_the_robots_own_map_again(grown: Exploration, tmp_
     assert gap.min(axis=1).max() <= 0.02
 
 
+def test_the_robots_labels_are_compared_and_the_band_widens(
+    grown: Exploration, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    argv = ["estimate", "--poses", str(grown.poses), "--events", str(grown.events)]
+    argv += ["--spacing", str(grown.spacing)]
+    found = {}
+    for band in ("0.003", "0.01"):
+        out = tmp_path / band
+        assert main([*argv, "-o", str(out), "--boundary-band", band]) == 0
+        provenance = read_provenance(out / "steps.parquet", "steps", 1)
+        assert provenance.parameters["segment"]["band"] == float(band)
+        found[band] = provenance.summary
+    printed = capsys.readouterr().err  # the summary goes to stderr, as progress does
+    assert re.search(
+        r"robot's own labels: 22 states over \d+ decisions; the map's state is", printed
+    )
+    narrow, wide = found["0.003"], found["0.01"]
+    # the map is the robot's (same numbering): pairing the labels changes nothing
+    assert narrow["robot_labels"]["same"] == narrow["robot_labels"]["matched"] >= 0.8
+    # a stop up to 1 cm short of a boundary ahead now counts as crossed, as the robot saw it
+    assert wide["boundary_stops"] > narrow["boundary_stops"]
+    assert wide["robot_labels"]["same"] > narrow["robot_labels"]["same"]
+    print(
+        f"\nlabels agree: band 3 mm {narrow['robot_labels']['same']:.3f}, 1 cm "
+        f"{wide['robot_labels']['same']:.3f}"
+    )
+
+
 def test_map_at_the_standin_spacing(exploration: Exploration, tmp_path: Path) -> None:
     argv = [
         "map",

@@ -48,6 +48,12 @@ _INFER_FROM = typer.Option(
 _SMOOTH = typer.Option(
     "--smooth", help="Seconds of moving average of the positions on which state changes are found."
 )
+_BAND = typer.Option(
+    "--boundary-band",
+    help="Metres: a stop without a bump this close to a boundary ahead has crossed it (the "
+    "robot stops on entering a state). Raise it towards the localisation error when the map "
+    "is the robot's own, rebuilt from its poses (about 1 cm on the stand-in).",
+)
 _SETTLE = typer.Option(
     "--settle",
     help="Seconds of rest before a command averaged to read the state (0: the single pose).",
@@ -99,6 +105,7 @@ def estimate_command(  # noqa: PLR0917 - typer reads the parameters
     infer_from: Annotated[str, _INFER_FROM] = _SEG.infer_from,
     smooth: Annotated[float, _SMOOTH] = _SEG.smooth,
     settle: Annotated[float, _SETTLE] = _SEG.settle,
+    band: Annotated[float, _BAND] = _SEG.band,
 ) -> None:
     """Segment poses and events into actions and count the transition table."""
     result = build_tables(
@@ -106,7 +113,7 @@ def estimate_command(  # noqa: PLR0917 - typer reads the parameters
         events,
         out,
         _options(method, spacing, states, seed, map_path),
-        SegmentOptions(infer=infer, infer_from=infer_from, smooth=smooth, settle=settle),
+        SegmentOptions(infer=infer, infer_from=infer_from, smooth=smooth, settle=settle, band=band),
     )
     for line in result.summary_lines():
         say(line)
@@ -135,6 +142,7 @@ def transitions_command(  # noqa: PLR0917 - typer reads the parameters
     infer_from: Annotated[str, _INFER_FROM] = _SEG.infer_from,
     smooth: Annotated[float, _SMOOTH] = _SEG.smooth,
     settle: Annotated[float, _SETTLE] = _SEG.settle,
+    band: Annotated[float, _BAND] = _SEG.band,
     pose_topic: Annotated[str | None, POSE_TOPIC] = None,
     typestore: Annotated[str | None, TYPESTORE] = None,
     msg_dir: Annotated[Path | None, MSG_DIR] = None,
@@ -158,7 +166,7 @@ def transitions_command(  # noqa: PLR0917 - typer reads the parameters
         out,
         ingest_options,
         _options(method, spacing, states, seed, map_path),
-        SegmentOptions(infer=infer, infer_from=infer_from, smooth=smooth, settle=settle),
+        SegmentOptions(infer=infer, infer_from=infer_from, smooth=smooth, settle=settle, band=band),
     )
     say(f"poses: {out / 'poses.parquet'} ({ingested.poses_written} from {ingested.pose_source})")
     kinds = ", ".join(f"{k} {v}" for k, v in ingested.events_by_kind.items()) or "none"
