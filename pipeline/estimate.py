@@ -26,6 +26,7 @@ from metanav.provenance import InputFile, Provenance, describe_inputs, json_safe
 from metanav.schemas import POSES, STATES, STEPS, TRANSITIONS
 from pipeline.errors import StepsError
 from pipeline.ingest import IngestOptions, IngestSummary, ingest
+from pipeline.posetable import Poses, read_poses
 from pipeline.segment import (
     Events,
     SegmentOptions,
@@ -34,7 +35,7 @@ from pipeline.segment import (
     segment,
     write_steps,
 )
-from pipeline.topology import DEFAULT_SPACING, Poses, StateMap, make_builder, read_poses
+from pipeline.topology import DEFAULT_SPACING, StateMap, make_builder
 from sim.table import TransitionTable
 
 __all__ = [

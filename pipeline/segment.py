@@ -53,7 +53,8 @@ from numpy.typing import NDArray
 from metanav.provenance import Provenance, read_provenance, write_parquet_atomic
 from metanav.schemas import EVENTS, STEPS
 from pipeline.errors import StepsError
-from pipeline.topology import Poses, StateMap
+from pipeline.posetable import Poses
+from pipeline.topology import StateMap
 
 __all__ = [
     "STEPS_FILE",

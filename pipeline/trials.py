@@ -55,8 +55,9 @@ from metanav.provenance import (
 from metanav.schemas import TRACES
 from pipeline.errors import TrialsError
 from pipeline.ingest import IngestOptions, ingest
+from pipeline.posetable import read_poses
 from pipeline.segment import Events, read_events, segment
-from pipeline.topology import StateMap, read_poses
+from pipeline.topology import StateMap
 
 __all__ = [
     "EXPERT_CODES",

@@ -11,8 +11,9 @@ import pytest
 from metanav.provenance import Provenance
 from metanav.schemas import STEPS
 from pipeline.errors import StepsError
+from pipeline.posetable import Poses
 from pipeline.segment import Events, SegmentOptions, read_events, sector, segment, write_steps
-from pipeline.topology import Poses, StateMap
+from pipeline.topology import StateMap
 
 MS = 1_000_000
 # Two states: centres at x = 0 and x = 1, the boundary at x = 0.5.

@@ -13,16 +13,15 @@ from metanav.errors import SchemaError
 from metanav.provenance import Provenance, write_parquet_atomic
 from metanav.schemas import POSES, STATES
 from pipeline.errors import MapError
+from pipeline.posetable import Poses, read_poses
 from pipeline.topology import (
     DEFAULT_SPACING,
     EvenMap,
     GridMap,
     IncrementalMap,
     KMeansMap,
-    Poses,
     StateMap,
     make_builder,
-    read_poses,
 )
 from sim.arena import default_arena, even_centres
 
