@@ -31,6 +31,7 @@ from pipeline.segment import (
     Events,
     SegmentOptions,
     SegmentSummary,
+    by_session,
     read_events,
     segment,
     write_steps,
@@ -228,6 +229,8 @@ def build_tables(
     segment_options = segment_options or SegmentOptions()
     poses = read_poses(poses_path)
     events = read_events(events_path) if events_path is not None else Events.empty()
+    sessions = read_provenance(poses_path, POSES.name, POSES.version).summary.get("sessions")
+    poses, events = by_session(poses, events, sessions or ())
     state_map = _map_of(poses, options)
     steps, segments = segment(poses, state_map, events, segment_options)
     table = estimate(steps, state_map.n_states)

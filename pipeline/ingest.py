@@ -14,7 +14,9 @@ infinite coordinate, or whose time repeats (``duplicate_stamp``) or goes back
 (``out_of_order``) against the last kept pose, are dropped and counted.
 
 Several bags are read as one stream in log-time order -- a recording split into consecutive
-bags, or one whose topics went to several bags at once (tf in one, odometry in another). Bags
+bags, or one whose topics went to several bags at once (tf in one, odometry and the decision
+topics in another; such bags are listed together in the summary's ``sessions``, and stage 2
+segments them as one). Bags
 whose clocks overlap and that each hold the whole pose source are separate sessions instead (two
 runs of a simulator, both on sim time from 0; two stand-in recordings): they are read one after
 the other, each with its own tf chain and its own duplicate and out-of-order checks, so that no
@@ -30,7 +32,7 @@ from collections import Counter
 from collections.abc import Callable, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from contextlib import ExitStack
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -105,6 +107,9 @@ class IngestSummary:
     lost: tuple[LostRange, ...]
     bags: tuple[BagCount, ...]
     warnings: tuple[str, ...]
+    sessions: tuple[tuple[str, ...], ...] = ()
+    """The bags that make one recording session, to be segmented together: a bag alone, or
+    bags on overlapping clocks that only together hold the pose source and the events."""
 
     def to_dict(self) -> dict[str, Any]:
         raw = asdict(self)
@@ -171,12 +176,15 @@ def _stream(
     plans = [r.chunk_plan(wanted & set(r.topics)) for r in recordings]
     apart = all(a.end_ns <= b.start_ns for a, b in itertools.pairwise(recordings))
     sessions: list[list[int]] = [list(range(len(recordings)))]
+    together = [[i] for i in range(len(recordings))]  # segmented together
     if not apart and all(carries(r, source) for r in recordings):
         sessions = [[i] for i in range(len(recordings))]
         run.warnings.append(
             f"the clocks of the {len(recordings)} bags overlap and each holds {source.name!r}: "
             "read as separate sessions, one after the other"
         )
+    elif not apart:
+        together = _overlapping(recordings)
     with (
         # the inputs' sha256 is computed beside the reading (hashlib releases the GIL)
         ThreadPoolExecutor(max_workers=1) as pool,
@@ -201,9 +209,25 @@ def _stream(
             )
             raise NoPoseSourceError(msg)
         summary = _summary(run, poses.rows, events.rows)
+        names = tuple(tuple(recordings[i].name for i in group) for group in together)
+        summary = replace(summary, sessions=names)
         poses_prov.summary = events_prov.summary = summary.to_dict()
         poses_prov.inputs = events_prov.inputs = hashing.result()
     return summary
+
+
+def _overlapping(recordings: Sequence[Recording]) -> list[list[int]]:
+    """The recordings (sorted by start) in groups whose clocks overlap, one after another."""
+    groups: list[list[int]] = []
+    end = None
+    for i, r in enumerate(recordings):
+        if end is None or r.start_ns >= end:
+            groups.append([i])
+            end = r.end_ns
+        else:
+            groups[-1].append(i)
+            end = max(end, r.end_ns)
+    return groups
 
 
 def _by_chunks(

@@ -40,7 +40,8 @@ bag; no Python loop runs over poses or actions.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from collections.abc import Sequence
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import NamedTuple
 
@@ -61,6 +62,7 @@ __all__ = [
     "Events",
     "SegmentOptions",
     "SegmentSummary",
+    "by_session",
     "read_events",
     "sector",
     "segment",
@@ -168,6 +170,27 @@ class SegmentSummary:
 
     def as_dict(self) -> dict[str, object]:
         return dict(vars(self))
+
+
+def by_session(
+    poses: Poses, events: Events, sessions: Sequence[Sequence[str]]
+) -> tuple[Poses, Events]:
+    """Poses and events renamed so that the bags of one session share a name, ``a.bag+b.bag``.
+
+    ``sessions`` is ingest's record of which bags make one recording session (bags on
+    overlapping clocks that only together hold the poses and the events: tf in one, the
+    decision topics in another); :func:`segment` then reads them as one bag.
+    """
+    rename = {bag: "+".join(group) for group in sessions if len(group) > 1 for bag in group}
+    if not rename:
+        return poses, events
+    names = sorted({rename.get(b, b) for b in poses.bags})
+    codes = np.array([names.index(rename.get(b, b)) for b in poses.bags], dtype=np.int32)
+    renamed = replace(poses, bag=codes[poses.bag], bags=tuple(names))
+    if "xy" in poses.__dict__:
+        renamed.__dict__["xy"] = poses.xy  # keep the positions already made
+    bag = np.array([rename.get(b, b) for b in events.bag.tolist()], dtype=str)
+    return renamed, replace(events, bag=bag if len(bag) else events.bag)
 
 
 def segment(

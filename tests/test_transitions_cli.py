@@ -246,6 +246,47 @@ def short(tmp_path_factory: pytest.TempPathFactory) -> Short:
     return Short(made.bag, root / "out")
 
 
+def _split_topics(bag: Path, tf_bag: Path, rest_bag: Path) -> None:
+    """The recording as two bags made at once: /tf in one, every other topic in the other."""
+    from rosbags.rosbag1 import Reader, Writer
+
+    with Reader(bag) as reader, Writer(tf_bag) as tf_writer, Writer(rest_bag) as rest_writer:
+        out = {}
+        for c in reader.connections:
+            writer = tf_writer if c.topic == "/tf" else rest_writer
+            out[c.id] = (
+                writer,
+                writer.add_connection(
+                    c.topic,
+                    c.msgtype,
+                    msgdef=c.msgdef.data,
+                    md5sum=c.digest,
+                    callerid=c.ext.callerid,
+                ),
+            )
+        for c, t, raw in reader.messages():
+            writer, connection = out[c.id]
+            writer.write(connection, t, raw)
+
+
+def test_topics_split_over_bags_recorded_at_once_are_one_session(
+    short: Short, tmp_path: Path
+) -> None:
+    tf_bag, rest_bag = tmp_path / "tf.bag", tmp_path / "rest.bag"
+    _split_topics(short.bag, tf_bag, rest_bag)
+    assert main(["transitions", str(short.bag), "-o", str(tmp_path / "one")]) == 0
+    assert main(["transitions", str(tf_bag), str(rest_bag), "-o", str(tmp_path / "two")]) == 0
+    one = pq.read_table(tmp_path / "one" / "steps.parquet").to_pandas()
+    two = pq.read_table(tmp_path / "two" / "steps.parquet").to_pandas()
+    # the poses of one bag meet the actions, bumps and labels of the other: nothing inferred
+    assert (two["action_source"] == "recorded").all()
+    assert set(two["bag"]) == {f"{tf_bag}+{rest_bag}"}
+    columns = [c for c in one.columns if c != "bag"]
+    pd.testing.assert_frame_equal(one[columns], two[columns])
+    sessions = read_provenance(tmp_path / "two" / "poses.parquet", POSES.name, 1).summary
+    assert sessions["sessions"] == [[str(tf_bag), str(rest_bag)]]
+
+
 def test_transitions_writes_five_plain_tables(
     short: Short, capsys: pytest.CaptureFixture[str]
 ) -> None:
