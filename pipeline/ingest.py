@@ -13,15 +13,15 @@ no header (std_msgs, kobuki_msgs/BumperEvent): their ``t`` is the log time. Pose
 infinite coordinate, or whose time repeats (``duplicate_stamp``) or goes back
 (``out_of_order``) against the last kept pose, are dropped and counted.
 
-Several bags are read as one stream in log-time order -- a recording split into consecutive
-bags, or one whose topics went to several bags at once (tf in one, odometry and the decision
-topics in another; such bags are listed together in the summary's ``sessions``, and stage 2
-segments them as one). Bags
-whose clocks overlap and that each hold the whole pose source are separate sessions instead (two
-runs of a simulator, both on sim time from 0; two stand-in recordings): they are read one after
-the other, each with its own tf chain and its own duplicate and out-of-order checks, so that no
-session's poses are dropped against another's. Everything is streamed in batches, so memory
-stays bounded whatever the bags' size, and both files are written atomically.
+Several bags are read as one stream in log-time order. Bags that make one recording -- split
+into parts that follow one another within :data:`SPLIT_GAP_NS`, or with its topics written to
+several bags at once (tf in one, odometry and the decision topics in another) -- are listed
+together in the summary's ``sessions``, and stage 2 segments them as one. Bags whose clocks
+overlap and that each hold the whole pose source are separate sessions instead (two runs of a
+simulator, both on sim time from 0; two stand-in recordings): they are read one after the other,
+each with its own tf chain and its own duplicate and out-of-order checks, so that no session's
+poses are dropped against another's. Everything is streamed in batches, so memory stays bounded
+whatever the bags' size, and both files are written atomically.
 """
 
 from __future__ import annotations
@@ -49,7 +49,11 @@ from pipeline.poses import decode_pose_block, standard_layout
 from pipeline.sources import PoseSource, carries, choose_pose_source
 from pipeline.tf import decode_tf_block
 
-__all__ = ["BagCount", "IngestOptions", "IngestSummary", "ingest"]
+__all__ = ["SPLIT_GAP_NS", "BagCount", "IngestOptions", "IngestSummary", "ingest"]
+
+#: Bags that follow one another within this (ns) are one recording in parts (``rosbag record
+#: --split``, or ROS 2's bag splitting): segmented as one, so no action is cut at a split.
+SPLIT_GAP_NS = 1_000_000_000
 
 
 @dataclass(frozen=True)
@@ -175,16 +179,14 @@ def _stream(
     total = sum(t.messages for r in recordings for name, t in r.topics.items() if name in wanted)
     plans = [r.chunk_plan(wanted & set(r.topics)) for r in recordings]
     apart = all(a.end_ns <= b.start_ns for a, b in itertools.pairwise(recordings))
-    sessions: list[list[int]] = [list(range(len(recordings)))]
-    together = [[i] for i in range(len(recordings))]  # segmented together
+    sessions: list[list[int]] = [list(range(len(recordings)))]  # read as one stream each
+    together = _one_recording(recordings)  # segmented as one bag each
     if not apart and all(carries(r, source) for r in recordings):
-        sessions = [[i] for i in range(len(recordings))]
+        sessions = together = [[i] for i in range(len(recordings))]
         run.warnings.append(
             f"the clocks of the {len(recordings)} bags overlap and each holds {source.name!r}: "
             "read as separate sessions, one after the other"
         )
-    elif not apart:
-        together = _overlapping(recordings)
     with (
         # the inputs' sha256 is computed beside the reading (hashlib releases the GIL)
         ThreadPoolExecutor(max_workers=1) as pool,
@@ -216,12 +218,13 @@ def _stream(
     return summary
 
 
-def _overlapping(recordings: Sequence[Recording]) -> list[list[int]]:
-    """The recordings (sorted by start) in groups whose clocks overlap, one after another."""
+def _one_recording(recordings: Sequence[Recording]) -> list[list[int]]:
+    """The recordings (sorted by start) in groups that make one recording each: bags on
+    overlapping clocks, or each starting within :data:`SPLIT_GAP_NS` of the last one's end."""
     groups: list[list[int]] = []
     end = None
     for i, r in enumerate(recordings):
-        if end is None or r.start_ns >= end:
+        if end is None or r.start_ns > end + SPLIT_GAP_NS:
             groups.append([i])
             end = r.end_ns
         else:

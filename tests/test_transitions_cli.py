@@ -246,34 +246,50 @@ def short(tmp_path_factory: pytest.TempPathFactory) -> Short:
     return Short(made.bag, root / "out")
 
 
-def _split_topics(bag: Path, tf_bag: Path, rest_bag: Path) -> None:
-    """The recording as two bags made at once: /tf in one, every other topic in the other."""
+def _split(bag: Path, first: Path, second: Path, *, at_ns: int | None = None) -> None:
+    """The recording as two bags: before and from ``at_ns`` (``rosbag record --split``), or,
+    without it, /tf in one and every other topic in the other (two recorders at once)."""
     from rosbags.rosbag1 import Reader, Writer
 
-    with Reader(bag) as reader, Writer(tf_bag) as tf_writer, Writer(rest_bag) as rest_writer:
+    with Reader(bag) as reader, Writer(first) as one, Writer(second) as two:
         out = {}
         for c in reader.connections:
-            writer = tf_writer if c.topic == "/tf" else rest_writer
-            out[c.id] = (
-                writer,
-                writer.add_connection(
+            for writer in (one, two):
+                out[c.id, id(writer)] = writer.add_connection(
                     c.topic,
                     c.msgtype,
                     msgdef=c.msgdef.data,
                     md5sum=c.digest,
                     callerid=c.ext.callerid,
-                ),
-            )
+                )
         for c, t, raw in reader.messages():
-            writer, connection = out[c.id]
-            writer.write(connection, t, raw)
+            later = t >= at_ns if at_ns is not None else c.topic != "/tf"
+            writer = two if later else one
+            writer.write(out[c.id, id(writer)], t, raw)
+
+
+def test_a_recording_split_in_time_is_segmented_as_one(short: Short, tmp_path: Path) -> None:
+    from rosbags.rosbag1 import Reader
+
+    with Reader(short.bag) as reader:
+        middle = (reader.start_time + reader.end_time) // 2
+    first, second = tmp_path / "part_0.bag", tmp_path / "part_1.bag"
+    _split(short.bag, first, second, at_ns=middle)
+    assert main(["transitions", str(short.bag), "-o", str(tmp_path / "one")]) == 0
+    assert main(["transitions", str(second), str(first), "-o", str(tmp_path / "two")]) == 0
+    one = pq.read_table(tmp_path / "one" / "steps.parquet").to_pandas()
+    two = pq.read_table(tmp_path / "two" / "steps.parquet").to_pandas()
+    columns = [c for c in one.columns if c != "bag"]
+    # the same actions, the one across the split too
+    pd.testing.assert_frame_equal(one[columns], two[columns])
+    assert set(two["bag"]) == {f"{first}+{second}"}
 
 
 def test_topics_split_over_bags_recorded_at_once_are_one_session(
     short: Short, tmp_path: Path
 ) -> None:
     tf_bag, rest_bag = tmp_path / "tf.bag", tmp_path / "rest.bag"
-    _split_topics(short.bag, tf_bag, rest_bag)
+    _split(short.bag, tf_bag, rest_bag)
     assert main(["transitions", str(short.bag), "-o", str(tmp_path / "one")]) == 0
     assert main(["transitions", str(tf_bag), str(rest_bag), "-o", str(tmp_path / "two")]) == 0
     one = pq.read_table(tmp_path / "one" / "steps.parquet").to_pandas()
