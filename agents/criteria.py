@@ -41,8 +41,12 @@ def entropy_bits(probs: NDArray[np.float64], floor: float = 0.0) -> NDArray[np.f
     ``floor > 0`` raises smaller probabilities to it first (the public code uses 1e-7).
     """
     p = np.maximum(probs, floor) if floor > 0.0 else probs
-    positive = p > 0.0
-    terms = np.where(positive, p * np.log(np.where(positive, p, 1.0)), 0.0)
+    # no zero (the usual case): two numpy calls fewer, the same values bit for bit
+    if p.size and p.min() > 0.0:
+        terms = p * np.log(p)
+    else:
+        positive = p > 0.0
+        terms = np.where(positive, p * np.log(np.where(positive, p, 1.0)), 0.0)
     return np.asarray(-terms.sum(axis=-1) / _LN2, dtype=np.float64)
 
 

@@ -17,6 +17,7 @@ import subprocess
 import sys
 import tempfile
 import time
+import timeit
 from pathlib import Path
 from statistics import median
 from typing import Any
@@ -24,8 +25,10 @@ from typing import Any
 import numpy as np
 
 from agents.base import Transition
+from agents.criteria import EntropyAndCost, entropy_bits
 from agents.mb import ModelBased
-from agents.params import PRESETS
+from agents.metacontroller import MetaController
+from agents.params import PRESETS, MCParams
 from sim.loop import run_agent
 from sim.table import TransitionTable
 from sim.task import Task, load_task, read_any_table
@@ -125,6 +128,23 @@ def _kernel_against_numpy(table: TransitionTable, task: Task, reps: int) -> dict
     }
 
 
+def _mc_parts(reps: int) -> dict[str, float]:
+    """The meta-controller's step in parts (us, best of ``reps`` timeit rounds of 20 000):
+    the entropies of its 2 x 8 filtered probabilities, and the whole arbitration."""
+    mc = MetaController(2, 38, 8, EntropyAndCost(0, 8), MCParams())
+    mc.probs[3] = np.random.default_rng(0).dirichlet(np.ones(8), size=2)
+    rng, n = np.random.default_rng(1), 20_000
+    parts = {
+        "entropy_2x8": lambda: entropy_bits(mc.probs[3]),
+        "arbitrate": lambda: mc.arbitrate(3, rng),
+        "filter_probabilities": lambda: mc.filter_probabilities(3, 0, mc.probs[3, 1]),
+    }
+    return {
+        name: round(min(timeit.repeat(call, number=n, repeat=reps)) / n * 1e6, 2)
+        for name, call in parts.items()
+    }
+
+
 def _compile_seconds() -> float:
     """First call of the kernel in a fresh process with an empty numba cache."""
     code = (
@@ -159,18 +179,27 @@ def run(quick: bool) -> dict[str, Any]:
             "cpu": round(median(cpu), 3),
         }
         figures[f"mb_inference_median_us_{preset}"] = round(median(inference) / 1e3, 2)
-        per_agent = {}
+        per_agent, overhead, inference_per_step = {}, {}, {}
         for agent in PROTOCOL_AGENTS:
             runs = [
                 _timed_run(table, task, agent, preset=preset, steps=6400, seed=rep)
                 for rep in range(reps)
             ]
             per_agent[agent] = round(median(r[1] for r in runs), 3)
+            # the meta-controller's own work per step (arbitration and filtering), against the
+            # experts' inference it arbitrates: medians over the runs' step medians
+            overhead[agent] = round(median(float(np.median(r[2]["mc_ns"])) for r in runs) / 1e3, 2)
+            inference_per_step[agent] = round(
+                median(float(np.mean(r[2]["cost_ns"])) for r in runs) / 1e3, 2
+            )
         figures[f"run_6400_cpu_s_{preset}"] = per_agent
+        figures[f"mc_overhead_us_per_step_median_{preset}"] = overhead
+        figures[f"inference_us_per_step_mean_{preset}"] = inference_per_step
         figures[f"protocol_estimate_cpu_s_{preset}_on_2_cores"] = round(
             sum(per_agent.values()) * 100 / 2, 1
         )
     figures["kernel_vs_numpy_sync"] = _kernel_against_numpy(table, task, reps)
+    figures["mc_parts_us"] = _mc_parts(reps)
     figures["numba_first_call_s"] = _compile_seconds()
     figures["targets"] = {"mb_only_3200_s": 0.4, "mb_inference_median_us": 50, "protocol_s": 120}
     for key, value in figures.items():
