@@ -164,6 +164,11 @@ class TablesResult:
         )
         if seg.inferred and seg.recorded:
             how = f"{seg.recorded} recorded, " + how
+        if seg.cut_at_state_changes:
+            how += (
+                f"; cut at state changes in {', '.join(seg.cut_at_state_changes)}, whose robot "
+                "does not pause between actions"
+            )
         shown = ", ".join(f"({s},{a})" for s, a in untried[:20])
         more = f" and {len(untried) - 20} more" if len(untried) > 20 else ""
         return [

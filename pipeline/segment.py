@@ -28,7 +28,11 @@ drives forward along its heading and backs off without turning) -- or, with ``in
 "displacement"``, of the displacement from its start to its bump or end. The states around it are
 read from the pauses, as above. Such steps are marked ``inferred``. (Reading the heading rather
 than the displacement matters: about a third of a random exploration's actions start on a
-boundary and cross it within a few millimetres.)
+boundary and cross it within a few millimetres.) A robot that does not pause between actions (a
+navigation stack driving on, most robots' logs) gives few stretches crossing many states: for a
+bag with more than two state changes per stretch, or with ``infer_by="state-changes"``, an
+action is instead the stretch between two state changes (the issue's and SPEC's rule), its
+direction the sector of its displacement; stays shorter than ``dwell`` are jitter, not states.
 
 The robot's own state labels (events of kind ``state``), where recorded, are kept beside the
 map's: ``robot_state`` is the last label at or before the command, ``robot_next_state`` the last
@@ -71,6 +75,11 @@ __all__ = [
 
 STEPS_FILE = "steps.parquet"
 _NEVER = np.iinfo(np.int64).max
+#: What may delimit inferred actions (``SegmentOptions.infer_by``).
+INFER_BY = ("auto", "pauses", "state-changes")
+#: ``infer_by="auto"`` cuts at state changes when a bag has more than this many state changes
+#: per stretch of activity between pauses: its robot does not pause between actions.
+_CHANGES_PER_STRETCH = 2.0
 _NS = 1_000_000_000
 _CHUNK = 1 << 17  # rows at a time in the large array steps
 
@@ -88,17 +97,24 @@ class SegmentOptions:
     band: float = 0.003
     """Metres: a stop without a bump this close to the boundary ahead has crossed it."""
     dwell: float = 0.5
-    """Seconds: without an action topic, a shorter pause does not end an action."""
+    """Seconds: without an action topic, a shorter pause does not end an action (and, cut at
+    state changes, a shorter stay in a state is not one)."""
     rest_speed: float = 0.02
     """Metres per second under which the base is not driving (inferred actions only)."""
     rest_turn: float = 0.05
     """Radians per second under which the base is not turning (inferred actions only)."""
     infer_from: str = "heading"
     """Inferred direction: "heading" (the base's yaw as it crosses) or "displacement"."""
+    infer_by: str = "auto"
+    """What delimits an inferred action: "pauses" (the decision layer's), "state-changes", or
+    "auto": state changes for a bag whose robot crosses states mostly without pausing."""
 
     def __post_init__(self) -> None:
         if self.infer_from not in ("heading", "displacement"):
             msg = f"--infer-from must be heading or displacement, not {self.infer_from!r}"
+            raise StepsError(msg)
+        if self.infer_by not in INFER_BY:
+            msg = f"--infer-by must be one of {', '.join(INFER_BY)}, not {self.infer_by!r}"
             raise StepsError(msg)
         for name in ("smooth", "settle", "band", "dwell", "rest_speed", "rest_turn"):
             value = getattr(self, name)
@@ -166,6 +182,8 @@ class SegmentSummary:
     boundary_stops: int = 0
     no_motion: int = 0
     inferred_bags: list[str] = field(default_factory=list)
+    cut_at_state_changes: list[str] = field(default_factory=list)
+    """Bags whose inferred actions were cut at state changes, not pauses."""
     actions_ignored: bool = False  # recorded actions ignored on request (``infer``)
 
     def as_dict(self) -> dict[str, object]:
@@ -236,7 +254,12 @@ def segment(
         if len(bag.commands[0]) and not options.infer:
             frames.append(_recorded(bag, state_map, options, summary))
         else:
-            frames.append(_inferred(bag, state_map, options, summary))
+            stretches = _stretches(bag, options)
+            if _by_state_changes(bag, stretches, options):
+                frames.append(_between_state_changes(bag, options, summary))
+                summary.cut_at_state_changes.append(name)
+            else:
+                frames.append(_inferred(bag, state_map, options, summary, stretches))
             summary.inferred_bags.append(name)
     steps = pd.concat(frames, ignore_index=True) if frames else _frame({}, "")
     steps = steps.sort_values(["t_start", "bag"], kind="stable", ignore_index=True)
@@ -457,19 +480,9 @@ def _window_mean(
     return _window_means(bag.xy, lo, np.maximum(hi, lo + 1))
 
 
-def _inferred(
-    bag: _Bag, state_map: StateMap, options: SegmentOptions, summary: SegmentSummary
-) -> pd.DataFrame:
-    """Actions from the motion alone: one per stretch of activity between pauses.
-
-    The decision layer pauses between actions; an action turns the base in place, drives it,
-    and after a bump backs it off. So an action is a stretch of activity -- the smoothed position
-    moving faster than ``rest_speed``, or the heading turning faster than ``rest_turn`` -- between
-    pauses of at least ``dwell`` seconds. Its direction is the heading at its end (the base drives
-    forward along it and backs off without turning), or the displacement from its start to its
-    bump or end. Its states are read as for recorded actions, from the pauses around it.
-    """
-    t, xy, n = bag.t, bag.xy, len(bag.t)
+def _stretches(bag: _Bag, options: SegmentOptions) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
+    """The first and last pose of each stretch of activity between pauses (see _inferred)."""
+    t, xy = bag.t, bag.xy
     smooth = _moving_average(t, xy, options.smooth)
     half = _NS // 4
     lo = np.searchsorted(t, t - half, side="left")
@@ -486,6 +499,113 @@ def _inferred(
         joined = (t[first[1:]] - t[last[:-1]]) < round(options.dwell * _NS)
         first = first[np.concatenate([[True], ~joined])]
         last = last[np.concatenate([~joined, [True]])]
+    return first, last
+
+
+def _by_state_changes(
+    bag: _Bag, stretches: tuple[NDArray[np.intp], NDArray[np.intp]], options: SegmentOptions
+) -> bool:
+    """Whether ``bag``'s inferred actions are cut at state changes (``options.infer_by``)."""
+    if options.infer_by != "auto":
+        return options.infer_by == "state-changes"
+    changes = len(_held_entries(bag.t, bag.states, round(options.dwell * _NS)))
+    return changes > _CHANGES_PER_STRETCH * max(len(stretches[0]), 1)
+
+
+def _between_state_changes(
+    bag: _Bag, options: SegmentOptions, summary: SegmentSummary
+) -> pd.DataFrame:
+    """Actions of a robot that does not pause between them: one per stretch between two state
+    changes (of the smoothed positions), its direction the 45-degree sector of the displacement
+    from the first to the second. A stay shorter than ``dwell`` seconds is not a state (the
+    localisation's jitter across a boundary, or a corner clipped): it is merged away. The
+    stretch before the first change has no known start and is left out, as is the one after the
+    last."""
+    entered = _held_entries(bag.t, bag.states, round(options.dwell * _NS))
+    if len(entered) < 2:
+        return _frame({}, bag.name)
+    start, end = entered[:-1], entered[1:]
+    t0, t_end = bag.t[start], bag.t[end]
+    dx, dy = (bag.xy[end] - bag.xy[start]).T
+    keep = np.hypot(dx, dy) > 0
+    summary.no_motion += int((~keep).sum())
+    start, end, t0, t_end, dx, dy = (
+        start[keep],
+        end[keep],
+        t0[keep],
+        t_end[keep],
+        dx[keep],
+        dy[keep],
+    )
+    # a press of the bumper during the stretch marks it, as with pauses
+    press = np.searchsorted(bag.presses, t0, side="left")
+    bumped = np.append(bag.presses, _NEVER)[press] <= t_end
+    summary.ended_by_state_change += len(t0)
+    next_t0 = np.append(t0[1:], _NEVER)[: len(t0)]
+    robot, robot_next = _robot_labels(bag.labels, t0, next_t0, t_end)
+    return _frame(
+        {
+            "t_start": t0,
+            "t_end": t_end,
+            "state": bag.states[start],
+            "action": sector(dx, dy),
+            "next_state": bag.states[end],
+            "bumped": bumped,
+            "action_source": np.full(len(t0), "inferred"),
+            "robot_state": robot,
+            "robot_next_state": robot_next,
+        },
+        bag.name,
+    )
+
+
+def _held_entries(
+    t: NDArray[np.int64], states: NDArray[np.int32], dwell_ns: int
+) -> NDArray[np.intp]:
+    """Where the robot entered each state it then stayed in for at least ``dwell_ns``.
+
+    Shorter stays are jitter across a boundary (or a corner clipped) and do not count; an entry
+    is the first pose of the new state after the last stay that counted, so that jitter as the
+    robot crosses does not delay it. The first stay has no entry."""
+    runs = np.flatnonzero(np.concatenate([[True], states[1:] != states[:-1]]))
+    until = np.append(t[runs[1:]], t[-1])
+    held = (until - t[runs]) >= dwell_ns
+    entries: list[int] = []
+    current: int | None = None  # the state of the last stay that counted
+    first_seen: dict[int, int] = {}  # since then: each state's first pose
+    # one pass over the stays (about one per state change), not over the poses
+    for start, state, ok in zip(runs.tolist(), states[runs].tolist(), held.tolist(), strict=True):
+        if not ok:
+            first_seen.setdefault(state, start)
+            continue
+        if state != current:
+            if current is not None:
+                entries.append(first_seen.get(state, start))
+            current = state
+        first_seen = {}
+    return np.array(entries, dtype=np.intp)
+
+
+def _inferred(
+    bag: _Bag,
+    state_map: StateMap,
+    options: SegmentOptions,
+    summary: SegmentSummary,
+    stretches: tuple[NDArray[np.intp], NDArray[np.intp]],
+) -> pd.DataFrame:
+    """Actions from the motion alone: one per stretch of activity between pauses.
+
+    The decision layer pauses between actions; an action turns the base in place, drives it,
+    and after a bump backs it off. So an action is a stretch of activity -- the smoothed position
+    moving faster than ``rest_speed``, or the heading turning faster than ``rest_turn`` -- between
+    pauses of at least ``dwell`` seconds. Its direction is the heading at its end (the base drives
+    forward along it and backs off without turning), or the displacement from its start to its
+    bump or end. Its states are read as for recorded actions, from the pauses around it.
+    """
+    t, xy, n = bag.t, bag.xy, len(bag.t)
+    smooth = _moving_average(t, xy, options.smooth)
+    half = _NS // 4
+    first, last = stretches
     t0, t1 = t[first], t[last]
     press = np.searchsorted(bag.presses, t0, side="left")  # first press at or after the start
     t_press = np.append(bag.presses, _NEVER)[press]

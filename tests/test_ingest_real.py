@@ -48,6 +48,25 @@ def test_turtlebot3_posestamped_with_empty_frame(shared_data: Path, tmp_path: Pa
     assert poses["x"].iloc[0] == pytest.approx(-0.17493332211418194, abs=1e-12)
 
 
+@pytest.mark.parametrize(
+    ("name", "at_least"), [("husky_odom_bz2.bag", 400), ("turtlebot3_nav_posestamped.bag", 8)]
+)
+def test_real_robots_that_drive_on_are_cut_at_state_changes(
+    shared_data: Path, tmp_path: Path, name: str, at_least: int
+) -> None:
+    # neither robot pauses between actions nor records one: each state change ends an action
+    from metanav.cli import main
+
+    assert main(["transitions", str(shared_data / "real" / name), "-o", str(tmp_path)]) == 0
+    steps = pq.read_table(tmp_path / "steps.parquet").to_pandas()
+    print(f"\n{name}: {len(steps)} actions inferred between state changes")
+    assert len(steps) >= at_least and (steps["action_source"] == "inferred").all()
+    assert (steps["next_state"] != steps["state"]).all()
+    # one after the other: each action starts where the last one ended, in the state it reached
+    assert (steps["t_start"].to_numpy()[1:] == steps["t_end"].to_numpy()[:-1]).all()
+    assert (steps["state"].to_numpy()[1:] == steps["next_state"].to_numpy()[:-1]).all()
+
+
 def test_turtlesim_legacy_tf_has_no_map_chain(shared_data: Path, tmp_path: Path) -> None:
     bag = shared_data / "real" / "turtlesim_tf_lz4.bag"
     with pytest.raises(

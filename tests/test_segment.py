@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -111,6 +112,45 @@ def test_inferred_actions_hand_computed() -> None:
     )
     again, _ = segment(poses, TWO, both, SegmentOptions(infer=True))
     assert again.equals(steps)
+
+
+# Four states on a line: centres at x = 0, 1, 2, 3; boundaries at 0.5, 1.5, 2.5.
+LINE = StateMap(
+    np.array([[0.0, 0], [1.0, 0], [2.0, 0], [3.0, 0]]), "map", np.zeros(4, np.int64), {}
+)
+
+
+def _drive_on(flicker: bool = False) -> Poses:
+    """A robot that never pauses: +x at 1 m/s from x = 0.05, a pose every 10 ms (1 cm), to
+    x = 3.05 m, then -y to y = -1 m."""
+    x = list(np.round(0.05 + 0.01 * np.arange(301), 6)) + [3.05] * 100
+    y = [0.0] * 301 + list(np.round(-0.01 * np.arange(1, 101), 6))
+    if flicker:  # the localisation jumps across the boundary at 2.5, for one pose at a time
+        x[201] = 2.55  # into state 3 for 10 ms, before the robot gets there
+        x[250] = x[252] = 2.45  # back into state 2 for 10 ms, twice, after it got there
+    return _poses([10 * i for i in range(len(x))], x, y)
+
+
+def test_a_robot_that_never_pauses_is_cut_at_state_changes() -> None:
+    # literal read (no smoothing): state 1 is entered at x = 0.51 (pose 46, t = 460 ms), state 2
+    # at 1.51 (pose 146), state 3 at 2.51 (pose 246); the first stay and the last are left out
+    options = SegmentOptions(smooth=0.0, settle=0.0, dwell=0.3)
+    steps, summary = segment(_drive_on(), LINE, None, options)
+    rows = steps[["t_start", "t_end", "state", "action", "next_state"]].to_numpy().tolist()
+    assert rows == [[460 * MS, 1460 * MS, 1, 0, 2], [1460 * MS, 2460 * MS, 2, 0, 3]]
+    assert summary.cut_at_state_changes == ["a.bag"] and summary.ended_by_state_change == 2
+    # stays shorter than dwell (0.3 s here) are jitter, not states: the same steps
+    jittery, _ = segment(_drive_on(flicker=True), LINE, None, options)
+    assert jittery[["t_start", "t_end", "state", "next_state"]].to_numpy().tolist() == [
+        [460 * MS, 1460 * MS, 1, 2],
+        [1460 * MS, 2460 * MS, 2, 3],
+    ]
+    # asked for pauses, the whole drive is one stretch: one action, from state 0 to 3
+    paused, summary = segment(_drive_on(), LINE, None, replace(options, infer_by="pauses"))
+    assert paused[["state", "next_state"]].to_numpy().tolist() == [[0, 3]]
+    assert summary.cut_at_state_changes == []
+    with pytest.raises(StepsError, match=r"--infer-by must be one of auto, pauses, state-changes"):
+        SegmentOptions(infer_by="bumps")
 
 
 def test_back_off_across_a_boundary_belongs_to_the_bumped_action() -> None:

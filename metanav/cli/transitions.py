@@ -45,6 +45,12 @@ _INFER_FROM = typer.Option(
     "--infer-from",
     help="Inferred direction: heading (the base's yaw at the action's end) or displacement.",
 )
+_INFER_BY = typer.Option(
+    "--infer-by",
+    help="Without an action topic, what ends an action: pauses (the decision layer's, as the "
+    "paper's robot makes), state-changes (a robot that drives on), or auto (state changes for a "
+    "bag with more than 2 state changes per stretch of motion between pauses).",
+)
 _SMOOTH = typer.Option(
     "--smooth", help="Seconds of moving average of the positions on which state changes are found."
 )
@@ -103,6 +109,7 @@ def estimate_command(  # noqa: PLR0917 - typer reads the parameters
     seed: Annotated[int, _SEED] = 0,
     infer: Annotated[bool, _INFER] = False,
     infer_from: Annotated[str, _INFER_FROM] = _SEG.infer_from,
+    infer_by: Annotated[str, _INFER_BY] = _SEG.infer_by,
     smooth: Annotated[float, _SMOOTH] = _SEG.smooth,
     settle: Annotated[float, _SETTLE] = _SEG.settle,
     band: Annotated[float, _BAND] = _SEG.band,
@@ -113,7 +120,14 @@ def estimate_command(  # noqa: PLR0917 - typer reads the parameters
         events,
         out,
         _options(method, spacing, states, seed, map_path),
-        SegmentOptions(infer=infer, infer_from=infer_from, smooth=smooth, settle=settle, band=band),
+        SegmentOptions(
+            infer=infer,
+            infer_from=infer_from,
+            infer_by=infer_by,
+            smooth=smooth,
+            settle=settle,
+            band=band,
+        ),
     )
     for line in result.summary_lines():
         say(line)
@@ -140,6 +154,7 @@ def transitions_command(  # noqa: PLR0917 - typer reads the parameters
     seed: Annotated[int, _SEED] = 0,
     infer: Annotated[bool, _INFER] = False,
     infer_from: Annotated[str, _INFER_FROM] = _SEG.infer_from,
+    infer_by: Annotated[str, _INFER_BY] = _SEG.infer_by,
     smooth: Annotated[float, _SMOOTH] = _SEG.smooth,
     settle: Annotated[float, _SETTLE] = _SEG.settle,
     band: Annotated[float, _BAND] = _SEG.band,
@@ -166,7 +181,14 @@ def transitions_command(  # noqa: PLR0917 - typer reads the parameters
         out,
         ingest_options,
         _options(method, spacing, states, seed, map_path),
-        SegmentOptions(infer=infer, infer_from=infer_from, smooth=smooth, settle=settle, band=band),
+        SegmentOptions(
+            infer=infer,
+            infer_from=infer_from,
+            infer_by=infer_by,
+            smooth=smooth,
+            settle=settle,
+            band=band,
+        ),
     )
     say(f"poses: {out / 'poses.parquet'} ({ingested.poses_written} from {ingested.pose_source})")
     kinds = ", ".join(f"{k} {v}" for k, v in ingested.events_by_kind.items()) or "none"
