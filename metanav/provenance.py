@@ -218,8 +218,10 @@ class ParquetStream:
             self._context.__exit__(exc_type, exc, tb)
 
 
-def read_provenance(path: Path, schema: str, max_version: int) -> Provenance:
-    """The provenance of a metanav Parquet file, checked against the schema the caller expects."""
+def read_provenance(path: Path, schema: str, max_version: int, min_version: int = 1) -> Provenance:
+    """The provenance of a metanav Parquet file, checked against the schema the caller expects:
+    its name, and a version from ``min_version`` (the oldest this metanav reads) to
+    ``max_version``."""
     path = Path(path)
     try:
         metadata = pq.read_metadata(path).metadata or {}  # file-level key/value pairs
@@ -235,7 +237,14 @@ def read_provenance(path: Path, schema: str, max_version: int) -> Provenance:
             f"give the {schema} file of a metanav run"
         )
         raise SchemaError(msg)
-    provenance = Provenance.from_json(metadata[METADATA_KEY])
+    try:
+        provenance = Provenance.from_json(metadata[METADATA_KEY])
+    except (ValueError, KeyError, TypeError) as err:
+        msg = (
+            f"{str(path)!r} has damaged metanav metadata (no valid {err}); re-run the metanav "
+            f"stage that wrote this {schema} file"
+        )
+        raise SchemaError(msg) from err
     if provenance.schema != schema:
         msg = (
             f"{str(path)!r} is a {provenance.schema!r} file, not a {schema!r} file; "
@@ -246,6 +255,13 @@ def read_provenance(path: Path, schema: str, max_version: int) -> Provenance:
         msg = (
             f"{str(path)!r} has {schema} schema version {provenance.schema_version}, newer than "
             f"the {max_version} this metanav {__version__} knows; upgrade metanav"
+        )
+        raise SchemaError(msg)
+    if provenance.schema_version < min_version:
+        msg = (
+            f"{str(path)!r} has {schema} schema version {provenance.schema_version}, older than "
+            f"the {min_version} this metanav {__version__} reads; re-run the metanav stage that "
+            "wrote it"
         )
         raise SchemaError(msg)
     return provenance

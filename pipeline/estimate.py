@@ -24,7 +24,7 @@ import pandas as pd
 
 from metanav.provenance import InputFile, Provenance, describe_inputs, json_safe, read_provenance
 from metanav.schemas import POSES, STATES, STEPS, TRANSITIONS
-from pipeline.errors import StepsError
+from pipeline.errors import MapError, StepsError
 from pipeline.ingest import IngestOptions, IngestSummary, ingest
 from pipeline.posetable import Poses, read_poses
 from pipeline.segment import (
@@ -65,7 +65,9 @@ def estimate(
     if len(steps) == 0:
         msg = (
             "no completed action in the recording: no command was followed by a state change, "
-            "a bump or another command; check the action topic (or record a longer exploration)"
+            "a bump or another command, and without commands the robot never went from one "
+            "state to another; check the action topic and the poses (or record a longer "
+            "exploration)"
         )
         raise StepsError(msg)
     frame = pd.DataFrame(
@@ -88,6 +90,24 @@ class MapOptions:
     states: int | None = None
     seed: int = 0
     map_path: Path | None = None
+
+    def check(self) -> None:
+        """One-line errors for options that cannot make a map, whether or not one is reused."""
+        if not (np.isfinite(self.spacing) and self.spacing > 0):
+            msg = (
+                f"--spacing must be a positive distance in metres, not {self.spacing!r} "
+                f"(the default, {DEFAULT_SPACING} m, gives the paper's arena about 38 states)"
+            )
+            raise MapError(msg)
+        make_builder(self.method, self.spacing, self.states, self.seed)
+        if self.map_path is not None:
+            StateMap.read(self.map_path)
+
+    def used(self) -> dict[str, Any]:
+        """The options that made the map, for the provenance: a reused map's path, or these."""
+        if self.map_path is not None:
+            return {"map_path": str(self.map_path)}
+        return json_safe(asdict(self))
 
 
 @dataclass(frozen=True)
@@ -146,6 +166,7 @@ class TablesResult:
     segments: SegmentSummary
     map_reused: bool
     labels: LabelAgreement | None = None
+    events_given: bool = True
 
     def summary_lines(self) -> list[str]:
         """The run's short summary, one line each."""
@@ -159,6 +180,8 @@ class TablesResult:
                 "recorded actions ignored on request"
                 if seg.actions_ignored
                 else f"no action topic in {', '.join(seg.inferred_bags)}"
+                if self.events_given
+                else "no events file given"
             )
             + ")"
         )
@@ -176,7 +199,9 @@ class TablesResult:
             f"{'reused map' if self.map_reused else _map_text(self.state_map)})",
             f"steps: {self.steps_path} ({seg.steps} actions completed: {how})",
             f"  ended by a state change {seg.ended_by_state_change}, by a bump "
-            f"{seg.ended_by_bump}, by the next command {seg.ended_by_next_command}; "
+            f"{seg.ended_by_bump}, by the next command {seg.ended_by_next_command}"
+            + (f", in place {seg.ended_in_place}" if seg.ended_in_place else "")
+            + "; "
             f"unfinished {seg.unfinished}; stops on a boundary read as crossed "
             f"{seg.boundary_stops}",
             f"transitions: {self.table_path} ({int(self.table.counts.sum())} transitions; "
@@ -231,11 +256,13 @@ def build_tables(
     when called by ``metanav transitions``; the Parquet inputs otherwise).
     """
     options = options or MapOptions()
+    options.check()
     segment_options = segment_options or SegmentOptions()
     poses = read_poses(poses_path)
     events = read_events(events_path) if events_path is not None else Events.empty()
     sessions = read_provenance(poses_path, POSES.name, POSES.version).summary.get("sessions")
     poses, events = by_session(poses, events, sessions or ())
+    _check_same_ingest(poses, events, events_path)
     state_map = _map_of(poses, options)
     steps, segments = segment(poses, state_map, events, segment_options)
     table = estimate(steps, state_map.n_states)
@@ -244,7 +271,7 @@ def build_tables(
     if inputs is None:
         paths = [p for p in (poses_path, events_path, options.map_path) if p is not None]
         inputs = describe_inputs([Path(p) for p in paths])
-    params: dict[str, Any] = json_safe(asdict(options))
+    params: dict[str, Any] = options.used()
     params.update({"segment": asdict(segment_options), "frame": state_map.frame})
     params.update(dict(parameters or {}))
 
@@ -271,7 +298,22 @@ def build_tables(
         segments,
         options.map_path is not None,
         labels,
+        events_path is not None,
     )
+
+
+def _check_same_ingest(poses: Poses, events: Events, events_path: Path | None) -> None:
+    """Events of other bags than the poses' would be ignored without a word: refuse them."""
+    if events_path is None or len(events.bag) == 0:
+        return
+    theirs = sorted(set(events.bag.tolist()))
+    if not set(theirs) & set(poses.bags):
+        msg = (
+            f"the events of {str(events_path)!r} are of {', '.join(map(repr, theirs[:3]))}, "
+            f"the poses of {', '.join(map(repr, poses.bags[:3]))}; give the events.parquet of "
+            "the same ingest"
+        )
+        raise StepsError(msg)
 
 
 def transitions_from_bags(
@@ -289,7 +331,10 @@ def transitions_from_bags(
     of it succeeded, so a failure at any stage leaves ``out_dir`` as it was.
     """
     ingest_options = ingest_options or IngestOptions()
+    options = options or MapOptions()
+    options.check()  # before the ingest, which may take minutes
     out_dir = Path(out_dir)
+    made_out_dir = not out_dir.exists()
     try:
         out_dir.mkdir(parents=True, exist_ok=True)
     except OSError as err:
@@ -300,7 +345,9 @@ def transitions_from_bags(
         ingested = ingest(bags, staging, ingest_options, progress)
         poses_path, events_path = staging / POSES_FILE, staging / EVENTS_FILE
         # the bags, as ingest hashed them: no second pass over them
-        inputs = read_provenance(poses_path, POSES.name, POSES.version).inputs
+        inputs = list(read_provenance(poses_path, POSES.name, POSES.version).inputs)
+        if options.map_path is not None:
+            inputs += describe_inputs([Path(options.map_path)])
         result = build_tables(
             poses_path,
             events_path if events_path.exists() else None,
@@ -312,8 +359,12 @@ def transitions_from_bags(
         )
         for made in staging.iterdir():
             made.replace(out_dir / made.name)
-    finally:
+    except BaseException:
         shutil.rmtree(staging, ignore_errors=True)
+        if made_out_dir and not any(out_dir.iterdir()):
+            out_dir.rmdir()  # a failed run leaves no trace, not even the folder it made
+        raise
+    shutil.rmtree(staging, ignore_errors=True)
     moved = replace(
         result,
         states_path=out_dir / result.states_path.name,

@@ -428,4 +428,9 @@ class StateMap:
 
 
 def _name(poses: Poses) -> str:
+    """The poses named for a message: by their recordings (the file may be a hidden staging
+    copy), else by their file."""
+    if poses.bags:
+        more = f" and {len(poses.bags) - 3} more" if len(poses.bags) > 3 else ""
+        return ", ".join(repr(b) for b in poses.bags[:3]) + more
     return repr(str(poses.source)) if poses.source is not None else "the poses"

@@ -88,7 +88,7 @@ def test_parquet_stream_failure_leaves_nothing(tmp_path: Path) -> None:
     assert list(tmp_path.iterdir()) == []
 
 
-def test_read_provenance_refuses_newer_and_other_schemas(tmp_path: Path) -> None:
+def test_read_provenance_refuses_other_versions_and_schemas(tmp_path: Path) -> None:
     path = tmp_path / "x.parquet"
     schema = pa.schema([pa.field("a", pa.int64())])
     meta = Provenance("poses", 99).to_json().encode()
@@ -101,6 +101,17 @@ def test_read_provenance_refuses_newer_and_other_schemas(tmp_path: Path) -> None
     pq.write_table(pa.table({"a": [1]}), plain)
     with pytest.raises(SchemaError, match="has no metanav metadata"):
         read_provenance(plain, "poses", 1)
+    # older than any this metanav reads, or no version at all
+    for name, raw in (
+        ("old", Provenance("poses", 0).to_json()),
+        ("unversioned", '{"schema": "poses"}'),
+        ("garbled", "{not json"),
+    ):
+        bad = tmp_path / f"{name}.parquet"
+        table = pa.table({"a": [1]}, schema=schema.with_metadata({METADATA_KEY: raw.encode()}))
+        pq.write_table(table, bad)
+        with pytest.raises(SchemaError, match=r"older than the 1 this|damaged metanav metadata"):
+            read_provenance(bad, "poses", 1)
 
 
 def test_table_probabilities_and_untried_pairs() -> None:

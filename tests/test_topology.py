@@ -202,7 +202,7 @@ def test_empty_map_and_no_poses(tmp_path: Path) -> None:
     write_parquet_atomic(empty, tmp_path / "states.parquet", Provenance(STATES.name, 1))
     with pytest.raises(MapError, match=r"has no states; build one with `metanav map"):
         StateMap.read(tmp_path / "states.parquet")
-    with pytest.raises(MapError, match=r"no poses in the poses: cannot build a map"):
+    with pytest.raises(MapError, match=r"no poses in 'a.bag': cannot build a map"):
         StateMap.build(_poses(np.zeros((0, 2))), IncrementalMap())
 
 

@@ -335,14 +335,32 @@ def test_transitions_writes_five_plain_tables(
     assert meta.parameters["spacing"] == 0.7
 
 
+def test_a_reused_map_is_an_input_and_the_unused_options_are_not_recorded(
+    short: Short, tmp_path: Path
+) -> None:
+    first, second = tmp_path / "first", tmp_path / "second"
+    assert main(["transitions", str(short.bag), "-o", str(first), "--method", "grid"]) == 0
+    reused = first / "states.parquet"
+    assert main(["transitions", str(short.bag), "-o", str(second), "--map", str(reused)]) == 0
+    for name in ("states", "steps", "transitions"):
+        meta = read_provenance(second / f"{name}.parquet", name, 1)
+        assert [Path(i.path).name for i in meta.inputs] == ["short.bag", "states.parquet"]
+        assert meta.parameters["map_path"] == str(reused)
+    steps_meta = read_provenance(second / "steps.parquet", "steps", 1)
+    assert "spacing" not in steps_meta.parameters and "method" not in steps_meta.parameters
+    # the map's own file says how it was made
+    states_meta = read_provenance(second / "states.parquet", "states", 1)
+    assert states_meta.parameters["method"] == "grid"
+
+
 def test_a_failing_transitions_run_leaves_nothing(
     short: Short, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     out = tmp_path / "out"
     assert main(["transitions", str(short.bag), "-o", str(out), "--spacing", "0"]) == 1
     err = capsys.readouterr().err
-    assert err == "error: spacing must be a positive distance in metres, not 0.0\n"
-    assert list(out.iterdir()) == []
+    assert err.startswith("error: --spacing must be a positive distance in metres, not 0.0 (")
+    assert not out.exists()  # checked before the ingest; not even the folder is left
 
 
 def _poses_file(
@@ -369,6 +387,9 @@ def _poses_file(
     ("setup", "message"),
     [
         ("version", r"has poses schema version 2, newer than the 1 this metanav .* knows"),
+        ("old version", r"has poses schema version 0, older than the 1 this metanav .* reads"),
+        ("spacing", r"--spacing must be a positive distance in metres, not -1.0 \(the def"),
+        ("foreign events", r"are of 'b.bag', the poses of 'a.bag'; give the events.parquet of"),
         ("frame", r"the map is in frame 'map' but the poses of .* are in 'odom'; ingest"),
         ("empty", r"has no states; build one with `metanav map POSES -o DIR`"),
         ("kmeans", r"--method kmeans needs --states K"),
@@ -385,6 +406,17 @@ def test_bad_input_is_one_line(
     argv = ["estimate", "--poses", str(poses), "-o", str(tmp_path / "out"), "--map", str(map_path)]
     if setup == "version":
         argv[2] = str(_poses_file(tmp_path / "new.parquet", version=2))
+    elif setup == "old version":
+        argv[2] = str(_poses_file(tmp_path / "old.parquet", version=0))
+    elif setup == "spacing":  # refused even where a reused map makes it moot
+        argv += ["--spacing", "-1"]
+    elif setup == "foreign events":
+        events = pa.table(
+            {"t": [0], "kind": ["action"], "value": [0.0], "bag": ["b.bag"], "topic": ["/a"]},
+            schema=EVENTS.arrow,
+        )
+        write_parquet_atomic(events, tmp_path / "events.parquet", Provenance(EVENTS.name, 1))
+        argv += ["--events", str(tmp_path / "events.parquet")]
     elif setup == "frame":
         argv[2] = str(_poses_file(tmp_path / "odom.parquet", frame="odom"))
     elif setup == "empty":
