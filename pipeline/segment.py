@@ -21,18 +21,9 @@ command, over at most ``settle`` seconds before it; and state changes are detect
 positions smoothed by a centred moving average of ``smooth`` seconds. ``settle = smooth = 0``
 gives the literal read (the state of the single pose at each instant).
 
-Without an action topic, an action is a stretch of activity between the decision layer's pauses:
-the base turns in place to the action's direction, drives, and after a bump backs off, then rests.
-Its direction is the 45° sector (0 = +x, counter-clockwise) of the heading at its end (the base
-drives forward along its heading and backs off without turning) -- or, with ``infer_from =
-"displacement"``, of the displacement from its start to its bump or end. The states around it are
-read from the pauses, as above. Such steps are marked ``inferred``. (Reading the heading rather
-than the displacement matters: about a third of a random exploration's actions start on a
-boundary and cross it within a few millimetres.) A robot that does not pause between actions (a
-navigation stack driving on, most robots' logs) gives few stretches crossing many states: for a
-bag with more than two state changes per stretch, or with ``infer_by="state-changes"``, an
-action is instead the stretch between two state changes (the issue's and SPEC's rule), its
-direction the sector of its displacement; stays shorter than ``dwell`` are jitter, not states.
+Without an action topic, actions are inferred from the motion (:mod:`pipeline.inferred`):
+cut at the decision layer's pauses, or, for a robot that drives on, at its state changes; such
+steps are marked ``inferred``.
 
 The robot's own state labels (events of kind ``state``), where recorded, are kept beside the
 map's: ``robot_state`` is the last label at or before the command, ``robot_next_state`` the last
@@ -74,13 +65,10 @@ __all__ = [
 ]
 
 STEPS_FILE = "steps.parquet"
-_NEVER = np.iinfo(np.int64).max
+NEVER = np.iinfo(np.int64).max
 #: What may delimit inferred actions (``SegmentOptions.infer_by``).
 INFER_BY = ("auto", "pauses", "state-changes")
-#: ``infer_by="auto"`` cuts at state changes when a bag has more than this many state changes
-#: per stretch of activity between pauses: its robot does not pause between actions.
-_CHANGES_PER_STRETCH = 2.0
-_NS = 1_000_000_000
+NS = 1_000_000_000
 _CHUNK = 1 << 17  # rows at a time in the large array steps
 
 
@@ -240,12 +228,12 @@ def segment(
             t = poses.t[rows]
         xy = poses.xy[rows]
         presses, releases = _bump_intervals(*events.select("bump", name))
-        bag = _Bag(
+        bag = Bag(
             name=name,
             t=t,
             xy=xy,
             yaw=None if poses.yaw is None else poses.yaw[rows],
-            states=state_map.assign(*_moving_average(t, xy, options.smooth).T),
+            states=state_map.assign(*moving_average(t, xy, options.smooth).T),
             commands=events.select("action", name),
             presses=presses,
             releases=releases,
@@ -254,14 +242,11 @@ def segment(
         if len(bag.commands[0]) and not options.infer:
             frames.append(_recorded(bag, state_map, options, summary))
         else:
-            stretches = _stretches(bag, options)
-            if _by_state_changes(bag, stretches, options):
-                frames.append(_between_state_changes(bag, options, summary))
-                summary.cut_at_state_changes.append(name)
-            else:
-                frames.append(_inferred(bag, state_map, options, summary, stretches))
+            from pipeline.inferred import infer_actions  # it builds on this module
+
+            frames.append(infer_actions(bag, state_map, options, summary))
             summary.inferred_bags.append(name)
-    steps = pd.concat(frames, ignore_index=True) if frames else _frame({}, "")
+    steps = pd.concat(frames, ignore_index=True) if frames else steps_frame({}, "")
     steps = steps.sort_values(["t_start", "bag"], kind="stable", ignore_index=True)
     summary.steps = len(steps)
     summary.recorded = int((steps["action_source"] == "recorded").sum())
@@ -269,7 +254,7 @@ def segment(
     return steps, summary
 
 
-class _Bag(NamedTuple):
+class Bag(NamedTuple):
     """One bag's pose stream (time-ordered), its (smoothed) states, and its events."""
 
     name: str
@@ -283,13 +268,13 @@ class _Bag(NamedTuple):
     labels: tuple[NDArray[np.int64], NDArray[np.float64]]
 
 
-def _moving_average(
+def moving_average(
     t: NDArray[np.int64], xy: NDArray[np.float64], seconds: float
 ) -> NDArray[np.float64]:
     """Each position averaged with those within ``seconds / 2`` of it (cumulative sums)."""
     if seconds <= 0 or len(t) < 2:
         return xy
-    half = round(seconds * _NS / 2)
+    half = round(seconds * NS / 2)
     total = _running_total(xy)
     out = np.empty_like(xy)
     for start in range(0, len(t), _CHUNK):  # in chunks: the index arrays stay small
@@ -331,7 +316,7 @@ def _bump_intervals(
     BumperEvent RELEASED), so the release marks the end of a bumped action.
     """
     presses, released = t[value == 1], t[value == 0]
-    nxt = np.append(presses[1:], _NEVER)
+    nxt = np.append(presses[1:], NEVER)
     release = _first_after(released, presses - 1)  # at or after the press
     return presses, np.where(release < nxt, release, presses)
 
@@ -346,12 +331,12 @@ def _state_at(
 
 def _first_after(times: NDArray[np.int64], at: NDArray[np.int64]) -> NDArray[np.int64]:
     """The first of ``times`` strictly after each of ``at`` (never: the int64 maximum)."""
-    padded = np.append(times, _NEVER)
+    padded = np.append(times, NEVER)
     return padded[np.searchsorted(times, at, side="right")]
 
 
 def _recorded(
-    bag: _Bag, state_map: StateMap, options: SegmentOptions, summary: SegmentSummary
+    bag: Bag, state_map: StateMap, options: SegmentOptions, summary: SegmentSummary
 ) -> pd.DataFrame:
     t, states = bag.t, bag.states
     command_t, command_v = bag.commands
@@ -367,15 +352,15 @@ def _recorded(
     change = np.flatnonzero(states[1:] != states[:-1]) + 1  # poses where the state changes
     t_change = _first_after(t[change], t[np.maximum(pose_at, 0)])
     press = np.searchsorted(bag.presses, command_t, side="right")  # first press after
-    t_bump = np.append(bag.presses, _NEVER)[press]
-    t_next = np.append(command_t[1:], _NEVER)[: len(command_t)]
+    t_bump = np.append(bag.presses, NEVER)[press]
+    t_next = np.append(command_t[1:], NEVER)[: len(command_t)]
     t_end = np.minimum(np.minimum(t_change, t_bump), t_next)
     # a bumped action is done once it has backed off: at the release, or at the next command
-    bumped = (t_bump < _NEVER) & (t_bump <= np.minimum(t_change, t_next))
-    t_release = np.append(bag.releases, _NEVER)[press]
+    bumped = (t_bump < NEVER) & (t_bump <= np.minimum(t_change, t_next))
+    t_release = np.append(bag.releases, NEVER)[press]
     t_end = np.where(bumped, np.minimum(np.maximum(t_release, t_bump), t_next), t_end)
-    done = (t_end < _NEVER) & ~early & (t_end > command_t)
-    summary.unfinished += int(((t_end == _NEVER) & ~early).sum())
+    done = (t_end < NEVER) & ~early & (t_end > command_t)
+    summary.unfinished += int(((t_end == NEVER) & ~early).sum())
     by_bump = done & bumped
     by_change = done & ~bumped & (t_change <= t_next)
     summary.ended_by_bump += int(by_bump.sum())
@@ -387,16 +372,16 @@ def _recorded(
     # next command, over at most `settle` s before it (after the last command: `settle` s from
     # its completion) -- the same window as the next action's start, so the two agree.
     # settle = 0: the single pose at the command, and at the completion.
-    window = round(options.settle * _NS)
+    window = round(options.settle * NS)
     prev_end = np.concatenate([[np.iinfo(np.int64).min], t_end[:-1]])
     start_lo = np.maximum(np.minimum(prev_end, command_t), command_t - window)
-    end_at = np.where(t_end < _NEVER, t_end, t[-1])
+    end_at = np.where(t_end < NEVER, t_end, t[-1])
     if window > 0:
-        end_hi = np.where(t_next < _NEVER, t_next, np.minimum(end_at, t[-1]) + window)
-        end_lo = np.where(t_next < _NEVER, np.maximum(end_at, t_next - window), end_at)
+        end_hi = np.where(t_next < NEVER, t_next, np.minimum(end_at, t[-1]) + window)
+        end_lo = np.where(t_next < NEVER, np.maximum(end_at, t_next - window), end_at)
     else:
         end_lo = end_hi = end_at
-    state, next_state = _read_states(
+    state, next_state = read_states(
         bag,
         state_map,
         start=(start_lo, command_t),
@@ -408,8 +393,8 @@ def _recorded(
         shared=window > 0,
     )
 
-    robot, robot_next = _robot_labels(bag.labels, command_t, t_next, t_end)
-    return _frame(
+    robot, robot_next = robot_labels(bag.labels, command_t, t_next, t_end)
+    return steps_frame(
         {
             "t_start": command_t[done],
             "t_end": t_end[done],
@@ -425,8 +410,8 @@ def _recorded(
     )
 
 
-def _read_states(
-    bag: _Bag,
+def read_states(
+    bag: Bag,
     state_map: StateMap,
     *,
     start: tuple[NDArray[np.int64], NDArray[np.int64]],
@@ -468,212 +453,17 @@ def _read_states(
     return state, next_state
 
 
-def _window_mean(
-    bag: _Bag, lo_t: NDArray[np.int64], hi_t: NDArray[np.int64]
-) -> NDArray[np.float64]:
+def _window_mean(bag: Bag, lo_t: NDArray[np.int64], hi_t: NDArray[np.int64]) -> NDArray[np.float64]:
     """The mean position over poses with ``lo_t <= t <= hi_t`` (none: the last pose before)."""
     if len(lo_t) == 0:
         return np.zeros((0, 2))
     lo = np.searchsorted(bag.t, lo_t, side="left")
-    hi = np.searchsorted(bag.t, np.minimum(hi_t, _NEVER - 1), side="right")
+    hi = np.searchsorted(bag.t, np.minimum(hi_t, NEVER - 1), side="right")
     lo = np.minimum(lo, np.maximum(hi - 1, 0))
     return _window_means(bag.xy, lo, np.maximum(hi, lo + 1))
 
 
-def _stretches(bag: _Bag, options: SegmentOptions) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
-    """The first and last pose of each stretch of activity between pauses (see _inferred)."""
-    t, xy = bag.t, bag.xy
-    smooth = _moving_average(t, xy, options.smooth)
-    half = _NS // 4
-    lo = np.searchsorted(t, t - half, side="left")
-    hi = np.searchsorted(t, t + half, side="right") - 1
-    span = np.maximum(t[hi] - t[lo], 1) / _NS
-    active = np.hypot(*(smooth[hi] - smooth[lo]).T) / span > options.rest_speed
-    if bag.yaw is not None and len(bag.yaw):
-        heading = np.unwrap(bag.yaw)
-        active |= np.abs(heading[hi] - heading[lo]) / span > options.rest_turn
-    edges = np.diff(np.concatenate([[0], active.astype(np.int8), [0]]))
-    first, last = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1) - 1
-    # pauses shorter than `dwell` do not end an action (the base stops as it reverses)
-    if len(first) > 1:
-        joined = (t[first[1:]] - t[last[:-1]]) < round(options.dwell * _NS)
-        first = first[np.concatenate([[True], ~joined])]
-        last = last[np.concatenate([~joined, [True]])]
-    return first, last
-
-
-def _by_state_changes(
-    bag: _Bag, stretches: tuple[NDArray[np.intp], NDArray[np.intp]], options: SegmentOptions
-) -> bool:
-    """Whether ``bag``'s inferred actions are cut at state changes (``options.infer_by``)."""
-    if options.infer_by != "auto":
-        return options.infer_by == "state-changes"
-    changes = len(_held_entries(bag.t, bag.states, round(options.dwell * _NS)))
-    return changes > _CHANGES_PER_STRETCH * max(len(stretches[0]), 1)
-
-
-def _between_state_changes(
-    bag: _Bag, options: SegmentOptions, summary: SegmentSummary
-) -> pd.DataFrame:
-    """Actions of a robot that does not pause between them: one per stretch between two state
-    changes (of the smoothed positions), its direction the 45-degree sector of the displacement
-    from the first to the second. A stay shorter than ``dwell`` seconds is not a state (the
-    localisation's jitter across a boundary, or a corner clipped): it is merged away. The
-    stretch before the first change has no known start and is left out, as is the one after the
-    last."""
-    entered = _held_entries(bag.t, bag.states, round(options.dwell * _NS))
-    if len(entered) < 2:
-        return _frame({}, bag.name)
-    start, end = entered[:-1], entered[1:]
-    t0, t_end = bag.t[start], bag.t[end]
-    dx, dy = (bag.xy[end] - bag.xy[start]).T
-    keep = np.hypot(dx, dy) > 0
-    summary.no_motion += int((~keep).sum())
-    start, end, t0, t_end, dx, dy = (
-        start[keep],
-        end[keep],
-        t0[keep],
-        t_end[keep],
-        dx[keep],
-        dy[keep],
-    )
-    # a press of the bumper during the stretch marks it, as with pauses
-    press = np.searchsorted(bag.presses, t0, side="left")
-    bumped = np.append(bag.presses, _NEVER)[press] <= t_end
-    summary.ended_by_state_change += len(t0)
-    next_t0 = np.append(t0[1:], _NEVER)[: len(t0)]
-    robot, robot_next = _robot_labels(bag.labels, t0, next_t0, t_end)
-    return _frame(
-        {
-            "t_start": t0,
-            "t_end": t_end,
-            "state": bag.states[start],
-            "action": sector(dx, dy),
-            "next_state": bag.states[end],
-            "bumped": bumped,
-            "action_source": np.full(len(t0), "inferred"),
-            "robot_state": robot,
-            "robot_next_state": robot_next,
-        },
-        bag.name,
-    )
-
-
-def _held_entries(
-    t: NDArray[np.int64], states: NDArray[np.int32], dwell_ns: int
-) -> NDArray[np.intp]:
-    """Where the robot entered each state it then stayed in for at least ``dwell_ns``.
-
-    Shorter stays are jitter across a boundary (or a corner clipped) and do not count; an entry
-    is the first pose of the new state after the last stay that counted, so that jitter as the
-    robot crosses does not delay it. The first stay has no entry."""
-    runs = np.flatnonzero(np.concatenate([[True], states[1:] != states[:-1]]))
-    until = np.append(t[runs[1:]], t[-1])
-    held = (until - t[runs]) >= dwell_ns
-    entries: list[int] = []
-    current: int | None = None  # the state of the last stay that counted
-    first_seen: dict[int, int] = {}  # since then: each state's first pose
-    # one pass over the stays (about one per state change), not over the poses
-    for start, state, ok in zip(runs.tolist(), states[runs].tolist(), held.tolist(), strict=True):
-        if not ok:
-            first_seen.setdefault(state, start)
-            continue
-        if state != current:
-            if current is not None:
-                entries.append(first_seen.get(state, start))
-            current = state
-        first_seen = {}
-    return np.array(entries, dtype=np.intp)
-
-
-def _inferred(
-    bag: _Bag,
-    state_map: StateMap,
-    options: SegmentOptions,
-    summary: SegmentSummary,
-    stretches: tuple[NDArray[np.intp], NDArray[np.intp]],
-) -> pd.DataFrame:
-    """Actions from the motion alone: one per stretch of activity between pauses.
-
-    The decision layer pauses between actions; an action turns the base in place, drives it,
-    and after a bump backs it off. So an action is a stretch of activity -- the smoothed position
-    moving faster than ``rest_speed``, or the heading turning faster than ``rest_turn`` -- between
-    pauses of at least ``dwell`` seconds. Its direction is the heading at its end (the base drives
-    forward along it and backs off without turning), or the displacement from its start to its
-    bump or end. Its states are read as for recorded actions, from the pauses around it.
-    """
-    t, xy, n = bag.t, bag.xy, len(bag.t)
-    smooth = _moving_average(t, xy, options.smooth)
-    half = _NS // 4
-    first, last = stretches
-    t0, t1 = t[first], t[last]
-    press = np.searchsorted(bag.presses, t0, side="left")  # first press at or after the start
-    t_press = np.append(bag.presses, _NEVER)[press]
-    bumped = t_press <= t1 + half
-    t_release = np.append(bag.releases, _NEVER)[press]
-    t_end = np.where(bumped, np.maximum(np.minimum(t_release, _NEVER - 1), t1), t1)
-    # a source without orientation (every yaw the same) leaves only the displacement
-    has_heading = bag.yaw is not None and len(bag.yaw) > 1 and np.ptp(bag.yaw) > 0
-    if options.infer_from == "heading" and has_heading and bag.yaw is not None:
-        tail_from = np.searchsorted(t, t1 - half, side="left")
-        s_cos = _window_sum(np.cos(bag.yaw), tail_from, last + 1)
-        s_sin = _window_sum(np.sin(bag.yaw), tail_from, last + 1)
-        dx, dy = s_cos, s_sin
-    else:
-        until = np.where(bumped, np.searchsorted(t, t_press, side="right") - 1, last)
-        dx, dy = (smooth[np.clip(until, 0, n - 1)] - smooth[first]).T
-    keep = np.hypot(dx, dy) > 0
-    summary.no_motion += int((~keep).sum())
-    t0, t_end, bumped, dx, dy = t0[keep], t_end[keep], bumped[keep], dx[keep], dy[keep]
-    action = sector(dx, dy)
-    window = round(options.settle * _NS)
-    prev_end = np.concatenate([[np.iinfo(np.int64).min], t_end[:-1]])
-    next_t0 = np.append(t0[1:], _NEVER)[: len(t0)]
-    if window > 0:
-        start_lo = np.maximum(np.minimum(prev_end, t0), t0 - window)
-        end_lo = np.where(next_t0 < _NEVER, np.maximum(t_end, next_t0 - window), t_end)
-        end_hi = np.where(next_t0 < _NEVER, next_t0, np.minimum(t_end, t[-1]) + window)
-    else:
-        start_lo, end_lo, end_hi = t0, t_end, t_end
-    state, next_state = _read_states(
-        bag,
-        state_map,
-        start=(start_lo, t0),
-        end=(end_lo, end_hi),
-        unbumped=~bumped,
-        heading=np.arctan2(dy, dx),
-        band=options.band,
-        summary=summary,
-        shared=window > 0,
-    )
-    summary.ended_by_bump += int(bumped.sum())
-    summary.ended_by_state_change += int((~bumped & (next_state != state)).sum())
-    summary.ended_in_place += int((~bumped & (next_state == state)).sum())
-    robot, robot_next = _robot_labels(bag.labels, t0, next_t0, t_end)
-    return _frame(
-        {
-            "t_start": t0,
-            "t_end": t_end,
-            "state": state,
-            "action": action,
-            "next_state": next_state,
-            "bumped": bumped,
-            "action_source": np.full(len(t0), "inferred"),
-            "robot_state": robot,
-            "robot_next_state": robot_next,
-        },
-        bag.name,
-    )
-
-
-def _window_sum(
-    values: NDArray[np.float64], lo: NDArray[np.intp], hi: NDArray[np.intp]
-) -> NDArray[np.float64]:
-    total = np.concatenate([[0.0], np.cumsum(values)])
-    return np.asarray(total[hi] - total[lo], dtype=np.float64)
-
-
-def _robot_labels(
+def robot_labels(
     labels: tuple[NDArray[np.int64], NDArray[np.float64]],
     t_start: NDArray[np.int64],
     t_next: NDArray[np.int64],
@@ -684,10 +474,10 @@ def _robot_labels(
     values = label_v.astype(np.int64)
     before = np.searchsorted(label_t, t_start, side="right") - 1
     # at or before the next command; after the last command, the last label if it came later
-    horizon = np.where(t_next < _NEVER, t_next, _NEVER - 1)
+    horizon = np.where(t_next < NEVER, t_next, NEVER - 1)
     upto = np.searchsorted(label_t, horizon, side="right") - 1
     if len(label_t):
-        stale = (t_next == _NEVER) & (label_t[np.maximum(upto, 0)] < t_end)
+        stale = (t_next == NEVER) & (label_t[np.maximum(upto, 0)] < t_end)
         upto = np.where(stale, -1, upto)
     return _labels(values, before), _labels(values, upto)
 
@@ -698,7 +488,7 @@ def _labels(values: NDArray[np.int64], index: NDArray[np.intp]) -> pd.arrays.Int
     return pd.arrays.IntegerArray(picked.astype(np.int32), ~known)
 
 
-def _frame(columns: dict[str, object], bag: str) -> pd.DataFrame:
+def steps_frame(columns: dict[str, object], bag: str) -> pd.DataFrame:
     """A steps frame with the STEPS columns and dtypes."""
     frame = pd.DataFrame({f.name: columns.get(f.name, []) for f in STEPS.arrow if f.name != "bag"})
     frame = frame.astype(
