@@ -11,10 +11,8 @@ connections and chunk infos are read from its index section here, and its chunks
 sequential scan instead (:mod:`pipeline.salvage`: the ``mcap`` library's stream reader, or a
 scan of the ROS 1 records), which keeps whatever is readable and records the stretches it lost.
 
-Message definitions come from the bag itself (ROS 1 connection headers, MCAP schemas, rosbag2
-``message_definitions``); a type the bag does not define is taken from a ``--msg-dir`` folder of
-``.msg`` files, then from a standard typestore: the one named by the user, else the bag's ROS
-distro (rosbag2 metadata), else ROS 1 Noetic for ROS 1 bags and ROS 2 Humble for ROS 2 ones.
+Message definitions come from the bag itself, then from ``--msg-dir``, then from a standard
+typestore (:mod:`pipeline.typestores`).
 """
 
 from __future__ import annotations
@@ -32,8 +30,6 @@ from rosbags.rosbag1 import ReaderError as ReaderError1
 from rosbags.rosbag2 import Reader as Reader2
 from rosbags.rosbag2 import ReaderError as ReaderError2
 from rosbags.serde import SerdeError
-from rosbags.typesys import Stores, TypesysError, get_types_from_idl, get_types_from_msg
-from rosbags.typesys import get_typestore as _get_typestore
 
 from pipeline.chunks import (
     ChunkPlan,
@@ -44,6 +40,12 @@ from pipeline.chunks import (
     ros1_plan,
 )
 from pipeline.errors import BagError, UnknownTypeError
+from pipeline.typestores import (
+    build_typestore,
+    fallback_store,
+    full_msgtype,
+    types_from_msg_dir,
+)
 
 if TYPE_CHECKING:
     from rosbags.interfaces.typing import Typesdict
@@ -55,8 +57,6 @@ __all__ = [
     "RawMessage",
     "Recording",
     "TopicInfo",
-    "build_typestore",
-    "full_msgtype",
     "merged_messages",
     "open_recording",
     "ros1_catalogue",
@@ -188,14 +188,14 @@ def open_recording(
     if not path.exists():
         msg = f"{str(path)!r} does not exist; give {_FORMS}"
         raise BagError(msg)
-    extra = _types_from_msg_dir(msg_dir) if msg_dir is not None else {}
+    extra = types_from_msg_dir(msg_dir) if msg_dir is not None else {}
     if path.is_dir():
         if not (path / "metadata.yaml").is_file():
             msg = (
                 f"{str(path)!r} is a folder without metadata.yaml (not a ROS 2 bag); give {_FORMS}"
             )
             raise BagError(msg)
-        fallback = _fallback_store(path, typestore, ros1=False)
+        fallback = fallback_store(path, typestore, ros1=False)
         return _open_rosbags(path, Reader2, "ros2", fallback, extra, salvage=salvage)
     try:
         with path.open("rb") as stream:
@@ -203,7 +203,7 @@ def open_recording(
     except OSError as err:
         msg = f"cannot read {str(path)!r}: {err.strerror}"
         raise BagError(msg) from err
-    fallback = _fallback_store(path, typestore, ros1=head.startswith(_ROS1_MAGIC))
+    fallback = fallback_store(path, typestore, ros1=head.startswith(_ROS1_MAGIC))
     if head.startswith(_ROS1_MAGIC):
         return _open_ros1(path, fallback, extra, salvage=salvage)
     if head.startswith(_MCAP_MAGIC):
@@ -228,94 +228,6 @@ def _damaged(
         else "repair or re-record it (--salvage reads damaged ROS 1 bags and MCAP files only)"
     )
     return BagError(f"{str(path)!r} is truncated or corrupt{at}: {cause}; {fix}")
-
-
-def _fallback_store(path: Path, name: str | None, *, ros1: bool) -> Typestore:
-    """The standard typestore for types the bag does not define."""
-    if name is not None:
-        try:
-            return _get_typestore(Stores(name.lower()))
-        except ValueError as err:
-            known = ", ".join(s.value for s in Stores)
-            msg = f"unknown typestore {name!r}; use one of: {known}"
-            raise BagError(msg) from err
-    distro = _ros_distro(path)
-    if distro is not None:
-        with suppress(ValueError):
-            return _get_typestore(Stores(f"ros2_{distro.lower()}"))
-    return _get_typestore(Stores.ROS1_NOETIC if ros1 else Stores.ROS2_HUMBLE)
-
-
-def _ros_distro(path: Path) -> str | None:
-    meta = path / "metadata.yaml"
-    if not meta.is_file():
-        return None
-    for line in meta.read_text(errors="replace").splitlines():
-        key, _, value = line.strip().partition(":")
-        if key == "ros_distro" and value.strip():
-            return value.strip().strip("'\"")
-    return None
-
-
-def _types_from_msg_dir(msg_dir: Path) -> Typesdict:
-    """Types from ``DIR/pkg/msg/Name.msg`` (or ``DIR/pkg/Name.msg``) files."""
-    if not msg_dir.is_dir():
-        msg = f"--msg-dir {str(msg_dir)!r} is not a folder; give a folder of pkg/msg/Name.msg files"
-        raise BagError(msg)
-    types: Typesdict = {}
-    for file in sorted(msg_dir.rglob("*.msg")):
-        pkg = file.parent.parent.name if file.parent.name == "msg" else file.parent.name
-        try:
-            types.update(get_types_from_msg(file.read_text(), f"{pkg}/msg/{file.stem}"))
-        except TypesysError as err:
-            msg = f"cannot parse the message definition {str(file)!r}: {err}; fix the .msg file"
-            raise BagError(msg) from err
-    return types
-
-
-def full_msgtype(name: str) -> str:
-    """A message type as ``pkg/msg/Name``: a ROS 1 ``pkg/Name`` gets its ``msg/``."""
-    pkg, _, rest = name.partition("/")
-    return name if rest.startswith("msg/") else f"{pkg}/msg/{rest}"
-
-
-def build_typestore(
-    definitions: Sequence[tuple[str, str, str]],
-    fallback: Typestore,
-    extra: Typesdict,
-    path: Path,
-    needed: set[str],
-) -> Typestore:
-    """A typestore: the bag's own definitions, then --msg-dir types, then (only when a type of
-    the bag is still missing: registering a whole store is slow) the fallback store."""
-    types: Typesdict = {}
-    for msgtype, form, text in definitions:
-        try:
-            if form == "msg":
-                types.update(get_types_from_msg(text, msgtype))
-            elif form == "idl":
-                sep = "=" * 80 + "\n"
-                parts = text.split(sep)[1:] if text.startswith(f"{sep}IDL: ") else [text]
-                for part in parts:
-                    types.update(
-                        get_types_from_idl(
-                            part.split("\n", 1)[1] if part.startswith("IDL: ") else part
-                        )
-                    )
-        except TypesysError as err:
-            msg = (
-                f"{str(path)!r}: the bag's definition of {msgtype!r} does not parse ({err}); "
-                "give it with --msg-dir"
-            )
-            raise UnknownTypeError(msg) from err
-    for name, definition in extra.items():
-        types.setdefault(name, definition)
-    if needed - types.keys() - {"builtin_interfaces/msg/Time", "builtin_interfaces/msg/Duration"}:
-        for name, definition in fallback.fielddefs.items():
-            types.setdefault(name, definition)
-    store = _get_typestore(Stores.EMPTY)
-    store.register(types)
-    return store
 
 
 def ros1_catalogue(

@@ -24,11 +24,10 @@ from pipeline.bags import (
     RawMessage,
     Recording,
     TopicInfo,
-    build_typestore,
-    full_msgtype,
     ros1_catalogue,
 )
 from pipeline.chunks import header_fields
+from pipeline.typestores import build_typestore, full_msgtype
 
 if TYPE_CHECKING:
     from rosbags.interfaces.typing import Typesdict
