@@ -100,8 +100,6 @@ class MapOptions:
             )
             raise MapError(msg)
         make_builder(self.method, self.spacing, self.states, self.seed)
-        if self.map_path is not None:
-            StateMap.read(self.map_path)
 
     def used(self) -> dict[str, Any]:
         """The options that made the map, for the provenance: a reused map's path, or these."""
@@ -233,9 +231,10 @@ def build_map(poses_path: Path, options: MapOptions) -> StateMap:
     return _map_of(read_poses(poses_path), options)
 
 
-def _map_of(poses: Poses, options: MapOptions) -> StateMap:
+def _map_of(poses: Poses, options: MapOptions, reused: StateMap | None = None) -> StateMap:
     if options.map_path is not None:
-        return StateMap.read(options.map_path).with_samples(poses)
+        read = reused if reused is not None else StateMap.read(options.map_path)
+        return read.with_samples(poses)
     builder = make_builder(options.method, options.spacing, options.states, options.seed)
     return StateMap.build(poses, builder)
 
@@ -249,8 +248,11 @@ def build_tables(
     *,
     inputs: Sequence[InputFile] | None = None,
     parameters: Mapping[str, Any] | None = None,
+    reused: StateMap | None = None,
 ) -> TablesResult:
     """Map, segment and estimate; write the three tables into ``out_dir``.
+
+    ``reused``: the map of ``options.map_path``, where the caller has read it already.
 
     ``inputs`` and ``parameters`` go into every file's provenance (the bags and ingest options
     when called by ``metanav transitions``; the Parquet inputs otherwise).
@@ -260,10 +262,9 @@ def build_tables(
     segment_options = segment_options or SegmentOptions()
     poses = read_poses(poses_path)
     events = read_events(events_path) if events_path is not None else Events.empty()
-    sessions = read_provenance(poses_path, POSES.name, POSES.version).summary.get("sessions")
-    poses, events = by_session(poses, events, sessions or ())
+    poses, events = by_session(poses, events, poses.sessions)
     _check_same_ingest(poses, events, events_path)
-    state_map = _map_of(poses, options)
+    state_map = _map_of(poses, options, reused)
     steps, segments = segment(poses, state_map, events, segment_options)
     table = estimate(steps, state_map.n_states)
     labels = compare_labels(steps)
@@ -332,7 +333,8 @@ def transitions_from_bags(
     """
     ingest_options = ingest_options or IngestOptions()
     options = options or MapOptions()
-    options.check()  # before the ingest, which may take minutes
+    options.check()  # before the ingest, which may take minutes, and so is the map read
+    reused = StateMap.read(options.map_path) if options.map_path is not None else None
     out_dir = Path(out_dir)
     made_out_dir = not out_dir.exists()
     try:
@@ -356,6 +358,7 @@ def transitions_from_bags(
             segment_options,
             inputs=inputs,
             parameters={"ingest": json_safe(asdict(ingest_options))},
+            reused=reused,
         )
         for made in staging.iterdir():
             made.replace(out_dir / made.name)

@@ -28,7 +28,6 @@ from pipeline.segment import (
     Bag,
     SegmentOptions,
     SegmentSummary,
-    moving_average,
     read_states,
     robot_labels,
     sector,
@@ -48,16 +47,16 @@ def infer_actions(
 ) -> pd.DataFrame:
     """The inferred actions of one bag, cut at its pauses or at its state changes."""
     stretches = _stretches(bag, options)
-    if _by_state_changes(bag, stretches, options):
+    entered = _held_entries(bag.t, bag.states, round(options.dwell * NS))
+    if _by_state_changes(len(entered), len(stretches[0]), options):
         summary.cut_at_state_changes.append(bag.name)
-        return _between_state_changes(bag, options, summary)
+        return _between_state_changes(bag, entered, summary)
     return _inferred(bag, state_map, options, summary, stretches)
 
 
 def _stretches(bag: Bag, options: SegmentOptions) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
     """The first and last pose of each stretch of activity between pauses (see _inferred)."""
-    t, xy = bag.t, bag.xy
-    smooth = moving_average(t, xy, options.smooth)
+    t, smooth = bag.t, bag.smooth
     half = NS // 4
     lo = np.searchsorted(t, t - half, side="left")
     hi = np.searchsorted(t, t + half, side="right") - 1
@@ -76,26 +75,23 @@ def _stretches(bag: Bag, options: SegmentOptions) -> tuple[NDArray[np.intp], NDA
     return first, last
 
 
-def _by_state_changes(
-    bag: Bag, stretches: tuple[NDArray[np.intp], NDArray[np.intp]], options: SegmentOptions
-) -> bool:
-    """Whether ``bag``'s inferred actions are cut at state changes (``options.infer_by``)."""
+def _by_state_changes(changes: int, stretches: int, options: SegmentOptions) -> bool:
+    """Whether a bag with ``changes`` (held) state changes and ``stretches`` stretches of
+    activity is cut at its state changes (``options.infer_by``)."""
     if options.infer_by != "auto":
         return options.infer_by == "state-changes"
-    changes = len(_held_entries(bag.t, bag.states, round(options.dwell * NS)))
-    return changes > CHANGES_PER_STRETCH * max(len(stretches[0]), 1)
+    return changes > CHANGES_PER_STRETCH * max(stretches, 1)
 
 
 def _between_state_changes(
-    bag: Bag, options: SegmentOptions, summary: SegmentSummary
+    bag: Bag, entered: NDArray[np.intp], summary: SegmentSummary
 ) -> pd.DataFrame:
     """Actions of a robot that does not pause between them: one per stretch between two state
     changes (of the smoothed positions), its direction the 45-degree sector of the displacement
     from the first to the second. A stay shorter than ``dwell`` seconds is not a state (the
     localisation's jitter across a boundary, or a corner clipped): it is merged away. The
     stretch before the first change has no known start and is left out, as is the one after the
-    last."""
-    entered = _held_entries(bag.t, bag.states, round(options.dwell * NS))
+    last. ``entered``: the first pose of each held stay (:func:`_held_entries`)."""
     if len(entered) < 2:
         return steps_frame({}, bag.name)
     start, end = entered[:-1], entered[1:]
@@ -176,8 +172,7 @@ def _inferred(
     forward along it and backs off without turning), or the displacement from its start to its
     bump or end. Its states are read as for recorded actions, from the pauses around it.
     """
-    t, xy, n = bag.t, bag.xy, len(bag.t)
-    smooth = moving_average(t, xy, options.smooth)
+    t, smooth, n = bag.t, bag.smooth, len(bag.t)
     half = NS // 4
     first, last = stretches
     t0, t1 = t[first], t[last]

@@ -36,6 +36,7 @@ class Poses:
     frame: str
     source: Path | None = None
     yaw: NDArray[np.float64] | None = None  #: heading (rad), where the source gives it
+    sessions: tuple[tuple[str, ...], ...] = ()  #: ingest's sessions (bags segmented as one)
 
     def __len__(self) -> int:
         return len(self.t)
@@ -49,7 +50,7 @@ class Poses:
 def read_poses(path: Path) -> Poses:
     """Read a ``poses.parquet`` of ingest; refuses other schemas, versions and mixed frames."""
     path = Path(path)
-    read_provenance(path, POSES.name, POSES.version)
+    provenance = read_provenance(path, POSES.name, POSES.version)
     names = ["t", "x", "y", "yaw", "frame", "bag"]
     try:
         source = pq.ParquetFile(path, read_dictionary=["frame", "bag"])
@@ -97,6 +98,7 @@ def read_poses(path: Path) -> Poses:
         frame=frames[1][0] if frames[1] else "",
         source=path,
         yaw=yaw,
+        sessions=tuple(tuple(group) for group in provenance.summary.get("sessions", ())),
     )
     poses.__dict__["xy"] = xy  # the cached (N, 2) positions are the arrays read
     return poses

@@ -228,12 +228,14 @@ def segment(
             t = poses.t[rows]
         xy = poses.xy[rows]
         presses, releases = _bump_intervals(*events.select("bump", name))
+        smooth = moving_average(t, xy, options.smooth)
         bag = Bag(
             name=name,
             t=t,
             xy=xy,
+            smooth=smooth,
             yaw=None if poses.yaw is None else poses.yaw[rows],
-            states=state_map.assign(*moving_average(t, xy, options.smooth).T),
+            states=state_map.assign(*smooth.T),
             commands=events.select("action", name),
             presses=presses,
             releases=releases,
@@ -260,8 +262,9 @@ class Bag(NamedTuple):
     name: str
     t: NDArray[np.int64]
     xy: NDArray[np.float64]
+    smooth: NDArray[np.float64]  # the positions' centred moving average (``smooth`` seconds)
     yaw: NDArray[np.float64] | None
-    states: NDArray[np.int32]
+    states: NDArray[np.int32]  # of the smoothed positions
     commands: tuple[NDArray[np.int64], NDArray[np.float64]]
     presses: NDArray[np.int64]  # bumper pressed
     releases: NDArray[np.int64]  # the end of each press's back-off (its release)
