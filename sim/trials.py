@@ -116,7 +116,7 @@ class TrialRobot(Robot):
         """
         tick_start, state = self.tick, self.state
         self.idle(1.0)  # the hand comes
-        self._append(np.array([x]), np.array([y]), np.array([self.pose[2]]))
+        self.place(x, y)  # the wheels do not turn: no odometry, the SLAM estimate follows
         self.idle(1.0)  # and goes
         outcome = Outcome(
             action=int(action),

@@ -15,6 +15,7 @@ from metanav.provenance import Provenance, write_parquet_atomic
 from metanav.schemas import STATES
 from sim.arena import default_arena, even_centres
 from sim.errors import SimError
+from sim.recorder import OdometryModel, odometry
 from sim.robot import RobotParams
 from sim.task import load_task
 from sim.trials import TrialsConfig, default_task, run_trial
@@ -92,6 +93,12 @@ def test_a_trial_pays_on_arrival_and_carries_the_robot_back() -> None:
     after = paid[paid + 1 < len(cols["state"])] + 1
     assert (cols["next_state"][after] == 0).all()  # carried back to the initial state
     assert all(run.outcomes[k].next_state == 0 for k in after)
+    # each carry is the experimenter's hand: a carried tick, no wheel motion in the odometry
+    timeline = run.robot.timeline()
+    assert len(timeline.carried) == len(after) > 0
+    odo = odometry(timeline, OdometryModel(), np.random.default_rng(0))
+    k = timeline.carried
+    assert (odo.x[k] == odo.x[k - 1]).all() and (odo.v[k] == 0.0).all()
 
 
 def test_synth_trials_refuses_table_changes_and_unknown_states(
