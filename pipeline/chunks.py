@@ -34,6 +34,7 @@ from pipeline.poses import words
 __all__ = [
     "Block",
     "ChunkPlan",
+    "decompress_chunk",
     "header_fields",
     "mcap_plan",
     "read_blocks",
@@ -197,17 +198,25 @@ def mcap_plan(path: Path, storage: Any, wanted: set[str]) -> ChunkPlan | None:
     return plan if _in_order(chunks) else None
 
 
+def decompress_chunk(kind: bytes, data: bytes, complete: bool = True) -> bytes:
+    """A ROS 1 chunk's records from its stored bytes (``compression`` none, bz2 or lz4); a chunk
+    cut short (``complete=False``, salvage) gives what its start decompresses to."""
+    if kind == b"none":
+        return data
+    if kind == b"bz2":
+        return bz2.decompress(data) if complete else bz2.BZ2Decompressor().decompress(data)
+    if kind == b"lz4":
+        if complete:
+            return bytes(lz4.frame.decompress(data))
+        return bytes(lz4.frame.LZ4FrameDecompressor().decompress(data))
+    msg = f"unknown chunk compression {kind!r}"
+    raise ValueError(msg)
+
+
 def _ros1_chunk(stream: Any, chunk: _Chunk, ids: frozenset[int]) -> _Part:
     stream.seek(chunk.pos)
     fields, data = _record(stream)
-    kind = fields.get("compression", b"none")
-    if kind == b"bz2":
-        data = bz2.decompress(data)
-    elif kind == b"lz4":
-        data = bytes(lz4.frame.decompress(data))
-    elif kind != b"none":
-        msg = f"unknown chunk compression {kind!r}"
-        raise ValueError(msg)
+    data = decompress_chunk(fields.get("compression", b"none"), data)
     times, offsets, conns = [], [], []
     while True:  # the index records that follow the chunk, one per connection
         at = stream.tell()

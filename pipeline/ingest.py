@@ -152,12 +152,11 @@ def ingest(
         recordings.sort(key=lambda r: r.start_ns)
         source = choose_pose_source(recordings, options)
         for recording in recordings:
-            for topic in source.topics:
-                if topic in recording.topics and not all(
-                    standard_layout(recording.typestore, source.shape, recording.encoding)
-                    for _ in [0]
-                ):
-                    recording.require_type(recording.topics[topic].msgtype, topic)
+            # a pose message of the standard layout is decoded without its definition
+            if not standard_layout(recording.typestore, source.shape, recording.encoding):
+                for topic in source.topics:
+                    if topic in recording.topics:
+                        recording.require_type(recording.topics[topic].msgtype, topic)
             for topic in options.event_topics():
                 if topic in recording.topics:
                     recording.require_type(recording.topics[topic].msgtype, topic)

@@ -10,13 +10,10 @@ byte offset where reading failed.
 
 from __future__ import annotations
 
-import bz2
 import struct
 from collections.abc import Iterator
 from pathlib import Path
 from typing import IO, TYPE_CHECKING, Any
-
-import lz4.frame  # type: ignore[import-untyped]
 
 from pipeline.bags import (
     Encoding,
@@ -26,7 +23,7 @@ from pipeline.bags import (
     TopicInfo,
     ros1_catalogue,
 )
-from pipeline.chunks import header_fields
+from pipeline.chunks import decompress_chunk, header_fields
 from pipeline.typestores import build_typestore, full_msgtype
 
 if TYPE_CHECKING:
@@ -65,19 +62,6 @@ class _Damage:
             self._open = None
 
 
-def _decompress(kind: bytes, data: bytes, complete: bool) -> bytes:
-    if kind == b"none":
-        return data
-    if kind == b"bz2":
-        return bz2.BZ2Decompressor().decompress(data) if not complete else bz2.decompress(data)
-    if kind == b"lz4":
-        if complete:
-            return bytes(lz4.frame.decompress(data))
-        return bytes(lz4.frame.LZ4FrameDecompressor().decompress(data))
-    msg = f"unknown chunk compression {kind!r}"
-    raise ValueError(msg)
-
-
 def _scan_ros1(
     path: Path,
     wanted: set[int] | None,
@@ -107,7 +91,7 @@ def _scan_ros1(
                 connections.setdefault(struct.unpack("<I", fields["conn"])[0], header_fields(data))
             elif op == _OP_CHUNK:
                 try:
-                    inner = _decompress(fields.get("compression", b"none"), data, complete)
+                    inner = decompress_chunk(fields.get("compression", b"none"), data, complete)
                 except (OSError, ValueError, RuntimeError, EOFError) as err:
                     damage.fail(offset, f"unreadable chunk: {err}")
                     continue

@@ -10,6 +10,7 @@ and from the first :data:`TF_SCAN` messages of the tf topic.
 from __future__ import annotations
 
 import itertools
+import weakref
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
@@ -63,39 +64,59 @@ def _describe(recordings: Sequence[Recording]) -> str:
     return "; ".join(f"{r.name!r} has {r.describe_topics()}" for r in recordings)
 
 
-def _scan_tf(recordings: Sequence[Recording]) -> tuple[set[Edge], set[Edge], dict[Edge, Transform]]:
+_TfScan = tuple[set[Edge], set[Edge], dict[Edge, Transform]]
+#: Each recording's tf scan, made once: choosing a source and checking each bag ask again.
+_SCANS: weakref.WeakKeyDictionary[Recording, _TfScan] = weakref.WeakKeyDictionary()
+
+
+def _scan_tf(recordings: Sequence[Recording]) -> _TfScan:
+    """The tf edges of ``recordings`` (all, and those of the tf topic), and the static ones."""
     edges: set[Edge] = set()
     dynamic: set[Edge] = set()
     static: dict[Edge, Transform] = {}
     for r in recordings:
-        fast = standard_layout(r.typestore, "tf", r.encoding)
-        for topics, limit in ((STATIC_TF_TOPICS, None), (TF_TOPICS, TF_SCAN)):
-            names = {t for t in topics if t in r.topics and r.topics[t].msgtype in TF_TYPES}
-            raws: list[bytes] = []
-            stamps: list[int] = []
-            types: dict[str, str] = {}
-            for t, topic, raw in r.messages(names):
-                raws.append(raw)
-                stamps.append(t)
-                types.setdefault(topic, r.topics[topic].msgtype)
-                if limit is not None and len(raws) >= limit:
-                    break
-            if not raws:
-                continue
-            tf = decode_tf(
-                raws,
-                np.array(stamps, np.int64),
-                encoding=r.encoding,
-                fast=fast,
-                deserialize=r.deserialize,
-                msgtype=next(iter(types.values())),
-            )
-            for i, edge in enumerate(zip(tf.parent, tf.child, strict=True)):
-                edges.add(edge)
-                if limit is None:
-                    static[edge] = (tf.translation[i], tf.rotation[i])
-                else:
-                    dynamic.add(edge)
+        if r not in _SCANS:
+            _SCANS[r] = _scan_one(r)
+        e, d, st = _SCANS[r]
+        edges |= e
+        dynamic |= d
+        static.update(st)
+    return edges, dynamic, static
+
+
+def _scan_one(r: Recording) -> _TfScan:
+    """One recording's tf edges: the static topics in full, the first TF_SCAN of /tf."""
+    edges: set[Edge] = set()
+    dynamic: set[Edge] = set()
+    static: dict[Edge, Transform] = {}
+    fast = standard_layout(r.typestore, "tf", r.encoding)
+    for topics, limit in ((STATIC_TF_TOPICS, None), (TF_TOPICS, TF_SCAN)):
+        names = {t for t in topics if t in r.topics and r.topics[t].msgtype in TF_TYPES}
+        raws: list[bytes] = []
+        stamps: list[int] = []
+        types: dict[str, str] = {}
+        for t, topic, raw in r.messages(names):
+            raws.append(raw)
+            stamps.append(t)
+            types.setdefault(topic, r.topics[topic].msgtype)
+            if limit is not None and len(raws) >= limit:
+                break
+        if not raws:
+            continue
+        tf = decode_tf(
+            raws,
+            np.array(stamps, np.int64),
+            encoding=r.encoding,
+            fast=fast,
+            deserialize=r.deserialize,
+            msgtype=next(iter(types.values())),
+        )
+        for i, edge in enumerate(zip(tf.parent, tf.child, strict=True)):
+            edges.add(edge)
+            if limit is None:
+                static[edge] = (tf.translation[i], tf.rotation[i])
+            else:
+                dynamic.add(edge)
     return edges, dynamic, static
 
 
