@@ -337,10 +337,6 @@ def compute_gap(inputs: GapInputs, options: GapOptions | None = None) -> GapResu
                 inputs.paths[2] / TABLE_FILE if inputs.paths[2].is_dir() else inputs.paths[2]
             ),
         ],
-        parameters={**_plain_options(options), "trial_parameters": dict(inputs.trial_parameters)},
+        parameters={**asdict(options), "trial_parameters": dict(inputs.trial_parameters)},
     )
     return GapResult(metrics, real, sim, dynamics, visitation, bands, change, options, provenance)
-
-
-def _plain_options(options: GapOptions) -> dict[str, Any]:
-    return asdict(options)

@@ -96,7 +96,6 @@ class GapInputs:
     change: int | None
     paths: tuple[Path, Path, Path]
     trial_parameters: Mapping[str, Any]
-    sim_parameters: Mapping[str, Any]
 
 
 # ------------------------------------------------------------------------------------ input
@@ -211,7 +210,6 @@ def load_inputs(
         change=change,
         paths=(Path(trials_path), Path(sim_dir), Path(table_dir)),
         trial_parameters=trial_prov.parameters,
-        sim_parameters=sim_prov.parameters,
     )
 
 

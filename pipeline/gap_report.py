@@ -17,6 +17,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 from metanav.provenance import atomic_output, json_safe, write_json_atomic
+from pipeline.gap_stats import smoothed
 
 if TYPE_CHECKING:
     from matplotlib.axes import Axes
@@ -64,14 +65,6 @@ def _curve_figure(result: GapResult, key: str, ylabel: str, path: Path) -> None:
     plt.close(fig)
 
 
-def _smooth(values: np.ndarray, window: int) -> np.ndarray:
-    width = max(1, min(window, values.size))
-    kernel = np.ones(width) / width
-    return np.convolve(values, kernel, mode="same") / np.convolve(
-        np.ones_like(values), kernel, mode="same"
-    )
-
-
 def _selection_figure(result: GapResult, path: Path) -> None:
     selection = result.metrics["selection"]
     window = result.options.window
@@ -81,7 +74,7 @@ def _selection_figure(result: GapResult, path: Path) -> None:
         (result.real, "tab:red", "real"),
     ):
         share = np.nanmean(runs.matrix("winner_mb"), axis=0)
-        ax.plot(np.arange(runs.steps), _smooth(share, window), color=color,
+        ax.plot(np.arange(runs.steps), smoothed(share, window), color=color,
                 label=f"{label} ({runs.n_runs} runs)")  # fmt: skip
     for segment in selection["segments"]:
         for who, color in (("sim", "tab:blue"), ("real", "tab:red")):

@@ -52,6 +52,7 @@ __all__ = [
     "mean_band",
     "phase_timing",
     "resamples_needed",
+    "smoothed",
     "total_variation",
 ]
 
@@ -427,6 +428,16 @@ def mean_band(
     return np.asarray(lows), np.asarray(highs)
 
 
+def smoothed(values: NDArray[np.float64], window: int) -> NDArray[np.float64]:
+    """A centred moving average of ``window`` samples; the edges, where a "same" convolution
+    averages fewer samples, are rescaled to the mean of those it has."""
+    width = max(1, min(window, values.size))
+    kernel = np.ones(width) / width
+    out: NDArray[np.float64] = np.convolve(values, kernel, mode="same")
+    out /= np.convolve(np.ones_like(values), kernel, mode="same")
+    return out
+
+
 def phase_timing(
     p_mb: FloatArray, start: int = 0, window: int = 100, hold: int = 100
 ) -> tuple[int | None, int | None]:
@@ -440,10 +451,7 @@ def phase_timing(
     p_mb = np.asarray(p_mb, dtype=np.float64)
     if p_mb.size == 0:
         return None, None
-    width = max(1, min(window, p_mb.size))
-    smooth = np.convolve(p_mb, np.ones(width) / width, mode="same")
-    # Edges of a "same" convolution average fewer samples: rescale them.
-    smooth /= np.convolve(np.ones_like(p_mb), np.ones(width) / width, mode="same")
+    smooth = smoothed(p_mb, window)
     above = np.flatnonzero(smooth > 0.5)
     if above.size == 0:
         return None, None

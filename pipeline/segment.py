@@ -324,14 +324,6 @@ def _bump_intervals(
     return presses, np.where(release < nxt, release, presses)
 
 
-def _state_at(
-    t: NDArray[np.int64], states: NDArray[np.int32], at: NDArray[np.int64]
-) -> NDArray[np.int32]:
-    """The state of the last pose at or before each time (times before the first pose: -1)."""
-    index = np.searchsorted(t, at, side="right") - 1
-    return np.asarray(np.where(index >= 0, states[np.maximum(index, 0)], -1), dtype=np.int32)
-
-
 def _first_after(times: NDArray[np.int64], at: NDArray[np.int64]) -> NDArray[np.int64]:
     """The first of ``times`` strictly after each of ``at`` (never: the int64 maximum)."""
     padded = np.append(times, NEVER)

@@ -244,8 +244,8 @@ class KMeansMap:
             raise MapError(msg)
         rng = np.random.default_rng(self.seed)
         centroids, labels = kmeans2(xy, self.states, minit="++", rng=rng)
-        used = np.unique(labels)
-        order = used[np.argsort(_first_index(labels, used))]  # by first visit
+        used, first = np.unique(labels, return_index=True)
+        order = used[np.argsort(first)]  # by first visit
         return np.asarray(centroids[order], dtype=np.float64)
 
     def parameters(self) -> dict[str, Any]:
@@ -270,12 +270,6 @@ class GridMap:
 
     def parameters(self) -> dict[str, Any]:
         return {"method": self.method, "spacing": self.spacing}
-
-
-def _first_index(labels: NDArray[Any], values: NDArray[Any]) -> NDArray[np.int64]:
-    _, first = np.unique(labels, return_index=True)
-    lookup = dict(zip(np.unique(labels).tolist(), first.tolist(), strict=True))
-    return np.array([lookup[v] for v in values.tolist()], dtype=np.int64)
 
 
 def make_builder(

@@ -50,9 +50,10 @@ from metanav.provenance import (
     Provenance,
     describe_inputs,
     json_safe,
+    read_provenance,
     write_parquet_atomic,
 )
-from metanav.schemas import TRACES
+from metanav.schemas import POSES, TRACES
 from pipeline.errors import TrialsError
 from pipeline.ingest import IngestOptions, ingest
 from pipeline.posetable import read_poses
@@ -160,7 +161,7 @@ def trials_from_bags(
         msg = "no trial bag given; give one recording per trial"
         raise TrialsError(msg)
     state_map = StateMap.read(Path(map_path))
-    frames, ingested, segmented = [], [], []
+    frames, ingested, segmented, inputs = [], [], [], []
     rewards_recorded = False
     for run, bag in enumerate(bags):
         # One ingest per trial: trials are separate recordings whose clocks may overlap (the
@@ -170,18 +171,20 @@ def trials_from_bags(
             summary = ingest([Path(bag)], Path(tmp), options.ingest, progress)
             poses = read_poses(Path(tmp) / "poses.parquet")
             events = read_events(Path(tmp) / "events.parquet")
+            # the bag, as ingest hashed it: no second pass over it
+            inputs += read_provenance(Path(tmp) / "poses.parquet", POSES.name, POSES.version).inputs
         steps, segments = segment(poses, state_map, events)
         ingested.append(summary.to_dict())
         segmented.append(segments.as_dict())
         name = str(Path(bag))
-        rows = steps.sort_values("t_start", kind="stable")
+        rows = steps  # in time order already: one bag
         if rows.empty:
             msg = (
                 f"trial {name!r} has no completed action; check its action topic "
                 f"({options.ingest.action_topic!r}) and that the robot moved"
             )
             raise TrialsError(msg)
-        commands = np.sort(events.select("action", poses.bags[0])[0])
+        commands = events.select("action", poses.bags[0])[0]  # sorted by time
         t_start = rows["t_start"].to_numpy(np.int64)
         decisions = decision_columns(t_start, commands, events, poses.bags[0])
         rewards_recorded |= bool(decisions["any_reward_events"][0])
@@ -222,7 +225,7 @@ def trials_from_bags(
         **json_safe(asdict(options)),
     }
     extra = {"segmentation": segmented, "ingest": ingested}
-    return write_trials(frame, out_dir, describe_inputs([Path(b) for b in bags]), parameters, extra)
+    return write_trials(frame, out_dir, inputs, parameters, extra)
 
 
 # ------------------------------------------------------------------- the public implementation
