@@ -28,7 +28,6 @@ with topics of its own (the trials' decision layer, :mod:`sim.trials`) passes th
 
 from __future__ import annotations
 
-import math
 import tempfile
 from collections.abc import Callable, Iterator, Mapping
 from dataclasses import asdict, dataclass
@@ -41,7 +40,7 @@ from rosbags import rosbag1, rosbag2
 
 from metanav.errors import OutputError
 from sim.errors import SimError
-from sim.robot import Timeline
+from sim.robot import Timeline, wrap_angles
 from sim.rosmsgs import (
     BUMPER_MSG,
     BUMPER_TYPE,
@@ -129,10 +128,6 @@ class Odometry(NamedTuple):
     est_yaw: FloatArray
 
 
-def _wrap(angle: FloatArray) -> FloatArray:
-    return np.asarray((angle + math.pi) % (2.0 * math.pi) - math.pi)
-
-
 def odometry(timeline: Timeline, model: OdometryModel, rng: np.random.Generator) -> Odometry:
     """Integrate drifting odometry from the true motion; draw the SLAM estimate of each pose.
 
@@ -143,7 +138,7 @@ def odometry(timeline: Timeline, model: OdometryModel, rng: np.random.Generator)
     """
     dt = 1.0 / timeline.rate
     dx, dy = np.diff(timeline.x), np.diff(timeline.y)
-    turn = _wrap(np.diff(timeline.yaw))
+    turn = wrap_angles(np.diff(timeline.yaw))
     mid = timeline.yaw[:-1] + turn / 2
     forward = dx * np.cos(mid) + dy * np.sin(mid)  # the base is non-holonomic: no lateral motion
     n = forward.size
@@ -166,8 +161,8 @@ def odometry(timeline: Timeline, model: OdometryModel, rng: np.random.Generator)
     pad = rng.standard_normal(3) * (model.slam_sigma_xy, model.slam_sigma_xy, model.slam_sigma_yaw)
     est_x = timeline.x + np.concatenate([[np.clip(pad[0], -bxy, bxy)], ex])
     est_y = timeline.y + np.concatenate([[np.clip(pad[1], -bxy, bxy)], ey])
-    est_yaw = _wrap(timeline.yaw + np.concatenate([[np.clip(pad[2], -byaw, byaw)], eyaw]))
-    return Odometry(x, y, _wrap(yaw), v, w, est_x, est_y, est_yaw)
+    est_yaw = wrap_angles(timeline.yaw + np.concatenate([[np.clip(pad[2], -byaw, byaw)], eyaw]))
+    return Odometry(x, y, wrap_angles(yaw), v, w, est_x, est_y, est_yaw)
 
 
 class Stream(NamedTuple):
@@ -258,7 +253,7 @@ class Messages:
         odo = self.odo
         if key == "map_odom":
             # map->odom = estimate o odom^-1: composed with odom->base it gives the estimate.
-            yaw = _wrap(odo.est_yaw[ticks] - odo.yaw[ticks])
+            yaw = wrap_angles(odo.est_yaw[ticks] - odo.yaw[ticks])
             c, s = np.cos(yaw), np.sin(yaw)
             ox, oy = odo.x[ticks], odo.y[ticks]
             x = odo.est_x[ticks] - (c * ox - s * oy)
@@ -287,6 +282,7 @@ class Messages:
         for k0 in range(0, tl.n_ticks, self.block):
             k1 = min(k0 + self.block, tl.n_ticks)
             ticks_all = np.arange(k0, k1, dtype=np.int64)
+            block_times = tl.times(k0, k1)
             parts: list[tuple[int, IntArray, list[bytes]]] = []
             for index, key in enumerate(keys):
                 if key in self.events:
@@ -299,13 +295,13 @@ class Messages:
                     ticks = self.map_ticks[lo:hi]
                 else:
                     ticks = ticks_all
-                parts.append((index, ticks, self._fixed(key, ticks, tl.times(k0, k1)[ticks - k0])))
+                parts.append((index, ticks, self._fixed(key, ticks, block_times[ticks - k0])))
             order_key = np.concatenate([t * len(keys) + STREAMS[i].rank for i, t, _ in parts])
             order = np.argsort(order_key, kind="stable")
             stream = np.concatenate([np.full(t.size, i, dtype=np.int64) for i, t, _ in parts])
             ticks_cat = np.concatenate([t for _, t, _ in parts])
             payload = [p for _, _, ps in parts for p in ps]
-            times = tl.times(k0, k1)[ticks_cat[order] - k0]
+            times = block_times[ticks_cat[order] - k0]
             yield stream[order], times, [payload[i] for i in order.tolist()]
 
 

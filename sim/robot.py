@@ -56,6 +56,7 @@ __all__ = [
     "Timeline",
     "action_heading",
     "explore",
+    "wrap_angles",
 ]
 
 #: The eight allocentric directions of the paper.
@@ -176,7 +177,8 @@ def _wrap(angle: float) -> float:
     return (angle + math.pi) % (2.0 * math.pi) - math.pi
 
 
-def _wrap_array(angle: FloatArray) -> FloatArray:
+def wrap_angles(angle: FloatArray) -> FloatArray:
+    """Angles (rad) into [-pi, pi)."""
     return np.asarray((angle + math.pi) % (2.0 * math.pi) - math.pi)
 
 
@@ -271,10 +273,12 @@ class Robot:
             self.centres = np.vstack([self.centres, [[x[start], y[start]]]])
             start += 1
 
-    def _append(self, x: FloatArray, y: FloatArray, yaw: FloatArray) -> None:
+    def _append(self, x: FloatArray, y: FloatArray, yaw: FloatArray, checked: int = 0) -> None:
+        """Add ticks to the timeline; ``checked``: how many of the first are known to lie within
+        the growth spacing of a centre (the drive has measured them)."""
         if x.size == 0:
             return
-        self._grow_at(x, y)
+        self._grow_at(x[checked:], y[checked:])
         self._chunks.append((x, y, yaw))
         self._tick += int(x.size)
         self._x, self._y, self._yaw = float(x[-1]), float(y[-1]), float(yaw[-1])
@@ -343,7 +347,7 @@ class Robot:
         n = math.ceil(abs(delta) / step - 1e-9)
         if n <= 0:
             return
-        yaw = _wrap_array(self._yaw + delta * (np.arange(1, n + 1) / n))
+        yaw = wrap_angles(self._yaw + delta * (np.arange(1, n + 1) / n))
         self._append(np.full(n, self._x), np.full(n, self._y), yaw)
 
     def _drive(
@@ -371,14 +375,17 @@ class Robot:
             y = self._y + np.cumsum(step * np.sin(heading))
             pts = np.stack([x, y], axis=1)
             hit = np.flatnonzero(self.arena.clearance(pts) < p.radius)
-            moved = np.flatnonzero(nearest_centre(self.centres, pts) != state)
+            # squared distances to every centre, once: the nearest (ties to the lower index, as
+            # sim.arena.nearest_centre) and, for a grown map, whether any is within the spacing
+            d2 = ((pts[:, None, :] - self.centres[None, :, :]) ** 2).sum(axis=2)
+            moved = np.flatnonzero(d2.argmin(axis=1) != state)
             first_hit = int(hit[0]) if hit.size else _BLOCK
             first_move = int(moved[0]) if moved.size else _BLOCK
-            # a grown map: the first tick beyond every centre founds a new state (in _append)
-            if (beyond := self._first_beyond(x[:first_move], y[:first_move])) >= 0:
-                first_move = beyond
+            if self.grow is not None:  # the first tick beyond every centre founds a new state
+                beyond = np.flatnonzero(d2[: first_move + 1].min(axis=1) > self.grow**2)
+                first_move = int(beyond[0]) if beyond.size else first_move
             room = min(_BLOCK, limit - driven)
-            yaw = _wrap_array(heading)
+            yaw = wrap_angles(heading)
             if first_hit <= first_move and first_hit < room:
                 # The bump tick: the base stops where its disc touches the wall (a touch on the
                 # very tick the state changes is still a bump: the contact sensors fire first).
@@ -389,11 +396,11 @@ class Robot:
                 x, y = x[: first_hit + 1].copy(), y[: first_hit + 1].copy()
                 x[-1], y[-1] = cx, cy
                 distance += float(step[:first_hit].sum()) + math.hypot(cx - start[0], cy - start[1])
-                self._append(x, y, yaw[: first_hit + 1])
+                self._append(x, y, yaw[: first_hit + 1], checked=first_hit)
                 return distance, self._bumper_side(), False
             n = min(first_move + 1, room)
             distance += float(step[:n].sum())
-            self._append(x[:n].copy(), y[:n].copy(), yaw[:n].copy())
+            self._append(x[:n].copy(), y[:n].copy(), yaw[:n].copy(), checked=n - 1)
             driven += n
             if first_move < room:
                 return distance, -1, False

@@ -44,7 +44,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from metanav.provenance import write_json_atomic
-from sim.arena import Arena, Rect, default_arena
+from sim.arena import Arena, Rect, default_arena, nearest_centre
 from sim.errors import SimError
 from sim.loop import build_agent, run_agent_in, seed_experts
 from sim.recorder import (
@@ -176,7 +176,7 @@ def default_task(arena: Arena, centres: NDArray[np.float64], steps: int = 1600) 
     reward in the state nearest the centre of the arena's goal region."""
 
     def nearest(x: float, y: float) -> int:
-        return int(np.argmin(((centres - (x, y)) ** 2).sum(axis=1)))
+        return int(nearest_centre(centres, np.array([[x, y]]))[0])
 
     mid = arena.width / 2
     initial = sorted({nearest(0.3, mid), nearest(arena.length - 0.3, mid)})
