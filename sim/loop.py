@@ -216,16 +216,11 @@ def run_agent(
     world_rng, decide_rng, mc_rng = (np.random.default_rng(s) for s in _streams(seed, 3))
     world = World(table, task, world_rng, rules.run)
     setup = build_agent(agent, world.n_states, world.n_actions, rules)
-    experts = setup.experts
-    seed_experts(experts, seed, first=3)
-    names = [e.name for e in experts]
-    mc = MetaController(len(experts), world.n_states, world.n_actions, setup.criterion, rules.mc)
-    return _loop(
+    seed_experts(setup.experts, seed, first=3)
+    return run_agent_in(
         world,
-        experts=experts,
-        names=names,
-        mc=mc,
-        rules=rules,
+        setup,
+        rules,
         wall=cost == "wall",
         n_steps=n_steps,
         decide_rng=decide_rng,
