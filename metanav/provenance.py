@@ -23,7 +23,7 @@ import tempfile
 from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import IO, Any
+from typing import Any
 
 import pyarrow as pa
 import pyarrow.parquet as pq
@@ -191,7 +191,6 @@ class ParquetStream:
         self.rows = 0
         self._context = atomic_output(self.path)
         self._writer: pq.ParquetWriter | None = None
-        self._sink: IO[bytes] | None = None
 
     def __enter__(self) -> ParquetStream:
         tmp = self._context.__enter__()

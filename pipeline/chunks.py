@@ -159,11 +159,11 @@ def ros1_plan(
 ) -> ChunkPlan | None:
     """``topics``: the wanted connections (id -> topic)."""
     ids = set(topics)
-    chunks = sorted(
+    chunks = [
         _Chunk(pos, start, end, sum(counts.get(i, 0) for i in ids))
         for pos, start, end, counts in chunk_infos
         if any(counts.get(i, 0) for i in ids)
-    )
+    ]
     chunks.sort(key=lambda c: (c.start_ns, c.pos))
     plan = ChunkPlan(path, "ros1", chunks, frozenset(ids), topics, None)
     return plan if _in_order(chunks) else None
