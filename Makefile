@@ -29,10 +29,11 @@ install: $(STAMP)  ## create .venv and install metanav with its dev tools
 test: $(STAMP)  ## run the unit tests
 	$(BIN)/python -m pytest -q -m "not slow"
 
-lint: $(STAMP)  ## ruff and mypy
+lint: $(STAMP)  ## ruff, mypy and the import contracts (the house plan)
 	$(BIN)/ruff check --no-cache .  # no cache: the same verdict as on a fresh clone
 	$(BIN)/ruff format --no-cache --check .
 	$(BIN)/mypy
+	$(BIN)/lint-imports --no-cache
 
 type: $(STAMP)  ## mypy alone
 	$(BIN)/mypy

@@ -29,8 +29,8 @@ from agents.criteria import EntropyAndCost, entropy_bits
 from agents.mb import ModelBased
 from agents.metacontroller import MetaController
 from agents.params import PRESETS, MCParams
+from metanav.core.table import TransitionTable
 from sim.loop import run_agent
-from sim.table import TransitionTable
 from sim.task import Task, load_task, read_any_table
 from sim.world import World
 

@@ -18,7 +18,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from metanav.provenance import Provenance
+from metanav.core.provenance import Provenance
 from sim.replicate import PAPER_AGENTS, replicate
 from sim.summary import summary_from_traces
 from sim.worldfile import import_world

@@ -19,12 +19,12 @@ import tempfile
 from pathlib import Path
 from typing import Any
 
-from sim.recorder import FORMATS
+from standin.recorder import FORMATS
 
 _CHILD = """
 import json, sys, time
 from pathlib import Path
-from sim.standin import ExploreConfig, synth_explore
+from standin.explore import ExploreConfig, synth_explore
 
 def peak_mb():
     for line in Path("/proc/self/status").read_text().splitlines():

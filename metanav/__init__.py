@@ -1,10 +1,12 @@
 """metanav: ROS exploration logs to a learned tabular simulator, and the meta-controller of
 Dromnelle et al. (2020, 2022) run in it.
 
-This package holds what every stage shares: the version, the error base, provenance and atomic
-output, progress bars, the on-disk schemas, and the command line. The stages themselves live in
-the top-level packages ``pipeline`` (recordings to tables), ``sim`` (what runs on the tables) and
-``agents`` (the experts and the meta-controller, which depend on nothing else).
+This package holds the version, the core every layer shares (:mod:`metanav.core`: errors,
+provenance and atomic output, progress, the on-disk schemas, one reader and writer per
+artefact) and the command line (:mod:`metanav.cli`, on top, imported by nothing). The stages
+live in the top-level packages ``pipeline`` (recordings to tables), ``sim`` (the learned
+simulator), ``standin`` (the robot stand-in, which records bags) and ``agents`` (the experts and
+the meta-controller, which depend on nothing else). See docs/architecture.md.
 """
 
 from __future__ import annotations

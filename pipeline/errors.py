@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from metanav.errors import MetanavError
+from metanav.core.errors import MetanavError
 
 __all__ = [
     "BagError",

@@ -1,6 +1,6 @@
 """A replication's traces per agent, as (runs, steps) arrays: what summaries and figures read.
 
-``traces.parquet`` (schema :data:`metanav.schemas.TRACES`) holds one row per step; for an
+``traces.parquet`` (schema :data:`metanav.core.schemas.TRACES`) holds one row per step; for an
 agent, :class:`AgentCurves` holds each value column as an array of shape (runs, steps), NaN
 where a column was null or not recorded. :func:`load_curves` reads a replication's traces one
 agent at a time (each read touches that agent's partition only).
@@ -18,6 +18,7 @@ import pyarrow as pa
 import pyarrow.compute as pc
 from numpy.typing import NDArray
 
+from metanav.core.traces import read_traces, read_traces_table
 from sim.errors import SimError
 
 __all__ = ["AgentCurves", "curves_from_frame", "curves_from_table", "load_curves"]
@@ -118,7 +119,6 @@ def curves_from_table(agent: str, table: pa.Table) -> AgentCurves:
 
 def load_curves(traces: Path, agents: Sequence[str] | None = None) -> dict[str, AgentCurves]:
     """Read a replication's traces one agent at a time (each read touches its partition only)."""
-    from sim.replicate import read_traces_table  # the reader lives with the writer
 
     names = agents if agents is not None else _agents_in(traces)
     columns = [
@@ -148,7 +148,6 @@ def _agents_in(traces: Path) -> list[str]:
     if traces.is_dir():
         found = sorted(p.name.removeprefix("agent=") for p in traces.glob("agent=*"))
         return _canonical_order(found)
-    from sim.replicate import read_traces
 
     return _canonical_order(read_traces(traces, columns=["agent"])["agent"].unique().tolist())
 

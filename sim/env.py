@@ -1,7 +1,7 @@
 """The learned simulator as a Gymnasium 1.x environment, so that other agents can run in it.
 
 ``gymnasium.make("metanav/Table-v0", table=TABLE, task=TASK)`` — ``table`` a
-:class:`~sim.table.TransitionTable` or a table directory / ``transitions.parquet`` / world
+:class:`~metanav.core.table.TransitionTable` or a table directory / ``transitions.parquet`` / world
 ``.json``; ``task`` a :class:`~sim.task.Task` or a task TOML file. Observations are the state
 (``Discrete(n_states)``), actions the eight directions (``Discrete(n_actions)``).
 
@@ -39,8 +39,8 @@ import numpy as np
 from gymnasium import spaces
 
 from agents.params import preset as agent_preset
+from metanav.core.table import TransitionTable
 from sim.errors import SimError
-from sim.table import TransitionTable
 from sim.task import Task, load_task, read_any_table, validate
 from sim.world import World
 

@@ -1,18 +1,14 @@
-"""Errors of the simulator: tables, tasks, the world and replications."""
+"""Errors of the learned simulator: tasks, world files, the world and replications."""
 
 from __future__ import annotations
 
-from metanav.errors import MetanavError
+from metanav.core.errors import MetanavError, TableError
 
 __all__ = ["SimError", "TableError", "TaskError", "WorldFileError"]
 
 
 class SimError(MetanavError):
     """Something the simulator was given cannot be run."""
-
-
-class TableError(SimError):
-    """A transition table that is malformed, or missing."""
 
 
 class TaskError(SimError):

@@ -33,9 +33,10 @@ from matplotlib.figure import Figure
 from numpy.typing import NDArray
 from scipy.ndimage import uniform_filter1d
 
-from metanav.provenance import atomic_output
-from sim.curves import AgentCurves
-from sim.table import TransitionTable
+from metanav.core.provenance import atomic_output
+from metanav.core.table import TransitionTable
+from metanav.core.traces import TRACES_DIR, read_traces, read_traces_provenance
+from sim.curves import AgentCurves, load_curves
 from sim.task import read_any_table
 
 __all__ = [
@@ -438,8 +439,6 @@ def figures_from_traces(out_dir: Path, *, window: int = 50) -> list[Path]:
     The change steps, the task's states and the table directory (for ``states.parquet``) come
     from the traces' provenance; the phase marks from ``out_dir/summary.json`` when present.
     """
-    from sim.curves import load_curves
-    from sim.replicate import TRACES_DIR, read_traces, read_traces_provenance
 
     out_dir = Path(out_dir)
     traces = out_dir / TRACES_DIR

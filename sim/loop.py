@@ -36,8 +36,8 @@ from agents.mb import ModelBased
 from agents.metacontroller import MetaController
 from agents.mf import ModelFree
 from agents.params import PRESETS, Preset
+from metanav.core.table import TransitionTable
 from sim.errors import SimError
-from sim.table import TransitionTable
 from sim.task import Task, validate
 from sim.world import Step, World
 
@@ -239,7 +239,7 @@ def run_agent_in(
     mc_rng: np.random.Generator,
 ) -> dict[str, NDArray[np.generic]]:
     """Run the built agent ``setup`` in a world of the caller's (the stand-in robot's trials,
-    :mod:`sim.trials`) for ``n_steps`` actions; the loop and the columns of :func:`run_agent`.
+    :mod:`standin.trials`) for ``n_steps`` actions; the loop and the columns of :func:`run_agent`.
 
     Nothing is validated or reseeded: the caller gives the decision and MC streams, and seeds
     experts with randomness of their own. ``wall``: measured inference time, else counted ops.

@@ -15,11 +15,11 @@ were started, in which order, or on which worker. (``SeedSequence.spawn`` is sta
 per run in a worker would give different streams.) With the ``ops`` cost model a replication is
 therefore bit-for-bit repeatable whatever the number of workers or the cluster.
 
-Output: ``traces.parquet``, a directory of Parquet files that pyarrow reads as one dataset
-(schema :data:`metanav.schemas.TRACES`), hive-partitioned by agent — ``agent=MB/part-0.parquet``
-holds MB-only's runs, one row group per run, in run order — so reading one agent's curves (or
-one run) reads only its file (or row group). As usual for hive partitions, the ``agent`` column
-lives in the directory name, not in the files; :func:`read_traces` (or
+Output: ``traces.parquet``, a directory of Parquet files that pyarrow reads as one dataset (schema
+:data:`metanav.core.schemas.TRACES`), hive-partitioned by agent — ``agent=MB/part-0.parquet`` holds
+MB-only's runs, one row group per run, in run order — so reading one agent's curves (or one run)
+reads only its file (or row group). As usual for hive partitions, the ``agent`` column lives in the
+directory name, not in the files; :func:`read_traces` (or
 ``pyarrow.dataset.dataset(path, partitioning="hive")``) gives it back. Each file carries the
 provenance: the table and task files with their sha256, every parameter, the root seed and the
 seed scheme. The directory is written beside its final place and renamed into it at the end, so
@@ -43,16 +43,15 @@ from pathlib import Path
 from typing import Any, NamedTuple, Protocol
 
 import numpy as np
-import pandas as pd
 import pyarrow as pa
-import pyarrow.dataset as ds
 
-from metanav.progress import progress_bar
-from metanav.provenance import ParquetStream, Provenance, describe_inputs, read_provenance
-from metanav.schemas import TRACES
+from metanav.core.progress import progress_bar
+from metanav.core.provenance import ParquetStream, Provenance, describe_inputs
+from metanav.core.schemas import TRACES
+from metanav.core.table import TABLE_FILE, TransitionTable
+from metanav.core.traces import FILE_SCHEMA, TRACES_DIR
 from sim.errors import SimError
 from sim.loop import NOT_MEASURED, agent_names, run_agent
-from sim.table import TABLE_FILE, TransitionTable
 from sim.task import Change, Task, load_task, read_any_table, validate
 
 __all__ = [
@@ -60,12 +59,8 @@ __all__ = [
     "PAPER_AGENTS",
     "PRESETS",
     "SEED_SCHEME",
-    "TRACES_DIR",
     "ReplicationResult",
     "parse_agents",
-    "read_traces",
-    "read_traces_provenance",
-    "read_traces_table",
     "replicate",
     "run_one",
     "run_seed",
@@ -75,14 +70,11 @@ __all__ = [
 PAPER_AGENTS: tuple[str, ...] = ("MF", "MB", "MC-EC", "MC-Rnd")
 PRESETS: tuple[str, ...] = ("paper", "public-code")
 COSTS: tuple[str, ...] = ("wall", "ops")
-TRACES_DIR = "traces.parquet"
 SEED_SCHEME = "numpy.random.SeedSequence(root, spawn_key=(run, agent_names().index(agent)))"
 
 #: The traces files' schema: TRACES without ``agent``, which is the partition key.
-_FILE_SCHEMA = pa.schema([f for f in TRACES.arrow if f.name != "agent"])
-_PARTITIONING = ds.partitioning(pa.schema([("agent", pa.string())]), flavor="hive")
 _MEASURED = ("cost_ns", "mc_ns", "learn_ns")
-_LOOP_COLUMNS = tuple(f.name for f in _FILE_SCHEMA if f.name not in ("run", "seed"))
+_LOOP_COLUMNS = tuple(f.name for f in FILE_SCHEMA if f.name not in ("run", "seed"))
 
 
 class ReplicationResult(NamedTuple):
@@ -233,9 +225,9 @@ def _to_arrow(columns: dict[str, np.ndarray], run: int, root: int) -> pa.Table:
         # The loop marks a clock it did not read (cost "ops") with NOT_MEASURED: null on disk.
         unmeasured = values == NOT_MEASURED if name in _MEASURED else None
         arrays[name] = pa.array(
-            values, type=_FILE_SCHEMA.field(name).type, mask=unmeasured, from_pandas=True
+            values, type=FILE_SCHEMA.field(name).type, mask=unmeasured, from_pandas=True
         )
-    return pa.table(arrays, schema=_FILE_SCHEMA)
+    return pa.table(arrays, schema=FILE_SCHEMA)
 
 
 # ------------------------------------------------------------------------------ executors
@@ -367,7 +359,7 @@ def replicate(
         for agent in names:
             path = staging / f"agent={agent}" / "part-0.parquet"
             path.parent.mkdir()
-            streams[agent] = files.enter_context(ParquetStream(path, _FILE_SCHEMA, provenance))
+            streams[agent] = files.enter_context(ParquetStream(path, FILE_SCHEMA, provenance))
         progress_task = bar.add_task(f"{len(names)} agents × {runs} runs", total=len(jobs))
         queue = iter(jobs)
         window = 4 * (8 if scheduler else workers)
@@ -441,66 +433,3 @@ def _change_tables(task: Task) -> list[Path]:
             path = Path(change.table)
             paths.append(path / TABLE_FILE if path.is_dir() else path)
     return paths
-
-
-# ------------------------------------------------------------------------------ reading
-
-
-def _traces_dataset(path: Path) -> ds.Dataset:
-    path = Path(path)
-    if not path.exists():
-        msg = f"no traces at {str(path)!r}; run `metanav replicate` first"
-        raise SimError(msg)
-    if path.is_dir():
-        return ds.dataset(path, format="parquet", partitioning=_PARTITIONING)
-    return ds.dataset(path, format="parquet")
-
-
-def read_traces_table(
-    path: Path,
-    *,
-    agents: Sequence[str] | None = None,
-    runs: Sequence[int] | None = None,
-    columns: Sequence[str] | None = None,
-) -> pa.Table:
-    """Traces as an Arrow table in the TRACES column order; ``agents``/``runs`` filter before
-    reading (a filter on agents reads only their partitions).
-
-    ``path`` is a replication's ``traces.parquet`` directory (or a single traces file, as real
-    trials write).
-    """
-    dataset = _traces_dataset(path)
-    wanted = [c for c in TRACES.arrow.names if columns is None or c in columns]
-    condition = None
-    if agents is not None:
-        condition = ds.field("agent").isin(list(agents))
-    if runs is not None:
-        by_run = ds.field("run").isin([int(r) for r in runs])
-        condition = by_run if condition is None else condition & by_run
-    return dataset.to_table(columns=wanted, filter=condition)
-
-
-def read_traces(
-    path: Path,
-    *,
-    agents: Sequence[str] | None = None,
-    runs: Sequence[int] | None = None,
-    columns: Sequence[str] | None = None,
-) -> pd.DataFrame:
-    """:func:`read_traces_table` as a pandas frame."""
-    table = read_traces_table(path, agents=agents, runs=runs, columns=columns)
-    frame: pd.DataFrame = table.to_pandas()
-    return frame
-
-
-def read_traces_provenance(path: Path) -> Provenance:
-    """The provenance of a replication's traces (checked: schema ``traces``, known version)."""
-    path = Path(path)
-    if not path.exists():
-        msg = f"no traces at {str(path)!r}; run `metanav replicate` into that folder first"
-        raise SimError(msg)
-    files = sorted(path.glob("agent=*/*.parquet")) if path.is_dir() else [path]
-    if not files:
-        msg = f"{str(path)!r} holds no traces files; run `metanav replicate` first"
-        raise SimError(msg)
-    return read_provenance(files[0], TRACES.name, TRACES.version)

@@ -1,7 +1,7 @@
 """Summary statistics of a replication: what the paper's figure 3 and its text report, as numbers.
 
 Everything here is computed from the traces alone (``traces.parquet``, schema
-:data:`metanav.schemas.TRACES`), arranged per agent as arrays of shape (runs, steps)
+:data:`metanav.core.schemas.TRACES`), arranged per agent as arrays of shape (runs, steps)
 (:class:`sim.curves.AgentCurves`), so that a summary can be recomputed from any replication's
 output.
 
@@ -56,7 +56,8 @@ from numpy.typing import NDArray
 from scipy import stats
 from scipy.ndimage import uniform_filter1d
 
-from metanav.provenance import atomic_output, json_safe, write_json_atomic
+from metanav.core.provenance import atomic_output, json_safe, write_json_atomic
+from metanav.core.traces import TRACES_DIR, read_traces_provenance
 from sim.curves import AgentCurves, load_curves
 from sim.errors import SimError
 
@@ -421,7 +422,6 @@ def write_summary(summary: Mapping[str, Any], out_dir: Path, title: str | None =
 
 def summary_from_traces(out_dir: Path, *, window: int = 50, hold: int = 100) -> dict[str, Any]:
     """Summarise ``out_dir/traces.parquet`` into ``out_dir/summary.json`` and ``summary.md``."""
-    from sim.replicate import TRACES_DIR, read_traces_provenance
 
     out_dir = Path(out_dir)
     traces = out_dir / TRACES_DIR

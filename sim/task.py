@@ -37,8 +37,9 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from metanav.core.table import TransitionTable
 from sim.errors import TableError, TaskError
-from sim.table import TransitionTable
+from sim.worldfile import import_world
 
 __all__ = ["Change", "Task", "block_counts", "load_task", "read_any_table", "validate"]
 
@@ -172,8 +173,6 @@ def _change(where: str, base: Path, entry: Any, steps: int) -> Change:
 def _read_cached(path: str, mtime_ns: int) -> TransitionTable:
     target = Path(path)
     if target.suffix == ".json":
-        from sim.worldfile import import_world
-
         return import_world(target)
     return TransitionTable.read(target)
 

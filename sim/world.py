@@ -30,7 +30,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from agents.params import RunRules
-from sim.table import TransitionTable
+from metanav.core.table import TransitionTable
 from sim.task import Task, block_counts, read_any_table
 
 __all__ = ["Step", "World"]

@@ -38,9 +38,9 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from metanav.provenance import atomic_output
+from metanav.core.provenance import atomic_output
+from metanav.core.table import TransitionTable
 from sim.errors import WorldFileError
-from sim.table import TransitionTable
 
 __all__ = [
     "MAX_RESET_TARGETS",

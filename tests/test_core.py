@@ -14,8 +14,8 @@ import pytest
 
 from metanav import __version__
 from metanav.cli import main
-from metanav.errors import SchemaError
-from metanav.provenance import (
+from metanav.core.errors import SchemaError
+from metanav.core.provenance import (
     METADATA_KEY,
     InputFile,
     ParquetStream,
@@ -23,9 +23,9 @@ from metanav.provenance import (
     atomic_output,
     read_provenance,
 )
-from metanav.schemas import POSES
+from metanav.core.schemas import POSES
+from metanav.core.table import TransitionTable
 from sim.errors import TableError
-from sim.table import TransitionTable
 
 
 def test_input_file_hashes_content(tmp_path: Path) -> None:

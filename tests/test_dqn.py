@@ -210,7 +210,7 @@ def test_parameters_are_checked() -> None:
 
 
 def _chain_table(n: int = 6) -> Any:
-    from sim.table import TransitionTable
+    from metanav.core.table import TransitionTable
 
     counts = np.zeros((n, 2, n), dtype=np.int64)
     for s in range(n):

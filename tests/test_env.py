@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
 
+from metanav.core.table import TransitionTable
 from sim.env import ENV_ID, MAX_EPISODE_STEPS, TableEnv
 from sim.errors import SimError
-from sim.table import TransitionTable
 from sim.task import Change, Task
 
 

@@ -10,12 +10,12 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
 
-from metanav.provenance import Provenance, read_provenance, write_parquet_atomic
-from metanav.schemas import EVENTS, POSES, TRANSITIONS
+from metanav.core.provenance import Provenance, read_provenance, write_parquet_atomic
+from metanav.core.schemas import EVENTS, POSES, TRANSITIONS
+from metanav.core.table import TransitionTable
 from pipeline.errors import StepsError
-from pipeline.estimate import MapOptions, build_tables, compare_labels, estimate
-from pipeline.segment import SegmentOptions
-from sim.table import TransitionTable
+from pipeline.transitions.estimate import MapOptions, build_tables, compare_labels, estimate
+from pipeline.transitions.steps import SegmentOptions
 
 MS = 1_000_000
 

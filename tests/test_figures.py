@@ -10,6 +10,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from metanav.core.table import TransitionTable
 from sim.curves import AgentCurves
 from sim.figures import (
     draw_figures,
@@ -19,7 +20,6 @@ from sim.figures import (
     plot_selection,
 )
 from sim.summary import summarize
-from sim.table import TransitionTable
 
 
 def _curves(agent: str, reward: list[list[float]], mb: list[list[float]]) -> AgentCurves:

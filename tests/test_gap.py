@@ -11,12 +11,12 @@ import pyarrow as pa
 import pytest
 
 from metanav.cli import main
-from metanav.provenance import Provenance, describe_inputs, write_parquet_atomic
-from metanav.schemas import TRACES
+from metanav.core.provenance import Provenance, describe_inputs, write_parquet_atomic
+from metanav.core.schemas import TRACES
+from metanav.core.table import TransitionTable
 from pipeline.errors import GapError
-from pipeline.gap import GapOptions, compute_gap, load_inputs
-from pipeline.gap_stats import DynamicsOptions
-from sim.table import TransitionTable
+from pipeline.gap.compare import GapOptions, compute_gap, load_inputs
+from pipeline.gap.stats import DynamicsOptions
 
 N_STATES, N_ACTIONS, GOAL = 5, 2, 4
 # A corridor 0-1-2-3-4: action 0 moves right (mostly), action 1 left (mostly).
@@ -197,7 +197,7 @@ def test_gap_says_what_the_robot_did_not_record(inputs: dict[str, Path], tmp_pat
         "note": "the robot did not record the winning expert",
     }
     assert result.metrics["performance"]["cost"]["recorded"] is False
-    from pipeline.gap_report import report_markdown
+    from pipeline.gap.report import report_markdown
 
     text = report_markdown(result)
     assert "Not compared: the robot did not record inference time." in text

@@ -22,12 +22,12 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from pipeline.gap import dynamics_steps, transition_counts
-from pipeline.gap_stats import DynamicsOptions, compare_dynamics
-from sim.arena import default_arena, even_centres
-from sim.robot import Robot, RobotParams, explore
-from sim.table import TransitionTable
-from sim.trials import (
+from metanav.core.table import TransitionTable
+from pipeline.gap.compare import dynamics_steps, transition_counts
+from pipeline.gap.stats import DynamicsOptions, compare_dynamics
+from standin.arena import default_arena, even_centres
+from standin.robot import Robot, RobotParams, explore
+from standin.trials import (
     TrialsConfig,
     block_wall,
     default_task,

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from pipeline.errors import GapError
-from pipeline.gap_stats import (
+from pipeline.gap.stats import (
     DynamicsOptions,
     benjamini_hochberg,
     bootstrap_difference,

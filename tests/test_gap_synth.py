@@ -11,14 +11,14 @@ import pytest
 from rosbags.highlevel import AnyReader
 
 from metanav.cli import main
-from metanav.provenance import Provenance, write_parquet_atomic
-from metanav.schemas import STATES
-from sim.arena import default_arena, even_centres
-from sim.errors import SimError
-from sim.recorder import OdometryModel, odometry
-from sim.robot import RobotParams
+from metanav.core.provenance import Provenance, write_parquet_atomic
+from metanav.core.schemas import STATES
 from sim.task import load_task
-from sim.trials import TrialsConfig, default_task, run_trial
+from standin.arena import default_arena, even_centres
+from standin.errors import StandinError
+from standin.recorder import OdometryModel, odometry
+from standin.robot import RobotParams
+from standin.trials import TrialsConfig, default_task, run_trial
 
 
 @pytest.fixture
@@ -112,12 +112,12 @@ def test_synth_trials_refuses_table_changes_and_unknown_states(
     base = ["synth", "trials", "--map", str(stand_in_map), "-o", str(tmp_path / "o")]
     assert main([*base, "--task", str(task), "--trials", "1"]) == 1
     assert main([*base, "--block", "14,99", "--trials", "1", "--steps", "5"]) == 1
-    from sim.trials import synth_trials
+    from standin.trials import synth_trials
 
-    with pytest.raises(SimError, match="'block' change of the table; on the robot"):
+    with pytest.raises(StandinError, match="'block' change of the table; on the robot"):
         synth_trials(tmp_path / "o", np.zeros((38, 2)), TrialsConfig(), load_task(task))
-    with pytest.raises(SimError, match=r"--block takes two states as S1,S2, not 'x'"):
-        from sim.trials import parse_pair
+    with pytest.raises(StandinError, match=r"--block takes two states as S1,S2, not 'x'"):
+        from standin.trials import parse_pair
 
         parse_pair("x")
 

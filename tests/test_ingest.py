@@ -10,8 +10,8 @@ import pyarrow.parquet as pq
 import pytest
 import test_ingest_bags as bm
 
-from metanav.provenance import read_provenance
-from pipeline.ingest import IngestOptions, ingest
+from metanav.core.provenance import read_provenance
+from pipeline.ingest.read import IngestOptions, ingest
 
 ODOM = "nav_msgs/msg/Odometry"
 TF = "tf2_msgs/msg/TFMessage"

@@ -12,7 +12,7 @@ import test_ingest_bags as bm
 
 from metanav.cli import main
 from pipeline.errors import BagError, NoPoseSourceError, TopicError, UnknownTypeError
-from pipeline.ingest import IngestOptions, ingest
+from pipeline.ingest.read import IngestOptions, ingest
 
 ODOM = "nav_msgs/msg/Odometry"
 T0 = 1_700_000_000_000_000_000
@@ -72,7 +72,7 @@ def test_truncated_bag_fails_then_salvages(tmp_path: Path, fmt: str) -> None:
 
 @pytest.mark.parametrize("fmt", ["ros1-bz2", "mcap"])
 def test_corrupt_chunk_fails_with_position_then_salvages(tmp_path: Path, fmt: str) -> None:
-    from pipeline.bags import open_recording
+    from pipeline.ingest.bags import open_recording
 
     bag = _odom_bag(tmp_path, fmt, n=6000)
     with open_recording(bag) as recording:

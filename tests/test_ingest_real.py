@@ -11,8 +11,8 @@ import pytest
 import test_ingest_bags as bm
 
 from pipeline.errors import NoPoseSourceError
-from pipeline.ingest import IngestOptions, ingest
-from pipeline.tf import TfBatch, TfChain
+from pipeline.ingest.read import IngestOptions, ingest
+from pipeline.ingest.tf import TfBatch, TfChain
 
 pytestmark = pytest.mark.shared
 
@@ -195,7 +195,7 @@ def test_bags_of_separate_sessions_on_the_same_clock_are_read_apart(
     tmp_path: Path, fmt: str, pose_topic: str | None
 ) -> None:
     # two stand-in recordings: both start at the same instant, so their clocks overlap entirely
-    from sim.standin import ExploreConfig, synth_explore
+    from standin.explore import ExploreConfig, synth_explore
 
     suffix = ".bag" if fmt == "ros1" else ""
     bags = [
@@ -225,7 +225,7 @@ def test_bags_of_separate_sessions_on_the_same_clock_are_read_apart(
 
 
 def test_standin_recording(tmp_path: Path) -> None:
-    from sim.standin import ExploreConfig, synth_explore
+    from standin.explore import ExploreConfig, synth_explore
 
     made = synth_explore(
         tmp_path / "e.mcap", ExploreConfig(hours=0.02, fmt="mcap"), show_progress=False

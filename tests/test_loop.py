@@ -11,10 +11,10 @@ from agents.base import AgentSetup, Decision, Inference, Transition
 from agents.criteria import SingleExpert
 from agents.mf import ModelFree
 from agents.params import MCParams, Preset, preset
-from metanav.schemas import TRACES
+from metanav.core.schemas import TRACES
+from metanav.core.table import TransitionTable
 from sim.errors import SimError
 from sim.loop import AGENTS, COLUMNS, NOT_MEASURED, agent_names, register_agent, run_agent
-from sim.table import TransitionTable
 from sim.task import Change, Task
 
 

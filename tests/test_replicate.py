@@ -15,11 +15,12 @@ import pyarrow.parquet as pq
 import pytest
 
 from metanav.cli import main
-from metanav.provenance import InputFile, Provenance
-from metanav.schemas import TRACES
+from metanav.core.provenance import InputFile, Provenance
+from metanav.core.schemas import TRACES
+from metanav.core.table import TransitionTable
+from metanav.core.traces import read_traces, read_traces_provenance
 from sim.errors import SimError
-from sim.replicate import read_traces, read_traces_provenance, replicate, run_seed
-from sim.table import TransitionTable
+from sim.replicate import replicate, run_seed
 
 # `sim` re-exports the function `replicate`, which hides the submodule of the same name.
 replicate_module = importlib.import_module("sim.replicate")

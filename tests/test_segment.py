@@ -9,12 +9,13 @@ import numpy as np
 import pyarrow.parquet as pq
 import pytest
 
-from metanav.provenance import Provenance
-from metanav.schemas import STEPS
+from metanav.core.poses import Poses
+from metanav.core.provenance import Provenance
+from metanav.core.schemas import STEPS
 from pipeline.errors import StepsError
-from pipeline.posetable import Poses
-from pipeline.segment import Events, SegmentOptions, read_events, sector, segment, write_steps
-from pipeline.topology import StateMap
+from pipeline.transitions.segment import segment
+from pipeline.transitions.steps import Events, SegmentOptions, read_events, sector, write_steps
+from pipeline.transitions.topology import StateMap
 
 MS = 1_000_000
 # Two states: centres at x = 0 and x = 1, the boundary at x = 0.5.
@@ -205,7 +206,7 @@ def test_bad_action_values_are_dropped_and_counted() -> None:
 
 
 def test_read_events_needs_an_events_file(tmp_path: Path) -> None:
-    from metanav.errors import SchemaError
+    from metanav.core.errors import SchemaError
 
     poses = _poses(T, X)
     steps, _ = segment(poses, TWO, _events(*COMMANDS), LITERAL)

@@ -14,11 +14,12 @@ from rosbags.highlevel import AnyReader
 from rosbags.typesys import Stores, get_typestore
 
 from metanav.cli import main
-from metanav.errors import OutputError
-from metanav.provenance import read_provenance
-from sim.arena import DEFAULT_SPACING, default_arena, even_centres, nearest_centre
-from sim.errors import SimError
-from sim.recorder import (
+from metanav.core.errors import OutputError
+from metanav.core.provenance import read_provenance
+from standin.arena import DEFAULT_SPACING, default_arena, even_centres, nearest_centre
+from standin.errors import StandinError
+from standin.explore import ExploreConfig, synth_explore, truth_path
+from standin.recorder import (
     BUMPER_MSG,
     BUMPER_TYPE,
     FORMATS,
@@ -30,7 +31,7 @@ from sim.recorder import (
     odometry,
     write_bag,
 )
-from sim.robot import (
+from standin.robot import (
     BUMPER_CENTER,
     EPOCH_NS,
     Robot,
@@ -39,7 +40,6 @@ from sim.robot import (
     action_heading,
     explore,
 )
-from sim.standin import ExploreConfig, synth_explore, truth_path
 
 RADIUS = RobotParams().radius
 VARIANTS = [(fmt, comp) for fmt, comps in FORMATS.items() for comp in comps]
@@ -91,7 +91,7 @@ def test_clearance_is_the_distance_to_the_nearest_wall() -> None:
 
 
 def test_spacing_must_be_positive() -> None:
-    with pytest.raises(SimError, match=r"spacing .* not -1\.0"):
+    with pytest.raises(StandinError, match=r"spacing .* not -1\.0"):
         even_centres(default_arena(), -1.0, RADIUS)
 
 
@@ -206,7 +206,7 @@ def test_a_carried_robot_leaves_the_odometry_alone(centres: np.ndarray) -> None:
     assert odo.v[k] == odo.w[k] == 0.0
     assert odo.x[-1] != odo.x[k]  # it drives on afterwards
     assert abs(odo.est_x[k] - 8.0) <= 0.005  # the SLAM estimate follows the robot
-    with pytest.raises(SimError, match=r"cannot place the robot at \(0.1, 0.1\): inside"):
+    with pytest.raises(StandinError, match=r"cannot place the robot at \(0.1, 0.1\): inside"):
         robot.place(0.1, 0.1)
 
 
@@ -223,9 +223,9 @@ def test_same_seed_same_run(centres: np.ndarray) -> None:
 
 def test_bad_actions_and_starts_are_refused(centres: np.ndarray) -> None:
     robot = Robot(default_arena(), centres, rng=np.random.default_rng(0))
-    with pytest.raises(SimError, match=r"integer 0-7, not 8"):
+    with pytest.raises(StandinError, match=r"integer 0-7, not 8"):
         robot.execute(8)
-    with pytest.raises(SimError, match=r"start pose .* inside or against a wall"):
+    with pytest.raises(StandinError, match=r"start pose .* inside or against a wall"):
         Robot(default_arena(), centres, rng=np.random.default_rng(0), start=(0.05, 1.0, 0.0))
 
 
@@ -265,9 +265,9 @@ def test_a_grown_map_covers_every_tick_within_the_spacing() -> None:
 
 
 def test_grown_maps_are_refused_bad_spacings() -> None:
-    with pytest.raises(SimError, match=r"grown map must be a positive length .* not 0.0"):
+    with pytest.raises(StandinError, match=r"grown map must be a positive length .* not 0.0"):
         Robot(default_arena(), np.zeros((0, 2)), rng=np.random.default_rng(0), grow=0.0)
-    with pytest.raises(SimError, match=r"at least one centre, or a map to grow"):
+    with pytest.raises(StandinError, match=r"at least one centre, or a map to grow"):
         Robot(default_arena(), np.zeros((0, 2)), rng=np.random.default_rng(0))
 
 
@@ -467,7 +467,7 @@ def test_bumper_definition_is_kobukis() -> None:
 def test_bad_options_are_one_line_errors(
     tmp_path: Path, config: ExploreConfig, output: str, match: str
 ) -> None:
-    with pytest.raises(SimError, match=match) as err:
+    with pytest.raises(StandinError, match=match) as err:
         synth_explore(tmp_path / output, config)
     assert "\n" not in str(err.value)
     assert list(tmp_path.iterdir()) == []
@@ -503,7 +503,7 @@ def test_a_failed_write_leaves_nothing(tmp_path: Path, monkeypatch: pytest.Monke
         path.write_bytes(b"#ROSBAG V2.0\n half")
         raise OutputError("disk full")
 
-    monkeypatch.setattr("sim.standin.write_bag", broken)
+    monkeypatch.setattr("standin.explore.write_bag", broken)
     with pytest.raises(OutputError, match="disk full"):
         synth_explore(tmp_path / "x.bag", ExploreConfig(hours=1 / 60))
     assert list(tmp_path.iterdir()) == []

@@ -7,9 +7,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from metanav.provenance import Provenance
+from metanav.core.provenance import Provenance
+from metanav.core.table import TransitionTable
 from sim.errors import TaskError
-from sim.table import TransitionTable
 from sim.task import Change, load_task, read_any_table, validate
 from sim.worldfile import export_world
 

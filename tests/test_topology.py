@@ -9,12 +9,12 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
 
-from metanav.errors import SchemaError
-from metanav.provenance import Provenance, write_parquet_atomic
-from metanav.schemas import POSES, STATES
+from metanav.core.errors import PosesError, SchemaError
+from metanav.core.poses import Poses, read_poses
+from metanav.core.provenance import Provenance, write_parquet_atomic
+from metanav.core.schemas import POSES, STATES
 from pipeline.errors import MapError
-from pipeline.posetable import Poses, read_poses
-from pipeline.topology import (
+from pipeline.transitions.topology import (
     DEFAULT_SPACING,
     EvenMap,
     GridMap,
@@ -23,7 +23,7 @@ from pipeline.topology import (
     StateMap,
     make_builder,
 )
-from sim.arena import default_arena, even_centres
+from standin.arena import default_arena, even_centres
 
 
 def _poses(xy: np.ndarray, frame: str = "map") -> Poses:
@@ -228,7 +228,7 @@ def test_read_poses_checks(tmp_path: Path) -> None:
     poses = read_poses(tmp_path / "ok.parquet")
     assert (len(poses), poses.frame, poses.bags) == (3, "map", ("b.bag",))
     _write_poses(tmp_path / "mixed.parquet", ["map", "odom", "map"])
-    with pytest.raises(MapError, match=r"mixes poses of the frames \('map', 'odom'\)"):
+    with pytest.raises(PosesError, match=r"mixes poses of the frames \('map', 'odom'\)"):
         read_poses(tmp_path / "mixed.parquet")
     _write_poses(tmp_path / "new.parquet", ["map"], version=POSES.version + 1)
     with pytest.raises(SchemaError, match=r"has poses schema version 2, newer than the 1"):

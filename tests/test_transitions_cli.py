@@ -24,10 +24,10 @@ import pyarrow.parquet as pq
 import pytest
 
 from metanav.cli import main
-from metanav.provenance import Provenance, read_provenance, write_parquet_atomic
-from metanav.schemas import EVENTS, POSES, STATES, TRANSITIONS
-from pipeline.ingest import IngestOptions, ingest
-from sim.standin import ExploreConfig, synth_explore
+from metanav.core.provenance import Provenance, read_provenance, write_parquet_atomic
+from metanav.core.schemas import EVENTS, POSES, STATES, TRANSITIONS
+from pipeline.ingest.read import IngestOptions, ingest
+from standin.explore import ExploreConfig, synth_explore
 
 SECOND = 1_000_000_000
 

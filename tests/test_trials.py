@@ -12,16 +12,16 @@ from rosbags.rosbag1 import Writer
 from rosbags.typesys import Stores, get_typestore
 
 from metanav.cli import main
-from metanav.provenance import Provenance, read_provenance
+from metanav.core.provenance import Provenance, read_provenance
 from pipeline.errors import TrialsError
-from pipeline.segment import Events
-from pipeline.trials import (
+from pipeline.gap.trials import (
     decision_columns,
     is_public_log,
     read_public_log,
     trials_from_bags,
     trials_from_logs,
 )
+from pipeline.transitions.steps import Events
 
 # A hand-written log of the public implementation: iteration, state, reward, inference time (s),
 # winner, the MC's probability of the winner, normalised entropies of MF and MB, filtered MC time.
@@ -166,8 +166,8 @@ def _trial_bag(path: Path, *, rewarded: bool = True, start: int = T0) -> Path:
 def state_map(tmp_path: Path) -> Path:
     import pyarrow as pa
 
-    from metanav.provenance import write_parquet_atomic
-    from metanav.schemas import STATES
+    from metanav.core.provenance import write_parquet_atomic
+    from metanav.core.schemas import STATES
 
     table = pa.table(
         {"state": [0, 1, 2], "x": [0.0, 1.0, 2.0], "y": [0.0, 0.0, 0.0], "samples": [1, 1, 1]},

@@ -9,8 +9,8 @@ import pytest
 from scipy.stats import chisquare
 
 from agents.params import PRESETS
-from metanav.provenance import Provenance
-from sim.table import TransitionTable
+from metanav.core.provenance import Provenance
+from metanav.core.table import TransitionTable
 from sim.task import Change, Task
 from sim.world import World
 

@@ -1,7 +1,7 @@
 """The ``metanav`` command: one thin command per user job, over the library functions.
 
 Each module in ``_COMMAND_MODULES`` registers its commands on :data:`metanav.cli._app.app`.
-Errors meant for the user (:class:`metanav.errors.MetanavError`) print as one line,
+Errors meant for the user (:class:`metanav.core.errors.MetanavError`) print as one line,
 ``error: ...``, with exit code 1; anything else is a bug, printed as one line too unless
 ``--debug`` (or ``METANAV_DEBUG=1``) asks for the traceback.
 """
@@ -13,7 +13,7 @@ import os
 import sys
 
 from metanav.cli._app import DEBUG, app
-from metanav.errors import MetanavError
+from metanav.core.errors import MetanavError
 
 __all__ = ["app", "console", "main"]
 

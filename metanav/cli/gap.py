@@ -57,9 +57,9 @@ def gap_command(
     """Set real trials against the replications and the exploration table: report.md, PNGs and
     metrics.json."""
     # Imported here: matplotlib and scipy.stats are not needed by the other commands.
-    from pipeline.gap import GapOptions, compute_gap, load_inputs
-    from pipeline.gap_report import write_report
-    from pipeline.gap_stats import DynamicsOptions
+    from pipeline.gap.compare import GapOptions, compute_gap, load_inputs
+    from pipeline.gap.report import write_report
+    from pipeline.gap.stats import DynamicsOptions
 
     if method not in ("homogeneity", "goodness-of-fit"):
         msg = f"unknown --method {method!r}; choose 'homogeneity' or 'goodness-of-fit'"
@@ -140,8 +140,8 @@ def trials_command(
     ] = None,
 ) -> None:
     """Map real trials onto the exploration's states: OUT/trials.parquet, in the traces schema."""
-    from pipeline.ingest import IngestOptions
-    from pipeline.trials import TrialsOptions, is_public_log, trials_from_bags, trials_from_logs
+    from pipeline.gap.trials import TrialsOptions, is_public_log, trials_from_bags, trials_from_logs
+    from pipeline.ingest.read import IngestOptions
 
     if input_format not in ("auto", "bags", "logs"):
         msg = f"unknown --format {input_format!r}; choose 'auto', 'bags' or 'logs'"

@@ -17,7 +17,7 @@ from metanav.cli._options import (
     STATE_TOPIC,
     TYPESTORE,
 )
-from pipeline.ingest import IngestOptions, ingest
+from pipeline.ingest.read import IngestOptions, ingest
 
 _DEFAULTS = IngestOptions()
 

@@ -8,8 +8,8 @@ from typing import Annotated
 import typer
 
 from metanav.cli._app import app, say
-from sim.recorder import FORMATS
-from sim.standin import ExploreConfig, synth_explore
+from standin.explore import ExploreConfig, synth_explore
+from standin.recorder import FORMATS
 
 synth = typer.Typer(
     help="The robot stand-in: a continuous arena and a TurtleBot-like robot that record real bags.",

@@ -12,7 +12,7 @@ import typer
 
 from metanav.cli._app import say
 from metanav.cli.synth import synth
-from metanav.progress import progress_bar
+from metanav.core.progress import progress_bar
 
 
 @synth.command("trials")
@@ -65,7 +65,7 @@ def trials_command(
     """Run an agent closed-loop on the stand-in robot and record each trial as a bag."""
     # Imported here: the agents and the robot are not needed by the other commands.
     from sim.task import load_task
-    from sim.trials import TrialsConfig, parse_pair, read_centres, synth_trials
+    from standin.trials import TrialsConfig, parse_pair, read_centres, synth_trials
 
     config = TrialsConfig(
         agent=agent,

@@ -17,12 +17,12 @@ from metanav.cli._options import (
     STATE_TOPIC,
     TYPESTORE,
 )
-from metanav.provenance import Provenance, describe_inputs
-from metanav.schemas import STATES
-from pipeline.estimate import MapOptions, build_map, build_tables, transitions_from_bags
-from pipeline.ingest import IngestOptions
-from pipeline.segment import SegmentOptions
-from pipeline.topology import DEFAULT_SPACING
+from metanav.core.provenance import Provenance, describe_inputs
+from metanav.core.schemas import STATES
+from pipeline.ingest.read import IngestOptions
+from pipeline.transitions.estimate import MapOptions, build_map, build_tables, transitions_from_bags
+from pipeline.transitions.steps import SegmentOptions
+from pipeline.transitions.topology import DEFAULT_SPACING
 
 _METHOD = typer.Option(
     "--method",

@@ -8,9 +8,9 @@ from typing import Annotated
 import typer
 
 from metanav.cli._app import app, say
-from metanav.provenance import Provenance, describe_inputs
-from metanav.schemas import TRANSITIONS
-from sim.table import TransitionTable
+from metanav.core.provenance import Provenance, describe_inputs
+from metanav.core.schemas import TRANSITIONS
+from metanav.core.table import TransitionTable
 from sim.worldfile import export_world, import_world
 
 world = typer.Typer(

@@ -1,0 +1,48 @@
+"""The root of every error metanav raises on purpose, and the errors of the shared artefacts.
+
+Each package (``pipeline``, ``sim``, ``standin``, ...) has its own ``errors.py`` whose classes
+derive from :class:`MetanavError`. The command line prints such an error as one line,
+``error: <message>``, and exits non-zero; anything else is a bug and says so. A message names the
+bad value with ``!r`` and says what to do about it.
+"""
+
+from __future__ import annotations
+
+__all__ = [
+    "ArtefactError",
+    "MetanavError",
+    "OutputError",
+    "PosesError",
+    "SchemaError",
+    "TableError",
+    "TracesError",
+]
+
+
+class MetanavError(Exception):
+    """An error meant for the user: its message is the whole explanation."""
+
+
+class SchemaError(MetanavError):
+    """A metanav file of another schema, or of a newer version than this metanav knows."""
+
+
+class OutputError(MetanavError):
+    """An output could not be written."""
+
+
+class ArtefactError(MetanavError):
+    """A file passed between stages (poses, events, states, table, traces) that is missing,
+    unreadable or malformed."""
+
+
+class PosesError(ArtefactError):
+    """A poses file (ingest's ``poses.parquet``) that cannot be read as poses."""
+
+
+class TableError(ArtefactError):
+    """A transition table that is malformed, or missing."""
+
+
+class TracesError(ArtefactError):
+    """Traces (``metanav replicate``'s or ``metanav trials``'s) that are missing or unreadable."""

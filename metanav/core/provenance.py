@@ -1,0 +1,282 @@
+"""Provenance and atomic output: every file metanav writes says what made it, and no failed run
+leaves a half-written file behind.
+
+A Parquet output carries one file-level key/value entry, ``metanav``, holding JSON::
+
+    {"schema": "transitions", "schema_version": 1, "metanav_version": "0.1.0",
+     "created": "2026-12-12T10:00:00+00:00",
+     "inputs": [{"path": "...", "size": 123, "sha256": "..."}],
+     "parameters": {...}, "summary": {...}}
+
+``schema`` and ``schema_version`` are checked on reading (:func:`read_provenance`): a file of
+another schema, or of a newer version than this metanav knows, is refused with a clear message.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import datetime as _dt
+import hashlib
+import json
+import os
+import tempfile
+from collections.abc import Iterator, Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import pyarrow as pa
+import pyarrow.parquet as pq
+
+from metanav import __version__
+from metanav.core.errors import OutputError, SchemaError
+
+__all__ = [
+    "METADATA_KEY",
+    "InputFile",
+    "ParquetStream",
+    "Provenance",
+    "atomic_output",
+    "describe_inputs",
+    "json_safe",
+    "read_provenance",
+    "write_json_atomic",
+    "write_parquet_atomic",
+]
+
+METADATA_KEY = b"metanav"
+_CHUNK = 1 << 20
+
+
+@dataclass(frozen=True)
+class InputFile:
+    """One input of a run, pinned by size and content hash."""
+
+    path: str
+    size: int
+    sha256: str
+
+    @classmethod
+    def of(cls, path: Path) -> InputFile:
+        """Hash a file, or every file below a directory (a ROS 2 bag is a folder)."""
+        digest = hashlib.sha256()
+        size = 0
+        files = sorted(p for p in path.rglob("*") if p.is_file()) if path.is_dir() else [path]
+        for file in files:
+            if path.is_dir():
+                digest.update(str(file.relative_to(path)).encode())
+            with file.open("rb") as stream:
+                while chunk := stream.read(_CHUNK):
+                    digest.update(chunk)
+                    size += len(chunk)
+        return cls(path=str(path), size=size, sha256=digest.hexdigest())
+
+
+def describe_inputs(paths: Sequence[Path]) -> list[InputFile]:
+    """The provenance entries of several inputs, in the order given."""
+    return [InputFile.of(Path(p)) for p in paths]
+
+
+@dataclass
+class Provenance:
+    """What made an output: its schema, the inputs, every parameter, and a summary of the run."""
+
+    schema: str
+    schema_version: int
+    inputs: list[InputFile] = field(default_factory=list)
+    parameters: dict[str, Any] = field(default_factory=dict)
+    summary: dict[str, Any] = field(default_factory=dict)
+    metanav_version: str = __version__
+    created: str = field(
+        default_factory=lambda: _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds")
+    )
+
+    def to_json(self) -> str:
+        return json.dumps(
+            {
+                "schema": self.schema,
+                "schema_version": self.schema_version,
+                "metanav_version": self.metanav_version,
+                "created": self.created,
+                "inputs": [vars(i) for i in self.inputs],
+                "parameters": self.parameters,
+                "summary": self.summary,
+            },
+            sort_keys=True,
+            default=str,
+        )
+
+    @classmethod
+    def from_json(cls, text: str | bytes) -> Provenance:
+        raw = json.loads(text)
+        return cls(
+            schema=raw["schema"],
+            schema_version=int(raw["schema_version"]),
+            inputs=[InputFile(**i) for i in raw.get("inputs", [])],
+            parameters=dict(raw.get("parameters", {})),
+            summary=dict(raw.get("summary", {})),
+            metanav_version=raw.get("metanav_version", "unknown"),
+            created=raw.get("created", ""),
+        )
+
+    def with_schema(self, schema: pa.Schema) -> pa.Schema:
+        """``schema`` with this provenance as its file-level metadata."""
+        metadata = dict(schema.metadata or {})
+        metadata[METADATA_KEY] = self.to_json().encode()
+        return schema.with_metadata(metadata)
+
+
+@contextlib.contextmanager
+def atomic_output(path: Path) -> Iterator[Path]:
+    """Yield a temporary path beside ``path``; on success it replaces ``path``, on error it goes.
+
+    Writing beside the target keeps the final ``os.replace`` on one file system, hence atomic.
+    """
+    path = Path(path)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        msg = f"cannot create the output folder {str(path.parent)!r}: {err.strerror}"
+        raise OutputError(msg) from err
+    fd, tmp_name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    os.close(fd)
+    tmp = Path(tmp_name)
+    try:
+        yield tmp
+        if tmp.is_file():  # mkstemp makes 0600 files; an output gets the usual mode
+            tmp.chmod(0o666 & ~_umask())
+        tmp.replace(path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+
+
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
+def write_parquet_atomic(
+    table: pa.Table, path: Path, provenance: Provenance, row_group_size: int | None = None
+) -> None:
+    """Write ``table`` to ``path`` with ``provenance`` as its metadata, atomically."""
+    table = table.replace_schema_metadata(provenance.with_schema(table.schema).metadata)
+    with atomic_output(path) as tmp:
+        pq.write_table(table, tmp, row_group_size=row_group_size, compression="zstd")
+
+
+def write_json_atomic(payload: Any, path: Path) -> None:
+    """Write ``payload`` as indented JSON, atomically."""
+    with atomic_output(path) as tmp:
+        tmp.write_text(json.dumps(payload, indent=2, sort_keys=True, default=str) + "\n")
+
+
+class ParquetStream:
+    """A Parquet file written one row group at a time, so memory stays bounded; atomic on close.
+
+    The provenance is written at the end, so a run's summary (rows dropped, time ranges lost) can
+    go in it::
+
+        with ParquetStream(out, schema, provenance) as stream:
+            for batch in batches:
+                stream.write(batch)
+            provenance.summary["rows"] = stream.rows
+    """
+
+    def __init__(self, path: Path, schema: pa.Schema, provenance: Provenance) -> None:
+        self.path = Path(path)
+        self.schema = schema
+        self.provenance = provenance
+        self.rows = 0
+        self._context = atomic_output(self.path)
+        self._writer: pq.ParquetWriter | None = None
+
+    def __enter__(self) -> ParquetStream:
+        tmp = self._context.__enter__()
+        self._writer = pq.ParquetWriter(tmp, self.schema, compression="zstd")
+        return self
+
+    def write(self, batch: pa.RecordBatch | pa.Table) -> None:
+        """Append rows; an empty batch is skipped."""
+        assert self._writer is not None, "ParquetStream used outside its `with` block"
+        if batch.num_rows == 0:
+            return
+        if isinstance(batch, pa.RecordBatch):
+            batch = pa.Table.from_batches([batch])
+        self._writer.write_table(batch.cast(self.schema))
+        self.rows += batch.num_rows
+
+    def __exit__(self, exc_type: Any, exc: Any, tb: Any) -> None:
+        assert self._writer is not None
+        try:
+            if exc_type is None:
+                self._writer.add_key_value_metadata({METADATA_KEY: self.provenance.to_json()})
+            self._writer.close()
+        finally:
+            self._context.__exit__(exc_type, exc, tb)
+
+
+def read_provenance(path: Path, schema: str, max_version: int, min_version: int = 1) -> Provenance:
+    """The provenance of a metanav Parquet file, checked against the schema the caller expects:
+    its name, and a version from ``min_version`` (the oldest this metanav reads) to
+    ``max_version``."""
+    path = Path(path)
+    try:
+        metadata = pq.read_metadata(path).metadata or {}  # file-level key/value pairs
+    except FileNotFoundError as err:
+        msg = f"{str(path)!r} does not exist"
+        raise SchemaError(msg) from err
+    except (OSError, pa.ArrowInvalid) as err:
+        msg = f"{str(path)!r} is not a Parquet file ({err}); give a file metanav wrote"
+        raise SchemaError(msg) from err
+    if METADATA_KEY not in metadata:
+        msg = (
+            f"{str(path)!r} has no metanav metadata: it was not written by metanav; "
+            f"give the {schema} file of a metanav run"
+        )
+        raise SchemaError(msg)
+    try:
+        provenance = Provenance.from_json(metadata[METADATA_KEY])
+    except (ValueError, KeyError, TypeError) as err:
+        msg = (
+            f"{str(path)!r} has damaged metanav metadata (no valid {err}); re-run the metanav "
+            f"stage that wrote this {schema} file"
+        )
+        raise SchemaError(msg) from err
+    if provenance.schema != schema:
+        msg = (
+            f"{str(path)!r} is a {provenance.schema!r} file, not a {schema!r} file; "
+            f"give the {schema} output of metanav"
+        )
+        raise SchemaError(msg)
+    if provenance.schema_version > max_version:
+        msg = (
+            f"{str(path)!r} has {schema} schema version {provenance.schema_version}, newer than "
+            f"the {max_version} this metanav {__version__} knows; upgrade metanav"
+        )
+        raise SchemaError(msg)
+    if provenance.schema_version < min_version:
+        msg = (
+            f"{str(path)!r} has {schema} schema version {provenance.schema_version}, older than "
+            f"the {min_version} this metanav {__version__} reads; re-run the metanav stage that "
+            "wrote it"
+        )
+        raise SchemaError(msg)
+    return provenance
+
+
+def json_safe(value: Mapping[str, Any]) -> dict[str, Any]:
+    """A copy of ``value`` that ``json.dumps`` takes (paths and numpy scalars as plain values)."""
+    plain: dict[str, Any] = json.loads(json.dumps(dict(value), default=_plain))
+    return plain
+
+
+def _plain(value: Any) -> Any:
+    if isinstance(value, Path):
+        return str(value)
+    if hasattr(value, "item"):
+        return value.item()
+    if hasattr(value, "tolist"):
+        return value.tolist()
+    return str(value)

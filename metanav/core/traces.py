@@ -1,0 +1,103 @@
+"""Traces: a row per step of every run (schema :data:`metanav.core.schemas.TRACES`), the one
+reader of what ``metanav replicate`` and ``metanav trials`` write.
+
+A replication's ``traces.parquet`` is a directory that pyarrow reads as one dataset,
+hive-partitioned by agent (``agent=MB/part-0.parquet``, one row group per run, in run order), so
+reading one agent's curves reads only its file; the ``agent`` column lives in the directory name.
+Real trials are a single file of the same schema.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+
+import pandas as pd
+import pyarrow as pa
+import pyarrow.dataset as ds
+
+from metanav.core.errors import TracesError
+from metanav.core.provenance import Provenance, read_provenance
+from metanav.core.schemas import TRACES
+
+__all__ = [
+    "FILE_SCHEMA",
+    "PARTITIONING",
+    "TRACES_DIR",
+    "read_traces",
+    "read_traces_provenance",
+    "read_traces_table",
+    "traces_dataset",
+    "traces_files",
+]
+
+TRACES_DIR = "traces.parquet"
+#: The columns of one partition's file: all but ``agent``, which the partition's name holds.
+FILE_SCHEMA = pa.schema([f for f in TRACES.arrow if f.name != "agent"])
+PARTITIONING = ds.partitioning(pa.schema([("agent", pa.string())]), flavor="hive")
+
+
+def traces_dataset(path: Path) -> ds.Dataset:
+    """The traces at ``path`` (a replication's directory or a single file) as a dataset."""
+    path = Path(path)
+    if not path.exists():
+        msg = f"no traces at {str(path)!r}; run `metanav replicate` first"
+        raise TracesError(msg)
+    if path.is_dir():
+        return ds.dataset(path, format="parquet", partitioning=PARTITIONING)
+    return ds.dataset(path, format="parquet")
+
+
+def read_traces_table(
+    path: Path,
+    *,
+    agents: Sequence[str] | None = None,
+    runs: Sequence[int] | None = None,
+    columns: Sequence[str] | None = None,
+) -> pa.Table:
+    """Traces as an Arrow table in the TRACES column order; ``agents``/``runs`` filter before
+    reading (a filter on agents reads only their partitions).
+
+    ``path`` is a replication's ``traces.parquet`` directory (or a single traces file, as real
+    trials write).
+    """
+    dataset = traces_dataset(path)
+    wanted = [c for c in TRACES.arrow.names if columns is None or c in columns]
+    condition = None
+    if agents is not None:
+        condition = ds.field("agent").isin(list(agents))
+    if runs is not None:
+        by_run = ds.field("run").isin([int(r) for r in runs])
+        condition = by_run if condition is None else condition & by_run
+    return dataset.to_table(columns=wanted, filter=condition)
+
+
+def read_traces(
+    path: Path,
+    *,
+    agents: Sequence[str] | None = None,
+    runs: Sequence[int] | None = None,
+    columns: Sequence[str] | None = None,
+) -> pd.DataFrame:
+    """:func:`read_traces_table` as a pandas frame."""
+    table = read_traces_table(path, agents=agents, runs=runs, columns=columns)
+    frame: pd.DataFrame = table.to_pandas()
+    return frame
+
+
+def traces_files(path: Path) -> list[Path]:
+    """The Parquet files of the traces at ``path`` (a replication's directory, or one file)."""
+    return sorted(path.glob("agent=*/*.parquet")) if path.is_dir() else [path]
+
+
+def read_traces_provenance(path: Path) -> Provenance:
+    """The provenance of a replication's traces (checked: schema ``traces``, known version)."""
+    path = Path(path)
+    if not path.exists():
+        msg = f"no traces at {str(path)!r}; run `metanav replicate` into that folder first"
+        raise TracesError(msg)
+    files = traces_files(path)
+    if not files:
+        msg = f"{str(path)!r} holds no traces files; run `metanav replicate` first"
+        raise TracesError(msg)
+    return read_provenance(files[0], TRACES.name, TRACES.version)

@@ -1,0 +1,342 @@
+"""The reality-gap report: real trials against the exploration table and the replications.
+
+``metanav gap --trials TRIALS --sim SIM_DIR --table TABLE_DIR -o REPORT_DIR`` (SPEC,
+"Replications, figures, reality gap"; the paper's figure 4 sets 10 real runs of MC-EC against
+100 simulated ones: lower reward and higher cost on the robot, the same shape, and MF's takeover
+about 300 actions later). Three comparisons, each saying how many runs and steps it rests on:
+
+1. Performance and cost — cumulative reward and inference cost per run, the real mean against the
+   simulated mean and two 95 % bands (where 95 % of single simulated runs lie, and where the mean
+   of as many simulated runs as there are real ones lies: the right reference for a real mean);
+   the real-minus-simulated difference at the change and at the end with a bootstrap CI; a
+   Mann–Whitney rank test across runs; the fraction of steps at which the real mean lies in
+   each band.
+2. Expert selection — the real and simulated probability that MB wins a step, and the phases
+   of :func:`pipeline.gap.stats.phase_timing` in each segment (before / after the change): the
+   delay of MF's takeover on the robot, with a bootstrap CI over runs.
+3. Dynamics — every (s, a) of the trials against the exploration table
+   (:func:`pipeline.gap.stats.compare_dynamics`), and the state occupancy of the real runs
+   against the simulated ones (:func:`pipeline.gap.stats.compare_visitation`).
+
+Steps that cannot be compared are left out and counted: the reset after a paid arrival (the
+agent is carried back to a start state, SPEC "World and task"), steps without a recorded action,
+and states whose exploration row encodes a reset rather than dynamics (``reset_rows``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+from typing import Any
+
+import numpy as np
+import pandas as pd
+from numpy.typing import NDArray
+from scipy import stats
+
+from metanav.core.provenance import InputFile, Provenance
+from metanav.core.table import TABLE_FILE, TransitionTable
+from pipeline.gap.inputs import RECORDED, GapInputs, GapOptions, Runs, load_inputs, traces_path
+from pipeline.gap.stats import (
+    DynamicsComparison,
+    VisitationComparison,
+    bootstrap_difference,
+    compare_dynamics,
+    compare_visitation,
+    mean_band,
+    phase_timing,
+)
+
+__all__ = ["GapInputs", "GapOptions", "GapResult", "Runs", "compute_gap", "load_inputs"]
+
+
+@dataclass(frozen=True)
+class GapResult:
+    """Everything the report shows: ``metrics`` (as in metrics.json) and the arrays behind it."""
+
+    metrics: dict[str, Any]
+    real: Runs
+    sim: Runs
+    dynamics: DynamicsComparison
+    visitation: VisitationComparison
+    bands: dict[str, dict[str, NDArray[np.float64]]]
+    change: int | None
+    options: GapOptions
+    provenance: Provenance
+
+
+def _horizon(frame: pd.DataFrame) -> int:
+    lengths = frame.groupby("run")["step"].max() + 1
+    return int(lengths.min())
+
+
+def dynamics_steps(
+    frame: pd.DataFrame, table: TransitionTable
+) -> tuple[pd.DataFrame, dict[str, int]]:
+    """The steps whose transitions are real dynamics, and how many were left out and why."""
+    frame = frame.sort_values(["run", "step"], kind="stable")
+    paid_before = frame.groupby("run")["reward"].shift(1).fillna(0.0) > 0
+    no_action = frame["action"].isna()
+    reset_row = frame["state"].isin(list(table.reset_rows))
+    keep = ~(paid_before | no_action | reset_row)
+    dropped = {
+        "reset_after_reward": int(paid_before.sum()),
+        "no_action_recorded": int((no_action & ~paid_before).sum()),
+        "reset_row_in_table": int((reset_row & ~paid_before & ~no_action).sum()),
+    }
+    return frame[keep], dropped
+
+
+def transition_counts(frame: pd.DataFrame, n_states: int, n_actions: int) -> NDArray[np.int64]:
+    """n(s, a, s') of the steps of ``frame``, shape (S, A, S)."""
+    counts = np.zeros((n_states, n_actions, n_states), dtype=np.int64)
+    np.add.at(
+        counts,
+        (
+            frame["state"].to_numpy(np.int64),
+            frame["action"].to_numpy(np.int64),
+            frame["next_state"].to_numpy(np.int64),
+        ),
+        1,
+    )
+    return counts
+
+
+def _visits(runs: Runs, n_states: int) -> NDArray[np.int64]:
+    counts = np.zeros((runs.n_runs, n_states), dtype=np.int64)
+    np.add.at(counts, (runs._row, runs.frame["state"].to_numpy(np.int64)), 1)
+    return counts
+
+
+def _at(curves: NDArray[np.float64], step: int) -> NDArray[np.float64]:
+    """Per run, the cumulative value after the first ``step`` actions."""
+    return np.asarray(curves[:, step - 1])
+
+
+def _curve_metrics(
+    name: str,
+    real: NDArray[np.float64],
+    sim: NDArray[np.float64],
+    change: int | None,
+    options: GapOptions,
+) -> tuple[dict[str, Any], dict[str, NDArray[np.float64]]]:
+    steps = real.shape[1]
+    tail = (1 - options.level) / 2 * 100
+    runs_low, runs_high = np.percentile(sim, [tail, 100 - tail], axis=0)
+    grid = np.unique(np.linspace(0, steps - 1, min(steps, 400)).astype(np.int64))
+    mean_low, mean_high = mean_band(
+        sim[:, grid], len(real), options.band_resamples, options.level, options.seed
+    )
+    real_mean, sim_mean = real.mean(axis=0), sim.mean(axis=0)
+    inside_runs = (real_mean >= runs_low) & (real_mean <= runs_high)
+    inside_mean = (real_mean[grid] >= mean_low) & (real_mean[grid] <= mean_high)
+    points: dict[str, Any] = {}
+    marks = {"change": change, "end": steps} if change and change < steps else {"end": steps}
+    for label, step in marks.items():
+        assert step is not None
+        r, s = _at(real, step), _at(sim, step)
+        interval = bootstrap_difference(r, s, options.resamples, options.level, options.seed)
+        test = stats.mannwhitneyu(r, s, alternative="two-sided")
+        points[label] = {
+            "step": int(step),
+            "real_mean": float(r.mean()),
+            "sim_mean": float(s.mean()),
+            "difference": interval._asdict(),
+            "mann_whitney_u": float(test.statistic),
+            "mann_whitney_p": float(test.pvalue),
+        }
+    metrics = {
+        "quantity": name,
+        "real_runs": len(real),
+        "sim_runs": len(sim),
+        "steps": steps,
+        "points": points,
+        "fraction_inside_band_of_runs": float(inside_runs.mean()),
+        "fraction_inside_band_of_mean": float(inside_mean.mean()),
+        "band_of_mean_grid_points": len(grid),
+    }
+    curves = {
+        "real_mean": real_mean,
+        "sim_mean": sim_mean,
+        "runs_low": runs_low,
+        "runs_high": runs_high,
+        "grid": grid.astype(np.float64),
+        "mean_low": mean_low,
+        "mean_high": mean_high,
+        "real_runs": real,
+    }
+    return metrics, curves
+
+
+def _segments(steps: int, change: int | None) -> list[tuple[int, int]]:
+    if change and 0 < change < steps:
+        return [(0, change), (change, steps)]
+    return [(0, steps)]
+
+
+def _takeovers(
+    winner_mb: NDArray[np.float64], change: int | None, options: GapOptions
+) -> list[Any]:
+    mean = np.nanmean(winner_mb, axis=0)
+    return [
+        phase_timing(mean[a:b], start=a, window=options.window, hold=options.hold)
+        for a, b in _segments(winner_mb.shape[1], change)
+    ]
+
+
+def _selection(real: Runs, sim: Runs, change: int | None, options: GapOptions) -> dict[str, Any]:
+    if real.recorded("winner") == 0.0:
+        return {"recorded": False, "note": "the robot did not record the winning expert"}
+    if sim.recorded("winner") == 0.0:
+        return {"recorded": False, "note": "the replications have no winner for this agent"}
+    real_mb, sim_mb = real.matrix("winner_mb"), sim.matrix("winner_mb")
+    real_phases, sim_phases = (
+        _takeovers(real_mb, change, options),
+        _takeovers(sim_mb, change, options),
+    )
+    rng = np.random.default_rng(np.random.SeedSequence(options.seed, spawn_key=(3,)))
+    delays: list[list[float]] = [[] for _ in real_phases]
+    real_filled, sim_filled = np.nan_to_num(real_mb), np.nan_to_num(sim_mb)
+    for _ in range(options.selection_resamples):
+        r = real_filled[rng.integers(0, real.n_runs, real.n_runs)]
+        s = sim_filled[rng.integers(0, sim.n_runs, sim.n_runs)]
+        for i, (rp, sp) in enumerate(
+            zip(_takeovers(r, change, options), _takeovers(s, change, options), strict=True)
+        ):
+            if rp[1] is not None and sp[1] is not None:
+                delays[i].append(rp[1] - sp[1])
+    segments = []
+    tail = (1 - options.level) / 2 * 100
+    for (a, b), rp, sp, boot in zip(
+        _segments(real.steps, change), real_phases, sim_phases, delays, strict=True
+    ):
+        delay = rp[1] - sp[1] if rp[1] is not None and sp[1] is not None else None
+        # A CI only where there is an estimate: without a takeover in the real or the simulated
+        # mean curve, resamples that happen to have one do not describe a delay.
+        ci = (
+            np.percentile(boot, [tail, 100 - tail]).tolist()
+            if boot and delay is not None
+            else [None, None]
+        )
+        segments.append(
+            {
+                "from": a,
+                "to": b,
+                "real": {"mb_leads": rp[0], "mf_takes_over": rp[1]},
+                "sim": {"mb_leads": sp[0], "mf_takes_over": sp[1]},
+                "takeover_delay": delay,
+                "takeover_delay_ci": ci,
+                "bootstrap_resamples_with_both_takeovers": len(boot),
+                "real_p_mb_mean": float(np.nanmean(real_mb[:, a:b])),
+                "sim_p_mb_mean": float(np.nanmean(sim_mb[:, a:b])),
+            }
+        )
+    return {
+        "recorded": True,
+        "recorded_fraction": real.recorded("winner"),
+        "real_runs": real.n_runs,
+        "sim_runs": sim.n_runs,
+        "steps": real.steps,
+        "rule": (
+            f"P(MB) = across-run share of steps won by MB, moving average of {options.window} "
+            f"steps; MB leads when it first exceeds 0.5; MF takes over when it then falls below "
+            f"0.5 and stays there {options.hold} steps"
+        ),
+        "segments": segments,
+        "paper_delay": 300,
+    }
+
+
+def compute_gap(inputs: GapInputs, options: GapOptions | None = None) -> GapResult:
+    """All three comparisons on checked inputs."""
+    options = options or GapOptions()
+    table = inputs.table
+    steps = min(_horizon(inputs.trials), _horizon(inputs.sim))
+    real, sim = Runs(inputs.trials, steps), Runs(inputs.sim, steps)
+    change = inputs.change if inputs.change and inputs.change < steps else None
+    # Dynamics use every trial step, not just the common horizon: more counts, same question.
+    kept, dropped = dynamics_steps(inputs.trials, table)
+    counts = transition_counts(kept, table.n_states, table.n_actions)
+    explored = table.counts.copy()
+    explored[list(table.reset_rows)] = 0
+    dynamics = compare_dynamics(counts, explored, options.dynamics)
+    visitation = compare_visitation(
+        _visits(real, table.n_states),
+        _visits(sim, table.n_states),
+        options.visitation_resamples,
+        options.seed,
+    )
+    performance, bands = {}, {}
+    reward_metrics, bands["reward"] = _curve_metrics(
+        "cumulative reward",
+        np.cumsum(np.nan_to_num(real.matrix("reward")), axis=1),
+        np.cumsum(np.nan_to_num(sim.matrix("reward")), axis=1),
+        change,
+        options,
+    )
+    performance["reward"] = reward_metrics
+    if real.recorded("cost_ns") > 0 and sim.recorded("cost_ns") > 0:
+        cost_metrics, bands["cost"] = _curve_metrics(
+            "cumulative inference cost (s)",
+            np.cumsum(np.nan_to_num(real.matrix("cost_ns")), axis=1) * 1e-9,
+            np.cumsum(np.nan_to_num(sim.matrix("cost_ns")), axis=1) * 1e-9,
+            change,
+            options,
+        )
+        cost_metrics["recorded_fraction"] = real.recorded("cost_ns")
+        performance["cost"] = cost_metrics
+    else:
+        performance["cost"] = {"recorded": False, "note": "the robot did not record inference time"}
+    pairs = dynamics.pairs
+    flagged = pairs[pairs["flagged"]]
+    metrics: dict[str, Any] = {
+        "agent": inputs.agent,
+        "real_runs": real.n_runs,
+        "sim_runs": sim.n_runs,
+        "steps_compared": steps,
+        "change": change,
+        "not_recorded": [c for c in RECORDED if real.recorded(c) == 0.0],
+        "performance": performance,
+        "selection": _selection(real, sim, change, options),
+        "dynamics": {
+            "trial_steps": len(inputs.trials),
+            "steps_used": len(kept),
+            "steps_left_out": dropped,
+            "pairs_seen": int(len(pairs) + len(dynamics.unexplored)),
+            "pairs_compared": len(pairs),
+            "pairs_tested": dynamics.tested,
+            "pairs_flagged": dynamics.flagged,
+            "resamples_per_pair": dynamics.resamples,
+            "flagged_rate": dynamics.flagged / dynamics.tested if dynamics.tested else None,
+            "pairs_unexplored": dynamics.unexplored.to_dict("records"),
+            "novel_next_states": dynamics.novel.to_dict("records"),
+            "mean_tv": float(pairs["tv"].mean()),
+            "mean_js": float(pairs["js"].mean()),
+            "weighted_tv": float(np.average(pairs["tv"], weights=pairs["n_trial"])),
+            "flagged": flagged[
+                ["state", "action", "n_trial", "n_explored", "tv", "js", "p", "q"]
+            ].to_dict("records"),
+            "options": asdict(options.dynamics),
+        },
+        "visitation": {
+            "real_runs": real.n_runs,
+            "sim_runs": sim.n_runs,
+            "steps": steps,
+            "tv": visitation.tv,
+            "js": visitation.js,
+            "permutation_p": visitation.p,
+            "resamples": visitation.resamples,
+        },
+    }
+    provenance = Provenance(
+        "gap",
+        1,
+        inputs=[
+            InputFile.of(traces_path(inputs.paths[0])),
+            InputFile.of(traces_path(inputs.paths[1])),
+            InputFile.of(
+                inputs.paths[2] / TABLE_FILE if inputs.paths[2].is_dir() else inputs.paths[2]
+            ),
+        ],
+        parameters={**asdict(options), "trial_parameters": dict(inputs.trial_parameters)},
+    )
+    return GapResult(metrics, real, sim, dynamics, visitation, bands, change, options, provenance)

@@ -1,0 +1,217 @@
+"""The reality-gap report's inputs: the real trials, the replications and the exploration
+table, read and checked against each other (:mod:`pipeline.gap.compare` computes the report
+from them).
+
+The trials and the replications are traces (schema :data:`metanav.core.schemas.TRACES`): a file, or
+a replication folder. The agent compared is the trials' only one (or ``--agent``), the change
+step the replications' task's (or ``--change``); the trials must have been mapped onto the
+exploration's own map (its ``states.parquet``), or their states would not be the table's.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+import pyarrow.dataset as ds
+from numpy.typing import NDArray
+
+from metanav.core.provenance import InputFile, Provenance, read_provenance
+from metanav.core.schemas import TRACES
+from metanav.core.table import TABLE_FILE, TransitionTable
+from pipeline.errors import GapError
+from pipeline.gap.stats import DynamicsOptions
+
+__all__ = ["RECORDED", "GapInputs", "GapOptions", "Runs", "load_inputs", "traces_path"]
+
+TRACES_NAME = "traces.parquet"
+TRIALS_NAME = "trials.parquet"
+STATES_FILE = "states.parquet"
+RECORDED = ("winner", "p_mb", "h_mf", "h_mb", "cost_ns", "cost_ops", "mc_ns")
+
+
+@dataclass(frozen=True)
+class GapOptions:
+    """Settings of the report; every one goes into metrics.json."""
+
+    agent: str | None = None  #: the agent compared (default: the trials' only agent)
+    change: int | None = None  #: the change step (default: the replications' task)
+    dynamics: DynamicsOptions = field(default_factory=DynamicsOptions)
+    resamples: int = 10000  #: bootstrap resamples for the differences
+    band_resamples: int = 2000  #: resamples for the band of the mean of n simulated runs
+    selection_resamples: int = 1000  #: bootstrap resamples for the takeover delay
+    level: float = 0.95
+    window: int = 50  #: moving average of P(MB), steps
+    hold: int = 100  #: steps P(MB) must stay under 0.5 for MF's takeover
+    visitation_resamples: int = 9999
+    seed: int = 0
+    top: int = 20  #: pairs listed in the report
+
+
+class Runs:
+    """One agent's traces as (runs, steps) arrays over the first ``steps`` steps of every run."""
+
+    def __init__(self, frame: pd.DataFrame, steps: int) -> None:
+        frame = frame[frame["step"] < steps].sort_values(["run", "step"], kind="stable")
+        self.ids = np.unique(frame["run"].to_numpy(np.int64))
+        self.steps = steps
+        row = np.searchsorted(self.ids, frame["run"].to_numpy(np.int64))
+        col = frame["step"].to_numpy(np.int64)
+        self._row, self._col = row, col
+        self.frame = frame
+
+    def matrix(self, column: str) -> NDArray[np.float64]:
+        """Values of ``column`` as (runs, steps), NaN where null or absent."""
+        out = np.full((len(self.ids), self.steps), np.nan)
+        if column == "winner_mb":
+            winner = self.frame["winner"].astype("string")
+            values = np.where(winner.isna(), np.nan, (winner == "MB").fillna(False)).astype(float)
+        else:
+            values = pd.to_numeric(self.frame[column], errors="coerce").to_numpy(
+                np.float64, na_value=np.nan
+            )
+        out[self._row, self._col] = values
+        return out
+
+    def recorded(self, column: str) -> float:
+        """The fraction of steps where ``column`` is not null."""
+        return float(self.frame[column].notna().mean()) if len(self.frame) else 0.0
+
+    @property
+    def n_runs(self) -> int:
+        return len(self.ids)
+
+
+@dataclass(frozen=True)
+class GapInputs:
+    """The three inputs, read and checked against each other."""
+
+    trials: pd.DataFrame
+    sim: pd.DataFrame
+    table: TransitionTable
+    agent: str
+    change: int | None
+    paths: tuple[Path, Path, Path]
+    trial_parameters: Mapping[str, Any]
+
+
+# ------------------------------------------------------------------------------------ input
+
+
+def traces_path(path: Path) -> Path:
+    """A traces file or dataset: ``path`` itself, or the trials/traces inside a folder."""
+    path = Path(path)
+    for name in (TRIALS_NAME, TRACES_NAME):
+        if path.is_dir() and (path / name).exists():
+            return path / name
+    return path
+
+
+def _traces_files(path: Path) -> list[Path]:
+    return sorted(path.rglob("*.parquet")) if path.is_dir() else [path]
+
+
+def _read_traces(path: Path, what: str) -> tuple[pd.DataFrame, Provenance]:
+    path = traces_path(path)
+    files = _traces_files(path) if path.exists() else []
+    if not files:
+        fix = "`metanav trials`" if what == "trials" else "`metanav replicate`"
+        msg = f"no {what} traces at {str(path)!r}; make them with {fix}"
+        raise GapError(msg)
+    provenance = read_provenance(files[0], TRACES.name, TRACES.version)
+    partitioning = "hive" if path.is_dir() else None
+    frame = ds.dataset(path, format="parquet", partitioning=partitioning).to_table().to_pandas()
+    missing = {"run", "agent", "step", "state", "action", "next_state", "reward"} - set(frame)
+    if missing:
+        msg = f"{str(path)!r} lacks the traces columns {sorted(missing)!r}; give a traces file"
+        raise GapError(msg)
+    frame["agent"] = frame["agent"].astype(str)
+    for column in RECORDED:
+        if column not in frame:
+            frame[column] = pd.NA
+    return frame, provenance
+
+
+def _check_map(
+    trial_parameters: Mapping[str, Any], table: TransitionTable, table_dir: Path
+) -> None:
+    trial_map = trial_parameters.get("map") or {}
+    n_states = trial_map.get("n_states")
+    if n_states is not None and int(n_states) != table.n_states:
+        msg = (
+            f"the trials were mapped on a map of {n_states!r} states, the table has "
+            f"{table.n_states}: another map; run `metanav trials --map` with the exploration's "
+            "states.parquet"
+        )
+        raise GapError(msg)
+    states = table_dir / STATES_FILE if table_dir.is_dir() else table_dir.parent / STATES_FILE
+    sha = trial_map.get("sha256")
+    if sha and states.exists() and InputFile.of(states).sha256 != sha:
+        msg = (
+            f"the trials were mapped on {trial_map.get('path')!r}, not on the exploration's "
+            f"map {str(states)!r}: another map; run `metanav trials --map {states}`"
+        )
+        raise GapError(msg)
+
+
+def load_inputs(
+    trials_path: Path, sim_dir: Path, table_dir: Path, options: GapOptions | None = None
+) -> GapInputs:
+    """Read and cross-check the trials, the replications and the exploration table."""
+    options = options or GapOptions()
+    table = TransitionTable.read(Path(table_dir))
+    trials, trial_prov = _read_traces(Path(trials_path), "trials")
+    sim, sim_prov = _read_traces(Path(sim_dir), "simulated")
+    real_agents = sorted(trials["agent"].unique())
+    agent = options.agent
+    if agent is None:
+        if len(real_agents) != 1:
+            msg = f"the trials hold the agents {real_agents!r}; choose one with --agent"
+            raise GapError(msg)
+        agent = real_agents[0]
+    elif agent not in real_agents:
+        msg = f"the trials have no agent {agent!r}; they hold {real_agents!r}"
+        raise GapError(msg)
+    sim_agents = sorted(sim["agent"].unique())
+    if agent not in sim_agents:
+        msg = (
+            f"the simulated replications have no agent {agent!r} (they hold {sim_agents!r}); "
+            f"run `metanav replicate --agents {agent}`"
+        )
+        raise GapError(msg)
+    highest = int(max(trials["state"].max(), trials["next_state"].max()))
+    if highest >= table.n_states:
+        msg = (
+            f"the trials visit state {highest!r}, the table has states 0..{table.n_states - 1}: "
+            "the trials were mapped on another map; map them with the exploration's states.parquet"
+        )
+        raise GapError(msg)
+    _check_map(trial_prov.parameters, table, Path(table_dir))
+    sim_table = next((i for i in sim_prov.inputs if i.path.endswith(TABLE_FILE)), None)
+    table_file = Path(table_dir) / TABLE_FILE if Path(table_dir).is_dir() else Path(table_dir)
+    if sim_table is not None and InputFile.of(table_file).sha256 != sim_table.sha256:
+        msg = (
+            f"the replications ran on the table {sim_table.path!r}, not on {str(table_file)!r}; "
+            "give the table they ran on, or replicate on this one"
+        )
+        raise GapError(msg)
+    change = options.change
+    if change is None:
+        changes = sim_prov.parameters.get("change_steps") or []
+        change = int(changes[0]) if changes else None
+    return GapInputs(
+        trials=trials[trials["agent"] == agent],
+        sim=sim[sim["agent"] == agent],
+        table=table,
+        agent=agent,
+        change=change,
+        paths=(Path(trials_path), Path(sim_dir), Path(table_dir)),
+        trial_parameters=trial_prov.parameters,
+    )
+
+
+# ----------------------------------------------------------------------------- comparisons

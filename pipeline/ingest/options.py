@@ -1,0 +1,39 @@
+"""The options of an ingest run (:func:`pipeline.ingest.read.ingest`)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+from metanav.core import topics
+
+__all__ = ["IngestOptions"]
+
+
+@dataclass(frozen=True)
+class IngestOptions:
+    """How to ingest: the pose source, where types come from, and the event topics."""
+
+    pose_topic: str | None = None  #: a pose topic, a tf topic, or ``tf:PARENT->CHILD``
+    typestore: str | None = None  #: standard typestore for undefined types (e.g. ros2_humble)
+    msg_dir: Path | None = None  #: folder of pkg/msg/Name.msg files for custom types
+    salvage: bool = False  #: keep what is readable of a damaged bag
+    action_topic: str = topics.ACTION
+    bump_topic: str = topics.BUMPER
+    state_topic: str = topics.STATE
+    reward_topic: str = topics.REWARD
+    expert_topic: str = topics.EXPERT
+    inference_topic: str = topics.INFERENCE_NS
+    stamps: str = "auto"  #: pose times: "header", "log" (receive time) or "auto" (see module)
+    batch_size: int = 16_384  #: messages decoded (and rows written) at a time
+
+    def event_topics(self) -> dict[str, str]:
+        """Event topic → kind."""
+        return {
+            self.action_topic: "action",
+            self.bump_topic: "bump",
+            self.state_topic: "state",
+            self.reward_topic: "reward",
+            self.expert_topic: "expert",
+            self.inference_topic: "inference_ns",
+        }
