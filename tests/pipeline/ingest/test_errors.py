@@ -4,15 +4,19 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import pyarrow.parquet as pq
 import pytest
-import test_ingest_bags as bm
 
 from metanav.cli import main
 from pipeline.errors import BagError, NoPoseSourceError, TopicError, UnknownTypeError
 from pipeline.ingest.read import IngestOptions, ingest
+
+if TYPE_CHECKING:
+    from conftest import BagFactory  # the `bags` fixture's type (tests/pipeline/ingest/conftest.py)
+
 
 ODOM = "nav_msgs/msg/Odometry"
 T0 = 1_700_000_000_000_000_000
@@ -20,20 +24,22 @@ STEP = 50_000_000
 
 
 def _odom_bag(
+    bags: BagFactory,
     tmp_path: Path,
     fmt: str = "ros1",
+    *,
     n: int = 30,
     xs: list[float] | None = None,
     stamps: list[int] | None = None,
 ) -> Path:
-    ts = bm.store(fmt)
+    ts = bags.store(fmt)
     xs = xs if xs is not None else [0.1 * i for i in range(n)]
     stamps = stamps if stamps is not None else [T0 + i * STEP for i in range(len(xs))]
     messages = [
-        ("/odom", ODOM, T0 + i * STEP, bm.odometry(ts, stamp, x, 0.0, 0.0))
+        ("/odom", ODOM, T0 + i * STEP, bags.odometry(ts, stamp, x, 0.0, 0.0))
         for i, (x, stamp) in enumerate(zip(xs, stamps, strict=True))
     ]
-    return bm.write_bag(tmp_path / f"odom_{fmt}", fmt, messages, ts)
+    return bags.write_bag(tmp_path / f"odom_{fmt}", fmt, messages, ts)
 
 
 def test_missing_file(tmp_path: Path) -> None:
@@ -54,8 +60,8 @@ def test_folder_without_metadata(tmp_path: Path) -> None:
 
 
 @pytest.mark.parametrize("fmt", ["ros1", "mcap"])
-def test_truncated_bag_fails_then_salvages(tmp_path: Path, fmt: str) -> None:
-    bag = _odom_bag(tmp_path, fmt, n=3000)
+def test_truncated_bag_fails_then_salvages(bags: BagFactory, tmp_path: Path, fmt: str) -> None:
+    bag = _odom_bag(bags, tmp_path, fmt, n=3000)
     data = bag.read_bytes()
     bag.write_bytes(data[: len(data) * 2 // 3])
     with pytest.raises(BagError, match=r"is truncated or corrupt.*run with --salvage"):
@@ -71,10 +77,12 @@ def test_truncated_bag_fails_then_salvages(tmp_path: Path, fmt: str) -> None:
 
 
 @pytest.mark.parametrize("fmt", ["ros1-bz2", "mcap"])
-def test_corrupt_chunk_fails_with_position_then_salvages(tmp_path: Path, fmt: str) -> None:
+def test_corrupt_chunk_fails_with_position_then_salvages(
+    bags: BagFactory, tmp_path: Path, fmt: str
+) -> None:
     from pipeline.ingest.bags import open_recording
 
-    bag = _odom_bag(tmp_path, fmt, n=6000)
+    bag = _odom_bag(bags, tmp_path, fmt, n=6000)
     with open_recording(bag) as recording:
         plan = recording.chunk_plan({"/odom"})
     assert plan is not None and len(plan.chunks) >= 3
@@ -93,12 +101,12 @@ def test_corrupt_chunk_fails_with_position_then_salvages(tmp_path: Path, fmt: st
     assert summary.poses_written == 6000 - bad.messages
 
 
-def test_no_pose_source_lists_topics(tmp_path: Path) -> None:
-    ts = bm.store("ros1")
-    bag = bm.write_bag(
+def test_no_pose_source_lists_topics(bags: BagFactory, tmp_path: Path) -> None:
+    ts = bags.store("ros1")
+    bag = bags.write_bag(
         tmp_path / "a",
         "ros1",
-        [("/chatter", "std_msgs/msg/Int32", T0, bm.std(ts, "std_msgs/msg/Int32", 1))],
+        [("/chatter", "std_msgs/msg/Int32", T0, bags.std(ts, "std_msgs/msg/Int32", 1))],
         ts,
     )
     with pytest.raises(
@@ -107,8 +115,8 @@ def test_no_pose_source_lists_topics(tmp_path: Path) -> None:
         ingest([bag], tmp_path / "out")
 
 
-def test_missing_pose_topic_lists_topics(tmp_path: Path) -> None:
-    bag = _odom_bag(tmp_path)
+def test_missing_pose_topic_lists_topics(bags: BagFactory, tmp_path: Path) -> None:
+    bag = _odom_bag(bags, tmp_path)
     with pytest.raises(
         TopicError,
         match=r"'/amcl_pose' is not in the recording: .*'/odom' \(nav_msgs/msg/Odometry, 30\)",
@@ -116,14 +124,14 @@ def test_missing_pose_topic_lists_topics(tmp_path: Path) -> None:
         ingest([bag], tmp_path / "out", IngestOptions(pose_topic="/amcl_pose"))
 
 
-def test_unknown_type_says_msg_dir(tmp_path: Path) -> None:
+def test_unknown_type_says_msg_dir(bags: BagFactory, tmp_path: Path) -> None:
     # ROS 2 sqlite3 with a type outside every typestore and no definition: give it with --msg-dir
-    ts = bm.store("ros2-sqlite3")
+    ts = bags.store("ros2-sqlite3")
     messages = [
-        ("/odom", ODOM, T0, bm.odometry(ts, T0, 0.0, 0.0, 0.0)),
-        ("/mobile_base/events/bumper", bm.BUMPER, T0, bm.bumper(ts, 1, 1)),
+        ("/odom", ODOM, T0, bags.odometry(ts, T0, 0.0, 0.0, 0.0)),
+        ("/mobile_base/events/bumper", bags.BUMPER, T0, bags.bumper(ts, 1, 1)),
     ]
-    bag = bm.write_bag(tmp_path / "b", "ros2-sqlite3", messages, ts)
+    bag = bags.write_bag(tmp_path / "b", "ros2-sqlite3", messages, ts)
     db = next(bag.glob("*.db3"))
     import sqlite3
 
@@ -137,7 +145,7 @@ def test_unknown_type_says_msg_dir(tmp_path: Path) -> None:
         ingest([bag], tmp_path / "out")
     msgs = tmp_path / "msgs" / "kobuki_msgs" / "msg"
     msgs.mkdir(parents=True)
-    (msgs / "BumperEvent.msg").write_text(bm.BUMPER_MSG)
+    (msgs / "BumperEvent.msg").write_text(bags.BUMPER_MSG)
     summary = ingest([bag], tmp_path / "out", IngestOptions(msg_dir=tmp_path / "msgs"))
     assert summary.events_by_kind == {"bump": 1}
     assert summary.poses_written == 1  # Odometry from the fallback typestore (ROS 2 Humble)
@@ -147,28 +155,35 @@ def test_unknown_type_says_msg_dir(tmp_path: Path) -> None:
     assert ingest([bag], tmp_path / "out", jazzy).poses_written == 1
 
 
-def test_nan_duplicate_and_out_of_order_are_dropped_and_counted(tmp_path: Path) -> None:
+def test_nan_duplicate_and_out_of_order_are_dropped_and_counted(
+    bags: BagFactory, tmp_path: Path
+) -> None:
     xs = [0.0, 1.0, math.nan, 3.0, 4.0, 5.0, 6.0]
     stamps = [T0 + k * STEP for k in (0, 1, 2, 3, 3, 2, 6)]
-    bag = _odom_bag(tmp_path, xs=xs, stamps=stamps)
+    bag = _odom_bag(bags, tmp_path, xs=xs, stamps=stamps)
     summary = ingest([bag], tmp_path / "out", IngestOptions(stamps="header"))
     assert summary.dropped == {"duplicate_stamp": 1, "nan": 1, "out_of_order": 1}
     poses = pq.read_table(tmp_path / "out" / "poses.parquet").to_pandas()
     np.testing.assert_array_equal(poses["x"], [0.0, 1.0, 3.0, 6.0])
 
 
-def test_several_bags_in_time_order(tmp_path: Path) -> None:
-    ts = bm.store("ros1")
+def test_several_bags_in_time_order(bags: BagFactory, tmp_path: Path) -> None:
+    ts = bags.store("ros1")
     late = [
-        ("/odom", ODOM, T0 + (10 + i) * STEP, bm.odometry(ts, T0 + (10 + i) * STEP, 10.0 + i, 0, 0))
+        (
+            "/odom",
+            ODOM,
+            T0 + (10 + i) * STEP,
+            bags.odometry(ts, T0 + (10 + i) * STEP, 10.0 + i, 0, 0),
+        )
         for i in range(5)
     ]
     early = [
-        ("/odom", ODOM, T0 + i * STEP, bm.odometry(ts, T0 + i * STEP, float(i), 0, 0))
+        ("/odom", ODOM, T0 + i * STEP, bags.odometry(ts, T0 + i * STEP, float(i), 0, 0))
         for i in range(5)
     ]
-    a = bm.write_bag(tmp_path / "late", "ros1", late, ts)
-    b = bm.write_bag(tmp_path / "early", "ros2-mcap", early, bm.store("ros2-mcap"))
+    a = bags.write_bag(tmp_path / "late", "ros1", late, ts)
+    b = bags.write_bag(tmp_path / "early", "ros2-mcap", early, bags.store("ros2-mcap"))
     summary = ingest([a, b], tmp_path / "out")
     poses = pq.read_table(tmp_path / "out" / "poses.parquet").to_pandas()
     np.testing.assert_array_equal(poses["x"], [0, 1, 2, 3, 4, 10, 11, 12, 13, 14])
@@ -176,8 +191,10 @@ def test_several_bags_in_time_order(tmp_path: Path) -> None:
     assert [c.poses for c in summary.bags] == [5, 5]
 
 
-def test_cli_exit_codes_and_messages(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    bag = _odom_bag(tmp_path)
+def test_cli_exit_codes_and_messages(
+    bags: BagFactory, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    bag = _odom_bag(bags, tmp_path)
     assert main(["ingest", str(bag), "-o", str(tmp_path / "out")]) == 0
     err = capsys.readouterr().err
     assert "pose source: /odom (nav_msgs/msg/Odometry)" in err
@@ -188,10 +205,12 @@ def test_cli_exit_codes_and_messages(tmp_path: Path, capsys: pytest.CaptureFixtu
     assert not (tmp_path / "o2" / "poses.parquet").exists()
 
 
-def test_bare_mcap_of_another_profile_reads_through_the_mcap_library(tmp_path: Path) -> None:
+def test_bare_mcap_of_another_profile_reads_through_the_mcap_library(
+    bags: BagFactory, tmp_path: Path
+) -> None:
     from mcap.writer import Writer
 
-    ts = bm.store("mcap")
+    ts = bags.store("mcap")
     text, _ = ts.generate_msgdef(ODOM, ros_version=2)
     path = tmp_path / "other.mcap"
     with path.open("wb") as stream:
@@ -201,7 +220,7 @@ def test_bare_mcap_of_another_profile_reads_through_the_mcap_library(tmp_path: P
         channel = writer.register_channel("/odom", "cdr", schema)
         for i in range(5):
             t = T0 + i * STEP
-            raw = bytes(ts.serialize_cdr(bm.odometry(ts, t, 0.5 * i, 1.0, 0.0), ODOM))
+            raw = bytes(ts.serialize_cdr(bags.odometry(ts, t, 0.5 * i, 1.0, 0.0), ODOM))
             writer.add_message(channel, log_time=t, data=raw, publish_time=t)
         writer.finish()
     from rosbags.rosbag2 import Reader, ReaderError
@@ -215,8 +234,8 @@ def test_bare_mcap_of_another_profile_reads_through_the_mcap_library(tmp_path: P
     np.testing.assert_array_equal(poses["t"], T0 + np.arange(5) * STEP)
 
 
-def test_damaged_sqlite3_bag_says_salvage_cannot_help(tmp_path: Path) -> None:
-    bag = _odom_bag(tmp_path, "ros2-sqlite3", n=300)
+def test_damaged_sqlite3_bag_says_salvage_cannot_help(bags: BagFactory, tmp_path: Path) -> None:
+    bag = _odom_bag(bags, tmp_path, "ros2-sqlite3", n=300)
     db = next(bag.glob("*.db3"))
     db.write_bytes(db.read_bytes()[: db.stat().st_size // 2])
     with pytest.raises(

@@ -1,6 +1,7 @@
 """Tiny bags for the ingest tests, written with rosbags' own writers (no binary fixtures).
 
-Imported by the other tests/test_ingest*.py modules as ``bm``."""
+A test asks for the ``bags`` fixture (the factories below, as a :class:`BagFactory`) and, to run
+once per bag format, for ``fmt``."""
 
 from __future__ import annotations
 
@@ -11,6 +12,7 @@ from pathlib import Path
 from typing import Any, NamedTuple
 
 import numpy as np
+import pytest
 from rosbags.rosbag1 import Writer as Writer1
 from rosbags.rosbag2 import StoragePlugin
 from rosbags.rosbag2 import Writer as Writer2
@@ -155,3 +157,31 @@ def write_bag(path: Path, fmt: str, messages: Iterable[tuple[str, str, int, Any]
         shutil.rmtree(folder)
         return bare
     return folder
+
+
+class BagFactory:
+    """The message builders and the bag writer, as the ``bags`` fixture hands them to a test."""
+
+    FORMATS = FORMATS
+    BUMPER = BUMPER
+    BUMPER_MSG = BUMPER_MSG
+    store = staticmethod(store)
+    odometry = staticmethod(odometry)
+    pose_stamped = staticmethod(pose_stamped)
+    pose_cov = staticmethod(pose_cov)
+    tf_message = staticmethod(tf_message)
+    std = staticmethod(std)
+    bumper = staticmethod(bumper)
+    write_bag = staticmethod(write_bag)
+
+
+@pytest.fixture(scope="session")
+def bags() -> BagFactory:
+    """The bag factories."""
+    return BagFactory()
+
+
+@pytest.fixture(params=FORMATS)
+def fmt(request: pytest.FixtureRequest) -> str:
+    """Each bag format in turn."""
+    return str(request.param)

@@ -4,14 +4,18 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import pyarrow.parquet as pq
 import pytest
-import test_ingest_bags as bm
 
 from metanav.core.provenance import read_provenance
 from pipeline.ingest.read import IngestOptions, ingest
+
+if TYPE_CHECKING:
+    from conftest import BagFactory  # the `bags` fixture's type (tests/pipeline/ingest/conftest.py)
+
 
 ODOM = "nav_msgs/msg/Odometry"
 TF = "tf2_msgs/msg/TFMessage"
@@ -20,32 +24,29 @@ T0 = 1_700_000_000_000_000_000
 STEP = 50_000_000
 
 
-def _exploration(fmt: str, n: int = 40) -> list[tuple[str, str, int, object]]:
+def _exploration(bags: BagFactory, fmt: str, n: int = 40) -> list[tuple[str, str, int, object]]:
     """Odometry and tf (map->odom at 1/10 of the rate, yaw pi/2) plus actions and bumps."""
-    ts = bm.store(fmt)
+    ts = bags.store(fmt)
     messages: list[tuple[str, str, int, object]] = []
     for i in range(n):
         t = T0 + i * STEP
         x, y, yaw = 0.1 * i, -0.05 * i, 0.03 * i
-        messages.append(("/odom", ODOM, t, bm.odometry(ts, t, x, y, yaw)))
+        messages.append(("/odom", ODOM, t, bags.odometry(ts, t, x, y, yaw)))
         edges = [("odom", "base_footprint", x, y, 0.0, yaw)]
         if i % 10 == 0:
             edges.append(("map", "odom", 1.0, 2.0, 0.0, math.pi / 2 + 0.001 * i))
-        messages.append(("/tf", TF, t, bm.tf_message(ts, t, edges)))
+        messages.append(("/tf", TF, t, bags.tf_message(ts, t, edges)))
         if i % 7 == 0:
-            messages.append(("/decision/action", INT32, t, bm.std(ts, INT32, i % 8)))
-            messages.append(("/mobile_base/events/bumper", bm.BUMPER, t, bm.bumper(ts, 1, i % 2)))
-            messages.append(("/decision/state", INT32, t, bm.std(ts, INT32, i)))
+            messages.append(("/decision/action", INT32, t, bags.std(ts, INT32, i % 8)))
+            messages.append(
+                ("/mobile_base/events/bumper", bags.BUMPER, t, bags.bumper(ts, 1, i % 2))
+            )
+            messages.append(("/decision/state", INT32, t, bags.std(ts, INT32, i)))
     return messages
 
 
-@pytest.fixture(params=bm.FORMATS)
-def fmt(request: pytest.FixtureRequest) -> str:
-    return str(request.param)
-
-
-def test_odometry_round_trips_in_every_format(tmp_path: Path, fmt: str) -> None:
-    bag = bm.write_bag(tmp_path / "explore", fmt, _exploration(fmt), bm.store(fmt))
+def test_odometry_round_trips_in_every_format(bags: BagFactory, tmp_path: Path, fmt: str) -> None:
+    bag = bags.write_bag(tmp_path / "explore", fmt, _exploration(bags, fmt), bags.store(fmt))
     summary = ingest([bag], tmp_path / "out", IngestOptions(pose_topic="/odom"))
     poses = pq.read_table(tmp_path / "out" / "poses.parquet").to_pandas()
     i = np.arange(40)
@@ -59,8 +60,10 @@ def test_odometry_round_trips_in_every_format(tmp_path: Path, fmt: str) -> None:
     assert set(poses["bag"]) == {str(bag)}
 
 
-def test_tf_chain_is_detected_first_and_composed(tmp_path: Path, fmt: str) -> None:
-    bag = bm.write_bag(tmp_path / "explore", fmt, _exploration(fmt), bm.store(fmt))
+def test_tf_chain_is_detected_first_and_composed(
+    bags: BagFactory, tmp_path: Path, fmt: str
+) -> None:
+    bag = bags.write_bag(tmp_path / "explore", fmt, _exploration(bags, fmt), bags.store(fmt))
     summary = ingest([bag], tmp_path / "out")
     poses = pq.read_table(tmp_path / "out" / "poses.parquet").to_pandas()
     assert summary.pose_source == "tf:map->odom->base_footprint"
@@ -73,8 +76,8 @@ def test_tf_chain_is_detected_first_and_composed(tmp_path: Path, fmt: str) -> No
     assert poses["yaw"].iloc[-1] == pytest.approx(1.17 + a, abs=1e-12)
 
 
-def test_events_and_provenance(tmp_path: Path, fmt: str) -> None:
-    bag = bm.write_bag(tmp_path / "explore", fmt, _exploration(fmt), bm.store(fmt))
+def test_events_and_provenance(bags: BagFactory, tmp_path: Path, fmt: str) -> None:
+    bag = bags.write_bag(tmp_path / "explore", fmt, _exploration(bags, fmt), bags.store(fmt))
     summary = ingest([bag], tmp_path / "out")
     events = pq.read_table(tmp_path / "out" / "events.parquet").to_pandas()
     assert summary.events_by_kind == {"action": 6, "bump": 6, "state": 6}
@@ -90,18 +93,20 @@ def test_events_and_provenance(tmp_path: Path, fmt: str) -> None:
     assert provenance.summary["poses_written"] == 40
 
 
-def test_pose_source_preference_and_every_pose_type(tmp_path: Path, fmt: str) -> None:
-    ts = bm.store(fmt)
+def test_pose_source_preference_and_every_pose_type(
+    bags: BagFactory, tmp_path: Path, fmt: str
+) -> None:
+    ts = bags.store(fmt)
     messages: list[tuple[str, str, int, object]] = []
     for i in range(10):
         t = T0 + i * STEP
-        messages.append(("/odom", ODOM, t, bm.odometry(ts, t, 1.0 * i, 0.0, 0.0)))
+        messages.append(("/odom", ODOM, t, bags.odometry(ts, t, 1.0 * i, 0.0, 0.0)))
         messages.append(
             (
                 "/location",
                 "geometry_msgs/msg/PoseStamped",
                 t,
-                bm.pose_stamped(ts, t, 2.0 * i, 1.0, 0.5),
+                bags.pose_stamped(ts, t, 2.0 * i, 1.0, 0.5),
             )
         )
         messages.append(
@@ -109,10 +114,10 @@ def test_pose_source_preference_and_every_pose_type(tmp_path: Path, fmt: str) ->
                 "/amcl_pose",
                 "geometry_msgs/msg/PoseWithCovarianceStamped",
                 t,
-                bm.pose_cov(ts, t, 3.0 * i, -1.0, -0.5),
+                bags.pose_cov(ts, t, 3.0 * i, -1.0, -0.5),
             )
         )
-    bag = bm.write_bag(tmp_path / "three", fmt, messages, ts)
+    bag = bags.write_bag(tmp_path / "three", fmt, messages, ts)
     i = np.arange(10)
     for topic, scale, y, yaw in (
         ("", 3.0, -1.0, -0.5),
@@ -131,44 +136,44 @@ def test_pose_source_preference_and_every_pose_type(tmp_path: Path, fmt: str) ->
     )
 
 
-def test_trial_events_and_invalid_ones(tmp_path: Path) -> None:
-    ts = bm.store("ros2-mcap")
+def test_trial_events_and_invalid_ones(bags: BagFactory, tmp_path: Path) -> None:
+    ts = bags.store("ros2-mcap")
     messages: list[tuple[str, str, int, object]] = [
-        ("/odom", ODOM, T0, bm.odometry(ts, T0, 0.0, 0.0, 0.0)),
-        ("/decision/action", INT32, T0 + 1, bm.std(ts, INT32, 3)),
-        ("/decision/action", INT32, T0 + 2, bm.std(ts, INT32, 9)),  # not one of the 8
+        ("/odom", ODOM, T0, bags.odometry(ts, T0, 0.0, 0.0, 0.0)),
+        ("/decision/action", INT32, T0 + 1, bags.std(ts, INT32, 3)),
+        ("/decision/action", INT32, T0 + 2, bags.std(ts, INT32, 9)),  # not one of the 8
         (
             "/decision/reward",
             "std_msgs/msg/Float64",
             T0 + 3,
-            bm.std(ts, "std_msgs/msg/Float64", 1.0),
+            bags.std(ts, "std_msgs/msg/Float64", 1.0),
         ),
         (
             "/decision/expert",
             "std_msgs/msg/String",
             T0 + 4,
-            bm.std(ts, "std_msgs/msg/String", "MB"),
+            bags.std(ts, "std_msgs/msg/String", "MB"),
         ),
         (
             "/decision/expert",
             "std_msgs/msg/String",
             T0 + 5,
-            bm.std(ts, "std_msgs/msg/String", "??"),
+            bags.std(ts, "std_msgs/msg/String", "??"),
         ),
         (
             "/decision/expert",
             "std_msgs/msg/String",
             T0 + 6,
-            bm.std(ts, "std_msgs/msg/String", "DQN"),
+            bags.std(ts, "std_msgs/msg/String", "DQN"),
         ),
         (
             "/decision/inference_ns",
             "std_msgs/msg/Int64",
             T0 + 7,
-            bm.std(ts, "std_msgs/msg/Int64", 123_456),
+            bags.std(ts, "std_msgs/msg/Int64", 123_456),
         ),
     ]
-    bag = bm.write_bag(tmp_path / "trial", "ros2-mcap", messages, ts)
+    bag = bags.write_bag(tmp_path / "trial", "ros2-mcap", messages, ts)
     summary = ingest([bag], tmp_path / "out")
     assert summary.events_by_kind == {"action": 1, "expert": 2, "inference_ns": 1, "reward": 1}
     assert summary.dropped == {"action_invalid": 1, "expert_invalid": 1}

@@ -14,7 +14,7 @@ import pytest
 from agents.base import Transition
 from agents.dqn import INSTALL_HINT, DQNExpert, DQNParams, TorchMissingError, import_torch
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 
 @pytest.fixture

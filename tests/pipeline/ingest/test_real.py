@@ -4,15 +4,19 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import pyarrow.parquet as pq
 import pytest
-import test_ingest_bags as bm
 
 from pipeline.errors import NoPoseSourceError
 from pipeline.ingest.read import IngestOptions, ingest
 from pipeline.ingest.tf import TfBatch, TfChain
+
+if TYPE_CHECKING:
+    from conftest import BagFactory  # the `bags` fixture's type (tests/pipeline/ingest/conftest.py)
+
 
 pytestmark = pytest.mark.shared
 
@@ -118,16 +122,16 @@ def test_tf_chain_hand_computed() -> None:
     assert poses.names == ["map"]
 
 
-def test_static_transforms_are_timeless(tmp_path: Path) -> None:
+def test_static_transforms_are_timeless(bags: BagFactory, tmp_path: Path) -> None:
     # base_footprint->base_link static, sent once at the end: it still applies to every pose
-    ts = bm.store("ros1")
+    ts = bags.store("ros1")
     t0 = 1_000_000_000
     messages = [
         (
             "/tf",
             "tf2_msgs/msg/TFMessage",
             t0 + i,
-            bm.tf_message(
+            bags.tf_message(
                 ts,
                 t0 + i,
                 [
@@ -143,10 +147,10 @@ def test_static_transforms_are_timeless(tmp_path: Path) -> None:
             "/tf_static",
             "tf2_msgs/msg/TFMessage",
             t0 + 9,
-            bm.tf_message(ts, t0 + 9, [("base_footprint", "base_link", 0.5, 0.0, 0.0, 0.0)]),
+            bags.tf_message(ts, t0 + 9, [("base_footprint", "base_link", 0.5, 0.0, 0.0, 0.0)]),
         )
     )
-    bag = bm.write_bag(tmp_path / "s", "ros1", messages, ts)
+    bag = bags.write_bag(tmp_path / "s", "ros1", messages, ts)
     summary = ingest([bag], tmp_path / "out", IngestOptions(pose_topic="tf:map->base_link"))
     assert summary.pose_source == "tf:map->odom->base_footprint->base_link"
     poses = pq.read_table(tmp_path / "out" / "poses.parquet").to_pandas()
@@ -154,16 +158,16 @@ def test_static_transforms_are_timeless(tmp_path: Path) -> None:
     np.testing.assert_allclose(poses["y"], 1.0, atol=1e-12)
 
 
-def test_overlapping_bags_merge_by_time(tmp_path: Path) -> None:
+def test_overlapping_bags_merge_by_time(bags: BagFactory, tmp_path: Path) -> None:
     # map->odom in one bag, odom->base in another, recorded at the same time
-    ts = bm.store("ros1")
+    ts = bags.store("ros1")
     t0 = 1_000_000_000
     base = [
         (
             "/tf",
             "tf2_msgs/msg/TFMessage",
             t0 + 10 * i + 5,
-            bm.tf_message(
+            bags.tf_message(
                 ts, t0 + 10 * i + 5, [("odom", "base_footprint", float(i), 0.0, 0.0, 0.0)]
             ),
         )
@@ -174,12 +178,12 @@ def test_overlapping_bags_merge_by_time(tmp_path: Path) -> None:
             "/tf",
             "tf2_msgs/msg/TFMessage",
             t0 + 10 * i,
-            bm.tf_message(ts, t0 + 10 * i, [("map", "odom", 0.0, 10.0 * i, 0.0, 0.0)]),
+            bags.tf_message(ts, t0 + 10 * i, [("map", "odom", 0.0, 10.0 * i, 0.0, 0.0)]),
         )
         for i in range(6)
     ]
-    a = bm.write_bag(tmp_path / "base", "ros1", base, ts)
-    b = bm.write_bag(tmp_path / "slam", "ros1", slam, ts)
+    a = bags.write_bag(tmp_path / "base", "ros1", base, ts)
+    b = bags.write_bag(tmp_path / "slam", "ros1", slam, ts)
     summary = ingest([a, b], tmp_path / "out")
     assert summary.pose_source == "tf:map->odom->base_footprint"
     poses = pq.read_table(tmp_path / "out" / "poses.parquet").to_pandas()

@@ -13,7 +13,7 @@ from sim.errors import TaskError
 from sim.task import Change, load_task, read_any_table, validate
 from sim.worldfile import export_world
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 BASE = """steps = 100
 initial_states = [0, 3]
 [reward]
