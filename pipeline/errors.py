@@ -1,17 +1,25 @@
-"""Errors of the pipeline: reading recordings, building tables, trial traces and the gap report."""
+"""Errors of the pipeline: reading recordings, building tables, trial traces and the gap report.
+
+An option record that refuses a value raises its stage's ``...OptionError``: both an
+:class:`~metanav.core.errors.OptionError` (naming the Python argument) and the stage's error.
+"""
 
 from __future__ import annotations
 
-from metanav.core.errors import MetanavError
+from metanav.core.errors import MetanavError, OptionError
 
 __all__ = [
     "BagError",
     "GapError",
+    "GapOptionError",
     "IngestError",
+    "IngestOptionError",
     "MapError",
+    "MapOptionError",
     "NoPoseSourceError",
     "PipelineError",
     "StepsError",
+    "StepsOptionError",
     "TopicError",
     "TrialsError",
     "UnknownTypeError",
@@ -26,12 +34,20 @@ class GapError(PipelineError):
     """Trials and simulations that cannot be compared (another map, other agents, no overlap)."""
 
 
+class GapOptionError(OptionError, GapError):
+    """A setting of the gap report that cannot be used (``DynamicsOptions``)."""
+
+
 class TrialsError(PipelineError):
     """Trial recordings or logs that cannot be made into trial traces."""
 
 
 class IngestError(PipelineError):
     """Ingest cannot go on: the message names the input and the cause, and says what to do."""
+
+
+class IngestOptionError(OptionError, IngestError):
+    """An ingest option that cannot be used (``IngestOptions``)."""
 
 
 class BagError(IngestError):
@@ -47,12 +63,20 @@ class NoPoseSourceError(IngestError):
 
 
 class UnknownTypeError(IngestError):
-    """A message type has no definition in the bag, the typestore or the --msg-dir folder."""
+    """A message type has no definition in the bag, the typestore or the ``msg_dir`` folder."""
 
 
 class MapError(PipelineError):
     """A map that cannot be built or used: no poses, no states, a bad spacing, another frame."""
 
 
+class MapOptionError(OptionError, MapError):
+    """A map option that cannot make a map (``MapOptions``, the map builders)."""
+
+
 class StepsError(PipelineError):
     """Poses and events that give no completed action, or events that cannot be segmented."""
+
+
+class StepsOptionError(OptionError, StepsError):
+    """A segmentation option that cannot be used (``SegmentOptions``)."""

@@ -2,13 +2,17 @@
 
 from __future__ import annotations
 
-from metanav.core.errors import MetanavError, TableError
+from metanav.core.errors import MetanavError, OptionError, TableError
 
-__all__ = ["SimError", "TableError", "TaskError", "WorldFileError"]
+__all__ = ["SimError", "SimOptionError", "TableError", "TaskError", "WorldFileError"]
 
 
 class SimError(MetanavError):
     """Something the simulator was given cannot be run."""
+
+
+class SimOptionError(OptionError, SimError):
+    """An argument of a run or a replication that cannot be used (``replicate(runs=0)``)."""
 
 
 class TaskError(SimError):

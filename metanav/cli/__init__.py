@@ -2,8 +2,9 @@
 
 Each module in ``_COMMAND_MODULES`` registers its commands on :data:`metanav.cli._app.app`.
 Errors meant for the user (:class:`metanav.core.errors.MetanavError`) print as one line,
-``error: ...``, with exit code 1; anything else is a bug, printed as one line too unless
-``--debug`` (or ``METANAV_DEBUG=1``) asks for the traceback.
+``error: ...``, with exit code 1, the library's argument names shown as the command's flags
+(:mod:`metanav.cli._flags`); anything else is a bug, printed as one line too unless ``--debug``
+(or ``METANAV_DEBUG=1``) asks for the traceback.
 """
 
 from __future__ import annotations
@@ -13,6 +14,7 @@ import os
 import sys
 
 from metanav.cli._app import DEBUG, app
+from metanav.cli._flags import in_flags
 from metanav.core.errors import MetanavError
 
 __all__ = ["app", "console", "main"]
@@ -33,9 +35,8 @@ for _name in _COMMAND_MODULES:
 
 def main(argv: list[str] | None = None) -> int:
     """Run the command line; returns the exit code (the console script exits with it)."""
-    debug = os.environ.get("METANAV_DEBUG", "") not in ("", "0") or "--debug" in (
-        argv if argv is not None else sys.argv[1:]
-    )
+    args = argv if argv is not None else sys.argv[1:]
+    debug = os.environ.get("METANAV_DEBUG", "") not in ("", "0") or "--debug" in args
     try:
         app(args=argv, prog_name="metanav")  # standalone: typer reports usage errors itself
     except SystemExit as done:
@@ -43,7 +44,7 @@ def main(argv: list[str] | None = None) -> int:
     except MetanavError as err:
         if debug or DEBUG["enabled"]:
             raise
-        sys.stderr.write(f"error: {err}\n")
+        sys.stderr.write(f"error: {in_flags(str(err), args)}\n")
         return 1
     except KeyboardInterrupt:
         sys.stderr.write("error: interrupted\n")

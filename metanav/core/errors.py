@@ -4,6 +4,10 @@ Each package (``pipeline``, ``sim``, ``standin``, ...) has its own ``errors.py``
 derive from :class:`MetanavError`. The command line prints such an error as one line,
 ``error: <message>``, and exits non-zero; anything else is a bug and says so. A message names the
 bad value with ``!r`` and says what to do about it.
+
+A message names a function's argument or an option record's field as Python does, ``infer_by=``
+(``infer_by='x' must be one of auto, pauses, state-changes``, ``pass salvage=True``), never as a
+command-line flag: the command line shows these names as its flags (:mod:`metanav.cli._flags`).
 """
 
 from __future__ import annotations
@@ -11,6 +15,7 @@ from __future__ import annotations
 __all__ = [
     "ArtefactError",
     "MetanavError",
+    "OptionError",
     "OutputError",
     "PosesError",
     "SchemaError",
@@ -21,6 +26,24 @@ __all__ = [
 
 class MetanavError(Exception):
     """An error meant for the user: its message is the whole explanation."""
+
+
+class OptionError(MetanavError):
+    """A value that an option record's field, or a function's argument, cannot take.
+
+    ``argument`` is its Python name (``infer_by``); the message names it so, with the value:
+    ``infer_by='x' must be one of auto, pauses, state-changes``. Each package derives its own
+    (``pipeline.errors.StepsOptionError`` is an OptionError and a StepsError), so that
+    ``except OptionError`` catches them all.
+    """
+
+    def __init__(self, argument: str, message: str) -> None:
+        super().__init__(message)
+        self.argument = argument
+
+    def __reduce__(self) -> tuple[type[OptionError], tuple[str, str]]:
+        # raised in a worker process, it is pickled back to the parent with both arguments
+        return type(self), (self.argument, str(self))
 
 
 class SchemaError(MetanavError):
