@@ -241,3 +241,21 @@ def test_gap_refuses_trials_with_no_state_in_common(
 def test_gap_refuses_missing_inputs(tmp_path: Path, inputs: dict[str, Path]) -> None:
     with pytest.raises(GapError, match=r"no trials traces at .*metanav trials"):
         load_inputs(tmp_path / "nothing.parquet", inputs["sim"], inputs["table"])
+
+
+@pytest.mark.parametrize(
+    ("flags", "message"),
+    [
+        (["--method", "exact"], "--method 'exact' must be one of homogeneity, goodness-of-fit"),
+        (["--fdr", "2"], "--fdr 2.0 must lie strictly between 0 and 1"),
+        (["--min-count", "0"], "--min-count 0 must be at least 1"),
+    ],
+)
+def test_cli_bad_settings_name_the_flags(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], flags: list[str], message: str
+) -> None:
+    # refused before any input is read: the paths need not exist
+    args = ["gap", "--trials", "t", "--sim", "s", "--table", "x", "-o", str(tmp_path / "r")]
+    assert main([*args, *flags]) == 1
+    assert capsys.readouterr().err == f"error: {message}\n"
+    assert not (tmp_path / "r").exists()

@@ -7,6 +7,7 @@ import math
 import numpy as np
 import pytest
 
+from metanav.core.errors import OptionError
 from pipeline.errors import GapError
 from pipeline.gap.stats import (
     DynamicsOptions,
@@ -249,3 +250,19 @@ def test_resamples_reach_the_first_bh_threshold() -> None:
     assert resamples_needed(300, DynamicsOptions(resamples=999)) == 12000
     assert resamples_needed(10, DynamicsOptions(resamples=999)) == 999
     assert 1 / (resamples_needed(300, DynamicsOptions()) + 1) < 0.05 / 300
+
+
+@pytest.mark.parametrize(
+    ("options", "message"),
+    [
+        ({"method": "exact"}, r"^method='exact' must be one of homogeneity, goodness-of-fit$"),
+        ({"statistic": "t"}, r"^statistic='t' must be one of g, chi2$"),
+        ({"min_count": 0}, r"^min_count=0 must be at least 1$"),
+        ({"fdr": 1.0}, r"^fdr=1\.0 must lie strictly between 0 and 1$"),
+        ({"resamples": 9}, r"^resamples=9 must be at least 99 \(a Monte Carlo p-value is a"),
+    ],
+)
+def test_bad_dynamics_options_name_the_argument(options: dict[str, object], message: str) -> None:
+    with pytest.raises(GapError, match=message) as err:
+        DynamicsOptions(**options)  # type: ignore[arg-type]
+    assert isinstance(err.value, OptionError) and err.value.argument == next(iter(options))

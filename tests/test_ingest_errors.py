@@ -11,7 +11,14 @@ import pytest
 import test_ingest_bags as bm
 
 from metanav.cli import main
-from pipeline.errors import BagError, NoPoseSourceError, TopicError, UnknownTypeError
+from metanav.core.errors import OptionError
+from pipeline.errors import (
+    BagError,
+    IngestOptionError,
+    NoPoseSourceError,
+    TopicError,
+    UnknownTypeError,
+)
 from pipeline.ingest.read import IngestOptions, ingest
 
 ODOM = "nav_msgs/msg/Odometry"
@@ -54,13 +61,17 @@ def test_folder_without_metadata(tmp_path: Path) -> None:
 
 
 @pytest.mark.parametrize("fmt", ["ros1", "mcap"])
-def test_truncated_bag_fails_then_salvages(tmp_path: Path, fmt: str) -> None:
+def test_truncated_bag_fails_then_salvages(
+    tmp_path: Path, fmt: str, capsys: pytest.CaptureFixture[str]
+) -> None:
     bag = _odom_bag(tmp_path, fmt, n=3000)
     data = bag.read_bytes()
     bag.write_bytes(data[: len(data) * 2 // 3])
-    with pytest.raises(BagError, match=r"is truncated or corrupt.*run with --salvage"):
+    with pytest.raises(BagError, match=r"is truncated or corrupt.*; pass salvage=True to keep"):
         ingest([bag], tmp_path / "out")
     assert not (tmp_path / "out" / "poses.parquet").exists()
+    assert main(["ingest", str(bag), "-o", str(tmp_path / "out")]) == 1  # the CLI: its flag
+    assert capsys.readouterr().err.endswith("; pass --salvage to keep what is readable\n")
     summary = ingest([bag], tmp_path / "out", IngestOptions(salvage=True))
     assert 0 < summary.poses_written < 3000
     (lost,) = summary.lost
@@ -111,13 +122,13 @@ def test_missing_pose_topic_lists_topics(tmp_path: Path) -> None:
     bag = _odom_bag(tmp_path)
     with pytest.raises(
         TopicError,
-        match=r"'/amcl_pose' is not in the recording: .*'/odom' \(nav_msgs/msg/Odometry, 30\)",
+        match=r"^pose_topic='/amcl_pose' is not in the recording: .*'/odom' \(nav_msgs/msg/Odom",
     ):
         ingest([bag], tmp_path / "out", IngestOptions(pose_topic="/amcl_pose"))
 
 
-def test_unknown_type_says_msg_dir(tmp_path: Path) -> None:
-    # ROS 2 sqlite3 with a type outside every typestore and no definition: give it with --msg-dir
+def test_unknown_type_says_msg_dir(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    # ROS 2 sqlite3 with a type outside every typestore and no definition: give it with msg_dir
     ts = bm.store("ros2-sqlite3")
     messages = [
         ("/odom", ODOM, T0, bm.odometry(ts, T0, 0.0, 0.0, 0.0)),
@@ -131,10 +142,12 @@ def test_unknown_type_says_msg_dir(tmp_path: Path) -> None:
         con.execute("DELETE FROM message_definitions")
     with pytest.raises(
         UnknownTypeError,
-        match=r"'kobuki_msgs/msg/BumperEvent'.*--msg-dir DIR "
+        match=r"'kobuki_msgs/msg/BumperEvent'.*; give its definition with msg_dir=DIR "
         r"\(DIR/kobuki_msgs/msg/BumperEvent\.msg\)",
     ):
         ingest([bag], tmp_path / "out")
+    assert main(["ingest", str(bag), "-o", str(tmp_path / "out")]) == 1  # the CLI: its flag
+    assert "; give its definition with --msg-dir DIR (DIR/kobuki" in capsys.readouterr().err
     msgs = tmp_path / "msgs" / "kobuki_msgs" / "msg"
     msgs.mkdir(parents=True)
     (msgs / "BumperEvent.msg").write_text(bm.BUMPER_MSG)
@@ -186,6 +199,23 @@ def test_cli_exit_codes_and_messages(tmp_path: Path, capsys: pytest.CaptureFixtu
     err = capsys.readouterr().err
     assert err.startswith("error: ") and err.count("\n") == 1 and "gone.bag' does not exist" in err
     assert not (tmp_path / "o2" / "poses.parquet").exists()
+    assert main(["ingest", str(bag), "-o", str(tmp_path / "o3"), "--stamps", "x"]) == 1
+    assert capsys.readouterr().err == "error: --stamps 'x' must be one of auto, header, log\n"
+
+
+def test_bad_ingest_options_name_the_argument(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    with pytest.raises(IngestOptionError, match=r"^stamps='x' must be one of auto, header, log$"):
+        IngestOptions(stamps="x")
+    with pytest.raises(OptionError, match=r"^batch_size=0 must be at least 1$") as err:
+        IngestOptions(batch_size=0)
+    assert err.value.argument == "batch_size"
+    bag, nowhere = _odom_bag(tmp_path), tmp_path / "nowhere"
+    with pytest.raises(IngestOptionError, match=r"^msg_dir='.*nowhere' is not a folder; give a"):
+        ingest([bag], tmp_path / "out", IngestOptions(msg_dir=nowhere))
+    assert main(["ingest", str(bag), "-o", str(tmp_path / "out"), "--msg-dir", str(nowhere)]) == 1
+    assert capsys.readouterr().err.startswith(f"error: --msg-dir {str(nowhere)!r} is not a folder")
 
 
 def test_bare_mcap_of_another_profile_reads_through_the_mcap_library(tmp_path: Path) -> None:

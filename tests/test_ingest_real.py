@@ -72,7 +72,7 @@ def test_turtlesim_legacy_tf_has_no_map_chain(shared_data: Path, tmp_path: Path)
     with pytest.raises(
         NoPoseSourceError,
         match=r"no pose source.*tf edges: turtle1->carrot, world->turtle1, world->turtle2; "
-        r".*'/tf' \(tf/msg/tfMessage, 2688\).*--pose-topic",
+        r".*'/tf' \(tf/msg/tfMessage, 2688\).*; name one with pose_topic=TOPIC \(a topic",
     ):
         ingest([bag], tmp_path)
     assert not (tmp_path / "poses.parquet").exists()

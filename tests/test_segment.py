@@ -9,6 +9,7 @@ import numpy as np
 import pyarrow.parquet as pq
 import pytest
 
+from metanav.core.errors import OptionError
 from metanav.core.poses import Poses
 from metanav.core.provenance import Provenance
 from metanav.core.schemas import STEPS
@@ -150,7 +151,9 @@ def test_a_robot_that_never_pauses_is_cut_at_state_changes() -> None:
     paused, summary = segment(_drive_on(), LINE, None, replace(options, infer_by="pauses"))
     assert paused[["state", "next_state"]].to_numpy().tolist() == [[0, 3]]
     assert summary.cut_at_state_changes == []
-    with pytest.raises(StepsError, match=r"--infer-by must be one of auto, pauses, state-changes"):
+    with pytest.raises(
+        StepsError, match=r"^infer_by='bumps' must be one of auto, pauses, state-ch"
+    ):
         SegmentOptions(infer_by="bumps")
 
 
@@ -242,9 +245,15 @@ def test_state_read_at_a_stop_on_the_boundary(rest_x: float, action: int, expect
 
 
 def test_bad_segment_options() -> None:
-    with pytest.raises(StepsError, match=r"--rest-speed must be a number >= 0, not -1"):
+    with pytest.raises(StepsError, match=r"^rest_speed=-1 must be a number >= 0$"):
         SegmentOptions(rest_speed=-1)
-    with pytest.raises(StepsError, match=r"--settle must be a number >= 0, not nan"):
+    with pytest.raises(StepsError, match=r"^settle=nan must be a number >= 0$"):
         SegmentOptions(settle=float("nan"))
-    with pytest.raises(StepsError, match=r"--infer-from must be heading or displacement"):
+    with pytest.raises(StepsError, match=r"^infer_from='yaw' must be heading or displacement$"):
         SegmentOptions(infer_from="yaw")
+    # an OptionError too, which names the Python argument (the CLI shows it as its flag)
+    with pytest.raises(
+        OptionError, match=r"^infer_by='x' must be one of auto, pauses, state-changes$"
+    ) as err:
+        SegmentOptions(infer_by="x")
+    assert err.value.argument == "infer_by"

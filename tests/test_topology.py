@@ -9,7 +9,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
 
-from metanav.core.errors import PosesError, SchemaError
+from metanav.core.errors import OptionError, PosesError, SchemaError
 from metanav.core.poses import Poses, read_poses
 from metanav.core.provenance import Provenance, write_parquet_atomic
 from metanav.core.schemas import POSES, STATES
@@ -154,14 +154,15 @@ def test_even_map_finds_the_standin_centres_over_its_whole_free_space() -> None:
 @pytest.mark.parametrize(
     ("kwargs", "message"),
     [
-        ({"cell": 0.0}, r"the even map's cell must be a positive length in metres, not 0\.0"),
-        ({"closing": -0.1}, r"closing must be a positive length in metres, not -0\.1"),
-        ({"radius": float("nan")}, r"radius must be a positive length in metres, not nan"),
+        ({"cell": 0.0}, r"^cell=0\.0 must be a positive length in metres \(of the even map\)$"),
+        ({"closing": -0.1}, r"^closing=-0\.1 must be a length >= 0 in metres"),
+        ({"radius": float("nan")}, r"^radius=nan must be a length >= 0 in metres"),
     ],
 )
 def test_even_map_bad_parameters(kwargs: dict[str, float], message: str) -> None:
-    with pytest.raises(MapError, match=message):
+    with pytest.raises(MapError, match=message) as err:
         EvenMap(0.75, **kwargs)
+    assert isinstance(err.value, OptionError) and err.value.argument == next(iter(kwargs))
 
 
 def test_even_map_refuses_a_huge_extent() -> None:
@@ -172,15 +173,16 @@ def test_even_map_refuses_a_huge_extent() -> None:
 @pytest.mark.parametrize(
     ("kwargs", "message"),
     [
-        ({"spacing": 0.0}, r"spacing must be a positive distance in metres, not 0\.0"),
-        ({"spacing": -1.0}, r"not -1\.0"),
-        ({"method": "kmeans"}, r"--method kmeans needs --states K"),
-        ({"method": "voronoi"}, r"unknown map method 'voronoi'; choose one of incremental"),
+        ({"spacing": 0.0}, r"^spacing=0\.0 must be a positive distance in metres$"),
+        ({"spacing": -1.0}, r"^spacing=-1\.0 must be"),
+        ({"method": "kmeans"}, r"^method='kmeans' needs states=K \(the number of states"),
+        ({"method": "voronoi"}, r"^method='voronoi' must be one of incremental, even, kmeans"),
     ],
 )
 def test_bad_map_options(kwargs: dict[str, object], message: str) -> None:
-    with pytest.raises(MapError, match=message):
+    with pytest.raises(MapError, match=message) as err:
         make_builder(**kwargs)  # type: ignore[arg-type]
+    assert isinstance(err.value, OptionError)
 
 
 def test_map_file_round_trip_and_frame_check(tmp_path: Path) -> None:

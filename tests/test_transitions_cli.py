@@ -359,7 +359,7 @@ def test_a_failing_transitions_run_leaves_nothing(
     out = tmp_path / "out"
     assert main(["transitions", str(short.bag), "-o", str(out), "--spacing", "0"]) == 1
     err = capsys.readouterr().err
-    assert err.startswith("error: --spacing must be a positive distance in metres, not 0.0 (")
+    assert err.startswith("error: --spacing 0.0 must be a positive distance in metres (the def")
     assert not out.exists()  # checked before the ingest; not even the folder is left
 
 
@@ -388,11 +388,13 @@ def _poses_file(
     [
         ("version", r"has poses schema version 2, newer than the 1 this metanav .* knows"),
         ("old version", r"has poses schema version 0, older than the 1 this metanav .* reads"),
-        ("spacing", r"--spacing must be a positive distance in metres, not -1.0 \(the def"),
+        ("spacing", r"^error: --spacing -1.0 must be a positive distance in metres \(the def"),
+        ("infer by", r"^error: --infer-by 'x' must be one of auto, pauses, state-changes$"),
+        ("band", r"^error: --boundary-band -1.0 must be a number >= 0$"),
         ("foreign events", r"are of 'b.bag', the poses of 'a.bag'; give the events.parquet of"),
         ("frame", r"the map is in frame 'map' but the poses of .* are in 'odom'; ingest"),
         ("empty", r"has no states; build one with `metanav map POSES -o DIR`"),
-        ("kmeans", r"--method kmeans needs --states K"),
+        ("kmeans", r"^error: --method 'kmeans' needs --states K \(the number of states to make"),
         ("no action", r"no completed action in the recording"),
     ],
 )
@@ -410,6 +412,10 @@ def test_bad_input_is_one_line(
         argv[2] = str(_poses_file(tmp_path / "old.parquet", version=0))
     elif setup == "spacing":  # refused even where a reused map makes it moot
         argv += ["--spacing", "-1"]
+    elif setup == "infer by":  # SegmentOptions(infer_by='x'): the flag the user typed
+        argv += ["--infer-by", "x"]
+    elif setup == "band":  # SegmentOptions(band=-1.0): a flag of another name
+        argv += ["--boundary-band", "-1"]
     elif setup == "foreign events":
         events = pa.table(
             {"t": [0], "kind": ["action"], "value": [0.0], "bag": ["b.bag"], "topic": ["/a"]},

@@ -200,10 +200,16 @@ def test_trial_bags_are_mapped_segmented_and_joined_with_the_decisions(
     assert provenance.parameters["map"]["path"] == str(state_map)
 
 
-def test_trial_bags_without_reward_need_the_rewarded_state(tmp_path: Path, state_map: Path) -> None:
+def test_trial_bags_without_reward_need_the_rewarded_state(
+    tmp_path: Path, state_map: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     bags = [_trial_bag(tmp_path / "a.bag", rewarded=False)]
-    with pytest.raises(TrialsError, match=r"record no reward.*--reward-state"):
+    with pytest.raises(
+        TrialsError, match=r"record no reward.*; give the rewarded state with reward_s"
+    ):
         trials_from_bags(bags, state_map, tmp_path / "out")
+    assert main(["trials", str(bags[0]), "--map", str(state_map), "-o", str(tmp_path / "o")]) == 1
+    assert capsys.readouterr().err.endswith("; give the rewarded state with --reward-state S\n")
     assert main(["trials", str(bags[0]), "--map", str(state_map), "--reward-state", "2",
                  "-o", str(tmp_path / "out")]) == 0  # fmt: skip
     frame = pq.read_table(tmp_path / "out" / "trials.parquet").to_pandas()

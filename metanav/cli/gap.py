@@ -9,7 +9,7 @@ from typing import Annotated
 import typer
 
 from metanav.cli._app import app, say
-from pipeline.errors import GapError, TrialsError
+from pipeline.errors import TrialsError
 
 
 @app.command("gap")
@@ -61,24 +61,12 @@ def gap_command(
     from pipeline.gap.report import write_report
     from pipeline.gap.stats import DynamicsOptions
 
-    if method not in ("homogeneity", "goodness-of-fit"):
-        msg = f"unknown --method {method!r}; choose 'homogeneity' or 'goodness-of-fit'"
-        raise GapError(msg)
-    if statistic not in ("g", "chi2"):
-        msg = f"unknown --statistic {statistic!r}; choose 'g' or 'chi2'"
-        raise GapError(msg)
-    if resamples < 99 or min_count < 1 or not 0 < fdr < 1:
-        msg = (
-            f"--resamples must be >= 99, --min-count >= 1 and --fdr in (0, 1); got "
-            f"{resamples!r}, {min_count!r}, {fdr!r}"
-        )
-        raise GapError(msg)
     options = GapOptions(
         agent=agent,
         change=change,
         seed=seed,
         dynamics=DynamicsOptions(
-            method=method,  # type: ignore[arg-type]  # checked above
+            method=method,  # type: ignore[arg-type]  # DynamicsOptions checks it
             statistic=statistic,  # type: ignore[arg-type]
             min_count=min_count,
             fdr=fdr,

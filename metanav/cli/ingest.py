@@ -59,8 +59,6 @@ def ingest_command(  # noqa: PLR0917 - typer reads the parameters
     ] = _DEFAULTS.inference_topic,
 ) -> None:
     """Read recordings into OUT/poses.parquet and OUT/events.parquet."""
-    if stamps not in ("auto", "header", "log"):
-        raise typer.BadParameter(f"{stamps!r}: use auto, header or log", param_hint="--stamps")
     options = IngestOptions(
         pose_topic=pose_topic,
         typestore=typestore,

@@ -83,7 +83,7 @@ def read_poses(path: Path) -> Poses:
     if len(frames[1]) > 1:
         msg = (
             f"{str(path)!r} mixes poses of the frames {frames[1]!r}; ingest one pose source "
-            "(--pose-topic) so that all poses share one frame"
+            "so that all poses share one frame"
         )
         raise PosesError(msg)
     bag_codes, bags = _dictionary(

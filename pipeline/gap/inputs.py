@@ -144,7 +144,7 @@ def _check_map(
     if n_states is not None and int(n_states) != table.n_states:
         msg = (
             f"the trials were mapped on a map of {n_states!r} states, the table has "
-            f"{table.n_states}: another map; run `metanav trials --map` with the exploration's "
+            f"{table.n_states}: another map; map the trials with the exploration's "
             "states.parquet"
         )
         raise GapError(msg)
@@ -153,7 +153,7 @@ def _check_map(
     if sha and states.exists() and InputFile.of(states).sha256 != sha:
         msg = (
             f"the trials were mapped on {trial_map.get('path')!r}, not on the exploration's "
-            f"map {str(states)!r}: another map; run `metanav trials --map {states}`"
+            f"map {str(states)!r}: another map; map the trials with that one"
         )
         raise GapError(msg)
 
@@ -170,7 +170,7 @@ def load_inputs(
     agent = options.agent
     if agent is None:
         if len(real_agents) != 1:
-            msg = f"the trials hold the agents {real_agents!r}; choose one with --agent"
+            msg = f"the trials hold the agents {real_agents!r}; choose one with agent=NAME"
             raise GapError(msg)
         agent = real_agents[0]
     elif agent not in real_agents:
@@ -180,7 +180,7 @@ def load_inputs(
     if agent not in sim_agents:
         msg = (
             f"the simulated replications have no agent {agent!r} (they hold {sim_agents!r}); "
-            f"run `metanav replicate --agents {agent}`"
+            f"replicate {agent!r} on the table too"
         )
         raise GapError(msg)
     highest = int(max(trials["state"].max(), trials["next_state"].max()))

@@ -27,7 +27,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Literal, NamedTuple
+from typing import Literal, NamedTuple, get_args
 
 import numpy as np
 import pandas as pd
@@ -35,7 +35,7 @@ from numpy.typing import ArrayLike, NDArray
 from scipy import stats
 from scipy.spatial.distance import jensenshannon
 
-from pipeline.errors import GapError
+from pipeline.errors import GapError, GapOptionError
 
 __all__ = [
     "DynamicsComparison",
@@ -199,6 +199,25 @@ class DynamicsOptions:
     resamples: int = 9999
     fdr: float = 0.05
     seed: int = 0
+
+    def __post_init__(self) -> None:
+        for name, kind in (("method", Method), ("statistic", Statistic)):
+            value, allowed = getattr(self, name), get_args(kind)
+            if value not in allowed:
+                msg = f"{name}={value!r} must be one of {', '.join(allowed)}"
+                raise GapOptionError(name, msg)
+        if self.min_count < 1:
+            msg = f"min_count={self.min_count!r} must be at least 1"
+            raise GapOptionError("min_count", msg)
+        if not 0 < self.fdr < 1:
+            msg = f"fdr={self.fdr!r} must lie strictly between 0 and 1"
+            raise GapOptionError("fdr", msg)
+        if self.resamples < 99:
+            msg = (
+                f"resamples={self.resamples!r} must be at least 99 (a Monte Carlo p-value is a "
+                "multiple of 1/(resamples + 1))"
+            )
+            raise GapOptionError("resamples", msg)
 
 
 @dataclass(frozen=True)

@@ -86,7 +86,7 @@ _OPTIONAL = ("action", "winner", "p_mb", "h_mf", "h_mb", "cost_ns", "cost_ops", 
 class TrialsOptions:
     """What the trials were, and how to read them."""
 
-    agent: str = "MC-EC"  #: the agent that ran the trials (as in the replications' --agents)
+    agent: str = "MC-EC"  #: the agent that ran the trials (as in the replications' ``agents``)
     seed: int = 0  #: the trials' root seed, where there is one (the seed column)
     #: where the bags have no reward topic: the rewarded state, paid on each arrival in it
     reward_state: int | None = None
@@ -215,7 +215,7 @@ def trials_from_bags(
     if not rewards_recorded and options.reward_state is None:
         msg = (
             f"the trials record no reward (topic {options.ingest.reward_topic!r}); give the "
-            "rewarded state with --reward-state"
+            "rewarded state with reward_state=S"
         )
         raise TrialsError(msg)
     frame = pa.concat_tables(frames)

@@ -11,7 +11,7 @@ memory (it is used only for a bag whose chunks overlap in time). A bare MCAP tha
 sequential scan instead (:mod:`pipeline.ingest.salvage`: the ``mcap`` library's stream reader, or a
 scan of the ROS 1 records), which keeps whatever is readable and records the stretches it lost.
 
-Message definitions come from the bag itself, then from ``--msg-dir``, then from a standard
+Message definitions come from the bag itself, then from ``msg_dir``, then from a standard
 typestore (:mod:`pipeline.ingest.typestores`).
 """
 
@@ -133,9 +133,9 @@ def _damaged(
     cause = str(err).strip().rstrip(".") or type(err).__name__
     at = f" {where}" if where else ""
     fix = (
-        "run with --salvage to keep what is readable"
+        "pass salvage=True to keep what is readable"
         if salvageable
-        else "repair or re-record it (--salvage reads damaged ROS 1 bags and MCAP files only)"
+        else "repair or re-record it (salvage=True reads damaged ROS 1 bags and MCAP files only)"
     )
     return BagError(f"{str(path)!r} is truncated or corrupt{at}: {cause}; {fix}")
 

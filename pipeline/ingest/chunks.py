@@ -306,7 +306,7 @@ def read_blocks(
                 if lost is None:
                     msg = (
                         f"{str(plan.path)!r} is corrupt at byte {chunk.pos} (the chunk of "
-                        f"{chunk.start_ns}..{chunk.end_ns} ns): {cause}; run with --salvage to "
+                        f"{chunk.start_ns}..{chunk.end_ns} ns): {cause}; pass salvage=True to "
                         "skip it"
                     )
                     raise BagError(msg) from err

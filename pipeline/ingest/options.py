@@ -6,8 +6,12 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from metanav.core import topics
+from pipeline.errors import IngestOptionError
 
-__all__ = ["IngestOptions"]
+__all__ = ["STAMPS", "IngestOptions"]
+
+#: How pose times are read (``IngestOptions.stamps``).
+STAMPS = ("auto", "header", "log")
 
 
 @dataclass(frozen=True)
@@ -26,6 +30,14 @@ class IngestOptions:
     inference_topic: str = topics.INFERENCE_NS
     stamps: str = "auto"  #: pose times: "header", "log" (receive time) or "auto" (see module)
     batch_size: int = 16_384  #: messages decoded (and rows written) at a time
+
+    def __post_init__(self) -> None:
+        if self.stamps not in STAMPS:
+            msg = f"stamps={self.stamps!r} must be one of {', '.join(STAMPS)}"
+            raise IngestOptionError("stamps", msg)
+        if self.batch_size < 1:
+            msg = f"batch_size={self.batch_size!r} must be at least 1"
+            raise IngestOptionError("batch_size", msg)
 
     def event_topics(self) -> dict[str, str]:
         """Event topic → kind."""

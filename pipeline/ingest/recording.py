@@ -104,7 +104,7 @@ class Recording:
             pkg, _, name = msgtype.rpartition("/msg/")
             msg = (
                 f"{self.name!r}: topic {topic!r} has type {msgtype!r}, which the bag does not "
-                f"define and no typestore knows; give its definition with --msg-dir DIR "
+                f"define and no typestore knows; give its definition with msg_dir=DIR "
                 f"(DIR/{pkg}/msg/{name}.msg)"
             )
             raise UnknownTypeError(msg)

@@ -1,5 +1,5 @@
 """Sequential readers for what rosbags' indexed readers cannot open: a damaged (truncated or
-corrupt) ROS 1 bag or MCAP file under ``--salvage``, and a bare MCAP of another profile.
+corrupt) ROS 1 bag or MCAP file under ``salvage``, and a bare MCAP of another profile.
 
 They walk the file's records from the start, so they need no index or summary at the end. Each
 reader makes two passes: one to learn the connections (and where the damage is), one to stream
@@ -199,7 +199,7 @@ def open_mcap_stream(path: Path, fallback: Typestore, extra: Typesdict, salvage:
         where = damage.lost[0]
         msg = (
             f"{str(path)!r} is truncated or corrupt at byte {where.byte_offset}: {where.reason}; "
-            "run with --salvage to keep what is readable"
+            "pass salvage=True to keep what is readable"
         )
         raise BagError(msg)
     encodings = {c.message_encoding for c in channels.values()}

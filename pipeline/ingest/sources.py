@@ -193,8 +193,8 @@ def choose_pose_source(recordings: Sequence[Recording], options: Any) -> PoseSou
     tf_note = f"; tf edges: {_tf_edges_text(recordings)}" if has_tf else ""
     msg = (
         f"no pose source: no Odometry, PoseStamped or PoseWithCovarianceStamped topic and no tf "
-        f"chain map->odom->base{tf_note}; {_describe(recordings)}; name one with --pose-topic "
-        "(a topic, or tf:PARENT->CHILD)"
+        f"chain map->odom->base{tf_note}; {_describe(recordings)}; name one with "
+        "pose_topic=TOPIC (a topic, or tf:PARENT->CHILD)"
     )
     raise NoPoseSourceError(msg)
 
@@ -212,7 +212,7 @@ def _named_source(
         if wanted.startswith("tf:"):
             parent, sep, child = wanted[3:].partition("->")
             if not sep or not parent or not child:
-                msg = f"--pose-topic {wanted!r}: write a tf chain as tf:PARENT->CHILD"
+                msg = f"pose_topic={wanted!r}: write a tf chain as tf:PARENT->CHILD"
                 raise TopicError(msg)
             source = _tf_source(recordings, parent.strip("/"), child.strip("/"), reason)
         else:
@@ -221,17 +221,17 @@ def _named_source(
             )
         if source is None:
             msg = (
-                f"--pose-topic {wanted!r}: no such tf chain; tf edges: "
+                f"pose_topic={wanted!r}: no such tf chain; tf edges: "
                 f"{_tf_edges_text(recordings)}; {_describe(recordings)}"
             )
             raise NoPoseSourceError(msg)
         return source
     if wanted not in union:
-        msg = f"--pose-topic {wanted!r} is not in the recording: {_describe(recordings)}"
+        msg = f"pose_topic={wanted!r} is not in the recording: {_describe(recordings)}"
         raise TopicError(msg)
     msgtype = union[wanted][0]
     if msgtype not in POSE_TYPES:
         kinds = ", ".join(sorted(POSE_TYPES))
-        msg = f"--pose-topic {wanted!r} has type {msgtype!r}, not a pose; use a topic of {kinds}"
+        msg = f"pose_topic={wanted!r} has type {msgtype!r}, not a pose; use a topic of {kinds}"
         raise TopicError(msg)
     return _topic_source(wanted, union, reason)

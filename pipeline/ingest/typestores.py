@@ -1,7 +1,7 @@
 """The typestores that decode a recording's messages (see :mod:`pipeline.ingest.bags`).
 
 Definitions come from the bag itself (ROS 1 connection headers, MCAP schemas, rosbag2
-``message_definitions``); a type the bag does not define is taken from a ``--msg-dir`` folder of
+``message_definitions``); a type the bag does not define is taken from a ``msg_dir`` folder of
 ``.msg`` files, then from a standard typestore: the one named by the user, else the bag's ROS
 distro (rosbag2 metadata), else ROS 1 Noetic for ROS 1 bags and ROS 2 Humble for ROS 2 ones.
 """
@@ -16,7 +16,7 @@ from typing import TYPE_CHECKING, Literal
 from rosbags.typesys import Stores, TypesysError, get_types_from_idl, get_types_from_msg
 from rosbags.typesys import get_typestore as _get_typestore
 
-from pipeline.errors import BagError, UnknownTypeError
+from pipeline.errors import BagError, IngestOptionError, UnknownTypeError
 
 if TYPE_CHECKING:
     from rosbags.interfaces.typing import Typesdict
@@ -58,8 +58,8 @@ def _ros_distro(path: Path) -> str | None:
 def types_from_msg_dir(msg_dir: Path) -> Typesdict:
     """Types from ``DIR/pkg/msg/Name.msg`` (or ``DIR/pkg/Name.msg``) files."""
     if not msg_dir.is_dir():
-        msg = f"--msg-dir {str(msg_dir)!r} is not a folder; give a folder of pkg/msg/Name.msg files"
-        raise BagError(msg)
+        msg = f"msg_dir={str(msg_dir)!r} is not a folder; give a folder of pkg/msg/Name.msg files"
+        raise IngestOptionError("msg_dir", msg)
     types: Typesdict = {}
     for file in sorted(msg_dir.rglob("*.msg")):
         pkg = file.parent.parent.name if file.parent.name == "msg" else file.parent.name
@@ -84,7 +84,7 @@ def build_typestore(
     path: Path,
     needed: set[str],
 ) -> Typestore:
-    """A typestore: the bag's own definitions, then --msg-dir types, then (only when a type of
+    """A typestore: the bag's own definitions, then ``msg_dir`` types, then (only when a type of
     the bag is still missing: registering a whole store is slow) the fallback store."""
     types: Typesdict = {}
     for msgtype, form, text in definitions:
@@ -103,7 +103,7 @@ def build_typestore(
         except TypesysError as err:
             msg = (
                 f"{str(path)!r}: the bag's definition of {msgtype!r} does not parse ({err}); "
-                "give it with --msg-dir"
+                "give it with msg_dir=DIR"
             )
             raise UnknownTypeError(msg) from err
     for name, definition in extra.items():

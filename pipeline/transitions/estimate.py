@@ -32,7 +32,7 @@ from metanav.core.provenance import (
 )
 from metanav.core.schemas import POSES, STATES, STEPS, TRANSITIONS
 from metanav.core.table import TransitionTable
-from pipeline.errors import MapError, StepsError
+from pipeline.errors import MapOptionError, StepsError
 from pipeline.ingest.read import IngestOptions, IngestSummary, ingest
 from pipeline.transitions.segment import by_session, segment
 from pipeline.transitions.steps import (
@@ -88,7 +88,10 @@ def estimate(
 
 @dataclass(frozen=True)
 class MapOptions:
-    """How to get the map: reuse ``map_path``, or build one with ``method``."""
+    """How to get the map: reuse ``map_path``, or build one with ``method``.
+
+    Options that cannot make a map are refused here, whether or not a map is reused.
+    """
 
     method: str = "incremental"
     spacing: float = DEFAULT_SPACING
@@ -96,14 +99,13 @@ class MapOptions:
     seed: int = 0
     map_path: Path | None = None
 
-    def check(self) -> None:
-        """One-line errors for options that cannot make a map, whether or not one is reused."""
+    def __post_init__(self) -> None:
         if not (np.isfinite(self.spacing) and self.spacing > 0):
             msg = (
-                f"--spacing must be a positive distance in metres, not {self.spacing!r} "
+                f"spacing={self.spacing!r} must be a positive distance in metres "
                 f"(the default, {DEFAULT_SPACING} m, gives the paper's arena about 38 states)"
             )
-            raise MapError(msg)
+            raise MapOptionError("spacing", msg)
         make_builder(self.method, self.spacing, self.states, self.seed)
 
     def used(self) -> dict[str, Any]:
@@ -263,7 +265,6 @@ def build_tables(
     when called by ``metanav transitions``; the Parquet inputs otherwise).
     """
     options = options or MapOptions()
-    options.check()
     segment_options = segment_options or SegmentOptions()
     poses = read_poses(poses_path)
     events = read_events(events_path) if events_path is not None else Events.empty()
@@ -337,8 +338,7 @@ def transitions_from_bags(
     of it succeeded, so a failure at any stage leaves ``out_dir`` as it was.
     """
     ingest_options = ingest_options or IngestOptions()
-    options = options or MapOptions()
-    options.check()  # before the ingest, which may take minutes, and so is the map read
+    options = options or MapOptions()  # checked on creation: before the ingest and the map read
     reused = StateMap.read(options.map_path) if options.map_path is not None else None
     out_dir = Path(out_dir)
     made_out_dir = not out_dir.exists()

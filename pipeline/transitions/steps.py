@@ -47,7 +47,7 @@ from numpy.typing import NDArray
 
 from metanav.core.provenance import Provenance, read_provenance, write_parquet_atomic
 from metanav.core.schemas import EVENTS, STEPS
-from pipeline.errors import StepsError
+from pipeline.errors import StepsOptionError
 from pipeline.transitions.topology import StateMap
 
 __all__ = [
@@ -105,16 +105,16 @@ class SegmentOptions:
 
     def __post_init__(self) -> None:
         if self.infer_from not in ("heading", "displacement"):
-            msg = f"--infer-from must be heading or displacement, not {self.infer_from!r}"
-            raise StepsError(msg)
+            msg = f"infer_from={self.infer_from!r} must be heading or displacement"
+            raise StepsOptionError("infer_from", msg)
         if self.infer_by not in INFER_BY:
-            msg = f"--infer-by must be one of {', '.join(INFER_BY)}, not {self.infer_by!r}"
-            raise StepsError(msg)
+            msg = f"infer_by={self.infer_by!r} must be one of {', '.join(INFER_BY)}"
+            raise StepsOptionError("infer_by", msg)
         for name in ("smooth", "settle", "band", "dwell", "rest_speed", "rest_turn"):
             value = getattr(self, name)
             if not (np.isfinite(value) and value >= 0):
-                msg = f"--{name.replace('_', '-')} must be a number >= 0, not {value!r}"
-                raise StepsError(msg)
+                msg = f"{name}={value!r} must be a number >= 0"
+                raise StepsOptionError(name, msg)
 
 
 @dataclass(frozen=True)

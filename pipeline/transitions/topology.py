@@ -15,7 +15,7 @@ visited point lies within ``d`` of one. On the robot stand-in's 13-hour explorat
 paper-sized arena the rule gives 39 states at d = 0.7 m (33 at 0.75 m, 45 at 0.65 m), and 40 on a
 long random walk in an open 2.6 m x 9.5 m rectangle; the stand-in's own 38 centres use 0.75 m,
 but they are placed widest-first over the whole free space, which packs a few more centres than
-the visiting order does. It is a setting (``--spacing``).
+the visiting order does. It is a setting (``spacing``).
 
 On disk the map is ``states.parquet`` (schema :data:`metanav.core.schemas.STATES`): state, x, y,
 samples (poses that fell in the state), with the frame, the method and its parameters in the
@@ -39,7 +39,7 @@ from scipy.spatial import cKDTree
 from metanav.core.poses import Poses
 from metanav.core.provenance import Provenance, read_provenance, write_parquet_atomic
 from metanav.core.schemas import STATES
-from pipeline.errors import MapError
+from pipeline.errors import MapError, MapOptionError
 
 __all__ = [
     "DEFAULT_SPACING",
@@ -88,8 +88,8 @@ class IncrementalMap:
 
     def __post_init__(self) -> None:
         if not (np.isfinite(self.spacing) and self.spacing > 0):
-            msg = f"spacing must be a positive distance in metres, not {self.spacing!r}"
-            raise MapError(msg)
+            msg = f"spacing={self.spacing!r} must be a positive distance in metres"
+            raise MapOptionError("spacing", msg)
 
     def centres(self, xy: NDArray[np.float64]) -> NDArray[np.float64]:
         n = len(xy)
@@ -156,8 +156,9 @@ class EvenMap:
             value = getattr(self, name)
             # closing and radius may be 0: no closing, walls at the explored space's edge
             if not (np.isfinite(value) and (value > 0 or (value == 0 and name in _MAY_BE_0))):
-                msg = f"the even map's {name} must be a positive length in metres, not {value!r}"
-                raise MapError(msg)
+                least = "a length >= 0" if name in _MAY_BE_0 else "a positive length"
+                msg = f"{name}={value!r} must be {least} in metres (of the even map)"
+                raise MapOptionError(name, msg)
 
     def centres(self, xy: NDArray[np.float64]) -> NDArray[np.float64]:
         points, clearance = self._explored(xy)
@@ -198,7 +199,7 @@ class EvenMap:
             msg = (
                 f"the poses span {w:.0f} m x {h:.0f} m, {int(shape.prod())} cells of "
                 f"{self.cell} m, more than the even map's {_MAX_CELLS}; check the poses' frame "
-                "or use --method incremental"
+                "or use method='incremental'"
             )
             raise MapError(msg)
         visited = np.zeros((int(shape[0]), int(shape[1])), dtype=bool)
@@ -235,8 +236,8 @@ class KMeansMap:
 
     def __post_init__(self) -> None:
         if self.states < 1:
-            msg = f"--states must be at least 1 for k-means, not {self.states!r}"
-            raise MapError(msg)
+            msg = f"states={self.states!r} must be at least 1 for k-means"
+            raise MapOptionError("states", msg)
 
     def centres(self, xy: NDArray[np.float64]) -> NDArray[np.float64]:
         if len(xy) < self.states:
@@ -288,11 +289,11 @@ def make_builder(
         return GridMap(spacing)
     if method == "kmeans":
         if states is None:
-            msg = "--method kmeans needs --states K (the number of states to make)"
-            raise MapError(msg)
+            msg = "method='kmeans' needs states=K (the number of states to make)"
+            raise MapOptionError("states", msg)
         return KMeansMap(states, seed)
-    msg = f"unknown map method {method!r}; choose one of {', '.join(METHODS)}"
-    raise MapError(msg)
+    msg = f"method={method!r} must be one of {', '.join(METHODS)}"
+    raise MapOptionError("method", msg)
 
 
 @dataclass(frozen=True)
@@ -364,7 +365,7 @@ class StateMap:
         if self.frame and poses.frame and self.frame != poses.frame:
             msg = (
                 f"the map is in frame {self.frame!r} but the poses of {_name(poses)} are in "
-                f"{poses.frame!r}; ingest the poses in the map's frame (--pose-topic) or build "
+                f"{poses.frame!r}; ingest the poses of a source in the map's frame, or build "
                 "a map from these poses"
             )
             raise MapError(msg)
