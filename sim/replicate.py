@@ -50,7 +50,7 @@ from metanav.core.provenance import ParquetStream, Provenance, describe_inputs
 from metanav.core.schemas import TRACES
 from metanav.core.table import TABLE_FILE, TransitionTable
 from metanav.core.traces import FILE_SCHEMA, TRACES_DIR
-from sim.errors import SimError
+from sim.errors import SimError, SimOptionError
 from sim.loop import NOT_MEASURED, agent_names, run_agent
 from sim.task import Change, Task, load_task, read_any_table, validate
 
@@ -180,34 +180,34 @@ def parse_agents(agents: str | Sequence[str]) -> tuple[str, ...]:
     names = [a for a in names if a]
     known = agent_names()
     if not names:
-        msg = f"no agents given; choose from {', '.join(known)}"
-        raise SimError(msg)
+        msg = f"agents={agents!r} names no agent; choose from {', '.join(known)}"
+        raise SimOptionError("agents", msg)
     for name in names:
         if name not in known:
-            msg = f"unknown agent {name!r}; choose from {', '.join(known)}"
-            raise SimError(msg)
+            msg = f"agents={agents!r}: unknown agent {name!r}; choose from {', '.join(known)}"
+            raise SimOptionError("agents", msg)
     if len(set(names)) != len(names):
-        msg = f"agent listed twice in {','.join(names)!r}; name each agent once"
-        raise SimError(msg)
+        msg = f"agents={agents!r} lists an agent twice; name each agent once"
+        raise SimOptionError("agents", msg)
     return tuple(names)
 
 
 def _check(preset: str, cost: str, runs: int, seed: int, workers: int | None) -> None:
     if preset not in PRESETS:
-        msg = f"unknown preset {preset!r}; choose from {', '.join(PRESETS)}"
-        raise SimError(msg)
+        msg = f"preset={preset!r} must be one of {', '.join(PRESETS)}"
+        raise SimOptionError("preset", msg)
     if cost not in COSTS:
-        msg = f"unknown cost model {cost!r}; choose from {', '.join(COSTS)}"
-        raise SimError(msg)
+        msg = f"cost={cost!r} must be one of {', '.join(COSTS)} (the inference cost model)"
+        raise SimOptionError("cost", msg)
     if runs < 1:
-        msg = f"--runs must be at least 1, not {runs!r}"
-        raise SimError(msg)
+        msg = f"runs={runs!r} must be at least 1"
+        raise SimOptionError("runs", msg)
     if not 0 <= seed < 2**63:
-        msg = f"--seed must be a non-negative integer below 2**63, not {seed!r}"
-        raise SimError(msg)
+        msg = f"seed={seed!r} must be a non-negative integer below 2**63"
+        raise SimOptionError("seed", msg)
     if workers is not None and workers < 1:
-        msg = f"--workers must be at least 1, not {workers!r}"
-        raise SimError(msg)
+        msg = f"workers={workers!r} must be at least 1"
+        raise SimOptionError("workers", msg)
 
 
 def _to_arrow(columns: dict[str, np.ndarray], run: int, root: int) -> pa.Table:
@@ -273,7 +273,7 @@ def _dask(setup: _Setup, address: str) -> Iterator[_Submit]:
         import distributed
     except ImportError as err:
         msg = (
-            "--scheduler needs dask.distributed, which is not installed; "
+            f"scheduler={address!r} needs dask.distributed, which is not installed; "
             "install it with `pip install 'metanav[dask]'`"
         )
         raise SimError(msg) from err

@@ -38,7 +38,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from metanav.core.table import TransitionTable
-from sim.errors import TableError, TaskError
+from sim.errors import SimOptionError, TableError, TaskError
 from sim.worldfile import import_world
 
 __all__ = ["Change", "Task", "block_counts", "load_task", "read_any_table", "validate"]
@@ -92,7 +92,10 @@ def _int(where: str, key: str, value: Any, *, minimum: int = 0) -> int:
 
 
 def load_task(path: Path | str, *, steps: int | None = None) -> Task:
-    """Read a task file; ``steps`` (the CLI's ``--steps``) overrides the file's ``steps``."""
+    """Read a task file; ``steps`` overrides the file's ``steps``."""
+    if steps is not None and (isinstance(steps, bool) or not isinstance(steps, int) or steps < 1):
+        msg = f"steps={steps!r} must be an integer >= 1 (the actions of a run)"
+        raise SimOptionError("steps", msg)
     path = Path(path)
     where = str(path)
     try:

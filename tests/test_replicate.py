@@ -15,6 +15,7 @@ import pyarrow.parquet as pq
 import pytest
 
 from metanav.cli import main
+from metanav.core.errors import OptionError
 from metanav.core.provenance import InputFile, Provenance
 from metanav.core.schemas import TRACES
 from metanav.core.table import TransitionTable
@@ -212,10 +213,11 @@ def test_cli_replicate_then_figures(
 @pytest.mark.parametrize(
     "case",
     [
-        ("--agents", "MF,XX", r"^error: unknown agent 'XX'; choose from MF, MB, MC-EC"),
-        ("--preset", "papr", r"^error: unknown preset 'papr'; choose from paper, public-code"),
-        ("--cost", "cpu", r"^error: unknown cost model 'cpu'; choose from wall, ops"),
-        ("--runs", "0", r"^error: --runs must be at least 1, not 0"),
+        ("--agents", "MF,XX", r"^error: --agents 'MF,XX': unknown agent 'XX'; choose from MF, MB"),
+        ("--preset", "papr", r"^error: --preset 'papr' must be one of paper, public-code$"),
+        ("--cost", "cpu", r"^error: --cost 'cpu' must be one of wall, ops \(the inference cost"),
+        ("--runs", "0", r"^error: --runs 0 must be at least 1$"),
+        ("--steps", "0", r"^error: --steps 0 must be an integer >= 1 \(the actions of a run\)$"),
     ],
 )
 def test_cli_one_line_errors(
@@ -244,11 +246,34 @@ def test_cli_missing_table(
     assert err.startswith(f"error: no table at {str(tmp_path / 'nope')!r}")
 
 
+@pytest.mark.parametrize(
+    ("options", "message"),
+    [
+        ({"runs": 0}, r"^runs=0 must be at least 1$"),
+        ({"seed": -1}, r"^seed=-1 must be a non-negative integer below 2\*\*63$"),
+        ({"workers": 0}, r"^workers=0 must be at least 1$"),
+        ({"agents": "MF,MF"}, r"^agents='MF,MF' lists an agent twice; name each agent once$"),
+        ({"agents": ""}, r"^agents='' names no agent; choose from MF, MB"),
+        ({"steps": 0}, r"^steps=0 must be an integer >= 1"),
+    ],
+)
+def test_bad_arguments_name_the_argument(
+    arena: tuple[Path, Path], tmp_path: Path, options: dict[str, object], message: str
+) -> None:
+    with pytest.raises(SimError, match=message) as err:
+        _run(arena, tmp_path, **options)
+    assert isinstance(err.value, OptionError) and err.value.argument == next(iter(options))
+
+
 def test_scheduler_without_dask_says_how_to_install(
     arena: tuple[Path, Path], tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     monkeypatch.setitem(sys.modules, "distributed", None)  # import fails as if absent
-    with pytest.raises(SimError, match=r"install it with `pip install 'metanav\[dask\]'`"):
+    with pytest.raises(
+        SimError,
+        match=r"^scheduler='tcp://127.0.0.1:1' needs dask.distributed, "
+        r".*install it with `pip install 'metanav\[dask\]'`$",
+    ):
         _run(arena, tmp_path, scheduler="tcp://127.0.0.1:1")
 
 
