@@ -47,7 +47,7 @@ from metanav.core.progress import progress_bar
 from metanav.core.provenance import Provenance, json_safe, write_json_atomic, write_parquet_atomic
 from metanav.core.schemas import POSES, STATES, STEPS
 from standin.arena import DEFAULT_SPACING, Arena, default_arena, even_centres, nearest_centre
-from standin.errors import StandinError
+from standin.errors import StandinOptionError
 from standin.recorder import (
     FORMATS,
     STREAMS,
@@ -97,25 +97,24 @@ class ExploreConfig:
     robot_map: str = "even"
     """The robot's own map: "even" (laid before the run) or "incremental" (built as it goes)."""
 
-    def check(self) -> None:
-        """One-line errors for values that cannot be recorded."""
+    def __post_init__(self) -> None:
         if not (isinstance(self.hours, int | float) and 0 < self.hours <= MAX_HOURS):
-            msg = f"--hours must be more than 0 and at most {MAX_HOURS:g}, not {self.hours!r}"
-            raise StandinError(msg)
+            msg = f"hours={self.hours!r} must be more than 0 and at most {MAX_HOURS:g}"
+            raise StandinOptionError("hours", msg)
         if not (isinstance(self.seed, int) and self.seed >= 0):
-            msg = f"--seed must be a non-negative integer, not {self.seed!r}"
-            raise StandinError(msg)
+            msg = f"seed={self.seed!r} must be a non-negative integer"
+            raise StandinOptionError("seed", msg)
         if not (math.isfinite(self.spacing) and 0.2 <= self.spacing <= 5.0):
-            msg = f"--spacing must be between 0.2 and 5 m, not {self.spacing!r}"
-            raise StandinError(msg)
+            msg = f"spacing={self.spacing!r} must be between 0.2 and 5 m"
+            raise StandinOptionError("spacing", msg)
         lo, hi = RATE_RANGE
         if not (math.isfinite(self.rate) and lo <= self.rate <= hi):
-            msg = f"--rate must be between {lo:g} and {hi:g} Hz, not {self.rate!r}"
-            raise StandinError(msg)
+            msg = f"rate={self.rate!r} must be between {lo:g} and {hi:g} Hz"
+            raise StandinOptionError("rate", msg)
         check_format(self.fmt, self.compression)
         if self.robot_map not in ROBOT_MAPS:
-            msg = f"--robot-map must be one of {', '.join(ROBOT_MAPS)}, not {self.robot_map!r}"
-            raise StandinError(msg)
+            msg = f"robot_map={self.robot_map!r} must be one of {', '.join(ROBOT_MAPS)}"
+            raise StandinOptionError("robot_map", msg)
 
 
 class ExploreResult(NamedTuple):
@@ -141,14 +140,14 @@ def truth_path(bag: Path) -> Path:
 def _check_output(output: Path, fmt: str, force: bool) -> None:
     suffix = {"ros1": ".bag", "mcap": ".mcap"}.get(fmt)
     if suffix is not None and output.suffix != suffix:
-        msg = f"a {fmt} recording is a file ending in {suffix}, not {str(output)!r}; rename -o"
-        raise StandinError(msg)
+        msg = f"output={str(output)!r} must end in {suffix}: a {fmt} recording is a file"
+        raise StandinOptionError("output", msg)
     if suffix is None and output.suffix in (".bag", ".mcap", ".db3"):
-        msg = f"a {fmt} bag is a folder, so -o {str(output)!r} should not end in {output.suffix}"
-        raise StandinError(msg)
+        msg = f"output={str(output)!r} must not end in {output.suffix}: a {fmt} bag is a folder"
+        raise StandinOptionError("output", msg)
     for path in (output, truth_path(output)):
         if path.exists() and not force:
-            msg = f"{str(path)!r} exists; remove it, choose another -o, or pass --force"
+            msg = f"{str(path)!r} exists; remove it, choose another output, or pass force=True"
             raise OutputError(msg)
 
 
@@ -157,7 +156,6 @@ def simulate_exploration(
     on_progress: Callable[[float], None] | None = None,
 ) -> tuple[Arena, Robot, Timeline]:
     """The stand-in's random exploration for ``config.hours``: its arena, robot and timeline."""
-    config.check()
     physics, policy = (
         np.random.default_rng(np.random.SeedSequence(config.seed, spawn_key=(i,))) for i in (0, 1)
     )
@@ -181,7 +179,6 @@ def synth_explore(
 ) -> ExploreResult:
     """Record a stand-in exploration at ``output`` with its ground truth beside it."""
     config = config or ExploreConfig()
-    config.check()
     output = Path(output)
     _check_output(output, config.fmt, force)
     odometry_rng = np.random.default_rng(np.random.SeedSequence(config.seed, spawn_key=(2,)))

@@ -40,7 +40,7 @@ from rosbags import rosbag1, rosbag2
 
 from metanav.core import topics
 from metanav.core.errors import OutputError
-from standin.errors import StandinError
+from standin.errors import StandinOptionError
 from standin.robot import Timeline, wrap_angles
 from standin.rosmsgs import (
     BUMPER_MSG,
@@ -345,14 +345,14 @@ def ros_version(fmt: str) -> int:
 def check_format(fmt: str, compression: str) -> None:
     """Refuse an unknown format, or a compression the format does not take."""
     if fmt not in FORMATS:
-        msg = f"unknown bag format {fmt!r}; choose one of {', '.join(FORMATS)}"
-        raise StandinError(msg)
+        msg = f"fmt={fmt!r} must be one of {', '.join(FORMATS)}"
+        raise StandinOptionError("fmt", msg)
     if compression not in FORMATS[fmt]:
         msg = (
-            f"format {fmt!r} does not take compression {compression!r}; "
+            f"compression={compression!r} does not go with fmt={fmt!r}; "
             f"choose one of {', '.join(FORMATS[fmt])}"
         )
-        raise StandinError(msg)
+        raise StandinOptionError("compression", msg)
 
 
 class Extra(NamedTuple):

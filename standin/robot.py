@@ -42,7 +42,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from standin.arena import Arena, nearest_centre
-from standin.errors import StandinError
+from standin.errors import StandinError, StandinOptionError
 
 __all__ = [
     "BUMPER_CENTER",
@@ -116,12 +116,12 @@ class RobotParams:
     def __post_init__(self) -> None:
         for name, value in asdict(self).items():
             if not (isinstance(value, int | float) and math.isfinite(value) and value >= 0):
-                msg = f"robot parameter {name} must be a finite non-negative number, not {value!r}"
-                raise StandinError(msg)
+                msg = f"{name}={value!r} must be a finite number >= 0 (a robot parameter)"
+                raise StandinOptionError(name, msg)
         for name in ("rate", "radius", "speed", "turn_rate", "backoff_speed", "heading_tau"):
             if getattr(self, name) <= 0:
-                msg = f"robot parameter {name} must be positive, not {getattr(self, name)!r}"
-                raise StandinError(msg)
+                msg = f"{name}={getattr(self, name)!r} must be positive (a robot parameter)"
+                raise StandinOptionError(name, msg)
 
     @property
     def dt(self) -> float:

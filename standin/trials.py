@@ -49,7 +49,7 @@ from sim.loop import build_agent, run_agent_in, seed_experts
 from sim.task import Change, Task
 from sim.world import Step
 from standin.arena import Arena, Rect, default_arena, nearest_centre
-from standin.errors import StandinError
+from standin.errors import StandinError, StandinOptionError
 from standin.recorder import (
     CALLERIDS,
     Extra,
@@ -101,8 +101,14 @@ class TrialsConfig:
     compression: str = "none"
     block: tuple[int, int] | None = None
     move_goal: int | None = None
-    change_at: int | None = None  #: step of --move-goal (default: half the trial)
+    change_at: int | None = None  #: step of ``move_goal`` (default: half the trial)
     rate: float = 20.0
+
+    def __post_init__(self) -> None:
+        check_format(self.fmt, self.compression)
+        if self.trials < 1:
+            msg = f"trials={self.trials!r} must be at least 1"
+            raise StandinOptionError("trials", msg)
 
 
 class TrialRobot(Robot):
@@ -190,8 +196,8 @@ def block_wall(arena: Arena, centres: NDArray[np.float64], a: int, b: int) -> Re
     """A slab across the passage between centres ``a`` and ``b``, from wall to wall."""
     for s in (a, b):
         if not 0 <= s < len(centres):
-            msg = f"--block names state {s!r}; the map has states 0..{len(centres) - 1}"
-            raise StandinError(msg)
+            msg = f"block={(a, b)!r} names state {s!r}; the map has states 0..{len(centres) - 1}"
+            raise StandinOptionError("block", msg)
     (xa, ya), (xb, yb) = centres[a], centres[b]
     mx, my = (xa + xb) / 2, (ya + yb) / 2
     across_x = abs(xb - xa) >= abs(yb - ya)  # the passage runs along x: the slab is vertical
@@ -381,10 +387,6 @@ def synth_trials(
     """Record ``config.trials`` closed-loop trials as bags in ``out_dir``, with ``task.toml``
     (the task, for `metanav replicate`) and ``trials.json`` (what was run; the blocking wall)."""
     config = config or TrialsConfig()
-    check_format(config.fmt, config.compression)
-    if config.trials < 1:
-        msg = f"--trials must be at least 1, not {config.trials!r}"
-        raise StandinError(msg)
     arena = default_arena()
     base = task or default_task(arena, centres, config.steps or 1600)
     steps = config.steps or base.steps
@@ -392,14 +394,15 @@ def synth_trials(
         if change.move_reward is None:
             msg = (
                 f"the task's change at step {change.at} is a {change.kind!r} change of the table; "
-                "on the robot, block a passage with --block"
+                "on the robot, block a passage with block=(S1, S2)"
             )
             raise StandinError(msg)
     changes = list(base.changes)
     if config.move_goal is not None:
         if not 0 <= config.move_goal < len(centres):
-            msg = f"--move-goal names state {config.move_goal!r}; the map has 0..{len(centres) - 1}"
-            raise StandinError(msg)
+            last = len(centres) - 1
+            msg = f"move_goal={config.move_goal!r} names no state of the map (0..{last})"
+            raise StandinOptionError("move_goal", msg)
         at = config.change_at if config.change_at is not None else steps // 2
         changes.append(Change(at=at, move_reward=config.move_goal))
     task = Task(steps, base.initial_states, base.reward_state, base.reward_value, tuple(changes))
@@ -480,6 +483,6 @@ def parse_pair(text: str | None) -> tuple[int, int] | None:
     try:
         a, b = (int(p) for p in parts)
     except ValueError as err:
-        msg = f"--block takes two states as S1,S2, not {text!r}"
-        raise StandinError(msg) from err
+        msg = f"block={text!r} must be two states S1,S2"
+        raise StandinOptionError("block", msg) from err
     return a, b

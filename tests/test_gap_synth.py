@@ -102,7 +102,7 @@ def test_a_trial_pays_on_arrival_and_carries_the_robot_back() -> None:
 
 
 def test_synth_trials_refuses_table_changes_and_unknown_states(
-    tmp_path: Path, stand_in_map: Path
+    tmp_path: Path, stand_in_map: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     task = tmp_path / "task.toml"
     task.write_text(
@@ -111,12 +111,22 @@ def test_synth_trials_refuses_table_changes_and_unknown_states(
     )
     base = ["synth", "trials", "--map", str(stand_in_map), "-o", str(tmp_path / "o")]
     assert main([*base, "--task", str(task), "--trials", "1"]) == 1
+    assert capsys.readouterr().err.endswith("block a passage with --block (S1, S2)\n")
     assert main([*base, "--block", "14,99", "--trials", "1", "--steps", "5"]) == 1
+    assert capsys.readouterr().err == (
+        "error: --block (14, 99) names state 99; the map has states 0..37\n"
+    )
+    assert main([*base, "--trials", "0"]) == 1
+    assert capsys.readouterr().err == "error: --trials 0 must be at least 1\n"
     from standin.trials import synth_trials
 
-    with pytest.raises(StandinError, match="'block' change of the table; on the robot"):
+    with pytest.raises(StandinError, match=r"'block' change of the table; on the robot, .* block="):
         synth_trials(tmp_path / "o", np.zeros((38, 2)), TrialsConfig(), load_task(task))
-    with pytest.raises(StandinError, match=r"--block takes two states as S1,S2, not 'x'"):
+    with pytest.raises(StandinError, match=r"^trials=0 must be at least 1$"):
+        TrialsConfig(trials=0)
+    with pytest.raises(StandinError, match=r"^move_goal=38 names no state of the map \(0\.\.37\)$"):
+        synth_trials(tmp_path / "o", np.zeros((38, 2)), TrialsConfig(move_goal=38))
+    with pytest.raises(StandinError, match=r"^block='x' must be two states S1,S2$"):
         from standin.trials import parse_pair
 
         parse_pair("x")

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 from pathlib import Path
 
 import numpy as np
@@ -14,7 +15,7 @@ from rosbags.highlevel import AnyReader
 from rosbags.typesys import Stores, get_typestore
 
 from metanav.cli import main
-from metanav.core.errors import OutputError
+from metanav.core.errors import OptionError, OutputError
 from metanav.core.provenance import read_provenance
 from standin.arena import DEFAULT_SPACING, default_arena, even_centres, nearest_centre
 from standin.errors import StandinError
@@ -453,22 +454,24 @@ def test_bumper_definition_is_kobukis() -> None:
 @pytest.mark.parametrize(
     ("config", "output", "match"),
     [
-        (ExploreConfig(hours=0), "x.bag", r"--hours must be more than 0 .* not 0"),
-        (ExploreConfig(hours=100), "x.bag", r"--hours .* at most 48, not 100"),
-        (ExploreConfig(rate=10), "x.bag", r"--rate must be between 20 and 200 Hz, not 10"),
-        (ExploreConfig(spacing=0), "x.bag", r"--spacing must be between 0.2 and 5 m, not 0"),
-        (ExploreConfig(fmt="ros3"), "x.bag", r"unknown bag format 'ros3'; choose one of ros1"),
-        (ExploreConfig(compression="zstd"), "x.bag", r"'ros1' does not take compression 'zstd'"),
-        (ExploreConfig(), "x.db", r"ros1 recording is a file ending in .bag, not '.*x.db'"),
-        (ExploreConfig(fmt="ros2-mcap"), "x.mcap", r"ros2-mcap bag is a folder"),
-        (ExploreConfig(robot_map="x"), "x.bag", r"--robot-map must be one of even, incremental"),
+        ({"hours": 0}, "x.bag", r"^hours=0 must be more than 0 and at most 48$"),
+        ({"hours": 100}, "x.bag", r"^hours=100 must be .* at most 48$"),
+        ({"rate": 10}, "x.bag", r"^rate=10 must be between 20 and 200 Hz$"),
+        ({"spacing": 0}, "x.bag", r"^spacing=0 must be between 0.2 and 5 m$"),
+        ({"fmt": "ros3"}, "x.bag", r"^fmt='ros3' must be one of ros1, ros2-sqlite3"),
+        ({"compression": "zstd"}, "x.bag", r"^compression='zstd' does not go with fmt='ros1'; "),
+        ({}, "x.db", r"^output='.*x.db' must end in .bag: a ros1 recording is a file$"),
+        ({"fmt": "ros2-mcap"}, "x.mcap", r"^output='.*x.mcap' must not end in .mcap: a ros2-mcap"),
+        ({"robot_map": "x"}, "x.bag", r"^robot_map='x' must be one of even, incremental$"),
     ],
 )
 def test_bad_options_are_one_line_errors(
-    tmp_path: Path, config: ExploreConfig, output: str, match: str
+    tmp_path: Path, config: dict[str, object], output: str, match: str
 ) -> None:
     with pytest.raises(StandinError, match=match) as err:
-        synth_explore(tmp_path / output, config)
+        synth_explore(tmp_path / output, ExploreConfig(**config))  # type: ignore[arg-type]
+    assert isinstance(err.value, OptionError)
+    assert str(err.value).startswith(f"{err.value.argument}=")  # the argument it names
     assert "\n" not in str(err.value)
     assert list(tmp_path.iterdir()) == []
 
@@ -490,7 +493,9 @@ def test_synth_explore_with_a_grown_map(tmp_path: Path) -> None:
 def test_existing_output_needs_force(tmp_path: Path) -> None:
     config = ExploreConfig(hours=1 / 60)
     synth_explore(tmp_path / "x.bag", config)
-    with pytest.raises(OutputError, match=r"x.bag' exists; remove it, choose another -o, or pass"):
+    with pytest.raises(
+        OutputError, match=r"x.bag' exists; remove it, choose .*, or pass force=True"
+    ):
         synth_explore(tmp_path / "x.bag", config)
     before = (tmp_path / "x.bag").read_bytes()
     synth_explore(tmp_path / "x.bag", ExploreConfig(hours=1 / 60, seed=9), force=True)
@@ -536,8 +541,23 @@ def test_cli_bad_option_is_one_line(tmp_path: Path, capsys: pytest.CaptureFixtur
     out = tmp_path / "x.bag"
     assert main(["synth", "explore", "-o", str(out), "--compression", "gzip"]) == 1
     err = capsys.readouterr().err
-    assert (
-        err
-        == "error: format 'ros1' does not take compression 'gzip'; choose one of none, bz2, lz4\n"
+    assert err == (
+        "error: --compression 'gzip' does not go with --format 'ros1'; choose one of none, bz2, "
+        "lz4\n"
     )
     assert not out.exists()
+
+
+def test_cli_errors_name_the_flags(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    # the library names ExploreConfig's fields and synth_explore's arguments (hours=, output=,
+    # force=True); the command line, the flags its user typed
+    assert main(["synth", "explore", "-o", str(tmp_path / "x.db"), "--hours", "0"]) == 1
+    assert capsys.readouterr().err == "error: --hours 0.0 must be more than 0 and at most 48\n"
+    assert main(["synth", "explore", "-o", str(tmp_path / "x.db")]) == 1
+    err = capsys.readouterr().err
+    assert re.fullmatch(
+        r"error: --out '.*x\.db' must end in \.bag: a ros1 recording is a file\n", err
+    )
+    assert main(["synth", "explore", "-o", str(tmp_path / "x.bag"), "--hours", "0.01"]) == 0
+    assert main(["synth", "explore", "-o", str(tmp_path / "x.bag"), "--hours", "0.01"]) == 1
+    assert capsys.readouterr().err.endswith("choose another output, or pass --force\n")

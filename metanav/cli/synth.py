@@ -79,7 +79,6 @@ def explore_command(  # noqa: PLR0917 - typer reads the parameters
         compression=compression,
         robot_map=robot_map,
     )
-    config.check()
     bag = output if output is not None else Path(_DEFAULT_OUTPUT.get(fmt, "explore"))
     result = synth_explore(bag, config, force=force)
     size = _size(result.bag)
