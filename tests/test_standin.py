@@ -478,7 +478,7 @@ def test_bad_options_are_one_line_errors(
 
 def test_synth_explore_with_a_grown_map(tmp_path: Path) -> None:
     bag = tmp_path / "grown.bag"
-    argv = ["synth", "explore", "-o", str(bag), "--hours", "0.25", "--robot-map", "incremental"]
+    argv = ["synth", "explore", "--out", str(bag), "--hours", "0.25", "--robot-map", "incremental"]
     assert main(argv) == 0
     truth = json.loads((tmp_path / "grown.truth" / "truth.json").read_text())
     centres = pq.read_table(tmp_path / "grown.truth" / "centres.parquet").to_pandas()

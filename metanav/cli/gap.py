@@ -95,7 +95,7 @@ def gap_command(
 
 
 @app.command("trials")
-def trials_command(
+def trial_traces_command(
     *,
     inputs: Annotated[
         list[Path],

@@ -23,11 +23,11 @@ _DEFAULT_OUTPUT = {"ros1": "explore.bag", "mcap": "explore.mcap"}
 
 @synth.command("explore")
 def explore_command(  # noqa: PLR0917 - typer reads the parameters
-    output: Annotated[
+    out: Annotated[
         Path | None,
         typer.Option(
             "-o",
-            "--output",
+            "--out",
             help="The bag: X.bag (ros1), a folder X (ros2-*) or X.mcap (mcap); the ground truth "
             "goes to X.truth/ beside it. Default: explore.bag, explore or explore.mcap.",
         ),
@@ -79,7 +79,7 @@ def explore_command(  # noqa: PLR0917 - typer reads the parameters
         compression=compression,
         robot_map=robot_map,
     )
-    bag = output if output is not None else Path(_DEFAULT_OUTPUT.get(fmt, "explore"))
+    bag = out if out is not None else Path(_DEFAULT_OUTPUT.get(fmt, "explore"))
     result = synth_explore(bag, config, force=force)
     size = _size(result.bag)
     say(

@@ -16,7 +16,7 @@ from metanav.core.progress import progress_bar
 
 
 @synth.command("trials")
-def trials_command(
+def record_trials_command(
     *,
     map_path: Annotated[
         Path,
