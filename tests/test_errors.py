@@ -1,0 +1,47 @@
+"""OptionError, and the command line's spelling of the arguments that messages name."""
+
+from __future__ import annotations
+
+import pickle
+
+import pytest
+
+from metanav.cli._flags import flags_of, in_flags
+from metanav.core.errors import OptionError
+from pipeline.errors import StepsError, StepsOptionError
+from pipeline.transitions.steps import SegmentOptions
+
+
+def test_an_option_error_is_its_stage_error_and_survives_a_worker() -> None:
+    with pytest.raises(StepsError) as caught:
+        SegmentOptions(smooth=-1.0)
+    err = caught.value
+    assert isinstance(err, OptionError) and err.argument == "smooth"
+    # raised in a worker process, it comes back to the parent whole
+    back = pickle.loads(pickle.dumps(err))
+    assert type(back) is StepsOptionError
+    assert (back.argument, str(back)) == ("smooth", "smooth=-1.0 must be a number >= 0")
+
+
+def test_names_become_the_flags_of_the_command_that_ran() -> None:
+    transitions = ["transitions", "a.bag", "-o", "out"]
+    assert in_flags("infer_by='x' must be one of auto", transitions) == (
+        "--infer-by 'x' must be one of auto"
+    )
+    # a flag of another name, a switch, and a name the library spells like the flag's parameter
+    assert in_flags("band=-1.0; pass salvage=True; infer=True", transitions) == (
+        "--boundary-band -1.0; pass --salvage; --infer-actions"
+    )
+    assert in_flags("method='kmeans' needs states=K", transitions) == (
+        "--method 'kmeans' needs --states K"
+    )
+    # only whole names: not the end of a longer name, nor inside a path
+    assert in_flags("n_states=3 in '/runs/seed=1'", transitions) == "n_states=3 in '/runs/seed=1'"
+    # a switch's "off" flag; names the command has no flag for keep their Python spelling
+    assert in_flags("summary=False", ["figures", "out"]) == "--no-summary"
+    assert in_flags("dwell=-1.0", transitions) == "dwell=-1.0"
+    # the per-command table: synth_explore's output is synth explore's --out
+    assert in_flags("output='x.db'; pass force=True", ["--debug", "synth", "explore"]) == (
+        "--out 'x.db'; pass --force"
+    )
+    assert "output" not in flags_of(["synth", "trials"])
