@@ -1,4 +1,5 @@
-"""The experts (model-free, model-based, DQN), the arbitration criteria and the meta-controller.
+"""The experts (model-free, model-based, DQN), the arbitration criteria, the meta-controller, and
+the agents they make by name (:mod:`agents.registry`: the canonical list and the paper's four).
 
 This package depends on nothing else in metanav: it sees integer states, actions and rewards.
 The model-based expert (and numba, which compiles its value iteration) is imported on first use;
@@ -23,12 +24,23 @@ from agents.dqn import DQNExpert, DQNParams
 from agents.metacontroller import Arbitration, MetaController
 from agents.mf import ModelFree
 from agents.params import PRESETS, MBParams, MCParams, MFParams, Preset, RunRules, preset
+from agents.registry import (
+    AGENTS,
+    PAPER_AGENTS,
+    AgentFactory,
+    agent_names,
+    build_agent,
+    register_agent,
+)
 
 if TYPE_CHECKING:
     from agents.mb import ModelBased, value_iteration
 
 __all__ = [
+    "AGENTS",
+    "PAPER_AGENTS",
     "PRESETS",
+    "AgentFactory",
     "AgentSetup",
     "Arbitration",
     "Criterion",
@@ -51,9 +63,12 @@ __all__ = [
     "RunRules",
     "SingleExpert",
     "Transition",
+    "agent_names",
+    "build_agent",
     "entropy_bits",
     "kappa",
     "preset",
+    "register_agent",
     "value_iteration",
 ]
 

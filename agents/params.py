@@ -174,6 +174,6 @@ def preset(name: str, **overrides: object) -> Preset:
     try:
         chosen = PRESETS[name]
     except KeyError:
-        msg = f"unknown preset {name!r}; choose one of {sorted(PRESETS)!r}"
+        msg = f"unknown preset {name!r}; choose from {', '.join(PRESETS)}"
         raise ValueError(msg) from None
     return replace(chosen, **overrides) if overrides else chosen  # type: ignore[arg-type]

@@ -29,6 +29,7 @@ from agents.criteria import EntropyAndCost, entropy_bits
 from agents.mb import ModelBased
 from agents.metacontroller import MetaController
 from agents.params import PRESETS, MCParams
+from agents.registry import PAPER_AGENTS
 from metanav.core.table import TransitionTable
 from sim.loop import run_agent
 from sim.task import Task, load_task, read_any_table
@@ -36,7 +37,6 @@ from sim.world import World
 
 ROOT = Path(__file__).resolve().parents[1]
 ARENA = ROOT.parent / "shared" / "data" / "realisticNavWorld.json"
-PROTOCOL_AGENTS = ("MF", "MB", "MC-EC", "MC-Rnd")
 
 
 def _arena() -> tuple[TransitionTable, Task, str]:
@@ -180,7 +180,7 @@ def run(quick: bool) -> dict[str, Any]:
         }
         figures[f"mb_inference_median_us_{preset}"] = round(median(inference) / 1e3, 2)
         per_agent, overhead, inference_per_step = {}, {}, {}
-        for agent in PROTOCOL_AGENTS:
+        for agent in PAPER_AGENTS:
             runs = [
                 _timed_run(table, task, agent, preset=preset, steps=6400, seed=rep)
                 for rep in range(reps)

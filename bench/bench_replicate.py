@@ -18,8 +18,9 @@ import time
 from pathlib import Path
 from typing import Any
 
+from agents.registry import PAPER_AGENTS
 from metanav.core.provenance import Provenance
-from sim.replicate import PAPER_AGENTS, replicate
+from sim.replicate import replicate
 from sim.summary import summary_from_traces
 from sim.worldfile import import_world
 

@@ -18,6 +18,7 @@ import pyarrow as pa
 import pyarrow.compute as pc
 from numpy.typing import NDArray
 
+from agents.registry import canonical_order
 from metanav.core.traces import read_traces, read_traces_table
 from sim.errors import SimError
 
@@ -143,15 +144,11 @@ def load_curves(traces: Path, agents: Sequence[str] | None = None) -> dict[str, 
 
 
 def _agents_in(traces: Path) -> list[str]:
-    """The agents of a traces directory (from its partitions), or of a single traces file."""
+    """The agents of a traces directory (from its partitions), or of a single traces file, in the
+    canonical order."""
     traces = Path(traces)
     if traces.is_dir():
         found = sorted(p.name.removeprefix("agent=") for p in traces.glob("agent=*"))
-        return _canonical_order(found)
+        return canonical_order(found)
 
-    return _canonical_order(read_traces(traces, columns=["agent"])["agent"].unique().tolist())
-
-
-def _canonical_order(names: Sequence[str]) -> list[str]:
-    order = ("MF", "MB", "MC-EC", "MC-E", "MC-Rnd", "DQN")
-    return sorted(names, key=lambda n: (order.index(n) if n in order else len(order), n))
+    return canonical_order(read_traces(traces, columns=["agent"])["agent"].unique().tolist())

@@ -2,8 +2,10 @@
 
 ``gymnasium.make("metanav/Table-v0", table=TABLE, task=TASK)`` — ``table`` a
 :class:`~metanav.core.table.TransitionTable` or a table directory / ``transitions.parquet`` / world
-``.json``; ``task`` a :class:`~sim.task.Task` or a task TOML file. Observations are the state
-(``Discrete(n_states)``), actions the eight directions (``Discrete(n_actions)``).
+``.json``; ``task`` a :class:`~sim.task.Task` or a task TOML file; ``preset`` (default
+``paper``) a preset's name or an :class:`~agents.params.Preset`, whose run rules the world
+follows. Observations are the state (``Discrete(n_states)``), actions the eight directions
+(``Discrete(n_actions)``).
 
 What an episode is: from an initial state (drawn uniformly among the task's, with
 ``self.np_random``) to the first arrival in the rewarded state, which pays the task's reward and
@@ -38,9 +40,10 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from agents.params import preset as agent_preset
+from agents.params import Preset
 from metanav.core.table import TransitionTable
 from sim.errors import SimError
+from sim.resolve import resolve_preset
 from sim.task import Task, load_task, read_any_table, validate
 from sim.world import World
 
@@ -60,16 +63,12 @@ class TableEnv(gym.Env[np.int64, np.int64]):
         self,
         table: TransitionTable | Path | str,
         task: Task | Path | str,
-        preset: str = "paper",
+        preset: str | Preset = "paper",
     ) -> None:
+        rules = resolve_preset(preset).run
         self.table = table if isinstance(table, TransitionTable) else read_any_table(Path(table))
         self.task = task if isinstance(task, Task) else load_task(Path(task))
         validate(self.task, self.table)
-        try:
-            rules = agent_preset(preset).run
-        except Exception as err:
-            msg = f"unknown preset {preset!r} for the environment; choose paper or public-code"
-            raise SimError(msg) from err
         self.observation_space = spaces.Discrete(self.table.n_states)
         self.action_space = spaces.Discrete(self.table.n_actions)
         self._world = World(self.table, self.task, np.random.default_rng(0), rules)

@@ -6,8 +6,8 @@ action; the world executes it; every expert learns from the executed transition,
 it. The MC's own work (arbitration and filtering) is timed apart (``mc_ns``), as is the experts'
 learning (``learn_ns``).
 
-Agents are built by name from a registry (:func:`register_agent`); :data:`AGENTS` is the
-canonical order of the paper's agents. A run's randomness comes from its own
+Agents are built by name from the registry (:mod:`agents.registry`, through
+:func:`sim.resolve.agent_setup`). A run's randomness comes from its own
 ``numpy.random.SeedSequence`` alone: three child streams (world, decisions, MC) are derived from
 it statelessly, so calling :func:`run_agent` twice with one seed gives one run twice. An expert
 with randomness of its own (the DQN's weights and minibatches) defines ``seed(SeedSequence)``
@@ -22,8 +22,7 @@ preset's resolution (``MCParams.clock_ns``: 1 us in the public code); the column
 
 from __future__ import annotations
 
-import importlib
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from time import perf_counter_ns
 from typing import Literal, Protocol
 
@@ -31,32 +30,22 @@ import numpy as np
 from numpy.typing import NDArray
 
 from agents.base import AgentSetup, Expert, Transition
-from agents.criteria import EntropyAndCost, EntropyOnly, Random, SingleExpert
-from agents.mb import ModelBased
 from agents.metacontroller import MetaController
-from agents.mf import ModelFree
-from agents.params import PRESETS, Preset
+from agents.params import Preset
 from metanav.core.table import TransitionTable
 from sim.errors import SimError
+from sim.resolve import agent_setup, resolve_preset
 from sim.task import Task, validate
 from sim.world import Step, World
 
 __all__ = [
-    "AGENTS",
     "COLUMNS",
     "NOT_MEASURED",
-    "AgentFactory",
     "Environment",
-    "agent_names",
-    "build_agent",
-    "register_agent",
     "run_agent",
     "run_agent_in",
     "seed_experts",
 ]
-
-#: The paper's agents, in their canonical order (a run's seed uses the index in this tuple).
-AGENTS: tuple[str, ...] = ("MF", "MB", "MC-EC", "MC-E", "MC-Rnd")
 
 #: The per-step columns :func:`run_agent` returns (TRACES without run, agent, seed).
 COLUMNS: tuple[str, ...] = (
@@ -80,9 +69,6 @@ NOT_MEASURED = -1
 
 Cost = Literal["wall", "ops"]
 
-#: Builds an agent for a table of (n_states, n_actions) under a preset.
-AgentFactory = Callable[[int, int, Preset], AgentSetup]
-
 
 class Environment(Protocol):
     """What the loop needs of a world: the table's (:class:`sim.world.World`) or another."""
@@ -94,72 +80,6 @@ class Environment(Protocol):
     @property
     def n_actions(self) -> int: ...
     def step(self, action: int) -> Step: ...
-
-
-def _experts(n_states: int, n_actions: int, preset: Preset) -> tuple[ModelFree, ModelBased]:
-    return ModelFree(n_states, n_actions, preset.mf), ModelBased(n_states, n_actions, preset.mb)
-
-
-def _mf_only(n_states: int, n_actions: int, preset: Preset) -> AgentSetup:
-    return AgentSetup(_experts(n_states, n_actions, preset), SingleExpert(0, "MF"))
-
-
-def _mb_only(n_states: int, n_actions: int, preset: Preset) -> AgentSetup:
-    return AgentSetup(_experts(n_states, n_actions, preset), SingleExpert(1, "MB"))
-
-
-def _mc_ec(n_states: int, n_actions: int, preset: Preset) -> AgentSetup:
-    criterion = EntropyAndCost(0, n_actions, eta=preset.mc.eta, scaled=preset.mc.scaled)
-    return AgentSetup(_experts(n_states, n_actions, preset), criterion)
-
-
-def _mc_e(n_states: int, n_actions: int, preset: Preset) -> AgentSetup:
-    criterion = EntropyOnly(n_actions, scaled=preset.mc.scaled)
-    return AgentSetup(_experts(n_states, n_actions, preset), criterion)
-
-
-def _mc_rnd(n_states: int, n_actions: int, preset: Preset) -> AgentSetup:
-    return AgentSetup(_experts(n_states, n_actions, preset), Random())
-
-
-_REGISTRY: dict[str, AgentFactory | str] = {
-    "MF": _mf_only,
-    "MB": _mb_only,
-    "MC-EC": _mc_ec,
-    "MC-E": _mc_e,
-    "MC-Rnd": _mc_rnd,
-    # The DQN baseline; agents.dqn imports torch (an optional extra) only when one is built.
-    "DQN": "agents.dqn:dqn_agent",
-    "DQN-Adam": "agents.dqn:dqn_adam_agent",
-}
-
-
-def register_agent(name: str, factory: AgentFactory | str) -> None:
-    """Add an agent; ``factory`` may be ``"module:function"``, imported on first use (so that
-    an optional dependency such as torch is imported only by runs that need it)."""
-    _REGISTRY[name] = factory
-
-
-def agent_names() -> tuple[str, ...]:
-    """Every agent the loop can build: :data:`AGENTS` first, then any registered later."""
-    return (*AGENTS, *(n for n in _REGISTRY if n not in AGENTS))
-
-
-def build_agent(name: str, n_states: int, n_actions: int, preset: Preset) -> AgentSetup:
-    """The experts and criterion of agent ``name``."""
-    try:
-        factory = _REGISTRY[name]
-    except KeyError:
-        msg = f"unknown agent {name!r}; choose among {list(agent_names())!r}"
-        raise SimError(msg) from None
-    if isinstance(factory, str):
-        module, _, function = factory.partition(":")
-        factory = getattr(importlib.import_module(module), function)
-        _REGISTRY[name] = factory
-    try:
-        return factory(n_states, n_actions, preset)
-    except ImportError as err:  # an optional dependency of the agent (torch for the DQN)
-        raise SimError(str(err)) from err
 
 
 def seed_experts(experts: Sequence[Expert], seed: np.random.SeedSequence, *, first: int) -> None:
@@ -201,13 +121,7 @@ def run_agent(
     ``cost_ns`` / ``cost_ops`` the inference cost of the step (both experts' on a public-code
     first visit, when both run).
     """
-    if isinstance(preset, str):
-        if preset not in PRESETS:
-            msg = f"unknown preset {preset!r}; choose one of {sorted(PRESETS)!r}"
-            raise SimError(msg)
-        rules = PRESETS[preset]
-    else:
-        rules = preset
+    rules = resolve_preset(preset)
     if cost not in ("wall", "ops"):
         msg = f"unknown cost model {cost!r}; choose 'wall' or 'ops'"
         raise SimError(msg)
@@ -215,7 +129,7 @@ def run_agent(
     n_steps = task.steps if steps is None else int(steps)
     world_rng, decide_rng, mc_rng = (np.random.default_rng(s) for s in _streams(seed, 3))
     world = World(table, task, world_rng, rules.run)
-    setup = build_agent(agent, world.n_states, world.n_actions, rules)
+    setup = agent_setup(agent, world.n_states, world.n_actions, rules)
     seed_experts(setup.experts, seed, first=3)
     return run_agent_in(
         world,

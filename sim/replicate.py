@@ -8,8 +8,8 @@ broadcast ``scatter`` on Dask), each job being just (run, agent).
 
 Seeds (SPEC, "Seeds"): run ``r`` of agent ``a`` draws everything from
 ``numpy.random.SeedSequence(root, spawn_key=(r, i))``, ``i`` the agent's index in
-:func:`sim.loop.agent_names` (the paper's agents in :data:`sim.loop.AGENTS` order, then those
-registered later, such as the DQN) — a pure function of the root
+:func:`agents.registry.agent_names` (the built-in agents in their canonical order,
+:data:`agents.registry.AGENTS`, then those registered later) — a pure function of the root
 seed, the run index and the agent, so a run's streams do not depend on which other runs or agents
 were started, in which order, or on which worker. (``SeedSequence.spawn`` is stateful: calling it
 per run in a worker would give different streams.) With the ``ops`` cost model a replication is
@@ -45,30 +45,27 @@ from typing import Any, NamedTuple, Protocol
 import numpy as np
 import pyarrow as pa
 
+from agents.params import Preset
+from agents.registry import PAPER_AGENTS, agent_names
 from metanav.core.progress import progress_bar
 from metanav.core.provenance import ParquetStream, Provenance, describe_inputs
 from metanav.core.schemas import TRACES
 from metanav.core.table import TABLE_FILE, TransitionTable
 from metanav.core.traces import FILE_SCHEMA, TRACES_DIR
 from sim.errors import SimError
-from sim.loop import NOT_MEASURED, agent_names, run_agent
+from sim.loop import NOT_MEASURED, run_agent
+from sim.resolve import resolve_agents, resolve_preset
 from sim.task import Change, Task, load_task, read_any_table, validate
 
 __all__ = [
     "COSTS",
-    "PAPER_AGENTS",
-    "PRESETS",
     "SEED_SCHEME",
     "ReplicationResult",
-    "parse_agents",
     "replicate",
     "run_one",
     "run_seed",
 ]
 
-#: The four agents of the paper's figure 3 (the default of ``--agents``).
-PAPER_AGENTS: tuple[str, ...] = ("MF", "MB", "MC-EC", "MC-Rnd")
-PRESETS: tuple[str, ...] = ("paper", "public-code")
 COSTS: tuple[str, ...] = ("wall", "ops")
 SEED_SCHEME = "numpy.random.SeedSequence(root, spawn_key=(run, agent_names().index(agent)))"
 
@@ -100,7 +97,7 @@ class _Setup:
     table: TransitionTable
     task: Task
     root: int
-    preset: str
+    rules: Preset
     cost: str
     steps: int
     agents: tuple[str, ...] = ()
@@ -121,7 +118,7 @@ def run_one(setup: _Setup, job: _Job) -> dict[str, np.ndarray]:
         setup.table,
         setup.task,
         job.agent,
-        preset=setup.preset,
+        preset=setup.rules,
         cost=setup.cost,
         seed=run_seed(setup.root, job.run, job.agent),
         steps=setup.steps,
@@ -154,7 +151,7 @@ def _warm_up(setup: _Setup) -> None:
             setup.table,
             setup.task,
             agent,
-            preset=setup.preset,
+            preset=setup.rules,
             cost=setup.cost,
             seed=np.random.SeedSequence(0),
             steps=min(setup.steps, WARM_UP_STEPS),
@@ -174,28 +171,7 @@ def _run_in_worker(job: _Job) -> _Result:
     return _timed_run(_WORKER_SETUP[0], job)
 
 
-def parse_agents(agents: str | Sequence[str]) -> tuple[str, ...]:
-    """Agent names from a comma list (or a sequence), checked against the loop's agents."""
-    names = [a.strip() for a in agents.split(",")] if isinstance(agents, str) else list(agents)
-    names = [a for a in names if a]
-    known = agent_names()
-    if not names:
-        msg = f"no agents given; choose from {', '.join(known)}"
-        raise SimError(msg)
-    for name in names:
-        if name not in known:
-            msg = f"unknown agent {name!r}; choose from {', '.join(known)}"
-            raise SimError(msg)
-    if len(set(names)) != len(names):
-        msg = f"agent listed twice in {','.join(names)!r}; name each agent once"
-        raise SimError(msg)
-    return tuple(names)
-
-
-def _check(preset: str, cost: str, runs: int, seed: int, workers: int | None) -> None:
-    if preset not in PRESETS:
-        msg = f"unknown preset {preset!r}; choose from {', '.join(PRESETS)}"
-        raise SimError(msg)
+def _check(cost: str, runs: int, seed: int, workers: int | None) -> None:
     if cost not in COSTS:
         msg = f"unknown cost model {cost!r}; choose from {', '.join(COSTS)}"
         raise SimError(msg)
@@ -313,14 +289,15 @@ def replicate(
 
     ``progress=None`` shows a bar on a terminal only.
     """
-    names = parse_agents(agents)
-    _check(preset, cost, runs, seed, workers)
+    names = resolve_agents(agents)
+    rules = resolve_preset(preset)
+    _check(cost, runs, seed, workers)
     table_file = Path(table_dir) / TABLE_FILE if Path(table_dir).is_dir() else Path(table_dir)
     table = read_any_table(Path(table_dir))
     task = load_task(Path(task_path), steps=steps)
     validate(task, table)
     n_steps = int(task.steps)
-    setup = _Setup(table, task, seed, preset, cost, n_steps, names)
+    setup = _Setup(table, task, seed, rules, cost, n_steps, names)
     workers = workers or os.cpu_count() or 1
     jobs = [_Job(run, agent) for run in range(runs) for agent in names]
     parameters: dict[str, Any] = {
@@ -334,7 +311,7 @@ def replicate(
         "steps": n_steps,
         "seed": seed,
         "seed_scheme": SEED_SCHEME,
-        "preset": preset,
+        "preset": rules.name,
         "cost": cost,
         "workers": None if scheduler else min(workers, len(jobs)),
         "scheduler": scheduler,

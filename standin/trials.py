@@ -3,8 +3,8 @@
 The real-robot experiment of Dromnelle et al. (2020, section 5 and figure 4): the agent decides
 from the state on the map built during exploration, the robot executes the action in the arena,
 and the decision layer logs the reward, the winning expert and the inference time. Here the
-agent is any of the run loop's (:func:`sim.loop.build_agent`: MF, MB, MC-EC, MC-E, MC-Rnd, and
-DQN where registered), driven by the *same* loop as the replications
+agent is any of the registry's (:data:`agents.registry.AGENTS`; the DQNs where PyTorch is
+installed), driven by the *same* loop as the replications
 (:func:`sim.loop.run_agent_in`), with the stand-in robot (:mod:`standin.robot`) in place of the
 table-driven world: the continuous dynamics differ from the table's, so the trials have a
 genuine reality gap.
@@ -43,9 +43,11 @@ from typing import Any, NamedTuple
 import numpy as np
 from numpy.typing import NDArray
 
+from agents.params import Preset
 from metanav.core import topics
 from metanav.core.provenance import write_json_atomic
-from sim.loop import build_agent, run_agent_in, seed_experts
+from sim.loop import run_agent_in, seed_experts
+from sim.resolve import agent_setup, resolve_agent, resolve_preset
 from sim.task import Change, Task
 from sim.world import Step
 from standin.arena import Arena, Rect, default_arena, nearest_centre
@@ -274,14 +276,12 @@ def run_trial(
     arena: Arena,
     centres: NDArray[np.float64],
     trial: int,
+    *,
+    rules: Preset | None = None,
 ) -> TrialsRun:
-    """Run one closed-loop trial of ``config.agent`` (no recording)."""
-    from agents.params import PRESETS
-
-    if config.preset not in PRESETS:
-        msg = f"unknown preset {config.preset!r}; choose one of {sorted(PRESETS)!r}"
-        raise StandinError(msg)
-    rules = PRESETS[config.preset]
+    """Run one closed-loop trial of ``config.agent`` (no recording) under ``rules``, the preset
+    ``config.preset`` resolved (by default here; :func:`synth_trials` resolves it once)."""
+    rules = resolve_preset(config.preset) if rules is None else rules
     params = RobotParams(rate=config.rate)
     carry_rng = np.random.default_rng(_stream(config.seed, trial, 3))
     start = int(carry_rng.choice(task.initial_states))
@@ -297,9 +297,9 @@ def run_trial(
     world = RobotWorld(robot, task, centres, carry_rng)
     # The robot's software is loaded before a trial starts: compile and warm the experts'
     # inference on a throwaway agent, so that the first measured inference is not a JIT build.
-    for expert in build_agent(config.agent, world.n_states, world.n_actions, rules).experts:
+    for expert in agent_setup(config.agent, world.n_states, world.n_actions, rules).experts:
         expert.infer(start)
-    setup = build_agent(config.agent, world.n_states, world.n_actions, rules)
+    setup = agent_setup(config.agent, world.n_states, world.n_actions, rules)
     agent_seed = _stream(config.seed, trial, 1)
     seed_experts(setup.experts, agent_seed, first=2)  # the DQN's weights and minibatches
     decide_rng, mc_rng = (
@@ -385,6 +385,8 @@ def synth_trials(
     if config.trials < 1:
         msg = f"--trials must be at least 1, not {config.trials!r}"
         raise StandinError(msg)
+    resolve_agent(config.agent)
+    rules = resolve_preset(config.preset)
     arena = default_arena()
     base = task or default_task(arena, centres, config.steps or 1600)
     steps = config.steps or base.steps
@@ -415,7 +417,7 @@ def synth_trials(
     out_dir.mkdir(parents=True, exist_ok=True)
     summaries = []
     for trial in range(config.trials):
-        run = run_trial(config, task, arena, centres, trial)
+        run = run_trial(config, task, arena, centres, trial, rules=rules)
         odometry_rng = np.random.default_rng(_stream(config.seed, trial, 2))
         msgs = messages(
             run.robot.timeline(), OdometryModel(), odometry_rng, ros_version(config.fmt)

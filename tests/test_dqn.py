@@ -245,7 +245,7 @@ def test_run_loop_same_seed_same_trace(torch: Any) -> None:
 
 def test_registered_agents(torch: Any) -> None:
     from agents.params import PRESETS
-    from sim.loop import agent_names, build_agent
+    from agents.registry import agent_names, build_agent
 
     assert {"DQN", "DQN-Adam"} <= set(agent_names())
     for name, optimizer, rate in (("DQN", "sgd", 0.1), ("DQN-Adam", "adam", 1e-3)):

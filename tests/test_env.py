@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
 
+from agents.params import preset
 from metanav.core.table import TransitionTable
 from sim.env import ENV_ID, MAX_EPISODE_STEPS, TableEnv
 from sim.errors import SimError
@@ -106,3 +107,10 @@ def test_step_before_reset_and_bad_action_are_one_line_errors() -> None:
     env.reset(seed=0)
     with pytest.raises(SimError, match=r"action 5 is not in 0\.\.1"):
         env.step(5)
+
+
+def test_the_preset_is_resolved_on_construction() -> None:
+    with pytest.raises(SimError, match=r"^unknown preset 'papr'; choose from paper, public-code$"):
+        TableEnv(_chain(), _task(), preset="papr")
+    public = TableEnv(_chain(), _task(), preset=preset("public-code"))
+    assert public.reset(seed=0)[0] == 0  # the public code always starts in state 0

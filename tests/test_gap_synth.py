@@ -13,12 +13,13 @@ from rosbags.highlevel import AnyReader
 from metanav.cli import main
 from metanav.core.provenance import Provenance, write_parquet_atomic
 from metanav.core.schemas import STATES
+from sim.errors import SimError
 from sim.task import load_task
 from standin.arena import default_arena, even_centres
 from standin.errors import StandinError
 from standin.recorder import OdometryModel, odometry
 from standin.robot import RobotParams
-from standin.trials import TrialsConfig, default_task, run_trial
+from standin.trials import TrialsConfig, default_task, run_trial, synth_trials
 
 
 @pytest.fixture
@@ -120,6 +121,16 @@ def test_synth_trials_refuses_table_changes_and_unknown_states(
         from standin.trials import parse_pair
 
         parse_pair("x")
+
+
+def test_unknown_agents_and_presets_are_refused_before_any_trial(tmp_path: Path) -> None:
+    centres = even_centres(default_arena(), 0.75, RobotParams().radius)
+    out = tmp_path / "o"
+    with pytest.raises(SimError, match=r"^unknown agent 'XX'; choose from MF, MB, MC-EC, MC-E,"):
+        synth_trials(out, centres, TrialsConfig(agent="XX", trials=1, steps=5))
+    with pytest.raises(SimError, match=r"^unknown preset 'papr'; choose from paper, public-code$"):
+        synth_trials(out, centres, TrialsConfig(preset="papr", trials=1, steps=5))
+    assert not out.exists()
 
 
 def test_synth_trials_read_back_through_metanav_trials(tmp_path: Path, stand_in_map: Path) -> None:

@@ -11,10 +11,11 @@ from agents.base import AgentSetup, Decision, Inference, Transition
 from agents.criteria import SingleExpert
 from agents.mf import ModelFree
 from agents.params import MCParams, Preset, preset
+from agents.registry import AGENTS, agent_names, register_agent
 from metanav.core.schemas import TRACES
 from metanav.core.table import TransitionTable
 from sim.errors import SimError
-from sim.loop import AGENTS, COLUMNS, NOT_MEASURED, agent_names, register_agent, run_agent
+from sim.loop import COLUMNS, NOT_MEASURED, run_agent
 from sim.task import Change, Task
 
 
@@ -123,10 +124,12 @@ def test_wall_cost_is_measured() -> None:
 
 
 def test_registry() -> None:
-    assert AGENTS == ("MF", "MB", "MC-EC", "MC-E", "MC-Rnd")
-    with pytest.raises(SimError, match=r"unknown agent 'XX'; choose among \['MF'"):
+    # The canonical order, which the seeds rest on: an agent's index never changes.
+    assert AGENTS == ("MF", "MB", "MC-EC", "MC-E", "MC-Rnd", "DQN", "DQN-Adam")
+    assert agent_names()[: len(AGENTS)] == AGENTS
+    with pytest.raises(SimError, match=r"unknown agent 'XX'; choose from MF, MB, MC-EC, MC-E,"):
         run_agent(_corridor(), TASK, "XX", seed=np.random.SeedSequence(0))
-    with pytest.raises(SimError, match=r"unknown preset 'nope'"):
+    with pytest.raises(SimError, match=r"unknown preset 'nope'; choose from paper, public-code"):
         run_agent(_corridor(), TASK, "MF", preset="nope", seed=np.random.SeedSequence(0))
     with pytest.raises(SimError, match=r"unknown cost model 'cpu'"):
         run_agent(_corridor(), TASK, "MF", cost="cpu", seed=np.random.SeedSequence(0))

@@ -4,7 +4,9 @@ atomic traces with their provenance, and the CLI (its one-line errors included).
 from __future__ import annotations
 
 import importlib
+import inspect
 import re
+import subprocess
 import sys
 from pathlib import Path
 
@@ -262,7 +264,16 @@ def test_cli_figures_without_traces(tmp_path: Path, capsys: pytest.CaptureFixtur
 
 
 def test_cli_default_agents_are_the_papers_four() -> None:
+    from agents.registry import PAPER_AGENTS
     from metanav.cli import replicate as cli_replicate
-    from sim.replicate import PAPER_AGENTS
 
-    assert cli_replicate.PAPER_AGENTS == PAPER_AGENTS
+    default = inspect.signature(cli_replicate.replicate_command).parameters["agents"].default
+    assert default == ",".join(PAPER_AGENTS) == "MF,MB,MC-EC,MC-Rnd"
+    # The names come from the registry, which imports neither numba nor torch to give them.
+    code = "import sys, metanav.cli; print(sorted({'numba', 'torch'} & set(sys.modules)))"
+    root = Path(__file__).resolve().parents[1]
+    done = subprocess.run(
+        [sys.executable, "-c", code], cwd=root, capture_output=True, text=True, check=False
+    )
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.strip() == "[]"

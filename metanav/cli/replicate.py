@@ -7,11 +7,9 @@ from typing import Annotated
 
 import typer
 
+# The registry's names alone: building the CLI imports neither numba nor torch (agents.registry).
+from agents.registry import AGENTS, PAPER_AGENTS
 from metanav.cli._app import app, say
-
-# The paper's four agents, as sim.replicate.PAPER_AGENTS (a test keeps the two equal): written out
-# so that building the CLI does not import the replication machinery (numba, pyarrow.dataset).
-PAPER_AGENTS = ("MF", "MB", "MC-EC", "MC-Rnd")
 
 
 @app.command("replicate")
@@ -33,10 +31,7 @@ def replicate_command(  # noqa: PLR0917 - typer reads the parameters
     agents: Annotated[
         str,
         typer.Option(
-            help=(
-                "Comma list of agents among MF, MB, MC-EC, MC-E, MC-Rnd, and DQN, DQN-Adam "
-                "(with PyTorch installed)."
-            )
+            help=f"Comma list of agents among {', '.join(AGENTS)} (the DQNs need PyTorch)."
         ),
     ] = ",".join(PAPER_AGENTS),
     runs: Annotated[int, typer.Option(help="Runs per agent.")] = 100,

@@ -10,6 +10,7 @@ from typing import Annotated
 
 import typer
 
+from agents.registry import AGENTS
 from metanav.cli._app import say
 from metanav.cli.synth import synth
 from metanav.core.progress import progress_bar
@@ -26,7 +27,7 @@ def trials_command(
         Path, typer.Option("-o", "--out", help="Folder for trial_NNN bags, task.toml, trials.json.")
     ],
     agent: Annotated[
-        str, typer.Option("--agent", help="MF, MB, MC-EC, MC-E, MC-Rnd (DQN if installed).")
+        str, typer.Option("--agent", help=f"One of {', '.join(AGENTS)} (the DQNs need PyTorch).")
     ] = "MC-EC",
     trials: Annotated[int, typer.Option("--trials", help="Number of trials.")] = 10,
     steps: Annotated[

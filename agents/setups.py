@@ -1,0 +1,49 @@
+"""The paper's five tabular agents, each as its experts and a criterion.
+
+Dromnelle et al. (2020), section 4.1: MF only, MB only, and the meta-controller over both experts
+with the entropy-and-cost criterion (MC-EC), the entropy alone (MC-E) or a coin flip (MC-Rnd).
+Every agent holds both experts, MF first (the MC's expert 0) and MB second, so that each learns
+from every executed transition whoever chose it (SPEC, "The experts"); a single-expert agent's
+criterion always picks its own. The registry (:mod:`agents.registry`) builds them by name.
+"""
+
+from __future__ import annotations
+
+from agents.base import AgentSetup
+from agents.criteria import EntropyAndCost, EntropyOnly, Random, SingleExpert
+from agents.mb import ModelBased
+from agents.mf import ModelFree
+from agents.params import Preset
+
+__all__ = ["mb_only", "mc_e", "mc_ec", "mc_rnd", "mf_only"]
+
+
+def _experts(n_states: int, n_actions: int, preset: Preset) -> tuple[ModelFree, ModelBased]:
+    return ModelFree(n_states, n_actions, preset.mf), ModelBased(n_states, n_actions, preset.mb)
+
+
+def mf_only(n_states: int, n_actions: int, preset: Preset) -> AgentSetup:
+    """MF only: MF decides every step (MB learns alongside, never runs its inference)."""
+    return AgentSetup(_experts(n_states, n_actions, preset), SingleExpert(0, "MF"))
+
+
+def mb_only(n_states: int, n_actions: int, preset: Preset) -> AgentSetup:
+    """MB only: MB decides every step (MF learns alongside)."""
+    return AgentSetup(_experts(n_states, n_actions, preset), SingleExpert(1, "MB"))
+
+
+def mc_ec(n_states: int, n_actions: int, preset: Preset) -> AgentSetup:
+    """MC-EC: the meta-controller with the entropy-and-cost criterion (eq. 7)."""
+    criterion = EntropyAndCost(0, n_actions, eta=preset.mc.eta, scaled=preset.mc.scaled)
+    return AgentSetup(_experts(n_states, n_actions, preset), criterion)
+
+
+def mc_e(n_states: int, n_actions: int, preset: Preset) -> AgentSetup:
+    """MC-E: the meta-controller with the entropy alone."""
+    criterion = EntropyOnly(n_actions, scaled=preset.mc.scaled)
+    return AgentSetup(_experts(n_states, n_actions, preset), criterion)
+
+
+def mc_rnd(n_states: int, n_actions: int, preset: Preset) -> AgentSetup:
+    """MC-Rnd: the meta-controller flipping a fair coin between the experts."""
+    return AgentSetup(_experts(n_states, n_actions, preset), Random())

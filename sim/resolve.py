@@ -1,0 +1,56 @@
+"""Presets and agents by name, resolved once where they enter the simulator.
+
+A user names a preset (``paper``, ``public-code``: :data:`agents.params.PRESETS`) and agents
+(:data:`agents.registry.AGENTS`, and any registered later) as strings. The entry points — a
+replication (:func:`sim.replicate.replicate`), one run (:func:`sim.loop.run_agent`), the
+Gymnasium environment (:class:`sim.env.TableEnv`) and the stand-in's trials
+(:func:`standin.trials.synth_trials`) — resolve them here before any work and hand the
+:class:`~agents.params.Preset` and the checked names inward, so that an unknown name is refused
+at once, with one message, as a :class:`~sim.errors.SimError` (the agents' own errors are plain
+:class:`ValueError`).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+from agents.base import AgentSetup
+from agents.params import Preset, preset
+from agents.registry import build_agent, check_agents
+from sim.errors import SimError
+
+__all__ = ["agent_setup", "resolve_agent", "resolve_agents", "resolve_preset"]
+
+
+def resolve_preset(named: str | Preset) -> Preset:
+    """The preset called ``named``, or ``named`` itself when it already is a preset."""
+    if isinstance(named, Preset):
+        return named
+    try:
+        return preset(named)
+    except ValueError as err:
+        raise SimError(str(err)) from err
+
+
+def resolve_agents(agents: str | Sequence[str]) -> tuple[str, ...]:
+    """Agent names from a comma list (or a sequence): each known, each named once."""
+    try:
+        return check_agents(agents)
+    except ValueError as err:
+        raise SimError(str(err)) from err
+
+
+def resolve_agent(agent: str) -> str:
+    """One known agent's name."""
+    (name,) = resolve_agents([agent])
+    return name
+
+
+def agent_setup(agent: str, n_states: int, n_actions: int, rules: Preset) -> AgentSetup:
+    """The experts and criterion of ``agent`` (:func:`agents.registry.build_agent`); a missing
+    optional dependency (torch, for the DQN) is a :class:`SimError` that says how to install it."""
+    name = resolve_agent(agent)
+    try:
+        return build_agent(name, n_states, n_actions, rules)
+    except ImportError as err:
+        raise SimError(str(err)) from err
