@@ -25,18 +25,16 @@ each segment of the run (from the start or a change to the next change or the en
 ``first_reward``
     per run, the first step of the segment whose reward is > 0; reported as the median and the
     mean over the runs that found one, and how many runs found none.
-``mb_leads``
-    the first step of the segment from which the *smoothed MB share* stays above ``threshold``
-    (0.5) for at least ``hold`` steps (default 100; or to the segment's end, if nearer). The MB
-    share at step t is the across-run mean of ``winner == "MB"``; it is smoothed with a centred
-    moving average of ``window`` steps (default 50) computed inside the segment only (the edges
-    repeat the nearest value), so that no smoothing crosses a change.
-``mf_takes_over``
-    the first step after ``mb_leads`` from which the smoothed MB share stays below
-    ``threshold`` for at least ``hold`` steps (or to the segment's end).
+``mb_leads``, ``mf_takes_over``
+    the phases of :func:`sim.phases.phase_timing`, the rule the reality-gap report uses too: the
+    first step from which the *smoothed MB share* (the across-run mean of ``winner == "MB"``, a
+    centred moving average of ``window`` steps inside the segment) stays above ``threshold``
+    (0.5) for ``hold`` steps (default 100; or to the segment's end), then the first later step
+    from which it stays below ``threshold`` as long.
+``mb_share``
+    the smoothed MB share's mean before the median first reward, while MB leads, and after MF
+    takes over.
 
-The ``hold`` keeps a brief excursion of the mean curve (a few runs at once) from counting as a
-phase; ``hold=1`` gives the first crossing.
 Steps are absolute (counted from 0 at the start of the run); ``since_start`` gives them relative
 to the segment's start. A phase that never happens is ``None``. The paper's account (section
 4.1): MF while exploring before the first reward, MB leading once the reward is found, MF taking
@@ -54,12 +52,12 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 from scipy import stats
-from scipy.ndimage import uniform_filter1d
 
 from metanav.core.provenance import atomic_output, json_safe, write_json_atomic
 from metanav.core.traces import TRACES_DIR, read_traces_provenance
 from sim.curves import AgentCurves, load_curves
 from sim.errors import SimError
+from sim.phases import HOLD, THRESHOLD, WINDOW, phase_timing, rule_text, smoothed_share
 
 __all__ = [
     "PAPER_FIGURES",
@@ -130,22 +128,6 @@ def _per_inference(curves: AgentCurves) -> dict[str, float | None]:
     return out
 
 
-def _smoothed_share(winner_mb: NDArray[np.float64], window: int) -> NDArray[np.float64]:
-    share = np.nanmean(winner_mb, axis=0) if winner_mb.size else np.empty(0)
-    share = np.nan_to_num(share, nan=0.0)
-    return np.asarray(uniform_filter1d(share, size=max(1, window), mode="nearest"))
-
-
-def _first_sustained(condition: NDArray[np.bool_], hold: int) -> int | None:
-    """The first index from which ``condition`` holds for ``hold`` steps (or to the end)."""
-    n = len(condition)
-    failures = np.concatenate([[0], np.cumsum(~condition)])
-    ends = np.minimum(np.arange(n) + max(1, hold), n)
-    ok = condition & (failures[ends] - failures[:n] == 0)
-    found = np.flatnonzero(ok)
-    return int(found[0]) if len(found) else None
-
-
 def _mean_between(share: NDArray[np.float64], lo: int, hi: int) -> float | None:
     return float(np.mean(share[lo:hi])) if hi > lo else None
 
@@ -155,17 +137,15 @@ def _phases(
 ) -> list[dict[str, Any]]:
     segments = []
     for start, end in itertools.pairwise(bounds):
-        share = _smoothed_share(curves.winner_mb[:, start:end], window)
+        winner_mb = curves.winner_mb[:, start:end]
+        share = smoothed_share(winner_mb, window)
         paid = curves.reward[:, start:end] > 0
         found = paid.any(axis=1)
         firsts = paid.argmax(axis=1)[found] + start
         median_first = float(np.median(firsts)) if len(firsts) else None
-        leads = _first_sustained(share > threshold, hold)
-        mb_leads = None if leads is None else leads + start
-        mf_takes = None
-        if mb_leads is not None:
-            takes = _first_sustained(share[mb_leads - start :] < threshold, hold)
-            mf_takes = None if takes is None else takes + mb_leads
+        mb_leads, mf_takes = phase_timing(
+            winner_mb, start, window=window, threshold=threshold, hold=hold
+        )
         length = end - start
         first_at = length if median_first is None else int(median_first) - start
         segments.append(
@@ -202,9 +182,9 @@ def summarize(
     curves: Mapping[str, AgentCurves],
     changes: Sequence[int] = (),
     *,
-    window: int = 50,
-    threshold: float = 0.5,
-    hold: int = 100,
+    window: int = WINDOW,
+    threshold: float = THRESHOLD,
+    hold: int = HOLD,
     parameters: Mapping[str, Any] | None = None,
 ) -> dict[str, Any]:
     """The summary of a replication (see the module docstring for every definition)."""
@@ -370,12 +350,9 @@ def summary_markdown(summary: Mapping[str, Any], title: str = "Replication summa
         "",
         "## Phases of expert selection",
         "",
-        f"MB share = across-run mean of winner == MB, centred moving average of "
-        f"{phases['window']} steps within each segment; MB leads = first step from which the "
-        f"share stays > {phases['threshold']} for {phases.get('hold', 1)} steps, MF takes over = "
-        f"first later step from which it stays < {phases['threshold']} as long; first reward = "
-        "median over runs (runs that found none in "
-        "brackets). Steps are absolute.",
+        rule_text(phases["window"], phases["threshold"], phases.get("hold", 1))
+        + "; first reward = median over runs (runs that found none in brackets). Steps are "
+        "absolute.",
         "",
         "| agent | segment | first reward | MB leads | MF takes over | MB share before "
         "reward / MB leading / after takeover |",
@@ -420,7 +397,7 @@ def write_summary(summary: Mapping[str, Any], out_dir: Path, title: str | None =
         tmp.write_text(summary_markdown(summary, title or "Replication summary"))
 
 
-def summary_from_traces(out_dir: Path, *, window: int = 50, hold: int = 100) -> dict[str, Any]:
+def summary_from_traces(out_dir: Path, *, window: int = WINDOW, hold: int = HOLD) -> dict[str, Any]:
     """Summarise ``out_dir/traces.parquet`` into ``out_dir/summary.json`` and ``summary.md``."""
 
     out_dir = Path(out_dir)

@@ -17,6 +17,8 @@ from metanav.core.table import TransitionTable
 from pipeline.errors import GapError
 from pipeline.gap.compare import GapOptions, compute_gap, load_inputs
 from pipeline.gap.stats import DynamicsOptions
+from sim.curves import load_curves
+from sim.summary import summarize, summary_markdown
 
 N_STATES, N_ACTIONS, GOAL = 5, 2, 4
 # A corridor 0-1-2-3-4: action 0 moves right (mostly), action 1 left (mostly).
@@ -154,6 +156,30 @@ def test_gap_finds_the_blocked_passage_and_the_lost_reward(inputs: dict[str, Pat
     for segment in m["selection"]["segments"]:
         assert segment["takeover_delay"] is None or abs(segment["takeover_delay"]) <= 50
     assert m["selection"]["segments"][0]["real"]["mb_leads"] == 0
+
+
+def test_the_gap_times_the_phases_as_the_replication_summary(tmp_path: Path) -> None:
+    # One rule (sim.phases) in both reports. MB wins a brief 30-step excursion while MF
+    # explores, then from step 120 to the change; after it MF, then MB from 330.
+    frame = _runs(40, 400, seed=2, probs=PROBS)
+    step = frame["step"]
+    mb = step.between(20, 49) | step.between(120, 199) | (step >= 330)
+    frame["winner"] = np.where(mb, "MB", "MF")
+    table_dir = tmp_path / "explore"
+    _explore().write(table_dir, Provenance("transitions", 1))
+    trials = _write_traces(frame, tmp_path / "trials.parquet", {})
+    sim_dir = _hive_traces(frame, tmp_path / "sim", {"change_steps": [200], "agents": ["MC-EC"]})
+    gap = compute_gap(load_inputs(trials, sim_dir, table_dir, _fast()), _fast()).metrics
+    summary = summarize(load_curves(sim_dir / "traces.parquet"), [200])
+    phases = summary["phases"]["by_agent"]["MC-EC"]
+    segments = gap["selection"]["segments"]
+    assert [(p["mb_leads"], p["mf_takes_over"]) for p in phases] == [
+        (s["sim"]["mb_leads"], s["sim"]["mf_takes_over"]) for s in segments
+    ]
+    assert [s["real"] for s in segments] == [s["sim"] for s in segments]
+    # the excursion is not MB's lead: MB leads from about 120, and after the change from 330
+    assert [round(p["mb_leads"], -1) for p in phases] == [120, 330]
+    assert gap["selection"]["rule"] in summary_markdown(summary)
 
 
 def test_gap_command_writes_the_report_and_the_same_numbers(

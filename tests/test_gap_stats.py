@@ -18,7 +18,6 @@ from pipeline.gap.stats import (
     mc_goodness_of_fit,
     mc_homogeneity,
     mean_band,
-    phase_timing,
     resamples_needed,
     total_variation,
 )
@@ -152,17 +151,6 @@ def test_mean_band_holds_the_mean_of_simulated_runs() -> None:
     assert np.median(low) == pytest.approx(-0.62, abs=0.08)
     fresh = rng.normal(0.0, 1.0, (10, 50)).mean(axis=0)
     assert np.mean((fresh >= low) & (fresh <= high)) >= 0.8
-
-
-def test_phase_timing_of_a_three_phase_curve() -> None:
-    p_mb = np.concatenate([np.zeros(200), np.ones(300), np.zeros(500)])
-    leads, takeover = phase_timing(p_mb, start=1600, window=1, hold=100)
-    assert (leads, takeover) == (1800, 2100)
-    # a dip shorter than `hold` is not a takeover
-    dip = np.concatenate([np.zeros(100), np.ones(100), np.zeros(20), np.ones(100), np.zeros(200)])
-    assert phase_timing(dip, window=1, hold=50) == (100, 320)
-    assert phase_timing(np.zeros(50)) == (None, None)
-    assert phase_timing(np.ones(50), window=1) == (0, None)
 
 
 def _world(rng: np.random.Generator, size: int = 4) -> np.ndarray:

@@ -10,6 +10,7 @@ import typer
 # The registry's names alone: building the CLI imports neither numba nor torch (agents.registry).
 from agents.registry import AGENTS, PAPER_AGENTS
 from metanav.cli._app import app, say
+from sim.phases import HOLD, WINDOW
 
 
 @app.command("replicate")
@@ -60,10 +61,10 @@ def replicate_command(  # noqa: PLR0917 - typer reads the parameters
     ] = None,
     window: Annotated[
         int, typer.Option(help="Moving-average window (actions) of the selection phases.")
-    ] = 50,
+    ] = WINDOW,
     hold: Annotated[
         int, typer.Option(help="Steps a phase must last to count (selection phase timing).")
-    ] = 100,
+    ] = HOLD,
 ) -> None:
     """Run the chosen agents RUNS times each on TABLE and TASK; write traces, summary, figures."""
     from sim.figures import figures_from_traces  # matplotlib: only when drawing
@@ -106,13 +107,13 @@ def figures_command(
     ],
     window: Annotated[
         int, typer.Option(help="Moving-average window (actions) of the selection curves.")
-    ] = 50,
+    ] = WINDOW,
     summary: Annotated[
         bool, typer.Option("--summary/--no-summary", help="Recompute summary.json/.md too.")
     ] = False,
     hold: Annotated[
         int, typer.Option(help="With --summary: steps a selection phase must last to count.")
-    ] = 100,
+    ] = HOLD,
 ) -> None:
     """Redraw the figures of a replication from its traces."""
     from sim.figures import figures_from_traces  # matplotlib: only when drawing

@@ -12,8 +12,9 @@ about 300 actions later). Three comparisons, each saying how many runs and steps
    Mann–Whitney rank test across runs; the fraction of steps at which the real mean lies in
    each band.
 2. Expert selection — the real and simulated probability that MB wins a step, and the phases
-   of :func:`pipeline.gap.stats.phase_timing` in each segment (before / after the change): the
-   delay of MF's takeover on the robot, with a bootstrap CI over runs.
+   of :func:`sim.phases.phase_timing` in each segment (before / after the change), the rule of
+   the replications' summary: the delay of MF's takeover on the robot, with a bootstrap CI over
+   runs.
 3. Dynamics — every (s, a) of the trials against the exploration table
    (:func:`pipeline.gap.stats.compare_dynamics`), and the state occupancy of the real runs
    against the simulated ones (:func:`pipeline.gap.stats.compare_visitation`).
@@ -43,8 +44,8 @@ from pipeline.gap.stats import (
     compare_dynamics,
     compare_visitation,
     mean_band,
-    phase_timing,
 )
+from sim.phases import THRESHOLD, Phases, phase_timing, rule_text
 
 __all__ = ["GapInputs", "GapOptions", "GapResult", "Runs", "compute_gap", "load_inputs"]
 
@@ -175,10 +176,9 @@ def _segments(steps: int, change: int | None) -> list[tuple[int, int]]:
 
 def _takeovers(
     winner_mb: NDArray[np.float64], change: int | None, options: GapOptions
-) -> list[Any]:
-    mean = np.nanmean(winner_mb, axis=0)
+) -> list[Phases]:
     return [
-        phase_timing(mean[a:b], start=a, window=options.window, hold=options.hold)
+        phase_timing(winner_mb[:, a:b], start=a, window=options.window, hold=options.hold)
         for a, b in _segments(winner_mb.shape[1], change)
     ]
 
@@ -236,11 +236,7 @@ def _selection(real: Runs, sim: Runs, change: int | None, options: GapOptions) -
         "real_runs": real.n_runs,
         "sim_runs": sim.n_runs,
         "steps": real.steps,
-        "rule": (
-            f"P(MB) = across-run share of steps won by MB, moving average of {options.window} "
-            f"steps; MB leads when it first exceeds 0.5; MF takes over when it then falls below "
-            f"0.5 and stays there {options.hold} steps"
-        ),
+        "rule": rule_text(options.window, THRESHOLD, options.hold),
         "segments": segments,
         "paper_delay": 300,
     }

@@ -25,6 +25,7 @@ from metanav.core.schemas import TRACES
 from metanav.core.table import TABLE_FILE, TransitionTable
 from pipeline.errors import GapError
 from pipeline.gap.stats import DynamicsOptions
+from sim.phases import HOLD, WINDOW
 
 __all__ = ["RECORDED", "GapInputs", "GapOptions", "Runs", "load_inputs", "traces_path"]
 
@@ -45,8 +46,8 @@ class GapOptions:
     band_resamples: int = 2000  #: resamples for the band of the mean of n simulated runs
     selection_resamples: int = 1000  #: bootstrap resamples for the takeover delay
     level: float = 0.95
-    window: int = 50  #: moving average of P(MB), steps
-    hold: int = 100  #: steps P(MB) must stay under 0.5 for MF's takeover
+    window: int = WINDOW  #: moving average of the MB share, steps (sim.phases)
+    hold: int = HOLD  #: steps a selection phase must last (sim.phases)
     visitation_resamples: int = 9999
     seed: int = 0
     top: int = 20  #: pairs listed in the report

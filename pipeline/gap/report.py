@@ -17,7 +17,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 from metanav.core.provenance import atomic_output, json_safe, write_json_atomic
-from pipeline.gap.stats import smoothed
+from sim.phases import smoothed_share
 
 if TYPE_CHECKING:
     from matplotlib.axes import Axes
@@ -73,8 +73,11 @@ def _selection_figure(result: GapResult, path: Path) -> None:
         (result.sim, "tab:blue", "simulated"),
         (result.real, "tab:red", "real"),
     ):
-        share = np.nanmean(runs.matrix("winner_mb"), axis=0)
-        ax.plot(np.arange(runs.steps), smoothed(share, window), color=color,
+        # The curve the phase rule reads: smoothed within each segment, none across the change.
+        winner_mb = runs.matrix("winner_mb")
+        segments = [(s["from"], s["to"]) for s in selection["segments"]]
+        share = np.concatenate([smoothed_share(winner_mb[:, a:b], window) for a, b in segments])
+        ax.plot(np.arange(runs.steps), share, color=color,
                 label=f"{label} ({runs.n_runs} runs)")  # fmt: skip
     for segment in selection["segments"]:
         for who, color in (("sim", "tab:blue"), ("real", "tab:red")):

@@ -16,7 +16,8 @@ real runs with 100 simulated ones). Everything here is a pure function of arrays
   Benjamini–Hochberg control of the false discovery rate over the pairs tested;
 - :func:`compare_visitation` — state occupancy, real against simulated runs, with a run-level
   permutation test (steps within a run are not independent, runs are);
-- :func:`bootstrap_difference`, :func:`mean_band`, :func:`phase_timing` for the curves.
+- :func:`bootstrap_difference` and :func:`mean_band` for the curves (the phases of expert
+  selection are the simulator's rule, :func:`sim.phases.phase_timing`).
 
 Monte Carlo p-values are ``(1 + #{T_b >= T_obs}) / (B + 1)``, valid at any count; a pair's draws
 come from ``SeedSequence(seed, spawn_key=(s, a))`` so that its p-value does not depend on which
@@ -50,9 +51,7 @@ __all__ = [
     "mc_goodness_of_fit",
     "mc_homogeneity",
     "mean_band",
-    "phase_timing",
     "resamples_needed",
-    "smoothed",
     "total_variation",
 ]
 
@@ -426,44 +425,3 @@ def mean_band(
     stacked = np.concatenate(means)
     lows, highs = np.percentile(stacked, [tail, 100 - tail], axis=0)
     return np.asarray(lows), np.asarray(highs)
-
-
-def smoothed(values: NDArray[np.float64], window: int) -> NDArray[np.float64]:
-    """A centred moving average of ``window`` samples; the edges, where a "same" convolution
-    averages fewer samples, are rescaled to the mean of those it has."""
-    width = max(1, min(window, values.size))
-    kernel = np.ones(width) / width
-    out: NDArray[np.float64] = np.convolve(values, kernel, mode="same")
-    out /= np.convolve(np.ones_like(values), kernel, mode="same")
-    return out
-
-
-def phase_timing(
-    p_mb: FloatArray, start: int = 0, window: int = 100, hold: int = 100
-) -> tuple[int | None, int | None]:
-    """(MB leads, MF takes over): the steps where the smoothed probability of MB first rises
-    above 0.5, and then first falls below 0.5 to stay there for ``hold`` steps (or to the end).
-
-    ``p_mb`` is the across-run mean of "the winner was MB" for one segment of the task (before or
-    after the change); ``start`` is the segment's first step, added to the results. The paper
-    describes three phases (MF while exploring, MB once the reward is found, MF taking over).
-    """
-    p_mb = np.asarray(p_mb, dtype=np.float64)
-    if p_mb.size == 0:
-        return None, None
-    smooth = smoothed(p_mb, window)
-    above = np.flatnonzero(smooth > 0.5)
-    if above.size == 0:
-        return None, None
-    leads = int(above[0])
-    below = smooth[leads:] < 0.5
-    if not below.any():
-        return start + leads, None
-    # A takeover is a step from which the next min(hold, steps left) smoothed values are all
-    # below 0.5: count them with a cumulative sum.
-    steps = np.arange(below.size)
-    span = np.minimum(hold, below.size - steps)
-    cumulative = np.concatenate([[0], np.cumsum(below)])
-    ok = below & (cumulative[steps + span] - cumulative[steps] == span)
-    takeover = np.flatnonzero(ok)
-    return start + leads, (start + leads + int(takeover[0])) if takeover.size else None
