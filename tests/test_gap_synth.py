@@ -113,8 +113,6 @@ def test_synth_trials_refuses_table_changes_and_unknown_states(
     base = ["synth", "trials", "--map", str(stand_in_map), "-o", str(tmp_path / "o")]
     assert main([*base, "--task", str(task), "--trials", "1"]) == 1
     assert main([*base, "--block", "14,99", "--trials", "1", "--steps", "5"]) == 1
-    from standin.trials import synth_trials
-
     with pytest.raises(StandinError, match="'block' change of the table; on the robot"):
         synth_trials(tmp_path / "o", np.zeros((38, 2)), TrialsConfig(), load_task(task))
     with pytest.raises(StandinError, match=r"--block takes two states as S1,S2, not 'x'"):
