@@ -7,11 +7,10 @@ from typing import Annotated
 
 import typer
 
+# The registry's names alone: building the CLI imports neither numba nor torch (agents.registry).
+from agents.registry import AGENTS, PAPER_AGENTS
 from metanav.cli._app import app, say
-
-# The paper's four agents, as sim.replicate.PAPER_AGENTS (a test keeps the two equal): written out
-# so that building the CLI does not import the replication machinery (numba, pyarrow.dataset).
-PAPER_AGENTS = ("MF", "MB", "MC-EC", "MC-Rnd")
+from sim.phases import HOLD, WINDOW
 
 
 @app.command("replicate")
@@ -33,10 +32,7 @@ def replicate_command(  # noqa: PLR0917 - typer reads the parameters
     agents: Annotated[
         str,
         typer.Option(
-            help=(
-                "Comma list of agents among MF, MB, MC-EC, MC-E, MC-Rnd, and DQN, DQN-Adam "
-                "(with PyTorch installed)."
-            )
+            help=f"Comma list of agents among {', '.join(AGENTS)} (the DQNs need PyTorch)."
         ),
     ] = ",".join(PAPER_AGENTS),
     runs: Annotated[int, typer.Option(help="Runs per agent.")] = 100,
@@ -65,10 +61,10 @@ def replicate_command(  # noqa: PLR0917 - typer reads the parameters
     ] = None,
     window: Annotated[
         int, typer.Option(help="Moving-average window (actions) of the selection phases.")
-    ] = 50,
+    ] = WINDOW,
     hold: Annotated[
         int, typer.Option(help="Steps a phase must last to count (selection phase timing).")
-    ] = 100,
+    ] = HOLD,
 ) -> None:
     """Run the chosen agents RUNS times each on TABLE and TASK; write traces, summary, figures."""
     from sim.figures import figures_from_traces  # matplotlib: only when drawing
@@ -111,13 +107,13 @@ def figures_command(
     ],
     window: Annotated[
         int, typer.Option(help="Moving-average window (actions) of the selection curves.")
-    ] = 50,
+    ] = WINDOW,
     summary: Annotated[
         bool, typer.Option("--summary/--no-summary", help="Recompute summary.json/.md too.")
     ] = False,
     hold: Annotated[
         int, typer.Option(help="With --summary: steps a selection phase must last to count.")
-    ] = 100,
+    ] = HOLD,
 ) -> None:
     """Redraw the figures of a replication from its traces."""
     from sim.figures import figures_from_traces  # matplotlib: only when drawing
