@@ -33,7 +33,7 @@ from matplotlib.figure import Figure
 from numpy.typing import NDArray
 from scipy.ndimage import uniform_filter1d
 
-from metanav.core.provenance import atomic_output
+from metanav.core.atomic import atomic_output
 from metanav.core.table import TransitionTable
 from metanav.core.traces import TRACES_DIR, read_traces, read_traces_provenance
 from sim.curves import AgentCurves, load_curves

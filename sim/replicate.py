@@ -45,8 +45,9 @@ from typing import Any, NamedTuple, Protocol
 import numpy as np
 import pyarrow as pa
 
+from metanav.core.atomic import ParquetStream
 from metanav.core.progress import progress_bar
-from metanav.core.provenance import ParquetStream, Provenance, describe_inputs
+from metanav.core.provenance import Provenance, describe_inputs
 from metanav.core.schemas import TRACES
 from metanav.core.table import TABLE_FILE, TransitionTable
 from metanav.core.traces import FILE_SCHEMA, TRACES_DIR

@@ -56,7 +56,8 @@ from numpy.typing import NDArray
 from scipy import stats
 from scipy.ndimage import uniform_filter1d
 
-from metanav.core.provenance import atomic_output, json_safe, write_json_atomic
+from metanav.core.atomic import atomic_output, write_json_atomic
+from metanav.core.provenance import json_safe
 from metanav.core.traces import TRACES_DIR, read_traces_provenance
 from sim.curves import AgentCurves, load_curves
 from sim.errors import SimError

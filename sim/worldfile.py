@@ -38,7 +38,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from metanav.core.provenance import atomic_output
+from metanav.core.atomic import atomic_output
 from metanav.core.table import TransitionTable
 from sim.errors import WorldFileError
 

@@ -42,9 +42,10 @@ import pyarrow as pa
 from scipy.spatial import cKDTree
 
 from metanav import __version__
+from metanav.core.atomic import write_json_atomic, write_parquet_atomic
 from metanav.core.errors import OutputError
 from metanav.core.progress import progress_bar
-from metanav.core.provenance import Provenance, json_safe, write_json_atomic, write_parquet_atomic
+from metanav.core.provenance import Provenance, json_safe
 from metanav.core.schemas import POSES, STATES, STEPS
 from standin.arena import DEFAULT_SPACING, Arena, default_arena, even_centres, nearest_centre
 from standin.errors import StandinError

@@ -44,7 +44,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from metanav.core import topics
-from metanav.core.provenance import write_json_atomic
+from metanav.core.atomic import write_json_atomic
 from sim.loop import build_agent, run_agent_in, seed_experts
 from sim.task import Change, Task
 from sim.world import Step

@@ -14,15 +14,9 @@ import pytest
 
 from metanav import __version__
 from metanav.cli import main
+from metanav.core.atomic import ParquetStream, atomic_output
 from metanav.core.errors import SchemaError
-from metanav.core.provenance import (
-    METADATA_KEY,
-    InputFile,
-    ParquetStream,
-    Provenance,
-    atomic_output,
-    read_provenance,
-)
+from metanav.core.provenance import METADATA_KEY, InputFile, Provenance, read_provenance
 from metanav.core.schemas import POSES
 from metanav.core.table import TransitionTable
 from sim.errors import TableError

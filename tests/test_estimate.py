@@ -10,7 +10,8 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
 
-from metanav.core.provenance import Provenance, read_provenance, write_parquet_atomic
+from metanav.core.atomic import write_parquet_atomic
+from metanav.core.provenance import Provenance, read_provenance
 from metanav.core.schemas import EVENTS, POSES, TRANSITIONS
 from metanav.core.table import TransitionTable
 from pipeline.errors import StepsError

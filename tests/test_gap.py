@@ -11,7 +11,8 @@ import pyarrow as pa
 import pytest
 
 from metanav.cli import main
-from metanav.core.provenance import Provenance, describe_inputs, write_parquet_atomic
+from metanav.core.atomic import write_parquet_atomic
+from metanav.core.provenance import Provenance, describe_inputs
 from metanav.core.schemas import TRACES
 from metanav.core.table import TransitionTable
 from pipeline.errors import GapError

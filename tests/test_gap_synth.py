@@ -11,7 +11,8 @@ import pytest
 from rosbags.highlevel import AnyReader
 
 from metanav.cli import main
-from metanav.core.provenance import Provenance, write_parquet_atomic
+from metanav.core.atomic import write_parquet_atomic
+from metanav.core.provenance import Provenance
 from metanav.core.schemas import STATES
 from sim.task import load_task
 from standin.arena import default_arena, even_centres

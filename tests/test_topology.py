@@ -9,9 +9,10 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
 
+from metanav.core.atomic import write_parquet_atomic
 from metanav.core.errors import PosesError, SchemaError
 from metanav.core.poses import Poses, read_poses
-from metanav.core.provenance import Provenance, write_parquet_atomic
+from metanav.core.provenance import Provenance
 from metanav.core.schemas import POSES, STATES
 from pipeline.errors import MapError
 from pipeline.transitions.topology import (

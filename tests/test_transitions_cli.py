@@ -24,7 +24,8 @@ import pyarrow.parquet as pq
 import pytest
 
 from metanav.cli import main
-from metanav.core.provenance import Provenance, read_provenance, write_parquet_atomic
+from metanav.core.atomic import write_parquet_atomic
+from metanav.core.provenance import Provenance, read_provenance
 from metanav.core.schemas import EVENTS, POSES, STATES, TRANSITIONS
 from pipeline.ingest.read import IngestOptions, ingest
 from standin.explore import ExploreConfig, synth_explore

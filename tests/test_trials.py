@@ -166,7 +166,7 @@ def _trial_bag(path: Path, *, rewarded: bool = True, start: int = T0) -> Path:
 def state_map(tmp_path: Path) -> Path:
     import pyarrow as pa
 
-    from metanav.core.provenance import write_parquet_atomic
+    from metanav.core.atomic import write_parquet_atomic
     from metanav.core.schemas import STATES
 
     table = pa.table(

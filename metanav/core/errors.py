@@ -10,10 +10,12 @@ from __future__ import annotations
 
 __all__ = [
     "ArtefactError",
+    "EventsError",
     "MetanavError",
     "OutputError",
     "PosesError",
     "SchemaError",
+    "StatesError",
     "TableError",
     "TracesError",
 ]
@@ -38,6 +40,14 @@ class ArtefactError(MetanavError):
 
 class PosesError(ArtefactError):
     """A poses file (ingest's ``poses.parquet``) that cannot be read as poses."""
+
+
+class EventsError(ArtefactError):
+    """An events file (ingest's ``events.parquet``) that cannot be read as events."""
+
+
+class StatesError(ArtefactError):
+    """A map (``states.parquet``) that is missing, malformed, or has no states."""
 
 
 class TableError(ArtefactError):

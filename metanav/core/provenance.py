@@ -1,5 +1,5 @@
-"""Provenance and atomic output: every file metanav writes says what made it, and no failed run
-leaves a half-written file behind.
+"""Provenance: every file metanav writes says what made it (writing it atomically is
+:mod:`metanav.core.atomic`'s part).
 
 A Parquet output carries one file-level key/value entry, ``metanav``, holding JSON::
 
@@ -14,13 +14,10 @@ another schema, or of a newer version than this metanav knows, is refused with a
 
 from __future__ import annotations
 
-import contextlib
 import datetime as _dt
 import hashlib
 import json
-import os
-import tempfile
-from collections.abc import Iterator, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -29,19 +26,15 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from metanav import __version__
-from metanav.core.errors import OutputError, SchemaError
+from metanav.core.errors import SchemaError
 
 __all__ = [
     "METADATA_KEY",
     "InputFile",
-    "ParquetStream",
     "Provenance",
-    "atomic_output",
     "describe_inputs",
     "json_safe",
     "read_provenance",
-    "write_json_atomic",
-    "write_parquet_atomic",
 ]
 
 METADATA_KEY = b"metanav"
@@ -124,97 +117,6 @@ class Provenance:
         metadata = dict(schema.metadata or {})
         metadata[METADATA_KEY] = self.to_json().encode()
         return schema.with_metadata(metadata)
-
-
-@contextlib.contextmanager
-def atomic_output(path: Path) -> Iterator[Path]:
-    """Yield a temporary path beside ``path``; on success it replaces ``path``, on error it goes.
-
-    Writing beside the target keeps the final ``os.replace`` on one file system, hence atomic.
-    """
-    path = Path(path)
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-    except OSError as err:
-        msg = f"cannot create the output folder {str(path.parent)!r}: {err.strerror}"
-        raise OutputError(msg) from err
-    fd, tmp_name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    os.close(fd)
-    tmp = Path(tmp_name)
-    try:
-        yield tmp
-        if tmp.is_file():  # mkstemp makes 0600 files; an output gets the usual mode
-            tmp.chmod(0o666 & ~_umask())
-        tmp.replace(path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
-
-
-def _umask() -> int:
-    mask = os.umask(0)
-    os.umask(mask)
-    return mask
-
-
-def write_parquet_atomic(
-    table: pa.Table, path: Path, provenance: Provenance, row_group_size: int | None = None
-) -> None:
-    """Write ``table`` to ``path`` with ``provenance`` as its metadata, atomically."""
-    table = table.replace_schema_metadata(provenance.with_schema(table.schema).metadata)
-    with atomic_output(path) as tmp:
-        pq.write_table(table, tmp, row_group_size=row_group_size, compression="zstd")
-
-
-def write_json_atomic(payload: Any, path: Path) -> None:
-    """Write ``payload`` as indented JSON, atomically."""
-    with atomic_output(path) as tmp:
-        tmp.write_text(json.dumps(payload, indent=2, sort_keys=True, default=str) + "\n")
-
-
-class ParquetStream:
-    """A Parquet file written one row group at a time, so memory stays bounded; atomic on close.
-
-    The provenance is written at the end, so a run's summary (rows dropped, time ranges lost) can
-    go in it::
-
-        with ParquetStream(out, schema, provenance) as stream:
-            for batch in batches:
-                stream.write(batch)
-            provenance.summary["rows"] = stream.rows
-    """
-
-    def __init__(self, path: Path, schema: pa.Schema, provenance: Provenance) -> None:
-        self.path = Path(path)
-        self.schema = schema
-        self.provenance = provenance
-        self.rows = 0
-        self._context = atomic_output(self.path)
-        self._writer: pq.ParquetWriter | None = None
-
-    def __enter__(self) -> ParquetStream:
-        tmp = self._context.__enter__()
-        self._writer = pq.ParquetWriter(tmp, self.schema, compression="zstd")
-        return self
-
-    def write(self, batch: pa.RecordBatch | pa.Table) -> None:
-        """Append rows; an empty batch is skipped."""
-        assert self._writer is not None, "ParquetStream used outside its `with` block"
-        if batch.num_rows == 0:
-            return
-        if isinstance(batch, pa.RecordBatch):
-            batch = pa.Table.from_batches([batch])
-        self._writer.write_table(batch.cast(self.schema))
-        self.rows += batch.num_rows
-
-    def __exit__(self, exc_type: Any, exc: Any, tb: Any) -> None:
-        assert self._writer is not None
-        try:
-            if exc_type is None:
-                self._writer.add_key_value_metadata({METADATA_KEY: self.provenance.to_json()})
-            self._writer.close()
-        finally:
-            self._context.__exit__(exc_type, exc, tb)
 
 
 def read_provenance(path: Path, schema: str, max_version: int, min_version: int = 1) -> Provenance:

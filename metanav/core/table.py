@@ -25,8 +25,9 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 from numpy.typing import NDArray
 
+from metanav.core.atomic import write_parquet_atomic
 from metanav.core.errors import TableError
-from metanav.core.provenance import Provenance, read_provenance, write_parquet_atomic
+from metanav.core.provenance import Provenance, read_provenance
 from metanav.core.schemas import TRANSITIONS
 
 __all__ = ["TABLE_FILE", "TransitionTable"]

@@ -16,7 +16,8 @@ mpl.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 
-from metanav.core.provenance import atomic_output, json_safe, write_json_atomic
+from metanav.core.atomic import atomic_output, write_json_atomic
+from metanav.core.provenance import json_safe
 from pipeline.gap.stats import smoothed
 
 if TYPE_CHECKING:

@@ -45,6 +45,7 @@ import pandas as pd
 import pyarrow as pa
 import pyarrow.compute as pc
 
+from metanav.core.atomic import write_parquet_atomic
 from metanav.core.poses import read_poses
 from metanav.core.provenance import (
     InputFile,
@@ -52,7 +53,6 @@ from metanav.core.provenance import (
     describe_inputs,
     json_safe,
     read_provenance,
-    write_parquet_atomic,
 )
 from metanav.core.schemas import POSES, TRACES
 from pipeline.errors import TrialsError

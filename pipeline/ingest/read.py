@@ -38,8 +38,9 @@ from typing import Any
 
 import numpy as np
 
+from metanav.core.atomic import ParquetStream
 from metanav.core.progress import progress_bar
-from metanav.core.provenance import ParquetStream, Provenance, describe_inputs, json_safe
+from metanav.core.provenance import Provenance, describe_inputs, json_safe
 from metanav.core.schemas import EVENTS, POSES
 from pipeline.errors import NoPoseSourceError, TopicError
 from pipeline.ingest.bags import merged_messages, open_recording

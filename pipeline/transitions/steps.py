@@ -45,7 +45,8 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 from numpy.typing import NDArray
 
-from metanav.core.provenance import Provenance, read_provenance, write_parquet_atomic
+from metanav.core.atomic import write_parquet_atomic
+from metanav.core.provenance import Provenance, read_provenance
 from metanav.core.schemas import EVENTS, STEPS
 from pipeline.errors import StepsError
 from pipeline.transitions.topology import StateMap

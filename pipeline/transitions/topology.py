@@ -36,8 +36,9 @@ from scipy import ndimage
 from scipy.cluster.vq import kmeans2
 from scipy.spatial import cKDTree
 
+from metanav.core.atomic import write_parquet_atomic
 from metanav.core.poses import Poses
-from metanav.core.provenance import Provenance, read_provenance, write_parquet_atomic
+from metanav.core.provenance import Provenance, read_provenance
 from metanav.core.schemas import STATES
 from pipeline.errors import MapError
 
