@@ -34,6 +34,7 @@ from numpy.typing import NDArray
 from scipy.ndimage import uniform_filter1d
 
 from metanav.core.atomic import atomic_output
+from metanav.core.states import STATES_FILE, read_states
 from metanav.core.table import TransitionTable
 from metanav.core.traces import TRACES_DIR, read_traces, read_traces_provenance
 from sim.curves import AgentCurves, load_curves
@@ -49,7 +50,6 @@ __all__ = [
     "plot_selection",
 ]
 
-STATES_FILE = "states.parquet"
 
 COLOURS: dict[str, str] = {
     "MF": "#d62728",
@@ -453,7 +453,14 @@ def figures_from_traces(out_dir: Path, *, window: int = 50) -> list[Path]:
     arbiter = _ARBITER if _ARBITER in curves else None
     map_unit = "m"
     if arbiter and table.is_dir() and (table / STATES_FILE).exists():
-        states = pd.read_parquet(table / STATES_FILE, columns=["state", "x", "y"])
+        centres = read_states(table).centres
+        states = pd.DataFrame(
+            {
+                "state": np.arange(len(centres), dtype=np.int32),
+                "x": centres[:, 0],
+                "y": centres[:, 1],
+            }
+        )
     elif arbiter and table.exists():
         # No recorded coordinates (a world file's import): lay the states out from the moves.
         states = layout_from_directions(read_any_table(table))

@@ -31,13 +31,11 @@ from __future__ import annotations
 import itertools
 import multiprocessing
 import os
-import shutil
-import tempfile
 import time
 from collections import deque
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import Future, ProcessPoolExecutor
-from contextlib import ExitStack, contextmanager
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, NamedTuple, Protocol
@@ -45,12 +43,11 @@ from typing import Any, NamedTuple, Protocol
 import numpy as np
 import pyarrow as pa
 
-from metanav.core.atomic import ParquetStream
 from metanav.core.progress import progress_bar
 from metanav.core.provenance import Provenance, describe_inputs
 from metanav.core.schemas import TRACES
 from metanav.core.table import TABLE_FILE, TransitionTable
-from metanav.core.traces import FILE_SCHEMA, TRACES_DIR
+from metanav.core.traces import FILE_SCHEMA, TRACES_DIR, replication_writer
 from sim.errors import SimError
 from sim.loop import NOT_MEASURED, agent_names, run_agent
 from sim.task import Change, Task, load_task, read_any_table, validate
@@ -348,19 +345,12 @@ def replicate(
         parameters=parameters,
     )
     executor = _dask(setup, scheduler) if scheduler else _local(setup, min(workers, len(jobs)))
-    target = Path(out_dir) / TRACES_DIR
     started = time.perf_counter()
     with (
-        _staging(target) as staging,
+        replication_writer(Path(out_dir), names, provenance) as streams,
         executor as submit,
         progress_bar(progress) as bar,
-        ExitStack() as files,
     ):
-        streams: dict[str, ParquetStream] = {}
-        for agent in names:
-            path = staging / f"agent={agent}" / "part-0.parquet"
-            path.parent.mkdir()
-            streams[agent] = files.enter_context(ParquetStream(path, FILE_SCHEMA, provenance))
         progress_task = bar.add_task(f"{len(names)} agents × {runs} runs", total=len(jobs))
         queue = iter(jobs)
         window = 4 * (8 if scheduler else workers)
@@ -387,28 +377,7 @@ def replicate(
                 "cpu_seconds_runs": round(cpu_seconds, 3),
             }
         )
-    return ReplicationResult(target, rows, seconds, cpu_seconds, parameters)
-
-
-@contextmanager
-def _staging(target: Path) -> Iterator[Path]:
-    """A directory beside ``target`` that replaces it on success and is removed on failure."""
-    target.parent.mkdir(parents=True, exist_ok=True)
-    staging = Path(tempfile.mkdtemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent))
-    try:
-        yield staging
-        if target.exists():
-            old = Path(
-                tempfile.mkdtemp(prefix=f".{target.name}.", suffix=".old", dir=target.parent)
-            )
-            target.replace(old / target.name)
-            staging.replace(target)
-            shutil.rmtree(old)
-        else:
-            staging.replace(target)
-    except BaseException:
-        shutil.rmtree(staging, ignore_errors=True)
-        raise
+    return ReplicationResult(Path(out_dir) / TRACES_DIR, rows, seconds, cpu_seconds, parameters)
 
 
 def _describe_task(task: Task) -> dict[str, Any]:

@@ -30,7 +30,6 @@ and moved into place at the end.
 from __future__ import annotations
 
 import math
-import tempfile
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
@@ -42,11 +41,12 @@ import pyarrow as pa
 from scipy.spatial import cKDTree
 
 from metanav import __version__
-from metanav.core.atomic import write_json_atomic, write_parquet_atomic
+from metanav.core.atomic import staged_outputs, write_json_atomic, write_parquet_atomic
 from metanav.core.errors import OutputError
 from metanav.core.progress import progress_bar
 from metanav.core.provenance import Provenance, json_safe
 from metanav.core.schemas import POSES, STATES, STEPS
+from metanav.core.states import write_states
 from standin.arena import DEFAULT_SPACING, Arena, default_arena, even_centres, nearest_centre
 from standin.errors import StandinError
 from standin.recorder import (
@@ -197,15 +197,10 @@ def synth_explore(
         msgs = messages(timeline, model, odometry_rng, ros_version(config.fmt))
         write_task = bar.add_task(f"write {config.fmt}", total=msgs.total)
         started = time.perf_counter()
-        try:
-            output.parent.mkdir(parents=True, exist_ok=True)
-            staging = tempfile.TemporaryDirectory(prefix=f".{output.name}.", dir=output.parent)
-        except OSError as err:
-            msg = f"cannot write beside {str(output)!r}: {err.strerror}"
-            raise OutputError(msg) from err
-        with staging as tmp:
-            bag = Path(tmp) / output.name
-            truth = Path(tmp) / truth_path(output).name
+        # the bag and its truth are made in one staging folder beside them, moved in together
+        with staged_outputs(output.parent) as staging:
+            bag = staging / output.name
+            truth = staging / truth_path(output).name
             write_bag(
                 msgs, bag, config.fmt, config.compression, lambda n: bar.advance(write_task, n)
             )
@@ -221,8 +216,6 @@ def synth_explore(
                 model=model,
                 counts=counts,
             )
-            _move_into_place(bag, output, Path(tmp))
-            _move_into_place(truth, truth_path(output), Path(tmp))
         write_s = time.perf_counter() - started
     outcomes = timeline.outcomes
     return ExploreResult(
@@ -235,17 +228,6 @@ def synth_explore(
         simulate_s=simulate_s,
         write_s=write_s,
     )
-
-
-def _move_into_place(src: Path, dst: Path, staging: Path) -> None:
-    """Replace ``dst`` by ``src``; an old ``dst`` goes into the staging folder to be deleted."""
-    try:
-        if dst.exists():
-            dst.replace(staging / f"old-{dst.name}")
-        src.replace(dst)
-    except OSError as err:
-        msg = f"cannot move the recording into place at {str(dst)!r}: {err.strerror}"
-        raise OutputError(msg) from err
 
 
 def _topic_counts(counts: dict[str, int]) -> dict[str, int]:
@@ -294,17 +276,8 @@ def _write_truth(
     def provenance(schema: str, version: int) -> Provenance:
         return Provenance(schema, version, parameters=parameters, summary=summary)
 
-    states = pa.table(
-        {
-            "state": pa.array(np.arange(centres.shape[0], dtype=np.int32)),
-            "x": pa.array(centres[:, 0]),
-            "y": pa.array(centres[:, 1]),
-            "samples": pa.array(samples),
-        },
-        schema=STATES.arrow,
-    )
-    write_parquet_atomic(
-        states, folder / "centres.parquet", provenance(STATES.name, STATES.version)
+    write_states(
+        folder / "centres.parquet", centres, samples, provenance(STATES.name, STATES.version)
     )
     col = {
         name: [getattr(o, name) for o in outcomes]

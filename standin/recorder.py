@@ -28,7 +28,6 @@ with topics of its own (the trials' decision layer, :mod:`standin.trials`) passe
 
 from __future__ import annotations
 
-import tempfile
 from collections.abc import Callable, Iterator, Mapping
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -39,6 +38,7 @@ from numpy.typing import NDArray
 from rosbags import rosbag1, rosbag2
 
 from metanav.core import topics
+from metanav.core.atomic import staged_output
 from metanav.core.errors import OutputError
 from standin.errors import StandinError
 from standin.robot import Timeline, wrap_angles
@@ -395,10 +395,13 @@ def write_bag(
         if fmt == "ros1":
             _write_ros1(msgs, path, compression, on_progress, extra=extra)
         elif fmt == "mcap":
-            with tempfile.TemporaryDirectory(prefix=f".{path.name}.", dir=path.parent) as tmp:
-                folder = Path(tmp) / path.stem
+            # rosbags writes a ros2 folder: written beside, its one .mcap file becomes the bag
+            with staged_output(path) as staged:
+                scratch = staged.parent / ".ros2"  # apart from `staged`, whatever its name
+                scratch.mkdir()
+                folder = scratch / path.stem
                 _write_ros2(msgs, folder, "mcap", compression, on_progress, extra=extra)
-                (folder / f"{path.stem}.mcap").replace(path)
+                (folder / f"{path.stem}.mcap").replace(staged)
         else:
             storage = fmt.removeprefix("ros2-")
             _write_ros2(msgs, path, storage, compression, on_progress, extra=extra)

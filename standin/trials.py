@@ -33,8 +33,6 @@ Seeds: trial ``i`` uses ``SeedSequence(seed, spawn_key=(i, k))`` for k = 0 physi
 
 from __future__ import annotations
 
-import shutil
-import tempfile
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -44,7 +42,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from metanav.core import topics
-from metanav.core.atomic import write_json_atomic
+from metanav.core.atomic import atomic_output, staged_output, write_json_atomic
+from metanav.core.states import read_states
 from sim.loop import build_agent, run_agent_in, seed_experts
 from sim.task import Change, Task
 from sim.world import Step
@@ -421,13 +420,9 @@ def synth_trials(
             run.robot.timeline(), OdometryModel(), odometry_rng, ros_version(config.fmt)
         )
         path = out_dir / _bag_name(trial, config.fmt)
-        with tempfile.TemporaryDirectory(prefix=".trial.", dir=out_dir) as tmp:
-            staged = Path(tmp) / path.name
+        # staged beside, then swapped in: an old bag of that name goes only once this one is whole
+        with staged_output(path) as staged:
             write_bag(msgs, staged, config.fmt, config.compression, extra=_decisions(run, msgs))
-            if path.is_dir():
-                shutil.rmtree(path)
-            path.unlink(missing_ok=True)
-            staged.replace(path)
         rewards = float(np.sum(run.columns["reward"]))
         summaries.append(
             {
@@ -440,7 +435,8 @@ def synth_trials(
         )
         if on_trial is not None:
             on_trial(trial)
-    (out_dir / "task.toml").write_text(_task_toml(task))
+    with atomic_output(out_dir / "task.toml") as tmp:
+        tmp.write_text(_task_toml(task))
     record = {
         "command": "synth trials",
         "config": asdict(config),
@@ -460,16 +456,7 @@ def synth_trials(
 
 def read_centres(map_path: Path) -> NDArray[np.float64]:
     """The centres of an exploration map (``states.parquet`` or its folder), by state."""
-    import pyarrow.parquet as pq
-
-    path = Path(map_path)
-    if path.is_dir():
-        path = path / "states.parquet"
-    if not path.exists():
-        msg = f"no map at {str(path)!r}; give the states.parquet of `metanav transitions`"
-        raise StandinError(msg)
-    table = pq.read_table(path, columns=["state", "x", "y"]).to_pandas().sort_values("state")
-    return np.asarray(table[["x", "y"]].to_numpy(np.float64))
+    return read_states(map_path).centres
 
 
 def parse_pair(text: str | None) -> tuple[int, int] | None:

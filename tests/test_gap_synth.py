@@ -148,3 +148,34 @@ def _near_goal(tmp_path: Path) -> Path:
     task = tmp_path / "near.toml"
     task.write_text("steps = 60\ninitial_states = [0]\n[reward]\nstate = 5\nvalue = 1.0\n")
     return task
+
+
+def test_a_trial_bag_is_replaced_only_once_the_new_one_is_whole(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from dataclasses import replace
+
+    from metanav.core.errors import OutputError
+    from standin.trials import synth_trials
+
+    centres = even_centres(default_arena(), 0.75, RobotParams().radius)
+    config = TrialsConfig(agent="MF", trials=1, steps=5, cost="ops", fmt="ros2-sqlite3")
+    out = tmp_path / "trials"
+    synth_trials(out, centres, config)
+    bag = out / "trial_000"
+    before = {p.name: p.read_bytes() for p in bag.iterdir()}
+
+    def broken(msgs: object, path: Path, *args: object, **kwargs: object) -> None:
+        path.mkdir()
+        (path / "metadata.yaml").write_text("half")
+        raise OutputError("disk full")
+
+    monkeypatch.setattr("standin.trials.write_bag", broken)
+    with pytest.raises(OutputError, match="disk full"):
+        synth_trials(out, centres, config)
+    assert {p.name: p.read_bytes() for p in bag.iterdir()} == before  # the old bag, whole
+    assert not [p for p in out.iterdir() if p.name.startswith(".")]
+    monkeypatch.undo()
+    synth_trials(out, centres, replace(config, seed=4))
+    assert {p.name: p.read_bytes() for p in bag.iterdir()} != before
+    assert not [p for p in out.iterdir() if p.name.startswith(".")]

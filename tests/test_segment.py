@@ -9,12 +9,13 @@ import numpy as np
 import pyarrow.parquet as pq
 import pytest
 
+from metanav.core.events import Events, read_events
 from metanav.core.poses import Poses
 from metanav.core.provenance import Provenance
 from metanav.core.schemas import STEPS
 from pipeline.errors import StepsError
 from pipeline.transitions.segment import segment
-from pipeline.transitions.steps import Events, SegmentOptions, read_events, sector, write_steps
+from pipeline.transitions.steps import SegmentOptions, sector, write_steps
 from pipeline.transitions.topology import StateMap
 
 MS = 1_000_000

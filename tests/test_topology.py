@@ -10,7 +10,7 @@ import pyarrow.parquet as pq
 import pytest
 
 from metanav.core.atomic import write_parquet_atomic
-from metanav.core.errors import PosesError, SchemaError
+from metanav.core.errors import PosesError, SchemaError, StatesError
 from metanav.core.poses import Poses, read_poses
 from metanav.core.provenance import Provenance
 from metanav.core.schemas import POSES, STATES
@@ -201,7 +201,7 @@ def test_map_file_round_trip_and_frame_check(tmp_path: Path) -> None:
 def test_empty_map_and_no_poses(tmp_path: Path) -> None:
     empty = pa.table({"state": [], "x": [], "y": [], "samples": []}, schema=STATES.arrow)
     write_parquet_atomic(empty, tmp_path / "states.parquet", Provenance(STATES.name, 1))
-    with pytest.raises(MapError, match=r"has no states; build one with `metanav map"):
+    with pytest.raises(StatesError, match=r"has no states; build one with `metanav map"):
         StateMap.read(tmp_path / "states.parquet")
     with pytest.raises(MapError, match=r"no poses in 'a.bag': cannot build a map"):
         StateMap.build(_poses(np.zeros((0, 2))), IncrementalMap())

@@ -12,6 +12,7 @@ from rosbags.rosbag1 import Writer
 from rosbags.typesys import Stores, get_typestore
 
 from metanav.cli import main
+from metanav.core.events import Events
 from metanav.core.provenance import Provenance, read_provenance
 from pipeline.errors import TrialsError
 from pipeline.gap.trials import (
@@ -21,7 +22,6 @@ from pipeline.gap.trials import (
     trials_from_bags,
     trials_from_logs,
 )
-from pipeline.transitions.steps import Events
 
 # A hand-written log of the public implementation: iteration, state, reward, inference time (s),
 # winner, the MC's probability of the winner, normalised entropies of MF and MB, filtered MC time.

@@ -115,7 +115,8 @@ def staged_output(path: Path) -> Iterator[Path]:
     """Yield a fresh path (it does not exist) in a staging folder beside ``path``; on success
     what the caller made there, a file or a folder, takes ``path``'s place.
 
-    For writers that create their output themselves, such as rosbags' bag writers.
+    For writers that create their output themselves, such as rosbags' bag writers. The folder
+    that holds the fresh path is the caller's scratch space too: all of it goes at the end.
     """
     path = Path(path)
     with _staging(path.parent, path.name) as staging:

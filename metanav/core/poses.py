@@ -1,7 +1,9 @@
-"""Ingest's ``poses.parquet`` read back as arrays: what the map and the segmentation work on.
+"""Ingest's ``poses.parquet`` (schema :data:`metanav.core.schemas.POSES`): its one writer, and
+its reader into arrays, what the map and the segmentation work on.
 
-:func:`read_poses` checks the file's schema and version, refuses poses of mixed frames (one pose
-source per map), and reads the columns row group by row group into arrays made once.
+Ingest streams poses out a row group at a time (:func:`poses_stream`). :func:`read_poses`
+checks the file's schema and version, refuses poses of mixed frames (one pose source per map),
+and reads the columns row group by row group into arrays made once.
 """
 
 from __future__ import annotations
@@ -15,11 +17,14 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 from numpy.typing import NDArray
 
+from metanav.core.atomic import ParquetStream
 from metanav.core.errors import PosesError
-from metanav.core.provenance import read_provenance
+from metanav.core.provenance import Provenance, read_provenance
 from metanav.core.schemas import POSES
 
-__all__ = ["Poses", "read_poses"]
+__all__ = ["POSES_FILE", "Poses", "poses_stream", "read_poses"]
+
+POSES_FILE = "poses.parquet"
 
 _CHUNK = 1 << 17  # rows read at a time
 
@@ -45,6 +50,13 @@ class Poses:
     def xy(self) -> NDArray[np.float64]:
         """Positions as one (N, 2) array, made once."""
         return np.column_stack([self.x, self.y])
+
+
+def poses_stream(path: Path, provenance: Provenance) -> ParquetStream:
+    """A :class:`ParquetStream` of poses to ``path`` (use it as a ``with`` block): rows go out a
+    row group at a time, the file appears whole at the end with ``provenance``."""
+    provenance.schema, provenance.schema_version = POSES.name, POSES.version
+    return ParquetStream(path, POSES.arrow, provenance)
 
 
 def read_poses(path: Path) -> Poses:

@@ -1,21 +1,24 @@
 """Traces: a row per step of every run (schema :data:`metanav.core.schemas.TRACES`), the one
-reader of what ``metanav replicate`` and ``metanav trials`` write.
+reader and writer of what ``metanav replicate`` and ``metanav trials`` write.
 
 A replication's ``traces.parquet`` is a directory that pyarrow reads as one dataset,
 hive-partitioned by agent (``agent=MB/part-0.parquet``, one row group per run, in run order), so
 reading one agent's curves reads only its file; the ``agent`` column lives in the directory name.
-Real trials are a single file of the same schema.
+It is written by :func:`replication_writer`, staged beside its place and swapped in whole.
+Real trials are a single file of the same schema (:func:`write_traces`).
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+import contextlib
+from collections.abc import Iterator, Sequence
 from pathlib import Path
 
 import pandas as pd
 import pyarrow as pa
 import pyarrow.dataset as ds
 
+from metanav.core.atomic import ParquetStream, staged_folder, write_parquet_atomic
 from metanav.core.errors import TracesError
 from metanav.core.provenance import Provenance, read_provenance
 from metanav.core.schemas import TRACES
@@ -23,15 +26,20 @@ from metanav.core.schemas import TRACES
 __all__ = [
     "FILE_SCHEMA",
     "PARTITIONING",
+    "PART_FILE",
     "TRACES_DIR",
     "read_traces",
     "read_traces_provenance",
     "read_traces_table",
+    "replication_writer",
     "traces_dataset",
     "traces_files",
+    "write_traces",
 ]
 
 TRACES_DIR = "traces.parquet"
+#: The file of one agent's partition, ``agent=NAME/part-0.parquet``.
+PART_FILE = "part-0.parquet"
 #: The columns of one partition's file: all but ``agent``, which the partition's name holds.
 FILE_SCHEMA = pa.schema([f for f in TRACES.arrow if f.name != "agent"])
 PARTITIONING = ds.partitioning(pa.schema([("agent", pa.string())]), flavor="hive")
@@ -101,3 +109,35 @@ def read_traces_provenance(path: Path) -> Provenance:
         msg = f"{str(path)!r} holds no traces files; run `metanav replicate` first"
         raise TracesError(msg)
     return read_provenance(files[0], TRACES.name, TRACES.version)
+
+
+# ------------------------------------------------------------------------------------ writing
+
+
+@contextlib.contextmanager
+def replication_writer(
+    out_dir: Path, agents: Sequence[str], provenance: Provenance
+) -> Iterator[dict[str, ParquetStream]]:
+    """Write ``out_dir/traces.parquet``: one stream per agent (its partition's file, schema
+    :data:`FILE_SCHEMA`), each :meth:`~ParquetStream.write` a row group.
+
+    ``provenance`` goes into every file when the block ends, so a summary added to it inside the
+    block is kept. The directory is built beside its place and swapped in whole at the end: a
+    failed replication leaves the old traces as they were.
+    """
+    provenance.schema, provenance.schema_version = TRACES.name, TRACES.version
+    with staged_folder(Path(out_dir) / TRACES_DIR) as staging, contextlib.ExitStack() as files:
+        streams: dict[str, ParquetStream] = {}
+        for agent in agents:
+            path = staging / f"agent={agent}" / PART_FILE
+            path.parent.mkdir()
+            streams[agent] = files.enter_context(ParquetStream(path, FILE_SCHEMA, provenance))
+        yield streams
+
+
+def write_traces(table: pa.Table, path: Path, provenance: Provenance) -> Path:
+    """Write ``table`` (schema TRACES, ``agent`` included) as one traces file, atomically."""
+    provenance.schema, provenance.schema_version = TRACES.name, TRACES.version
+    path = Path(path)
+    write_parquet_atomic(table.cast(TRACES.arrow), path, provenance)
+    return path

@@ -17,12 +17,12 @@ from typing import Any
 
 import numpy as np
 import pandas as pd
-import pyarrow.dataset as ds
 from numpy.typing import NDArray
 
-from metanav.core.provenance import InputFile, Provenance, read_provenance
-from metanav.core.schemas import TRACES
+from metanav.core.provenance import InputFile, Provenance
+from metanav.core.states import STATES_FILE
 from metanav.core.table import TABLE_FILE, TransitionTable
+from metanav.core.traces import read_traces_provenance, traces_dataset, traces_files
 from pipeline.errors import GapError
 from pipeline.gap.stats import DynamicsOptions
 
@@ -30,7 +30,6 @@ __all__ = ["RECORDED", "GapInputs", "GapOptions", "Runs", "load_inputs", "traces
 
 TRACES_NAME = "traces.parquet"
 TRIALS_NAME = "trials.parquet"
-STATES_FILE = "states.parquet"
 RECORDED = ("winner", "p_mb", "h_mf", "h_mb", "cost_ns", "cost_ops", "mc_ns")
 
 
@@ -111,20 +110,14 @@ def traces_path(path: Path) -> Path:
     return path
 
 
-def _traces_files(path: Path) -> list[Path]:
-    return sorted(path.rglob("*.parquet")) if path.is_dir() else [path]
-
-
 def _read_traces(path: Path, what: str) -> tuple[pd.DataFrame, Provenance]:
     path = traces_path(path)
-    files = _traces_files(path) if path.exists() else []
-    if not files:
+    if not (path.exists() and traces_files(path)):
         fix = "`metanav trials`" if what == "trials" else "`metanav replicate`"
         msg = f"no {what} traces at {str(path)!r}; make them with {fix}"
         raise GapError(msg)
-    provenance = read_provenance(files[0], TRACES.name, TRACES.version)
-    partitioning = "hive" if path.is_dir() else None
-    frame = ds.dataset(path, format="parquet", partitioning=partitioning).to_table().to_pandas()
+    provenance = read_traces_provenance(path)
+    frame = traces_dataset(path).to_table().to_pandas()
     missing = {"run", "agent", "step", "state", "action", "next_state", "reward"} - set(frame)
     if missing:
         msg = f"{str(path)!r} lacks the traces columns {sorted(missing)!r}; give a traces file"

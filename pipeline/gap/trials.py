@@ -45,7 +45,7 @@ import pandas as pd
 import pyarrow as pa
 import pyarrow.compute as pc
 
-from metanav.core.atomic import write_parquet_atomic
+from metanav.core.events import Events, read_events
 from metanav.core.poses import read_poses
 from metanav.core.provenance import (
     InputFile,
@@ -55,10 +55,10 @@ from metanav.core.provenance import (
     read_provenance,
 )
 from metanav.core.schemas import POSES, TRACES
+from metanav.core.traces import write_traces
 from pipeline.errors import TrialsError
 from pipeline.ingest.read import IngestOptions, ingest
 from pipeline.transitions.segment import segment
-from pipeline.transitions.steps import Events, read_events
 from pipeline.transitions.topology import StateMap
 
 __all__ = [
@@ -348,6 +348,5 @@ def write_trials(
         parameters=parameters,
         summary={**summary, "runs": runs, "steps": steps, "not_recorded": not_recorded},
     )
-    path = Path(out_dir) / TRIALS_FILE
-    write_parquet_atomic(frame, path, provenance)
+    path = write_traces(frame, Path(out_dir) / TRIALS_FILE, provenance)
     return TrialsResult(path, runs, steps, not_recorded)

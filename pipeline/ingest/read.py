@@ -39,6 +39,8 @@ from typing import Any
 import numpy as np
 
 from metanav.core.atomic import ParquetStream
+from metanav.core.events import EVENTS_FILE, events_stream
+from metanav.core.poses import POSES_FILE, poses_stream
 from metanav.core.progress import progress_bar
 from metanav.core.provenance import Provenance, describe_inputs, json_safe
 from metanav.core.schemas import EVENTS, POSES
@@ -163,8 +165,8 @@ def _stream(
     with (
         # the inputs' sha256 is computed beside the reading (hashlib releases the GIL)
         ThreadPoolExecutor(max_workers=1) as pool,
-        ParquetStream(out_dir / "poses.parquet", POSES.arrow, poses_prov) as poses,
-        ParquetStream(out_dir / "events.parquet", EVENTS.arrow, events_prov) as events,
+        poses_stream(out_dir / POSES_FILE, poses_prov) as poses,
+        events_stream(out_dir / EVENTS_FILE, events_prov) as events,
         progress_bar(progress) as bar,
     ):
         hashing = pool.submit(describe_inputs, [r.path for r in recordings])

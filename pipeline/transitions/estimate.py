@@ -12,8 +12,6 @@ the first file is written, so a run that fails leaves nothing behind.
 
 from __future__ import annotations
 
-import shutil
-import tempfile
 from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
@@ -22,7 +20,9 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from metanav.core.poses import Poses, read_poses
+from metanav.core.atomic import staged_outputs
+from metanav.core.events import EVENTS_FILE, Events, read_events
+from metanav.core.poses import POSES_FILE, Poses, read_poses
 from metanav.core.provenance import (
     InputFile,
     Provenance,
@@ -35,13 +35,7 @@ from metanav.core.table import TransitionTable
 from pipeline.errors import MapError, StepsError
 from pipeline.ingest.read import IngestOptions, IngestSummary, ingest
 from pipeline.transitions.segment import by_session, segment
-from pipeline.transitions.steps import (
-    Events,
-    SegmentOptions,
-    SegmentSummary,
-    read_events,
-    write_steps,
-)
+from pipeline.transitions.steps import SegmentOptions, SegmentSummary, write_steps
 from pipeline.transitions.topology import DEFAULT_SPACING, StateMap, make_builder
 
 __all__ = [
@@ -54,8 +48,6 @@ __all__ = [
     "estimate",
     "transitions_from_bags",
 ]
-
-POSES_FILE, EVENTS_FILE = "poses.parquet", "events.parquet"
 
 N_ACTIONS = 8
 
@@ -341,14 +333,7 @@ def transitions_from_bags(
     options.check()  # before the ingest, which may take minutes, and so is the map read
     reused = StateMap.read(options.map_path) if options.map_path is not None else None
     out_dir = Path(out_dir)
-    made_out_dir = not out_dir.exists()
-    try:
-        out_dir.mkdir(parents=True, exist_ok=True)
-    except OSError as err:
-        msg = f"cannot create the output folder {str(out_dir)!r}: {err.strerror}"
-        raise StepsError(msg) from err
-    staging = Path(tempfile.mkdtemp(prefix=".transitions-", dir=out_dir))
-    try:
+    with staged_outputs(out_dir) as staging:
         ingested = ingest(bags, staging, ingest_options, progress)
         poses_path, events_path = staging / POSES_FILE, staging / EVENTS_FILE
         # the bags, as ingest hashed them: no second pass over them
@@ -365,14 +350,6 @@ def transitions_from_bags(
             parameters={"ingest": json_safe(asdict(ingest_options))},
             reused=reused,
         )
-        for made in staging.iterdir():
-            made.replace(out_dir / made.name)
-    except BaseException:
-        shutil.rmtree(staging, ignore_errors=True)
-        if made_out_dir and not any(out_dir.iterdir()):
-            out_dir.rmdir()  # a failed run leaves no trace, not even the folder it made
-        raise
-    shutil.rmtree(staging, ignore_errors=True)
     moved = replace(
         result,
         states_path=out_dir / result.states_path.name,

@@ -14,11 +14,11 @@ import numpy as np
 import pandas as pd
 from numpy.typing import NDArray
 
+from metanav.core.events import Events
 from metanav.core.poses import Poses
 from pipeline.transitions.inferred import infer_actions
 from pipeline.transitions.steps import (
     Bag,
-    Events,
     SegmentOptions,
     SegmentSummary,
     bump_intervals,

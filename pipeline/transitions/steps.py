@@ -42,12 +42,11 @@ from typing import NamedTuple
 import numpy as np
 import pandas as pd
 import pyarrow as pa
-import pyarrow.parquet as pq
 from numpy.typing import NDArray
 
 from metanav.core.atomic import write_parquet_atomic
-from metanav.core.provenance import Provenance, read_provenance
-from metanav.core.schemas import EVENTS, STEPS
+from metanav.core.provenance import Provenance
+from metanav.core.schemas import STEPS
 from pipeline.errors import StepsError
 from pipeline.transitions.topology import StateMap
 
@@ -57,12 +56,10 @@ __all__ = [
     "NS",
     "STEPS_FILE",
     "Bag",
-    "Events",
     "SegmentOptions",
     "SegmentSummary",
     "bump_intervals",
     "moving_average",
-    "read_events",
     "read_states",
     "recorded_actions",
     "robot_labels",
@@ -116,42 +113,6 @@ class SegmentOptions:
             if not (np.isfinite(value) and value >= 0):
                 msg = f"--{name.replace('_', '-')} must be a number >= 0, not {value!r}"
                 raise StepsError(msg)
-
-
-@dataclass(frozen=True)
-class Events:
-    """Events of ingest: time, kind, value and bag (as names), time-ordered within a bag."""
-
-    t: NDArray[np.int64]
-    kind: NDArray[np.str_]
-    value: NDArray[np.float64]
-    bag: NDArray[np.str_]
-
-    @classmethod
-    def empty(cls) -> Events:
-        return cls(
-            np.zeros(0, np.int64), np.zeros(0, "U1"), np.zeros(0, np.float64), np.zeros(0, "U1")
-        )
-
-    def select(self, kind: str, bag: str) -> tuple[NDArray[np.int64], NDArray[np.float64]]:
-        """Times and values of one kind in one bag, sorted by time (stable)."""
-        mask = (self.kind == kind) & (self.bag == bag)
-        t, v = self.t[mask], self.value[mask]
-        order = np.argsort(t, kind="stable")
-        return t[order], v[order]
-
-
-def read_events(path: Path) -> Events:
-    """Read an ``events.parquet`` of ingest (refuses other schemas and newer versions)."""
-    path = Path(path)
-    read_provenance(path, EVENTS.name, EVENTS.version)
-    table = pq.read_table(path, columns=["t", "kind", "value", "bag"])
-    return Events(
-        t=table.column("t").to_numpy().astype(np.int64, copy=False),
-        kind=np.asarray(table.column("kind").to_pylist(), dtype=str),
-        value=table.column("value").to_numpy().astype(np.float64, copy=False),
-        bag=np.asarray(table.column("bag").to_pylist(), dtype=str),
-    )
 
 
 def sector(dx: NDArray[np.float64], dy: NDArray[np.float64]) -> NDArray[np.int8]:

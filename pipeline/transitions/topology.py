@@ -29,17 +29,14 @@ from pathlib import Path
 from typing import Any, Protocol
 
 import numpy as np
-import pyarrow as pa
-import pyarrow.parquet as pq
 from numpy.typing import NDArray
 from scipy import ndimage
 from scipy.cluster.vq import kmeans2
 from scipy.spatial import cKDTree
 
-from metanav.core.atomic import write_parquet_atomic
 from metanav.core.poses import Poses
-from metanav.core.provenance import Provenance, read_provenance
-from metanav.core.schemas import STATES
+from metanav.core.provenance import Provenance
+from metanav.core.states import STATES_FILE, read_states, write_states
 from pipeline.errors import MapError
 
 __all__ = [
@@ -56,7 +53,6 @@ __all__ = [
 
 #: Metres between centres by default (see the module docstring for the choice).
 DEFAULT_SPACING = 0.7
-STATES_FILE = "states.parquet"
 _CHUNK = 1 << 17  # rows at a time in the large array steps
 METHODS = ("incremental", "even", "kmeans", "grid")
 _MAX_CELLS = 10_000_000  # cells of an even map's grid (~25 bytes each while it is made)
@@ -378,48 +374,22 @@ class StateMap:
 
     def write(self, directory: Path, provenance: Provenance) -> Path:
         """Write ``directory/states.parquet`` atomically; returns its path."""
-        provenance.schema, provenance.schema_version = STATES.name, STATES.version
         provenance.parameters.update(self.parameters)
         provenance.summary.update({"n_states": self.n_states, "frame": self.frame})
-        table = pa.table(
-            {
-                "state": np.arange(self.n_states, dtype=np.int32),
-                "x": self.centres[:, 0],
-                "y": self.centres[:, 1],
-                "samples": self.samples,
-            },
-            schema=STATES.arrow,
-        )
-        path = Path(directory) / STATES_FILE
-        write_parquet_atomic(table, path, provenance)
-        return path
+        return write_states(Path(directory) / STATES_FILE, self.centres, self.samples, provenance)
 
     @classmethod
     def read(cls, path: Path) -> StateMap:
-        """Read a ``states.parquet`` (or the one in a folder); refuses an empty map."""
-        path = Path(path)
-        if path.is_dir():
-            path = path / STATES_FILE
-        provenance = read_provenance(path, STATES.name, STATES.version)
-        table = pq.read_table(path)
-        if table.num_rows == 0:
-            msg = f"the map {str(path)!r} has no states; build one with `metanav map POSES -o DIR`"
-            raise MapError(msg)
-        state = table.column("state").to_numpy()
-        if not np.array_equal(np.sort(state), np.arange(len(state))):
-            msg = f"the map {str(path)!r} must number its states 0..{len(state) - 1}, once each"
-            raise MapError(msg)
-        order = np.argsort(state)
-        centres = np.column_stack(
-            [table.column("x").to_numpy()[order], table.column("y").to_numpy()[order]]
-        ).astype(np.float64)
+        """Read a ``states.parquet`` (or the one in a folder), checked by
+        :func:`metanav.core.states.read_states` (which refuses an empty map)."""
+        states = read_states(path)
+        provenance = states.provenance
         frame = str(provenance.summary.get("frame", provenance.parameters.get("frame", "")))
         params = {k: v for k, v in provenance.parameters.items() if k in ("method", "spacing")}
         kept = ("states", "seed", "cell", "closing", "band", "radius")
         params.update({k: v for k, v in provenance.parameters.items() if k in kept})
-        params["map"] = str(path)
-        samples = table.column("samples").to_numpy().astype(np.int64)[order]
-        return cls(centres, frame, samples, params)
+        params["map"] = str(states.path)
+        return cls(states.centres, frame, states.samples, params)
 
 
 def _name(poses: Poses) -> str:
