@@ -21,7 +21,14 @@ from numpy.typing import NDArray
 from metanav.core.traces import read_traces, read_traces_table
 from sim.errors import SimError
 
-__all__ = ["AgentCurves", "curves_from_frame", "curves_from_table", "load_curves"]
+__all__ = [
+    "AgentCurves",
+    "RunGrid",
+    "curves_from_frame",
+    "curves_from_table",
+    "load_curves",
+    "winner_mb",
+]
 
 
 @dataclass(frozen=True)
@@ -65,49 +72,80 @@ def curves_from_frame(frame: pd.DataFrame) -> dict[str, AgentCurves]:
     return curves
 
 
-def curves_from_table(agent: str, table: pa.Table) -> AgentCurves:
-    """One agent's traces (an Arrow table: run, step and the value columns) as arrays.
+@dataclass(frozen=True)
+class RunGrid:
+    """Where each row of one agent's traces goes in a (runs, steps) array: the one arrangement of
+    traces by run and step, for the curves here and for the reality gap's runs.
 
-    Straight from Arrow to numpy: a replication's files are already in (run, step) order, so
-    this is a reshape; any other order is sorted first.
+    Row ``i`` of the traces lands at ``(row[i], col[i])``: the rank of its run among ``runs``
+    (sorted ids) and its step. A cell no row reaches stays NaN.
     """
+
+    runs: NDArray[np.int64]
+    n_steps: int
+    row: NDArray[np.intp]
+    col: NDArray[np.int64]
+
+    @classmethod
+    def of(cls, run: NDArray[np.int64], step: NDArray[np.int64], n_steps: int) -> RunGrid:
+        """The grid of ``n_steps`` steps per run; every step must lie in ``0 .. n_steps - 1``."""
+        runs = np.unique(run)
+        return cls(runs, n_steps, np.searchsorted(runs, run), step)
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return len(self.runs), self.n_steps
+
+    def arrange(self, values: NDArray[np.float64]) -> NDArray[np.float64]:
+        """``values`` (one per row) as a (runs, steps) array, NaN where no row is."""
+        out = np.full(self.shape, np.nan)
+        out[self.row, self.col] = values
+        return out
+
+
+def winner_mb(winner: pa.ChunkedArray | pa.Array) -> tuple[NDArray[np.float64], list[str]]:
+    """Per step, 1.0 where MB won, 0.0 where another expert did, NaN without a winner; and the
+    other experts that won, sorted."""
+    winner = winner.cast(pa.string())
+    others = sorted({w for w in pc.unique(winner).to_pylist() if w is not None} - {"MB"})
+    is_mb = pc.fill_null(pc.equal(winner, "MB"), False).to_numpy(zero_copy_only=False)
+    missing = pc.is_null(winner).to_numpy(zero_copy_only=False)
+    return np.where(missing, np.nan, is_mb.astype(np.float64)), others
+
+
+def curves_from_table(agent: str, table: pa.Table) -> AgentCurves:
+    """One agent's traces (an Arrow table: run, step and the value columns) as arrays, in any
+    row order; every run must have the steps ``0 .. T - 1`` once each."""
     run = table.column("run").to_numpy().astype(np.int64)
     step = table.column("step").to_numpy().astype(np.int64)
-    n_steps = int(step.max()) + 1 if len(step) else 0
-    order = None
-    if len(run) > 1 and not (np.diff(run * n_steps + step) > 0).all():
-        order = np.lexsort((step, run))
-        run, step = run[order], step[order]
     runs = np.unique(run)
     if len(runs) == 0 or len(run) % len(runs):
         msg = f"agent {agent!r}: runs of different lengths; give complete traces"
         raise SimError(msg)
-    shape = (len(runs), len(run) // len(runs))
-    if not (step.reshape(shape) == np.arange(shape[1])).all():
-        msg = f"agent {agent!r}: each run must have the steps 0..{shape[1] - 1} once each"
+    n_steps = len(run) // len(runs)
+    grid = RunGrid.of(run, step, n_steps)
+    inside = (step >= 0) & (step < n_steps)
+    cells = np.bincount(grid.row[inside] * n_steps + step[inside], minlength=len(runs) * n_steps)
+    if not (inside.all() and (cells == 1).all()):
+        msg = f"agent {agent!r}: each run must have the steps 0..{n_steps - 1} once each"
         raise SimError(msg)
 
     def column(name: str) -> NDArray[np.float64]:
         if name not in table.column_names:
-            return np.full(shape, np.nan)
+            return np.full(grid.shape, np.nan)
         values = table.column(name).cast(pa.float64()).to_numpy(zero_copy_only=False)
-        values = np.asarray(values, dtype=np.float64)
-        return (values if order is None else values[order]).reshape(shape)
+        return grid.arrange(np.asarray(values, dtype=np.float64))
 
     others: list[str] = []
-    winner_mb = np.full(shape, np.nan)
+    mb = np.full(grid.shape, np.nan)
     if "winner" in table.column_names:
-        winner = table.column("winner").cast(pa.string())
-        others = sorted({w for w in pc.unique(winner).to_pylist() if w is not None} - {"MB"})
-        is_mb = pc.fill_null(pc.equal(winner, "MB"), False).to_numpy(zero_copy_only=False)
-        missing = pc.is_null(winner).to_numpy(zero_copy_only=False)
-        flat = np.where(missing, np.nan, is_mb.astype(np.float64))
-        winner_mb = (flat if order is None else flat[order]).reshape(shape)
+        flat, others = winner_mb(table.column("winner"))
+        mb = grid.arrange(flat)
     return AgentCurves(
         agent=agent,
         runs=runs,
         reward=column("reward"),
-        winner_mb=winner_mb,
+        winner_mb=mb,
         p_mb=column("p_mb"),
         cost_ns=column("cost_ns"),
         cost_ops=column("cost_ops"),

@@ -1,5 +1,5 @@
-"""The core's readers and writers of the map and the events: round trips on hand-made files,
-and each refusal's message."""
+"""The core's readers and writers of the map and the events, and the (runs, steps) grid of
+traces: round trips on hand-made files, and each refusal's message."""
 
 from __future__ import annotations
 
@@ -15,6 +15,7 @@ from metanav.core.events import events_stream, read_events
 from metanav.core.provenance import Provenance, read_provenance
 from metanav.core.schemas import EVENTS, STATES
 from metanav.core.states import read_states, write_states
+from sim.curves import RunGrid
 
 
 def test_states_round_trip_in_state_order(tmp_path: Path) -> None:
@@ -79,3 +80,10 @@ def test_read_events_names_the_missing_columns(tmp_path: Path) -> None:
     write_parquet_atomic(pa.table({"t": [1], "value": [0.0]}), path, Provenance(EVENTS.name, 1))
     with pytest.raises(EventsError, match=r"lacks the events columns kind, bag; re-run ingest"):
         read_events(path)
+
+
+def test_run_grid_places_rows_by_run_and_step() -> None:
+    grid = RunGrid.of(np.array([7, 3, 7, 3]), np.array([1, 0, 0, 2]), 3)
+    np.testing.assert_array_equal(grid.runs, [3, 7])
+    arranged = grid.arrange(np.array([10.0, 20.0, 30.0, 40.0]))
+    np.testing.assert_array_equal(arranged, [[20.0, np.nan, 40.0], [30.0, 10.0, np.nan]])

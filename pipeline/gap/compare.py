@@ -103,7 +103,7 @@ def transition_counts(frame: pd.DataFrame, n_states: int, n_actions: int) -> NDA
 
 def _visits(runs: Runs, n_states: int) -> NDArray[np.int64]:
     counts = np.zeros((runs.n_runs, n_states), dtype=np.int64)
-    np.add.at(counts, (runs._row, runs.frame["state"].to_numpy(np.int64)), 1)
+    np.add.at(counts, (runs.grid.row, runs.frame["state"].to_numpy(np.int64)), 1)
     return counts
 
 

@@ -17,6 +17,7 @@ from typing import Any
 
 import numpy as np
 import pandas as pd
+import pyarrow as pa
 from numpy.typing import NDArray
 
 from metanav.core.provenance import InputFile, Provenance
@@ -25,6 +26,7 @@ from metanav.core.table import TABLE_FILE, TransitionTable
 from metanav.core.traces import read_traces_provenance, traces_dataset, traces_files
 from pipeline.errors import GapError
 from pipeline.gap.stats import DynamicsOptions
+from sim.curves import RunGrid, winner_mb
 
 __all__ = ["RECORDED", "GapInputs", "GapOptions", "Runs", "load_inputs", "traces_path"]
 
@@ -52,29 +54,27 @@ class GapOptions:
 
 
 class Runs:
-    """One agent's traces as (runs, steps) arrays over the first ``steps`` steps of every run."""
+    """One agent's traces as (runs, steps) arrays over the first ``steps`` steps of every run
+    (:class:`sim.curves.RunGrid`, as the replications' curves); NaN where a run lacks a step."""
 
     def __init__(self, frame: pd.DataFrame, steps: int) -> None:
         frame = frame[frame["step"] < steps].sort_values(["run", "step"], kind="stable")
-        self.ids = np.unique(frame["run"].to_numpy(np.int64))
+        self.grid = RunGrid.of(
+            frame["run"].to_numpy(np.int64), frame["step"].to_numpy(np.int64), steps
+        )
+        self.ids = self.grid.runs
         self.steps = steps
-        row = np.searchsorted(self.ids, frame["run"].to_numpy(np.int64))
-        col = frame["step"].to_numpy(np.int64)
-        self._row, self._col = row, col
         self.frame = frame
 
     def matrix(self, column: str) -> NDArray[np.float64]:
         """Values of ``column`` as (runs, steps), NaN where null or absent."""
-        out = np.full((len(self.ids), self.steps), np.nan)
         if column == "winner_mb":
-            winner = self.frame["winner"].astype("string")
-            values = np.where(winner.isna(), np.nan, (winner == "MB").fillna(False)).astype(float)
-        else:
-            values = pd.to_numeric(self.frame[column], errors="coerce").to_numpy(
-                np.float64, na_value=np.nan
-            )
-        out[self._row, self._col] = values
-        return out
+            winner = pa.array(self.frame["winner"].astype("string"), type=pa.string())
+            return self.grid.arrange(winner_mb(winner)[0])
+        values = pd.to_numeric(self.frame[column], errors="coerce").to_numpy(
+            np.float64, na_value=np.nan
+        )
+        return self.grid.arrange(values)
 
     def recorded(self, column: str) -> float:
         """The fraction of steps where ``column`` is not null."""
