@@ -453,14 +453,8 @@ def figures_from_traces(out_dir: Path, *, window: int = 50) -> list[Path]:
     arbiter = _ARBITER if _ARBITER in curves else None
     map_unit = "m"
     if arbiter and table.is_dir() and (table / STATES_FILE).exists():
-        centres = read_states(table).centres
-        states = pd.DataFrame(
-            {
-                "state": np.arange(len(centres), dtype=np.int32),
-                "x": centres[:, 0],
-                "y": centres[:, 1],
-            }
-        )
+        x, y = read_states(table).centres.T
+        states = pd.DataFrame({"state": np.arange(len(x), dtype=np.int32), "x": x, "y": y})
     elif arbiter and table.exists():
         # No recorded coordinates (a world file's import): lay the states out from the moves.
         states = layout_from_directions(read_any_table(table))
