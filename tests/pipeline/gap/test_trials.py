@@ -12,6 +12,7 @@ from rosbags.rosbag1 import Writer
 from rosbags.typesys import Stores, get_typestore
 
 from metanav.cli import main
+from metanav.core.events import Events
 from metanav.core.provenance import Provenance, read_provenance
 from pipeline.errors import TrialsError
 from pipeline.gap.trials import (
@@ -21,7 +22,6 @@ from pipeline.gap.trials import (
     trials_from_bags,
     trials_from_logs,
 )
-from pipeline.transitions.steps import Events
 
 # A hand-written log of the public implementation: iteration, state, reward, inference time (s),
 # winner, the MC's probability of the winner, normalised entropies of MF and MB, filtered MC time.
@@ -166,7 +166,7 @@ def _trial_bag(path: Path, *, rewarded: bool = True, start: int = T0) -> Path:
 def state_map(tmp_path: Path) -> Path:
     import pyarrow as pa
 
-    from metanav.core.provenance import write_parquet_atomic
+    from metanav.core.atomic import write_parquet_atomic
     from metanav.core.schemas import STATES
 
     table = pa.table(
