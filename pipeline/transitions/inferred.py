@@ -28,9 +28,9 @@ from pipeline.transitions.steps import (
     Bag,
     SegmentOptions,
     SegmentSummary,
-    read_states,
     robot_labels,
     sector,
+    states_around,
     steps_frame,
 )
 from pipeline.transitions.topology import StateMap
@@ -204,7 +204,7 @@ def _inferred(
         end_hi = np.where(next_t0 < NEVER, next_t0, np.minimum(t_end, t[-1]) + window)
     else:
         start_lo, end_lo, end_hi = t0, t_end, t_end
-    state, next_state = read_states(
+    state, next_state = states_around(
         bag,
         state_map,
         start=(start_lo, t0),

@@ -60,10 +60,10 @@ __all__ = [
     "SegmentSummary",
     "bump_intervals",
     "moving_average",
-    "read_states",
     "recorded_actions",
     "robot_labels",
     "sector",
+    "states_around",
     "steps_frame",
     "write_steps",
 ]
@@ -266,7 +266,7 @@ def recorded_actions(
         end_lo = np.where(t_next < NEVER, np.maximum(end_at, t_next - window), end_at)
     else:
         end_lo = end_hi = end_at
-    state, next_state = read_states(
+    state, next_state = states_around(
         bag,
         state_map,
         start=(start_lo, command_t),
@@ -295,7 +295,7 @@ def recorded_actions(
     )
 
 
-def read_states(
+def states_around(
     bag: Bag,
     state_map: StateMap,
     *,
