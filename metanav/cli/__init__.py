@@ -43,7 +43,7 @@ def main(argv: list[str] | None = None) -> int:
     except MetanavError as err:
         if debug or DEBUG["enabled"]:
             raise
-        sys.stderr.write(f"error: {err}\n")
+        sys.stderr.write(f"error: {_one_line(err)}\n")
         return 1
     except KeyboardInterrupt:
         sys.stderr.write("error: interrupted\n")
@@ -52,11 +52,16 @@ def main(argv: list[str] | None = None) -> int:
         if debug or DEBUG["enabled"]:
             raise
         sys.stderr.write(
-            f"error: internal error {type(err).__name__}: {err} "
+            f"error: internal error {type(err).__name__}: {_one_line(err)} "
             "(a bug in metanav; run with --debug for the traceback)\n"
         )
         return 2
     return 0
+
+
+def _one_line(err: BaseException) -> str:
+    """The message on one line: a library's text quoted in it may span several."""
+    return " ".join(line.strip() for line in str(err).splitlines() if line.strip())
 
 
 def console() -> None:

@@ -85,9 +85,12 @@ def ingest_command(  # noqa: PLR0917 - typer reads the parameters
     if summary.dropped:
         say("dropped: " + ", ".join(f"{k} {v}" for k, v in summary.dropped.items()))
     for lost in summary.lost:
+        count = f", {sum(n for _, n in lost.messages)} messages" if lost.messages else ""
         say(
             f"lost: {lost.bag} from {lost.start_ns} to {lost.end_ns or 'the end'} "
-            f"(byte {lost.byte_offset}): {lost.reason}"
+            f"(byte {lost.byte_offset}{count}): {lost.reason}"
         )
+    for reconciliation in summary.inexact():
+        say(f"not exact: {reconciliation.describe()}")
     for warning in summary.warnings:
         say(f"warning: {warning}")

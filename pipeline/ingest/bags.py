@@ -18,18 +18,21 @@ typestore (:mod:`pipeline.ingest.typestores`).
 from __future__ import annotations
 
 import heapq
+import sqlite3
 import struct
 from collections.abc import Iterator, Sequence
 from contextlib import suppress
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+import apsw
 from rosbags.interfaces import MessageDefinitionFormat
 from rosbags.rosbag1 import Reader as Reader1
 from rosbags.rosbag1 import ReaderError as ReaderError1
 from rosbags.rosbag2 import Reader as Reader2
 from rosbags.rosbag2 import ReaderError as ReaderError2
 from rosbags.serde import SerdeError
+from rosbags.typesys import TypesysError
 
 from pipeline.errors import BagError
 from pipeline.ingest.chunks import (
@@ -74,7 +77,23 @@ _ROS1_MAGIC = b"#ROSBAG V2.0\n"
 _MCAP_MAGIC = b"\x89MCAP0\r\n"
 _SQLITE_MAGIC = b"SQLite format 3\x00"
 _FORMS = "a ROS 1 .bag, a ROS 2 bag folder (with metadata.yaml) or a .mcap file"
-_READ_ERRORS = (ReaderError1, ReaderError2, SerdeError, OSError, ValueError, struct.error, EOFError)
+#: What rosbags' readers (and the sqlite3 and decompression libraries under them) raise on a
+#: damaged file: each becomes our one-line error naming the file and the cause.
+_READ_ERRORS = (
+    ReaderError1,
+    ReaderError2,
+    SerdeError,
+    TypesysError,
+    OSError,
+    ValueError,
+    struct.error,
+    EOFError,
+    KeyError,
+    IndexError,
+    RuntimeError,
+    apsw.Error,
+    sqlite3.Error,
+)
 
 
 def merged_messages(
@@ -169,7 +188,9 @@ def _open_rosbags(
         for c in connections
         if c.msgdef.format in fmt
     ]
-    store = build_typestore(definitions, fallback, extra, path, {c.msgtype for c in connections})
+    store, unparsed = build_typestore(
+        definitions, fallback, extra, path, {c.msgtype for c in connections}
+    )
     topics: dict[str, TopicInfo] = {}
     for c in connections:
         known = topics.get(c.topic)
@@ -203,7 +224,7 @@ def _open_rosbags(
         def planner(wanted: set[str]) -> ChunkPlan | None:
             return mcap_plan(Path(mcap.path), mcap, wanted)
 
-    return Recording(
+    recording = Recording(
         path=path,
         kind=kind,
         encoding=encoding,
@@ -215,6 +236,8 @@ def _open_rosbags(
         close=reader.close,
         planner=planner,
     )
+    recording.unparsed = unparsed
+    return recording
 
 
 def _open_ros1(path: Path, fallback: Typestore, extra: Typesdict, *, salvage: bool) -> Recording:
@@ -223,7 +246,7 @@ def _open_ros1(path: Path, fallback: Typestore, extra: Typesdict, *, salvage: bo
     chunks overlap in time)."""
     try:
         connections, chunk_infos = ros1_connections(path)
-    except (*_READ_ERRORS, KeyError) as err:
+    except _READ_ERRORS as err:
         if salvage:
             return open_ros1_salvage(path, fallback, extra)
         raise _damaged(path, err) from err
@@ -231,7 +254,14 @@ def _open_ros1(path: Path, fallback: Typestore, extra: Typesdict, *, salvage: bo
     for _, _, _, per_conn in chunk_infos:
         for conn, n in per_conn.items():
             counts[conn] = counts.get(conn, 0) + n
-    topic_of, topics, store = ros1_catalogue(path, connections, counts, fallback, extra)
+    try:
+        topic_of, topics, store, unparsed = ros1_catalogue(
+            path, connections, counts, fallback, extra
+        )
+    except BagError:
+        if salvage:
+            return open_ros1_salvage(path, fallback, extra)
+        raise
 
     lost: list[LostRange] = []  # the recording's, once made
 
@@ -258,7 +288,7 @@ def _open_ros1(path: Path, fallback: Typestore, extra: Typesdict, *, salvage: bo
                     strict=True,
                 ):
                     yield t, topic_of[cid], data[start:end].tobytes()
-        except (*_READ_ERRORS, KeyError) as err:
+        except _READ_ERRORS as err:
             raise _damaged(path, err, "while reading messages") from err
 
     starts = [s for _, s, _, _ in chunk_infos]
@@ -276,6 +306,7 @@ def _open_ros1(path: Path, fallback: Typestore, extra: Typesdict, *, salvage: bo
         planner=planner,
     )
     recording.lost = lost
+    recording.unparsed = unparsed
     return recording
 
 

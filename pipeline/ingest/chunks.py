@@ -47,13 +47,15 @@ _CHUNK_ERRORS = (OSError, ValueError, EOFError, RuntimeError, struct.error, Inde
 
 
 class LostRange(NamedTuple):
-    """A stretch of a damaged recording that could not be read (``end_ns`` None: to the end)."""
+    """A stretch of a damaged recording that could not be read (``end_ns`` None: to the end),
+    and, where the bag's index tells, the messages lost in it per topic (None: not known)."""
 
     bag: str
     start_ns: int | None
     end_ns: int | None
     byte_offset: int
     reason: str
+    messages: tuple[tuple[str, int], ...] | None = None  #: (topic, messages lost)
 
 
 class Block(NamedTuple):
@@ -76,6 +78,7 @@ class _Chunk(NamedTuple):
     start_ns: int
     end_ns: int
     messages: int  # of the wanted connections
+    counts: dict[int, int]  # messages per wanted connection or channel (the chunk's own count)
 
 
 class ChunkPlan(NamedTuple):
@@ -160,7 +163,13 @@ def ros1_plan(
     """``topics``: the wanted connections (id -> topic)."""
     ids = set(topics)
     chunks = [
-        _Chunk(pos, start, end, sum(counts.get(i, 0) for i in ids))
+        _Chunk(
+            pos,
+            start,
+            end,
+            sum(counts.get(i, 0) for i in ids),
+            {i: counts[i] for i in ids if counts.get(i, 0)},
+        )
         for pos, start, end, counts in chunk_infos
         if any(counts.get(i, 0) for i in ids)
     ]
@@ -182,6 +191,7 @@ def mcap_plan(path: Path, storage: Any, wanted: set[str]) -> ChunkPlan | None:
             c.message_start_time,
             c.message_end_time,
             sum(c.channel_count.get(i, 0) for i in ids),
+            {i: c.channel_count[i] for i in ids if c.channel_count.get(i, 0)},
         )
         for c in storage.chunks
         if any(c.channel_count.get(i, 0) for i in ids)
@@ -290,7 +300,9 @@ def read_blocks(
     chunks, whichever comes first, so that a sparse topic does not hold many chunks).
 
     A chunk that cannot be read raises :class:`BagError` (file, byte offset, time range), or,
-    given a ``lost`` list (salvage), is skipped and recorded there.
+    given a ``lost`` list (salvage), is skipped and recorded there with its message count. So is
+    a chunk whose index records list fewer messages than the chunk info counts (its index
+    damaged): what is listed is read, the rest is recorded as lost.
     """
     pending: list[_Part] = []
     count = size = 0
@@ -311,9 +323,37 @@ def read_blocks(
                     )
                     raise BagError(msg) from err
                 lost.append(
-                    LostRange(str(plan.path), chunk.start_ns, chunk.end_ns, chunk.pos, cause)
+                    LostRange(
+                        str(plan.path),
+                        chunk.start_ns,
+                        chunk.end_ns,
+                        chunk.pos,
+                        cause,
+                        _by_topic(plan, chunk.counts),
+                    )
                 )
                 continue
+            missing = _unlisted(chunk, part[4])
+            if missing:
+                n, total = sum(missing.values()), sum(chunk.counts.values())
+                cause = f"its index lists {total - n} of the {total} messages the chunk info counts"
+                if lost is None:
+                    msg = (
+                        f"{str(plan.path)!r} is corrupt at byte {chunk.pos} (the chunk of "
+                        f"{chunk.start_ns}..{chunk.end_ns} ns): {cause}; run with --salvage to "
+                        "keep the rest"
+                    )
+                    raise BagError(msg)
+                lost.append(
+                    LostRange(
+                        str(plan.path),
+                        chunk.start_ns,
+                        chunk.end_ns,
+                        chunk.pos,
+                        cause,
+                        _by_topic(plan, missing),
+                    )
+                )
             pending.append(part)
             count += len(part[1])
             size += len(part[0])
@@ -323,6 +363,19 @@ def read_blocks(
                 yield block
     if pending:
         yield _join(pending)
+
+
+def _unlisted(chunk: _Chunk, ids: NDArray[np.int64]) -> dict[int, int]:
+    """Messages per connection that the chunk info counts and the chunk's index does not list."""
+    found = dict(zip(*(a.tolist() for a in np.unique(ids, return_counts=True)), strict=True))
+    return {i: n - found.get(i, 0) for i, n in chunk.counts.items() if n > found.get(i, 0)}
+
+
+def _by_topic(plan: ChunkPlan, counts: dict[int, int]) -> tuple[tuple[str, int], ...]:
+    topics: dict[str, int] = {}
+    for i, n in counts.items():
+        topics[plan.topics[i]] = topics.get(plan.topics[i], 0) + n
+    return tuple(sorted(topics.items()))
 
 
 def _join(parts: list[_Part]) -> Block:

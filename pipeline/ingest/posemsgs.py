@@ -13,10 +13,12 @@ type differs from the standard one) goes through full deserialisation instead.
 from __future__ import annotations
 
 import itertools
+import struct
 from collections.abc import Sequence
 from typing import TYPE_CHECKING, Any, NamedTuple
 
 import numpy as np
+from rosbags.serde import SerdeError
 from rosbags.typesys import Stores, get_typestore
 
 if TYPE_CHECKING:
@@ -26,6 +28,7 @@ if TYPE_CHECKING:
     from pipeline.ingest.typestores import Encoding
 
 __all__ = [
+    "DECODE_ERRORS",
     "POSE_TYPES",
     "PoseBatch",
     "decode_pose_block",
@@ -36,6 +39,9 @@ __all__ = [
     "words",
     "yaw_of",
 ]
+
+#: What deserialising a damaged message raises: such a message is counted ``malformed``.
+DECODE_ERRORS = (SerdeError, struct.error, ValueError, IndexError, OverflowError)
 
 #: Pose message types and where the pose sits: after the header (and the child frame id).
 POSE_TYPES = {
@@ -257,12 +263,19 @@ def decode_pose_block(
     yaws = yaw_of(values[valid, 3:7])
     frames = codes[valid]
     malformed = int((~valid).sum())
-    slow = np.flatnonzero(~ok)
+    extra = []
+    readable = []
+    for i in np.flatnonzero(~ok).tolist():
+        try:
+            extra.append(
+                _slow_pose(deserialize(buf[starts[i] : ends[i]].tobytes(), msgtype), shape)
+            )
+        except DECODE_ERRORS:  # a damaged message: counted, like those of the fast path
+            malformed += 1
+            continue
+        readable.append(i)
+    slow = np.array(readable, np.int64)
     if len(slow):
-        extra = [
-            _slow_pose(deserialize(buf[starts[i] : ends[i]].tobytes(), msgtype), shape)
-            for i in slow.tolist()
-        ]
         base = len(names)
         names.extend(sorted({e[4] for e in extra}))
         index = {name: base + k for k, name in enumerate(names[base:])}

@@ -46,6 +46,7 @@ from pipeline.ingest.bags import merged_messages, open_recording
 from pipeline.ingest.chunks import ChunkPlan, LostRange, read_blocks
 from pipeline.ingest.options import IngestOptions
 from pipeline.ingest.posemsgs import decode_pose_block, standard_layout
+from pipeline.ingest.reconcile import Reconciliation, reconcile
 from pipeline.ingest.recording import Recording
 from pipeline.ingest.run import IngestRun
 from pipeline.ingest.sources import PoseSource, carries, choose_pose_source
@@ -87,11 +88,19 @@ class IngestSummary:
     sessions: tuple[tuple[str, ...], ...] = ()
     """The bags that make one recording session, to be segmented together: a bag alone, or
     bags on overlapping clocks that only together hold the pose source and the events."""
+    reconciliation: tuple[Reconciliation, ...] = ()
+    """Each bag's topics read: counted by the bag = read + lost by cause
+    (:mod:`pipeline.ingest.reconcile`)."""
 
     def to_dict(self) -> dict[str, Any]:
         raw = asdict(self)
         raw["lost"] = [r._asdict() for r in self.lost]
+        raw["reconciliation"] = [r._asdict() for r in self.reconciliation]
         return json_safe(raw)
+
+    def inexact(self) -> tuple[Reconciliation, ...]:
+        """The reconciliations that are not exact: where messages were lost or not counted."""
+        return tuple(r for r in self.reconciliation if not r.exact)
 
 
 def ingest(
@@ -184,7 +193,7 @@ def _stream(
             raise NoPoseSourceError(msg)
         summary = _summary(run, poses.rows, events.rows)
         names = tuple(tuple(recordings[i].name for i in group) for group in together)
-        summary = replace(summary, sessions=names)
+        summary = replace(summary, sessions=names, reconciliation=_reconciliation(run, wanted))
         poses_prov.summary = events_prov.summary = summary.to_dict()
         poses_prov.inputs = events_prov.inputs = hashing.result()
     return summary
@@ -224,6 +233,9 @@ def _by_chunks(
         pose_ids = np.array([i for i, t in plan.topics.items() if t in pose_topics], np.int64)
         lost = recording.lost if run.options.salvage else None
         for block in read_blocks(plan, batch, lost=lost):
+            ids, counts = np.unique(block.ids, return_counts=True)
+            for i, n in zip(ids.tolist(), counts.tolist(), strict=True):
+                run.read[index, plan.topics[i]] += n
             is_pose = np.isin(block.ids, pose_ids)
             if run.chain is not None:
                 tf = decode_tf_block(
@@ -283,8 +295,10 @@ def _by_messages(
     batch = run.options.batch_size
     pending = 0
     raws, t_logs, seqs = run.raws, run.t_logs, run.seqs
+    read = run.read
     # the hot loop: one append per pose message, decoding is done per batch
     for done, (t, index, topic, raw) in enumerate(merged_messages(streams)):
+        read[index, topic] += 1
         if topic in pose_topics:
             raws[index].append(raw)
             t_logs[index].append(t)
@@ -301,6 +315,17 @@ def _by_messages(
     poses.write(run.flush_poses())
     events.write(run.flush_events())
     advance(pending)
+
+
+def _reconciliation(run: IngestRun, wanted: set[str]) -> tuple[Reconciliation, ...]:
+    """Each bag's wanted topics: its own count against what was read and what was lost."""
+    found = []
+    for index, r in enumerate(run.recordings):
+        lost = list(dict.fromkeys(r.lost))  # a stream read twice records its damage twice
+        for topic in sorted(wanted & set(r.topics)):
+            indexed = r.topics[topic].messages if r.indexed else None
+            found.append(reconcile(r.name, topic, indexed, run.read[index, topic], lost))
+    return tuple(found)
 
 
 def _summary(run: IngestRun, poses: int, events: int) -> IngestSummary:

@@ -9,7 +9,7 @@ from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, NamedTuple
 
-from pipeline.errors import UnknownTypeError
+from pipeline.errors import BagError, UnknownTypeError
 from pipeline.ingest.chunks import ChunkPlan, LostRange
 from pipeline.ingest.typestores import Encoding, build_typestore, full_msgtype
 
@@ -66,6 +66,10 @@ class Recording:
         self.start_ns = start_ns
         self.end_ns = end_ns
         self.lost: list[LostRange] = []
+        #: whether the topics' counts are the bag's own (index, metadata), not a salvage scan's
+        self.indexed = True
+        #: the types whose definition in the bag does not parse (type -> why), left out
+        self.unparsed: dict[str, str] = {}
         self._close = close
         self._planner = planner
 
@@ -100,6 +104,12 @@ class Recording:
 
     def require_type(self, msgtype: str, topic: str) -> None:
         """Refuse a type the typestore cannot deserialise, saying how to supply it."""
+        if msgtype in self.unparsed and msgtype not in self.typestore.types:
+            msg = (
+                f"{self.name!r}: the bag's definition of {msgtype!r} (topic {topic!r}) does not "
+                f"parse ({self.unparsed[msgtype]}); give it with --msg-dir"
+            )
+            raise UnknownTypeError(msg)
         if msgtype not in self.typestore.types:
             pkg, _, name = msgtype.rpartition("/msg/")
             msg = (
@@ -122,19 +132,28 @@ def ros1_catalogue(
     counts: dict[int, int],
     fallback: Typestore,
     extra: Typesdict,
-) -> tuple[dict[int, str], dict[str, TopicInfo], Typestore]:
+) -> tuple[dict[int, str], dict[str, TopicInfo], Typestore, dict[str, str]]:
     """A ROS 1 bag's topic of each connection, its topics (``counts``: messages per
-    connection) and its typestore, from the connection headers."""
-    topic_of = {c: f["topic"].decode() for c, f in connections.items()}
-    type_of = {c: full_msgtype(f["type"].decode()) for c, f in connections.items()}
+    connection), its typestore and the types whose definition does not parse, from the
+    connection headers. A header without topic or type (damage) raises :class:`BagError`."""
+    for c, f in connections.items():
+        if "topic" not in f or "type" not in f:
+            missing = "topic" if "topic" not in f else "type"
+            msg = (
+                f"{str(path)!r} is corrupt: the header of connection {c} has no {missing!r}; "
+                "run with --salvage to skip the connection"
+            )
+            raise BagError(msg)
+    topic_of = {c: f["topic"].decode(errors="replace") for c, f in connections.items()}
+    type_of = {c: full_msgtype(f["type"].decode(errors="replace")) for c, f in connections.items()}
     definitions = [
         (type_of[c], "msg", f.get("message_definition", b"").decode(errors="replace"))
         for c, f in connections.items()
     ]
-    store = build_typestore(definitions, fallback, extra, path, set(type_of.values()))
+    store, unparsed = build_typestore(definitions, fallback, extra, path, set(type_of.values()))
     topics: dict[str, TopicInfo] = {}
     for c in connections:
         known = topics.get(topic_of[c])
         total = counts.get(c, 0) + (known.messages if known else 0)
         topics[topic_of[c]] = TopicInfo(topic_of[c], type_of[c], total)
-    return topic_of, topics, store
+    return topic_of, topics, store, unparsed

@@ -98,6 +98,8 @@ class IngestRun:
         self.chain = TfChain(source.chain, source.static) if source.chain else None
         self.event_kinds = options.event_topics()
         self.dropped: Counter[str] = Counter()
+        #: messages read per (bag index, topic), for the count reconciliation
+        self.read: Counter[tuple[int, str]] = Counter()
         self.events_by_kind: Counter[str] = Counter()
         self.bag_poses = [0] * len(recordings)
         self.bag_events = [0] * len(recordings)

@@ -141,7 +141,8 @@ def open_ros1_salvage(path: Path, fallback: Typestore, extra: Typesdict) -> Reco
         counts[conn] = counts.get(conn, 0) + 1
         first = t if first is None else min(first, t)
         last = t if last is None else max(last, t)
-    topic_of, topics, store = ros1_catalogue(path, connections, counts, fallback, extra)
+    complete = {c: f for c, f in connections.items() if "topic" in f and "type" in f}
+    topic_of, topics, store, unparsed = ros1_catalogue(path, complete, counts, fallback, extra)
 
     def stream(wanted: set[str]) -> Iterator[RawMessage]:
         ids = {c for c, topic in topic_of.items() if topic in wanted}
@@ -160,6 +161,8 @@ def open_ros1_salvage(path: Path, fallback: Typestore, extra: Typesdict) -> Reco
         close=lambda: None,
     )
     recording.lost = damage.lost
+    recording.indexed = not damage.lost  # else the scan counted only what it could read
+    recording.unparsed = unparsed
     return recording
 
 
@@ -170,7 +173,7 @@ def _mcap_records(stream: IO[bytes], damage: _Damage) -> Iterator[Any]:
     reader = StreamReader(stream, skip_magic=False, record_size_limit=1 << 31)
     try:
         yield from reader.records
-    except (McapError, EOFError, struct.error, ValueError, OSError, RuntimeError) as err:
+    except (McapError, EOFError, struct.error, ValueError, OSError, RuntimeError, KeyError) as err:
         damage.fail(stream.tell(), f"{type(err).__name__}: {err}".rstrip(": "))
     damage.finish()
 
@@ -215,11 +218,11 @@ def open_mcap_stream(path: Path, fallback: Typestore, extra: Typesdict, salvage:
         for c in channels.values()
     }
     definitions = [
-        (type_of[c.id], forms[s.encoding], s.data.decode())
+        (type_of[c.id], forms[s.encoding], s.data.decode(errors="replace"))
         for c in channels.values()
         if (s := schemas.get(c.schema_id)) is not None and s.encoding in forms
     ]
-    store = build_typestore(definitions, fallback, extra, path, set(type_of.values()))
+    store, unparsed = build_typestore(definitions, fallback, extra, path, set(type_of.values()))
     topics: dict[str, TopicInfo] = {}
     for c in channels.values():
         known = topics.get(c.topic)
@@ -245,4 +248,6 @@ def open_mcap_stream(path: Path, fallback: Typestore, extra: Typesdict, salvage:
         close=lambda: None,
     )
     recording.lost = damage.lost
+    recording.indexed = not damage.lost  # else the scan counted only what it could read
+    recording.unparsed = unparsed
     return recording

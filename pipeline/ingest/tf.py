@@ -19,7 +19,7 @@ from typing import TYPE_CHECKING, Any, NamedTuple
 
 import numpy as np
 
-from pipeline.ingest.posemsgs import PoseBatch, frame_names, u32, words, yaw_of
+from pipeline.ingest.posemsgs import DECODE_ERRORS, PoseBatch, frame_names, u32, words, yaw_of
 
 if TYPE_CHECKING:
     from numpy.typing import NDArray
@@ -163,7 +163,7 @@ def decode_tf(
                 rows = _tf_ros1(raw) if encoding == "ros1" else _tf_cdr(raw)
             else:
                 rows = _tf_slow(deserialize(raw, msgtype))
-        except (struct.error, UnicodeDecodeError, IndexError):
+        except DECODE_ERRORS:
             malformed += 1
             continue
         for stamp, parent, child, vals in rows:

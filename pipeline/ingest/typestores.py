@@ -16,7 +16,7 @@ from typing import TYPE_CHECKING, Literal
 from rosbags.typesys import Stores, TypesysError, get_types_from_idl, get_types_from_msg
 from rosbags.typesys import get_typestore as _get_typestore
 
-from pipeline.errors import BagError, UnknownTypeError
+from pipeline.errors import BagError
 
 if TYPE_CHECKING:
     from rosbags.interfaces.typing import Typesdict
@@ -83,34 +83,49 @@ def build_typestore(
     extra: Typesdict,
     path: Path,
     needed: set[str],
-) -> Typestore:
+) -> tuple[Typestore, dict[str, str]]:
     """A typestore: the bag's own definitions, then --msg-dir types, then (only when a type of
-    the bag is still missing: registering a whole store is slow) the fallback store."""
-    types: Typesdict = {}
+    the bag is still missing: registering a whole store is slow) the fallback store; and the
+    types whose definition in the bag does not parse or contradicts another (type -> why).
+
+    Such a definition (damaged, or of a type no reader here needs, such as a service event) is
+    left out, not raised: it matters only if its topic is read, and
+    :meth:`pipeline.ingest.recording.Recording.require_type` then names it. Nor is it replaced
+    from the fallback store: a damaged definition is not silently swapped for a standard one.
+    """
+    store = _get_typestore(Stores.EMPTY)
+    unparsed: dict[str, str] = {}
     for msgtype, form, text in definitions:
         try:
-            if form == "msg":
-                types.update(get_types_from_msg(text, msgtype))
-            elif form == "idl":
-                sep = "=" * 80 + "\n"
-                parts = text.split(sep)[1:] if text.startswith(f"{sep}IDL: ") else [text]
-                for part in parts:
-                    types.update(
-                        get_types_from_idl(
-                            part.split("\n", 1)[1] if part.startswith("IDL: ") else part
-                        )
-                    )
-        except TypesysError as err:
-            msg = (
-                f"{str(path)!r}: the bag's definition of {msgtype!r} does not parse ({err}); "
-                "give it with --msg-dir"
-            )
-            raise UnknownTypeError(msg) from err
-    for name, definition in extra.items():
-        types.setdefault(name, definition)
-    if needed - types.keys() - {"builtin_interfaces/msg/Time", "builtin_interfaces/msg/Duration"}:
+            types = _parse(form, text, msgtype)
+            store.register(types)
+        except (TypesysError, ValueError, KeyError, IndexError) as err:
+            unparsed.setdefault(msgtype, _first_line(err))
+    known = set(store.fielddefs)
+    rest = {n: d for n, d in extra.items() if n not in known}
+    if needed - known - rest.keys() - unparsed.keys():
         for name, definition in fallback.fielddefs.items():
-            types.setdefault(name, definition)
-    store = _get_typestore(Stores.EMPTY)
-    store.register(types)
-    return store
+            if name not in known and name not in unparsed:
+                rest.setdefault(name, definition)
+    store.register(rest)  # no name of it is in the store: nothing to contradict
+    return store, unparsed
+
+
+def _parse(form: str, text: str, msgtype: str) -> Typesdict:
+    if form == "msg":
+        return get_types_from_msg(text, msgtype)
+    types: Typesdict = {}
+    sep = "=" * 80 + "\n"
+    parts = text.split(sep)[1:] if text.startswith(f"{sep}IDL: ") else [text]
+    for part in parts:
+        types.update(
+            get_types_from_idl(part.split("\n", 1)[1] if part.startswith("IDL: ") else part)
+        )
+    return types
+
+
+def _first_line(err: BaseException, limit: int = 120) -> str:
+    """The cause, on one line: rosbags quotes a whole definition that does not parse."""
+    lines = [line.strip() for line in str(err).splitlines() if line.strip()]
+    line = lines[0] if lines else type(err).__name__
+    return line if len(line) <= limit else line[: limit - 3] + "..."
