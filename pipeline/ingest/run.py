@@ -2,8 +2,8 @@
 
 :mod:`pipeline.ingest.read` reads the bags and feeds this: pose messages are gathered per bag and
 decoded per batch (or composed through the tf chain), cleaned (:class:`Cleaner`: NaN,
-duplicate and out-of-order stamps dropped and counted) and turned into rows of the ``poses``
-schema; event messages are decoded one by one into rows of the ``events`` schema.
+isolated outlier, duplicate and out-of-order stamps dropped and counted) and turned into rows of
+the ``poses`` schema; event messages are decoded one by one into rows of the ``events`` schema.
 """
 
 from __future__ import annotations
@@ -20,6 +20,7 @@ from pipeline.ingest.posemsgs import PoseBatch, decode_poses, standard_layout
 from pipeline.ingest.recording import Recording
 from pipeline.ingest.sources import PoseSource
 from pipeline.ingest.tf import TfBatch, TfChain, decode_tf
+from pipeline.ingest.timeorder import StampOutliers
 
 if TYPE_CHECKING:
     from pipeline.ingest.options import IngestOptions
@@ -34,16 +35,21 @@ _NEVER = -(2**63)
 
 @dataclass
 class Cleaner:
-    """Drops NaN, duplicate and out-of-order poses, keeping its state across batches."""
+    """Drops NaN poses, isolated outlier stamps (:mod:`pipeline.ingest.timeorder`), then
+    duplicate and out-of-order ones, keeping its state across batches."""
 
     basis: str
     last_t: int = _NEVER
     dropped: Counter[str] = field(default_factory=Counter)
+    outliers: StampOutliers = field(default_factory=StampOutliers)
 
     def clean(self, batch: PoseBatch, t: np.ndarray) -> np.ndarray:
         finite = np.isfinite(batch.x) & np.isfinite(batch.y) & np.isfinite(batch.yaw)
         self.dropped["nan"] += int((~finite).sum())
         keep = np.flatnonzero(finite)
+        outlier = self.outliers.flag(t[keep])
+        self.dropped["outlier_stamp"] += int(outlier.sum())
+        keep = keep[~outlier]
         tk = t[keep]
         if len(tk) == 0:
             return keep
@@ -120,6 +126,7 @@ class IngestRun:
             self.chain = TfChain(self.source.chain, self.source.static)
         if self.cleaner is not None:
             self.cleaner.last_t = _NEVER
+            self.cleaner.outliers = StampOutliers()
 
     def add_event(self, t: int, index: int, topic: str, raw: bytes) -> None:
         kind = self.event_kinds.get(topic)
