@@ -212,9 +212,12 @@ def _alarm(signum: int, frame: Any) -> None:
     raise _TimeoutError
 
 
-def ingest_mutant(mutant: Mutant, out: Path, *, salvage: bool) -> Outcome:
-    """Ingest one mutant through the CLI and classify what it gave."""
+def ingest_mutant(mutant: Mutant, out: Path, *, salvage: bool, cli: bool = True) -> Outcome:
+    """Ingest one mutant through the CLI (or, ``cli=False``, the library call, whose errors
+    are judged by their message as the CLI prints it) and classify what it gave."""
     from metanav.cli import main
+    from metanav.core.errors import MetanavError
+    from pipeline.ingest.read import IngestOptions, ingest
 
     argv = ["ingest", str(mutant.path), "-o", str(out)]
     if salvage:
@@ -225,10 +228,21 @@ def ingest_mutant(mutant: Mutant, out: Path, *, salvage: bool) -> Outcome:
     signal.alarm(TIMEOUT_S)
     try:
         with contextlib.redirect_stderr(err):
-            rc = main(argv)
+            if cli:
+                rc = main(argv)
+            else:
+                try:
+                    ingest([mutant.path], out, IngestOptions(salvage=salvage), progress=False)
+                    rc = 0
+                except MetanavError as error:
+                    err.write(f"error: {error}\n")
+                    rc = 1
+                except Exception as error:  # noqa: BLE001 - what main() calls a bug
+                    err.write(f"error: internal error {type(error).__name__}: {error}\n")
+                    rc = 2
     except _TimeoutError:
         return Outcome(mutant, salvage, "hang", None, 0, err.getvalue())
-    except BaseException as escaped:
+    except BaseException as escaped:  # noqa: BLE001 - every escape is a finding
         text = f"{err.getvalue()}{type(escaped).__name__}: {escaped}"
         return Outcome(mutant, salvage, "traceback", None, 0, text)
     finally:

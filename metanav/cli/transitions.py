@@ -64,6 +64,16 @@ _SETTLE = typer.Option(
     "--settle",
     help="Seconds of rest before a command averaged to read the state (0: the single pose).",
 )
+_DWELL = typer.Option(
+    "--dwell",
+    help="Seconds: without an action topic, a shorter pause does not end an action; cut at "
+    "state changes, a shorter stay is jitter unless --dwell-distance is travelled in it.",
+)
+_DWELL_DISTANCE = typer.Option(
+    "--dwell-distance",
+    help="Metres: cut at state changes, a stay shorter than --dwell counts as a state if the "
+    "robot travels this far in it (a robot that drives through states; 0: --dwell alone).",
+)
 _SEG = SegmentOptions()
 _INGEST = IngestOptions()
 
@@ -113,6 +123,8 @@ def estimate_command(  # noqa: PLR0917 - typer reads the parameters
     smooth: Annotated[float, _SMOOTH] = _SEG.smooth,
     settle: Annotated[float, _SETTLE] = _SEG.settle,
     band: Annotated[float, _BAND] = _SEG.band,
+    dwell: Annotated[float, _DWELL] = _SEG.dwell,
+    dwell_distance: Annotated[float, _DWELL_DISTANCE] = _SEG.dwell_distance,
 ) -> None:
     """Segment poses and events into actions and count the transition table."""
     result = build_tables(
@@ -127,6 +139,8 @@ def estimate_command(  # noqa: PLR0917 - typer reads the parameters
             smooth=smooth,
             settle=settle,
             band=band,
+            dwell=dwell,
+            dwell_distance=dwell_distance,
         ),
     )
     for line in result.summary_lines():
@@ -158,6 +172,8 @@ def transitions_command(  # noqa: PLR0917 - typer reads the parameters
     smooth: Annotated[float, _SMOOTH] = _SEG.smooth,
     settle: Annotated[float, _SETTLE] = _SEG.settle,
     band: Annotated[float, _BAND] = _SEG.band,
+    dwell: Annotated[float, _DWELL] = _SEG.dwell,
+    dwell_distance: Annotated[float, _DWELL_DISTANCE] = _SEG.dwell_distance,
     pose_topic: Annotated[str | None, POSE_TOPIC] = None,
     typestore: Annotated[str | None, TYPESTORE] = None,
     msg_dir: Annotated[Path | None, MSG_DIR] = None,
@@ -188,6 +204,8 @@ def transitions_command(  # noqa: PLR0917 - typer reads the parameters
             smooth=smooth,
             settle=settle,
             band=band,
+            dwell=dwell,
+            dwell_distance=dwell_distance,
         ),
     )
     say(f"poses: {out / 'poses.parquet'} ({ingested.poses_written} from {ingested.pose_source})")

@@ -10,7 +10,9 @@ Two ways to cut the pose stream, chosen per bag (``SegmentOptions.infer_by``):
   millimetres);
 - at state changes, for a robot that drives on (a navigation stack, most robots' logs): an
   action is the stretch between two state changes, its direction the sector of its
-  displacement; stays shorter than ``dwell`` are jitter, not states.
+  displacement; stays shorter than ``dwell`` in which the robot travels less than
+  ``dwell_distance`` are jitter, not states (a fixed ``dwell`` alone discards the states of a
+  robot that crosses them in less: a Jackal at 1.5 m/s crosses a 0.7 m state in 0.47 s).
 
 ``auto`` takes the second for a bag with more than :data:`CHANGES_PER_STRETCH` state changes per
 stretch of activity between pauses.
@@ -47,7 +49,9 @@ def infer_actions(
 ) -> pd.DataFrame:
     """The inferred actions of one bag, cut at its pauses or at its state changes."""
     stretches = _stretches(bag, options)
-    entered = _held_entries(bag.t, bag.states, round(options.dwell * NS))
+    entered = _held_entries(
+        bag.t, bag.states, round(options.dwell * NS), bag.smooth, options.dwell_distance
+    )
     if _by_state_changes(len(entered), len(stretches[0]), options):
         summary.cut_at_state_changes.append(bag.name)
         return _between_state_changes(bag, entered, summary)
@@ -130,9 +134,15 @@ def _between_state_changes(
 
 
 def _held_entries(
-    t: NDArray[np.int64], states: NDArray[np.int32], dwell_ns: int
+    t: NDArray[np.int64],
+    states: NDArray[np.int32],
+    dwell_ns: int,
+    xy: NDArray[np.float64] | None = None,
+    dwell_m: float = 0.0,
 ) -> NDArray[np.intp]:
-    """Where the robot entered each state it then stayed in for at least ``dwell_ns``.
+    """Where the robot entered each state it then stayed in for at least ``dwell_ns``, or in
+    which it travelled at least ``dwell_m`` (along ``xy``, from the stay's first pose to its
+    last: the jump into the next state is not part of it).
 
     Shorter stays are jitter across a boundary (or a corner clipped) and do not count; an entry
     is the first pose of the new state after the last stay that counted, so that jitter as the
@@ -140,6 +150,10 @@ def _held_entries(
     runs = np.flatnonzero(np.concatenate([[True], states[1:] != states[:-1]]))
     until = np.append(t[runs[1:]], t[-1])
     held = (until - t[runs]) >= dwell_ns
+    if xy is not None and dwell_m > 0 and len(t) > 1:
+        path = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(xy, axis=0).T))])
+        last = np.append(runs[1:] - 1, len(t) - 1)
+        held |= (path[last] - path[runs]) >= dwell_m
     entries: list[int] = []
     current: int | None = None  # the state of the last stay that counted
     first_seen: dict[int, int] = {}  # since then: each state's first pose

@@ -92,7 +92,11 @@ class SegmentOptions:
     """Metres: a stop without a bump this close to the boundary ahead has crossed it."""
     dwell: float = 0.5
     """Seconds: without an action topic, a shorter pause does not end an action (and, cut at
-    state changes, a shorter stay in a state is not one)."""
+    state changes, a shorter stay in a state is not one, unless ``dwell_distance`` says so)."""
+    dwell_distance: float = 0.2
+    """Metres: cut at state changes, a stay shorter than ``dwell`` is a state all the same if
+    the robot travels this far in it (a robot driving through states faster than one per
+    ``dwell``); jitter across a boundary travels a few centimetres. 0: ``dwell`` alone."""
     rest_speed: float = 0.02
     """Metres per second under which the base is not driving (inferred actions only)."""
     rest_turn: float = 0.05
@@ -110,7 +114,15 @@ class SegmentOptions:
         if self.infer_by not in INFER_BY:
             msg = f"--infer-by must be one of {', '.join(INFER_BY)}, not {self.infer_by!r}"
             raise StepsError(msg)
-        for name in ("smooth", "settle", "band", "dwell", "rest_speed", "rest_turn"):
+        for name in (
+            "smooth",
+            "settle",
+            "band",
+            "dwell",
+            "dwell_distance",
+            "rest_speed",
+            "rest_turn",
+        ):
             value = getattr(self, name)
             if not (np.isfinite(value) and value >= 0):
                 msg = f"--{name.replace('_', '-')} must be a number >= 0, not {value!r}"
