@@ -237,12 +237,12 @@ def ingest_mutant(mutant: Mutant, out: Path, *, salvage: bool, cli: bool = True)
                 except MetanavError as error:
                     err.write(f"error: {error}\n")
                     rc = 1
-                except Exception as error:  # noqa: BLE001 - what main() calls a bug
+                except Exception as error:  # what main() calls a bug
                     err.write(f"error: internal error {type(error).__name__}: {error}\n")
                     rc = 2
     except _TimeoutError:
         return Outcome(mutant, salvage, "hang", None, 0, err.getvalue())
-    except BaseException as escaped:  # noqa: BLE001 - every escape is a finding
+    except BaseException as escaped:  # every escape is a finding
         text = f"{err.getvalue()}{type(escaped).__name__}: {escaped}"
         return Outcome(mutant, salvage, "traceback", None, 0, text)
     finally:
