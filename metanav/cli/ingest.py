@@ -80,6 +80,8 @@ def ingest_command(  # noqa: PLR0917 - typer reads the parameters
         f"poses: {summary.poses_written} in frame(s) {', '.join(summary.frames)}, "
         f"timed by {summary.time_basis} stamps -> {out_dir / 'poses.parquet'}"
     )
+    if len(summary.bags) > 1:
+        say("poses per bag: " + ", ".join(f"{b.bag} {b.poses}" for b in summary.bags))
     kinds = ", ".join(f"{k} {v}" for k, v in summary.events_by_kind.items()) or "none"
     say(f"events: {summary.events_written} ({kinds}) -> {out_dir / 'events.parquet'}")
     if summary.dropped:

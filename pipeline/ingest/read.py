@@ -7,11 +7,14 @@ map→…→base), then a PoseStamped topic, then an Odometry topic, then the tf
 ``tf:PARENT->CHILD`` (e.g. ``tf:world->turtle1``).
 
 Times. A pose's ``t`` is its header stamp, unless the source's stamps are unusable (zero, or
-coarser than the message rate so that many repeat: more than 5 % of the first batch), in which
-case the log (receive) time is used for the whole source and a warning says so. Events carry
-no header (std_msgs, kobuki_msgs/BumperEvent): their ``t`` is the log time. Poses with a NaN or
-infinite coordinate, or whose time repeats (``duplicate_stamp``) or goes back
-(``out_of_order``) against the last kept pose, are dropped and counted.
+coarser than the message rate so that many repeat: either more than 5 % of the first batch), in
+which case the log (receive) time is used for the whole source and a warning says so; a few zero
+stamps are outliers instead, dropped by the time-order rule (:mod:`pipeline.ingest.timeorder`).
+Events carry no header (std_msgs, kobuki_msgs/BumperEvent): their ``t`` is the log time. Poses
+with a NaN or infinite coordinate, an isolated outlier stamp (``outlier_stamp``), or whose time
+repeats (``duplicate_stamp``) or goes back (``out_of_order``) against the last kept pose, are
+dropped and counted. Each bag's topics read are reconciled with the bag's own counts
+(:mod:`pipeline.ingest.reconcile`); a bag of several that gives no pose is named in a warning.
 
 Several bags are read as one stream in log-time order. Bags that make one recording -- split
 into parts that follow one another within :data:`SPLIT_GAP_NS`, or with its topics written to
@@ -328,11 +331,31 @@ def _reconciliation(run: IngestRun, wanted: set[str]) -> tuple[Reconciliation, .
     return tuple(found)
 
 
+def _no_pose(run: IngestRun) -> list[str]:
+    """A warning naming each bag that gave no pose (the pose source is one for all bags)."""
+    notes = []
+    for index, r in enumerate(run.recordings):
+        if run.bag_poses[index]:
+            continue
+        if carries(r, run.source):
+            why = f"every {run.source.name!r} pose of it was dropped (see 'dropped')"
+        else:
+            topics = " or ".join(repr(t) for t in run.source.topics)
+            why = (
+                f"it has no {topics} (the pose source chosen for all bags); it has "
+                f"{r.describe_topics()}; ingest it on its own, or name its source with pose_topic="
+            )
+        notes.append(f"{r.name!r} gave no pose: {why}")
+    return notes
+
+
 def _summary(run: IngestRun, poses: int, events: int) -> IngestSummary:
     dropped = Counter(run.dropped)
     if run.cleaner is not None:
         dropped.update(run.cleaner.dropped)
     lost = tuple(dict.fromkeys(r for rec in run.recordings for r in rec.lost))  # read twice
+    if len(run.recordings) > 1:
+        run.warnings.extend(_no_pose(run))
     if lost:
         run.warnings.append(
             f"salvaged: {len(lost)} damaged stretch(es) lost; see 'lost' for their time ranges"

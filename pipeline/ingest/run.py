@@ -71,7 +71,7 @@ def _time_basis(option: str, batch: PoseBatch, source: str, warnings: list[str])
         return "header"
     zero = int((stamps == 0).sum())
     repeats = int((np.diff(stamps) <= 0).sum()) if len(stamps) > 1 else 0
-    if zero or repeats > 0.05 * len(stamps):
+    if zero > 0.05 * len(stamps) or repeats > 0.05 * len(stamps):  # a few: outliers (timeorder)
         why = f"{zero} zero stamps" if zero else f"{repeats} of {len(stamps)} stamps repeat"
         warnings.append(
             f"{source}: header stamps are unusable ({why}); poses are timed by log time"

@@ -128,4 +128,6 @@ def _first_line(err: BaseException, limit: int = 120) -> str:
     """The cause, on one line: rosbags quotes a whole definition that does not parse."""
     lines = [line.strip() for line in str(err).splitlines() if line.strip()]
     line = lines[0] if lines else type(err).__name__
+    if line == "Could not parse:" and len(lines) > 2 and lines[2].isdigit():
+        line = f"it cannot be parsed at character {lines[2]}"  # the lines between quote it
     return line if len(line) <= limit else line[: limit - 3] + "..."
