@@ -78,14 +78,19 @@ def ingest_command(  # noqa: PLR0917 - typer reads the parameters
         f"poses: {summary.poses_written} in frame(s) {', '.join(summary.frames)}, "
         f"timed by {summary.time_basis} stamps -> {out_dir / 'poses.parquet'}"
     )
+    if len(summary.bags) > 1:
+        say("poses per bag: " + ", ".join(f"{b.bag} {b.poses}" for b in summary.bags))
     kinds = ", ".join(f"{k} {v}" for k, v in summary.events_by_kind.items()) or "none"
     say(f"events: {summary.events_written} ({kinds}) -> {out_dir / 'events.parquet'}")
     if summary.dropped:
         say("dropped: " + ", ".join(f"{k} {v}" for k, v in summary.dropped.items()))
     for lost in summary.lost:
+        count = f", {sum(n for _, n in lost.messages)} messages" if lost.messages else ""
         say(
             f"lost: {lost.bag} from {lost.start_ns} to {lost.end_ns or 'the end'} "
-            f"(byte {lost.byte_offset}): {lost.reason}"
+            f"(byte {lost.byte_offset}{count}): {lost.reason}"
         )
+    for reconciliation in summary.inexact():
+        say(f"not exact: {reconciliation.describe()}")
     for warning in summary.warnings:
         say(f"warning: {warning}")

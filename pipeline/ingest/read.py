@@ -7,11 +7,14 @@ map→…→base), then a PoseStamped topic, then an Odometry topic, then the tf
 ``tf:PARENT->CHILD`` (e.g. ``tf:world->turtle1``).
 
 Times. A pose's ``t`` is its header stamp, unless the source's stamps are unusable (zero, or
-coarser than the message rate so that many repeat: more than 5 % of the first batch), in which
-case the log (receive) time is used for the whole source and a warning says so. Events carry
-no header (std_msgs, kobuki_msgs/BumperEvent): their ``t`` is the log time. Poses with a NaN or
-infinite coordinate, or whose time repeats (``duplicate_stamp``) or goes back
-(``out_of_order``) against the last kept pose, are dropped and counted.
+coarser than the message rate so that many repeat: either more than 5 % of the first batch), in
+which case the log (receive) time is used for the whole source and a warning says so; a few zero
+stamps are outliers instead, dropped by the time-order rule (:mod:`pipeline.ingest.timeorder`).
+Events carry no header (std_msgs, kobuki_msgs/BumperEvent): their ``t`` is the log time. Poses
+with a NaN or infinite coordinate, an isolated outlier stamp (``outlier_stamp``), or whose time
+repeats (``duplicate_stamp``) or goes back (``out_of_order``) against the last kept pose, are
+dropped and counted. Each bag's topics read are reconciled with the bag's own counts
+(:mod:`pipeline.ingest.reconcile`); a bag of several that gives no pose is named in a warning.
 
 Several bags are read as one stream in log-time order. Bags that make one recording -- split
 into parts that follow one another within :data:`SPLIT_GAP_NS`, or with its topics written to
@@ -49,6 +52,7 @@ from pipeline.ingest.bags import merged_messages, open_recording
 from pipeline.ingest.chunks import ChunkPlan, LostRange, read_blocks
 from pipeline.ingest.options import IngestOptions
 from pipeline.ingest.posemsgs import decode_pose_block, standard_layout
+from pipeline.ingest.reconcile import Reconciliation, reconcile
 from pipeline.ingest.recording import Recording
 from pipeline.ingest.run import IngestRun
 from pipeline.ingest.sources import PoseSource, carries, choose_pose_source
@@ -90,11 +94,19 @@ class IngestSummary:
     sessions: tuple[tuple[str, ...], ...] = ()
     """The bags that make one recording session, to be segmented together: a bag alone, or
     bags on overlapping clocks that only together hold the pose source and the events."""
+    reconciliation: tuple[Reconciliation, ...] = ()
+    """Each bag's topics read: counted by the bag = read + lost by cause
+    (:mod:`pipeline.ingest.reconcile`)."""
 
     def to_dict(self) -> dict[str, Any]:
         raw = asdict(self)
         raw["lost"] = [r._asdict() for r in self.lost]
+        raw["reconciliation"] = [r._asdict() for r in self.reconciliation]
         return json_safe(raw)
+
+    def inexact(self) -> tuple[Reconciliation, ...]:
+        """The reconciliations that are not exact: where messages were lost or not counted."""
+        return tuple(r for r in self.reconciliation if not r.exact)
 
 
 def ingest(
@@ -187,7 +199,7 @@ def _stream(
             raise NoPoseSourceError(msg)
         summary = _summary(run, poses.rows, events.rows)
         names = tuple(tuple(recordings[i].name for i in group) for group in together)
-        summary = replace(summary, sessions=names)
+        summary = replace(summary, sessions=names, reconciliation=_reconciliation(run, wanted))
         poses_prov.summary = events_prov.summary = summary.to_dict()
         poses_prov.inputs = events_prov.inputs = hashing.result()
     return summary
@@ -227,6 +239,9 @@ def _by_chunks(
         pose_ids = np.array([i for i, t in plan.topics.items() if t in pose_topics], np.int64)
         lost = recording.lost if run.options.salvage else None
         for block in read_blocks(plan, batch, lost=lost):
+            ids, counts = np.unique(block.ids, return_counts=True)
+            for i, n in zip(ids.tolist(), counts.tolist(), strict=True):
+                run.read[index, plan.topics[i]] += n
             is_pose = np.isin(block.ids, pose_ids)
             if run.chain is not None:
                 tf = decode_tf_block(
@@ -286,8 +301,10 @@ def _by_messages(
     batch = run.options.batch_size
     pending = 0
     raws, t_logs, seqs = run.raws, run.t_logs, run.seqs
+    read = run.read
     # the hot loop: one append per pose message, decoding is done per batch
     for done, (t, index, topic, raw) in enumerate(merged_messages(streams)):
+        read[index, topic] += 1
         if topic in pose_topics:
             raws[index].append(raw)
             t_logs[index].append(t)
@@ -306,11 +323,42 @@ def _by_messages(
     advance(pending)
 
 
+def _reconciliation(run: IngestRun, wanted: set[str]) -> tuple[Reconciliation, ...]:
+    """Each bag's wanted topics: its own count against what was read and what was lost."""
+    found = []
+    for index, r in enumerate(run.recordings):
+        lost = list(dict.fromkeys(r.lost))  # a stream read twice records its damage twice
+        for topic in sorted(wanted & set(r.topics)):
+            indexed = r.topics[topic].messages if r.indexed else None
+            found.append(reconcile(r.name, topic, indexed, run.read[index, topic], lost))
+    return tuple(found)
+
+
+def _no_pose(run: IngestRun) -> list[str]:
+    """A warning naming each bag that gave no pose (the pose source is one for all bags)."""
+    notes = []
+    for index, r in enumerate(run.recordings):
+        if run.bag_poses[index]:
+            continue
+        if carries(r, run.source):
+            why = f"every {run.source.name!r} pose of it was dropped (see 'dropped')"
+        else:
+            topics = " or ".join(repr(t) for t in run.source.topics)
+            why = (
+                f"it has no {topics} (the pose source chosen for all bags); it has "
+                f"{r.describe_topics()}; ingest it on its own, or name its source with pose_topic="
+            )
+        notes.append(f"{r.name!r} gave no pose: {why}")
+    return notes
+
+
 def _summary(run: IngestRun, poses: int, events: int) -> IngestSummary:
     dropped = Counter(run.dropped)
     if run.cleaner is not None:
         dropped.update(run.cleaner.dropped)
     lost = tuple(dict.fromkeys(r for rec in run.recordings for r in rec.lost))  # read twice
+    if len(run.recordings) > 1:
+        run.warnings.extend(_no_pose(run))
     if lost:
         run.warnings.append(
             f"salvaged: {len(lost)} damaged stretch(es) lost; see 'lost' for their time ranges"

@@ -2,8 +2,8 @@
 
 :mod:`pipeline.ingest.read` reads the bags and feeds this: pose messages are gathered per bag and
 decoded per batch (or composed through the tf chain), cleaned (:class:`Cleaner`: NaN,
-duplicate and out-of-order stamps dropped and counted) and turned into rows of the ``poses``
-schema; event messages are decoded one by one into rows of the ``events`` schema.
+isolated outlier, duplicate and out-of-order stamps dropped and counted) and turned into rows of
+the ``poses`` schema; event messages are decoded one by one into rows of the ``events`` schema.
 """
 
 from __future__ import annotations
@@ -20,6 +20,7 @@ from pipeline.ingest.posemsgs import PoseBatch, decode_poses, standard_layout
 from pipeline.ingest.recording import Recording
 from pipeline.ingest.sources import PoseSource
 from pipeline.ingest.tf import TfBatch, TfChain, decode_tf
+from pipeline.ingest.timeorder import StampOutliers
 
 if TYPE_CHECKING:
     from pipeline.ingest.options import IngestOptions
@@ -34,16 +35,21 @@ _NEVER = -(2**63)
 
 @dataclass
 class Cleaner:
-    """Drops NaN, duplicate and out-of-order poses, keeping its state across batches."""
+    """Drops NaN poses, isolated outlier stamps (:mod:`pipeline.ingest.timeorder`), then
+    duplicate and out-of-order ones, keeping its state across batches."""
 
     basis: str
     last_t: int = _NEVER
     dropped: Counter[str] = field(default_factory=Counter)
+    outliers: StampOutliers = field(default_factory=StampOutliers)
 
     def clean(self, batch: PoseBatch, t: np.ndarray) -> np.ndarray:
         finite = np.isfinite(batch.x) & np.isfinite(batch.y) & np.isfinite(batch.yaw)
         self.dropped["nan"] += int((~finite).sum())
         keep = np.flatnonzero(finite)
+        outlier = self.outliers.flag(t[keep])
+        self.dropped["outlier_stamp"] += int(outlier.sum())
+        keep = keep[~outlier]
         tk = t[keep]
         if len(tk) == 0:
             return keep
@@ -65,7 +71,7 @@ def _time_basis(option: str, batch: PoseBatch, source: str, warnings: list[str])
         return "header"
     zero = int((stamps == 0).sum())
     repeats = int((np.diff(stamps) <= 0).sum()) if len(stamps) > 1 else 0
-    if zero or repeats > 0.05 * len(stamps):
+    if zero > 0.05 * len(stamps) or repeats > 0.05 * len(stamps):  # a few: outliers (timeorder)
         why = f"{zero} zero stamps" if zero else f"{repeats} of {len(stamps)} stamps repeat"
         warnings.append(
             f"{source}: header stamps are unusable ({why}); poses are timed by log time"
@@ -98,6 +104,8 @@ class IngestRun:
         self.chain = TfChain(source.chain, source.static) if source.chain else None
         self.event_kinds = options.event_topics()
         self.dropped: Counter[str] = Counter()
+        #: messages read per (bag index, topic), for the count reconciliation
+        self.read: Counter[tuple[int, str]] = Counter()
         self.events_by_kind: Counter[str] = Counter()
         self.bag_poses = [0] * len(recordings)
         self.bag_events = [0] * len(recordings)
@@ -118,6 +126,7 @@ class IngestRun:
             self.chain = TfChain(self.source.chain, self.source.static)
         if self.cleaner is not None:
             self.cleaner.last_t = _NEVER
+            self.cleaner.outliers = StampOutliers()
 
     def add_event(self, t: int, index: int, topic: str, raw: bytes) -> None:
         kind = self.event_kinds.get(topic)

@@ -39,7 +39,8 @@ def test_names_become_the_flags_of_the_command_that_ran() -> None:
     assert in_flags("n_states=3 in '/runs/seed=1'", transitions) == "n_states=3 in '/runs/seed=1'"
     # a switch's "off" flag; names the command has no flag for keep their Python spelling
     assert in_flags("summary=False", ["figures", "out"]) == "--no-summary"
-    assert in_flags("dwell=-1.0", transitions) == "dwell=-1.0"
+    assert in_flags("dwell=-1.0", transitions) == "--dwell -1.0"
+    assert in_flags("rest_speed=-1.0", transitions) == "rest_speed=-1.0"  # no flag: as named
     # the per-command table: synth_explore's output is synth explore's --out
     assert in_flags("output='x.db'; pass force=True", ["--debug", "synth", "explore"]) == (
         "--out 'x.db'; pass --force"
