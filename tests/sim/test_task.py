@@ -50,10 +50,7 @@ def test_paper_tasks_load() -> None:
     arena = load_task(REPO / "data" / "tasks" / "paper_real_arena.toml", steps=3200)
     assert arena.steps == 3200
     assert [c.kind for c in arena.changes] == ["move_reward", "table"]
-    assert (
-        arena.changes[1].table
-        == (REPO.parent / "shared" / "data" / "realisticNavWorld_newGoal.json").resolve()
-    )
+    assert arena.changes[1].table == (REPO / "data" / "real-arena" / "newgoal").resolve()
 
 
 def test_paper_arena_task_validates_on_the_real_arena(shared_data: Path) -> None:
