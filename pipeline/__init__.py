@@ -1,9 +1,13 @@
-"""Recordings to tables: bags, pose sources and tf chains, ingest, the map, segmentation,
-estimation, trial traces and the reality-gap report.
+"""Recordings to tables, one subpackage per stage of the data flow.
+
+- :mod:`pipeline.ingest`: bags of every format, pose sources and tf chains -> poses and events;
+- :mod:`pipeline.transitions`: the map of states, the segmentation into actions and the estimate
+  of the transition table;
+- :mod:`pipeline.gap`: trial recordings or logs -> trial traces, and the reality-gap report.
 
 The stages' functions live in their modules (``pipeline.ingest.read.ingest``,
-``pipeline.transitions.segment.segment``, ...): a package attribute of the same name would
-hide the module.
+``pipeline.transitions.segment.segment``, ...): a package attribute of the same name would hide
+the module.
 """
 
 from __future__ import annotations
