@@ -37,6 +37,7 @@ from agents.metacontroller import MetaController
 from agents.mf import ModelFree
 from agents.params import PRESETS, Preset
 from metanav.core.table import TransitionTable
+from sim.engine import compiled_run
 from sim.errors import SimError
 from sim.task import Task, validate
 from sim.world import Step, World
@@ -214,8 +215,22 @@ def run_agent(
     validate(task, table)
     n_steps = task.steps if steps is None else int(steps)
     world_rng, decide_rng, mc_rng = (np.random.default_rng(s) for s in _streams(seed, 3))
+    setup = build_agent(agent, table.n_states, table.n_actions, rules)
+    # The paper's agents under cost "ops" run in the compiled engine (same trace, bit for bit).
+    compiled = compiled_run(
+        table,
+        task,
+        setup,
+        rules,
+        cost=cost,
+        n_steps=n_steps,
+        world_rng=world_rng,
+        decide_rng=decide_rng,
+        mc_rng=mc_rng,
+    )
+    if compiled is not None:
+        return compiled
     world = World(table, task, world_rng, rules.run)
-    setup = build_agent(agent, world.n_states, world.n_actions, rules)
     seed_experts(setup.experts, seed, first=3)
     return run_agent_in(
         world,

@@ -1,0 +1,236 @@
+"""The compiled run engine: which runs take :mod:`sim.kernel`, and the arrays it is given.
+
+:func:`sim.loop.run_agent` asks :func:`compiled_run` first; it returns None for a run the kernel
+does not do, and the Python loop runs it. The kernel does the paper's agents — MF only, MB only,
+MC-EC, MC-E and MC-Rnd, that is the experts :class:`agents.mf.ModelFree` and
+:class:`agents.mb.ModelBased` under any of the shipped criteria — with either preset (or any
+:class:`agents.params.Preset` built from their fields), under the ``ops`` cost model. Which agent
+is which is read from what :func:`sim.loop.build_agent` builds (the experts' and the criterion's
+classes and parameters), not from its name, so a re-registered name cannot be run as something
+else.
+
+Not compiled (the Python loop runs them, with the same results as before):
+
+- ``cost = "wall"``: the paper's measured inference time needs a clock around each inference;
+  the kernel has none, and a compiled inference's time would not be the Python expert's time
+  either (docs/engine.md says what a compiled step's wall cost would mean);
+- the DQN and any expert or criterion other than the shipped ones;
+- :func:`sim.loop.run_agent_in` (a caller's own world: the stand-in's trials).
+
+``METANAV_ENGINE=python`` in the environment turns the engine off (the reference loop for every
+run), e.g. to compare the two.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from agents.criteria import EntropyAndCost, EntropyOnly, Random, SingleExpert
+from agents.mb import ModelBased
+from agents.mf import ModelFree
+from sim import kernel as k
+from sim.numpy_log import log_loop
+from sim.task import block_counts, read_any_table
+
+if TYPE_CHECKING:
+    from numpy.typing import NDArray
+
+    from agents.base import AgentSetup
+    from agents.params import Preset
+    from metanav.core.table import TransitionTable
+    from sim.task import Task
+
+__all__ = ["ENGINE_ENV", "compiled_run", "enabled", "parameters"]
+
+#: The environment variable that turns the engine off (``python``) or on (anything else).
+ENGINE_ENV = "METANAV_ENGINE"
+
+
+def enabled() -> bool:
+    """Whether runs may take the compiled engine (``METANAV_ENGINE`` is not ``python``)."""
+    return os.environ.get(ENGINE_ENV, "compiled").strip().lower() != "python"
+
+
+def parameters(
+    setup: AgentSetup, rules: Preset, task: Task, n_actions: int
+) -> tuple[NDArray[np.float64], NDArray[np.int64]] | None:
+    """The kernel's parameter vectors for this agent, or None if the kernel cannot run it."""
+    experts, criterion = setup.experts, setup.criterion
+    if len(experts) != 2 or type(experts[0]) is not ModelFree:
+        return None
+    if type(experts[1]) is not ModelBased:
+        return None
+    mf, mb = experts[0].params, experts[1].params
+    mc, run = rules.mc, rules.run
+    h_scale = 1.0
+    if type(criterion) is EntropyAndCost:
+        if criterion.mf_index != 0 or criterion.scaled != mc.scaled:
+            return None
+        code, index, h_scale, eta = k.EC, 0, criterion._h_scale, criterion.eta
+    elif type(criterion) is EntropyOnly:
+        code, index, h_scale, eta = k.ENTROPY, 0, criterion._h_scale, mc.eta
+    elif type(criterion) is Random:
+        code, index, eta = k.RANDOM, 0, mc.eta
+    elif type(criterion) is SingleExpert and criterion.index in (0, 1):
+        code, index, eta = k.SINGLE, criterion.index, mc.eta
+    else:
+        return None
+    fp = np.zeros(k.N_FLOAT)
+    fp[k.F_MF_ALPHA], fp[k.F_MF_GAMMA], fp[k.F_MF_TAU] = mf.alpha, mf.gamma, mf.tau
+    fp[k.F_MF_RSCALE], fp[k.F_MF_QINIT] = mf.reward_scale, mf.q_init
+    fp[k.F_MB_GAMMA], fp[k.F_MB_TAU], fp[k.F_MB_THRESHOLD] = mb.gamma, mb.tau, mb.threshold
+    fp[k.F_MB_RSCALE], fp[k.F_MB_QINIT] = mb.reward_scale, mb.q_init
+    fp[k.F_MC_ALPHA], fp[k.F_MC_ETA], fp[k.F_MC_TAU] = mc.alpha, eta, mc.tau
+    fp[k.F_MC_FLOOR], fp[k.F_H_SCALE] = mc.entropy_floor, h_scale
+    fp[k.F_REWARD_VALUE] = task.reward_value
+    ip = np.zeros(k.N_INT, dtype=np.int64)
+    ip[k.I_MF_SINGLE] = mf.goal_memory == "single"
+    ip[k.I_MB_SINGLE] = mb.goal_memory == "single"
+    ip[k.I_MB_WINDOW] = mb.window
+    ip[k.I_MB_BINARY] = mb.window_kind == "binary-history"
+    ip[k.I_MB_MAX_SWEEPS] = 0 if mb.max_sweeps is None else mb.max_sweeps
+    ip[k.I_MB_IN_PLACE] = mb.sweep == "in-place"
+    ip[k.I_MB_PAID_PAIRS] = mb.reward_model == "paid-pairs"
+    ip[k.I_MC_ARGMAX] = mc.selection == "argmax"
+    ip[k.I_MC_SCALED] = mc.scaled
+    ip[k.I_MC_REFRESH_ALL] = mc.refresh == "every-step"
+    ip[k.I_MC_FIRST_BOTH] = mc.first_visit_both
+    ip[k.I_CRITERION], ip[k.I_CRIT_INDEX] = code, index
+    ip[k.I_START_STATE] = -1 if run.start_state is None else run.start_state
+    ip[k.I_START_VISITED] = run.start_visited
+    ip[k.I_PHANTOM] = run.phantom_transition
+    ip[k.I_RESET_PAID] = run.reset_on == "paid"
+    ip[k.I_DISCARD] = run.discard_reward_at_move
+    ip[k.I_REWARD_STATE] = task.reward_state
+    ip[k.I_NEUMAIER] = sys.version_info >= (3, 12)  # CPython's float sum() became compensated
+    ip[k.I_N_ACTIONS] = n_actions
+    return fp, ip
+
+
+class _World:
+    """The world's dynamics for the kernel: one compact table per phase, and the changes."""
+
+    def __init__(self, table: TransitionTable, task: Task) -> None:
+        phases = [_prepared(table.counts)]
+        at, move, which = [], [], []
+        for change in task.changes:
+            at.append(int(change.at))
+            if change.move_reward is not None:
+                move.append(int(change.move_reward))
+                which.append(-1)
+                continue
+            if change.block is not None:
+                phases.append(_prepared(block_counts(phases[-1], *change.block)))
+            else:
+                phases.append(_prepared(read_any_table(change.table).counts))  # type: ignore[arg-type]
+            move.append(-1)
+            which.append(len(phases) - 1)
+        n_states, n_actions = table.n_states, table.n_actions
+        pairs = n_states * n_actions
+        width = max(int((c > 0).sum(axis=2).max()) for c in phases)
+        self.succ = np.zeros((len(phases), pairs, width), dtype=np.int64)
+        self.cum = np.zeros((len(phases), pairs, width))
+        self.n_succ = np.zeros((len(phases), pairs), dtype=np.int64)
+        self.total = np.zeros((len(phases), pairs))
+        for i, counts in enumerate(phases):
+            flat = counts.reshape(pairs, n_states)
+            cumulative = np.cumsum(flat, axis=1)
+            for p in range(pairs):
+                succ = np.nonzero(flat[p])[0]
+                self.succ[i, p, : len(succ)] = succ
+                self.cum[i, p, : len(succ)] = cumulative[p, succ]
+                self.n_succ[i, p] = len(succ)
+                self.total[i, p] = cumulative[p, -1]
+        self.at = np.asarray(at, dtype=np.int64)
+        self.move = np.asarray(move, dtype=np.int64)
+        self.which = np.asarray(which, dtype=np.int64)
+        self.initial = np.asarray(task.initial_states, dtype=np.int64)
+
+
+def _prepared(counts: NDArray[np.int64]) -> NDArray[np.int64]:
+    """:meth:`sim.world.World._set_counts`: an untried pair leaves the agent in place."""
+    counts = np.array(counts, dtype=np.int64)
+    s_idx, a_idx = np.nonzero(counts.sum(axis=2) == 0)
+    counts[s_idx, a_idx, s_idx] = 1
+    return counts
+
+
+# The worlds already compiled, by (table object, task): a replication's runs share one.
+_WORLDS: dict[tuple[int, Task], tuple[TransitionTable, _World]] = {}
+
+
+def _world(table: TransitionTable, task: Task) -> _World:
+    key = (id(table), task)
+    cached = _WORLDS.get(key)
+    if cached is None or cached[0] is not table:
+        if len(_WORLDS) >= 8:
+            _WORLDS.clear()
+        cached = (table, _World(table, task))
+        _WORLDS[key] = cached
+    return cached[1]
+
+
+def compiled_run(
+    table: TransitionTable,
+    task: Task,
+    setup: AgentSetup,
+    rules: Preset,
+    *,
+    cost: str,
+    n_steps: int,
+    world_rng: np.random.Generator,
+    decide_rng: np.random.Generator,
+    mc_rng: np.random.Generator,
+) -> dict[str, NDArray[np.generic]] | None:
+    """The run in the compiled kernel, with the columns of :func:`sim.loop.run_agent`, or None
+    when the kernel does not do this run (see the module docstring).
+
+    The generators are the run's own three streams, unused so far: the kernel takes their
+    doubles in the order the Python loop would.
+    """
+    if cost != "ops" or not enabled():
+        return None
+    params = parameters(setup, rules, task, table.n_actions)
+    if params is None:
+        return None
+    fp, ip = params
+    world = _world(table, task)
+    columns = k.run_kernel(
+        fp,
+        ip,
+        world.succ,
+        world.cum,
+        world.n_succ,
+        world.total,
+        world.at,
+        world.move,
+        world.which,
+        world.initial,
+        world_rng.random(n_steps + 1),
+        decide_rng.random(n_steps),
+        mc_rng.random(n_steps),
+        log_loop(),
+        int(n_steps),
+    )
+    state, action, next_state, reward, winner, p_mb, h_mf, h_mb, cost_ops = columns
+    names = np.asarray([e.name for e in setup.experts])
+    unmeasured = np.full(n_steps, -1, dtype=np.int64)
+    return {
+        "step": np.arange(n_steps, dtype=np.int32),
+        "state": state,
+        "action": action,
+        "next_state": next_state,
+        "reward": reward,
+        "winner": names[winner],
+        "p_mb": p_mb,
+        "h_mf": h_mf,
+        "h_mb": h_mb,
+        "cost_ns": unmeasured,
+        "cost_ops": cost_ops,
+        "mc_ns": unmeasured.copy(),
+        "learn_ns": unmeasured.copy(),
+    }

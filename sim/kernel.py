@@ -1,0 +1,612 @@
+"""The compiled run: a whole run of MF, MB and the meta-controller in one numba kernel.
+
+This is the reference loop of :mod:`sim.loop` with the experts of :mod:`agents.mf` and
+:mod:`agents.mb`, the meta-controller of :mod:`agents.metacontroller` and the criteria of
+:mod:`agents.criteria`, written once more over flat arrays so that a run never leaves native
+code. The Python modules stay the documentation of the algorithm; this one follows them
+operation for operation, in the same floating-point order, so that a run gives the same trace
+bit for bit (tests/sim/test_engine.py runs both on the same seeds):
+
+- random draws are the run's own generators' doubles, drawn beforehand in Python
+  (``Generator.random(n)`` gives the same doubles as n calls of ``random()``, and each stream is
+  used by one consumer: the world, the decisions, the MC);
+- sums follow the reference: Python's left-to-right ``sum`` and ``accumulate`` over floats,
+  numpy's pairwise sum in the entropy, numpy's own ``log`` (:mod:`sim.numpy_log`);
+- ``math.exp`` is the C library's, as in CPython.
+
+What it does not do: the ``wall`` cost model (it would need a clock inside the kernel; such runs
+take the Python loop), experts other than MF and MB, criteria other than the shipped ones.
+:mod:`sim.engine` decides which runs come here.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+from numpy.typing import NDArray
+
+from agents.mb import _sweeps
+from sim.numpy_log import ufunc_log
+
+__all__ = ["run_kernel"]
+
+# Criterion codes (sim.engine maps the criteria objects to these).
+EC, ENTROPY, RANDOM, SINGLE = 0, 1, 2, 3
+
+# Indices of the float and int parameter vectors (sim.engine fills them).
+(F_MF_ALPHA, F_MF_GAMMA, F_MF_TAU, F_MF_RSCALE, F_MB_GAMMA, F_MB_TAU, F_MB_THRESHOLD,
+ F_MB_RSCALE, F_MC_ALPHA, F_MC_ETA, F_MC_TAU, F_MC_FLOOR, F_H_SCALE, F_REWARD_VALUE,
+ F_MF_QINIT, F_MB_QINIT, N_FLOAT) = range(17)  # fmt: skip
+(I_MF_SINGLE, I_MB_SINGLE, I_MB_WINDOW, I_MB_BINARY, I_MB_MAX_SWEEPS, I_MB_IN_PLACE,
+ I_MB_PAID_PAIRS, I_MC_ARGMAX, I_MC_SCALED, I_MC_REFRESH_ALL, I_MC_FIRST_BOTH, I_CRITERION,
+ I_CRIT_INDEX, I_START_STATE, I_START_VISITED, I_PHANTOM, I_RESET_PAID, I_DISCARD,
+ I_REWARD_STATE, I_NEUMAIER, I_N_ACTIONS, N_INT) = range(22)  # fmt: skip
+
+
+# ------------------------------------------------------------------------------ arithmetic
+
+
+@njit(cache=True)
+def _py_sum(w: NDArray[np.float64], n: int, neumaier: bool) -> float:  # pragma: no cover
+    """CPython's ``sum`` of a list of floats (3.12+: Neumaier-compensated)."""
+    total = w[0]
+    if not neumaier:
+        for i in range(1, n):
+            total += w[i]
+        return float(total)
+    c = 0.0
+    for i in range(1, n):
+        x = w[i]
+        t = total + x
+        if abs(total) >= abs(x):
+            c += (total - t) + x
+        else:
+            c += (x - t) + total
+        total = t
+    if c != 0.0 and math.isfinite(c):
+        total += c
+    return float(total)
+
+
+@njit(cache=True)
+def _pairwise(a: NDArray[np.float64], lo: int, n: int) -> float:  # pragma: no cover
+    """numpy's pairwise summation of a[lo:lo+n] (what ``ndarray.sum`` does on a row)."""
+    if n < 8:
+        res = 0.0
+        for i in range(n):
+            res += a[lo + i]
+        return float(res)
+    if n <= 128:
+        r0, r1, r2, r3 = a[lo], a[lo + 1], a[lo + 2], a[lo + 3]
+        r4, r5, r6, r7 = a[lo + 4], a[lo + 5], a[lo + 6], a[lo + 7]
+        i = 8
+        while i < n - (n % 8):
+            r0 += a[lo + i]
+            r1 += a[lo + i + 1]
+            r2 += a[lo + i + 2]
+            r3 += a[lo + i + 3]
+            r4 += a[lo + i + 4]
+            r5 += a[lo + i + 5]
+            r6 += a[lo + i + 6]
+            r7 += a[lo + i + 7]
+            i += 8
+        res = ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))
+        while i < n:
+            res += a[lo + i]
+            i += 1
+        return float(res)
+    n2 = n // 2
+    n2 -= n2 % 8
+    return _pairwise(a, lo, n2) + _pairwise(a, lo + n2, n - n2)
+
+
+@njit(cache=True)
+def _entropies(  # noqa: PLR0917 - a compiled kernel takes positional arguments
+    loop: NDArray[np.int64],
+    probs: NDArray[np.float64],
+    floor: float,
+    scratch: NDArray[np.float64],
+    logs: NDArray[np.float64],
+    out: NDArray[np.float64],
+) -> None:  # pragma: no cover
+    """``entropy_bits(probs, floor)`` of an (E, A) block, into ``out`` (E,)."""
+    n_experts, n_actions = probs.shape
+    n = n_experts * n_actions
+    smallest = np.inf
+    for e in range(n_experts):
+        for a in range(n_actions):
+            p = probs[e, a]
+            if floor > 0.0:
+                p = max(p, floor)
+            scratch[e * n_actions + a] = p
+            smallest = min(smallest, p)
+    positive = smallest > 0.0
+    if not positive:
+        for i in range(n):
+            logs[i] = scratch[i]
+            if scratch[i] <= 0.0:
+                logs[i] = 1.0
+        ufunc_log(loop, logs, logs)
+    else:
+        ufunc_log(loop, scratch, logs)
+    for i in range(n):
+        logs[i] = scratch[i] * logs[i] if scratch[i] > 0.0 else 0.0
+    for e in range(n_experts):
+        out[e] = -_pairwise(logs, e * n_actions, n_actions) / math.log(2.0)
+
+
+@njit(cache=True)
+def _softmax(
+    row: NDArray[np.float64],
+    tau: float,
+    weights: NDArray[np.float64],
+    out: NDArray[np.float64],
+    neumaier: bool,
+) -> None:  # pragma: no cover
+    """:func:`agents.base.softmax` into ``out``."""
+    n = row.shape[0]
+    top = row[0]
+    for i in range(1, n):
+        top = max(top, row[i])
+    for i in range(n):
+        weights[i] = math.exp((row[i] - top) / tau)
+    total = _py_sum(weights, n, neumaier)
+    for i in range(n):
+        out[i] = weights[i] / total
+
+
+@njit(cache=True)
+def _bisect_right(cum: NDArray[np.float64], n: int, x: float) -> int:  # pragma: no cover
+    lo, hi = 0, n
+    while lo < hi:
+        mid = (lo + hi) // 2
+        if x < cum[mid]:
+            hi = mid
+        else:
+            lo = mid + 1
+    return lo
+
+
+@njit(cache=True)
+def _softmax_decision(
+    row: NDArray[np.float64], tau: float, u: float, cum: NDArray[np.float64],
+    out: NDArray[np.float64],
+) -> int:  # pragma: no cover  # fmt: skip
+    """:func:`agents.base.softmax_decision`: the action, and its distribution into ``out``."""
+    n = row.shape[0]
+    top = row[0]
+    for i in range(1, n):
+        top = max(top, row[i])
+    acc = 0.0
+    for i in range(n):
+        out[i] = math.exp((row[i] - top) / tau)
+        acc = out[i] if i == 0 else acc + out[i]
+        cum[i] = acc
+    total = cum[n - 1]
+    k: int = min(_bisect_right(cum, n, u * total), n - 1)
+    for i in range(n):
+        out[i] = out[i] / total
+    return k
+
+
+# ------------------------------------------------------------------------------ rewarded states
+
+
+@njit(cache=True)
+def _observe(goals: NDArray[np.bool_], single: bool, s2: int, r: float) -> tuple[bool, bool]:
+    """:meth:`agents.base.RewardedStates.observe`: (became rewarded, some state dropped)."""
+    was = goals[s2]
+    if r > 0.0:
+        if was:
+            return False, False
+        dropped = False
+        if single:
+            for s in range(goals.shape[0]):
+                if goals[s]:
+                    dropped = True
+                    goals[s] = False
+        goals[s2] = True
+        return True, dropped
+    if was and not single:
+        goals[s2] = False
+        return False, True
+    return False, False
+
+
+# ------------------------------------------------------------------------------ the run
+
+
+@njit(cache=True)
+def run_kernel(  # noqa: PLR0917 - one run, in the reference's order
+    fp: NDArray[np.float64],
+    ip: NDArray[np.int64],
+    succ_w: NDArray[np.int64],
+    cum_w: NDArray[np.float64],
+    n_succ_w: NDArray[np.int64],
+    total_w: NDArray[np.float64],
+    change_at: NDArray[np.int64],
+    change_move: NDArray[np.int64],
+    change_table: NDArray[np.int64],
+    initial: NDArray[np.int64],
+    u_world: NDArray[np.float64],
+    u_decide: NDArray[np.float64],
+    u_mc: NDArray[np.float64],
+    loop: NDArray[np.int64],
+    n_steps: int,
+) -> tuple[
+    NDArray[np.int32], NDArray[np.int8], NDArray[np.int32], NDArray[np.float64],
+    NDArray[np.int64], NDArray[np.float64], NDArray[np.float64], NDArray[np.float64],
+    NDArray[np.int64],
+]:  # pragma: no cover  # fmt: skip
+    """One run; returns (state, action, next_state, reward, winner, p_mb, h_mf, h_mb,
+    cost_ops), one entry per step. Experts: 0 = MF, 1 = MB."""
+    n_pairs = succ_w.shape[1]
+    n_actions = ip[I_N_ACTIONS]
+    n_states = n_pairs // n_actions
+    neumaier = ip[I_NEUMAIER] != 0
+
+    # ---- the world (sim.world.World)
+    w_table = 0
+    w_reward_state = ip[I_REWARD_STATE]
+    w_next_change = 0
+    w_paid = False
+    w_moved_now = False
+    w_t = 0
+    iw = 0
+    n_changes = change_at.shape[0]
+    n_initial = initial.shape[0]
+    start = ip[I_START_STATE]
+    if start < 0:
+        state = initial[int(u_world[iw] * n_initial)]
+        iw += 1
+    else:
+        state = start
+    # _apply_due_changes at t = 0
+    while w_next_change < n_changes and change_at[w_next_change] <= w_t:
+        c = w_next_change
+        w_next_change += 1
+        if change_move[c] >= 0:
+            w_reward_state = change_move[c]
+            w_moved_now = change_at[c] == w_t
+        else:
+            w_table = change_table[c]
+
+    # ---- MF (agents.mf.ModelFree)
+    mf_alpha, mf_gamma, mf_tau = fp[F_MF_ALPHA], fp[F_MF_GAMMA], fp[F_MF_TAU]
+    mf_rscale = fp[F_MF_RSCALE]
+    mf_single = ip[I_MF_SINGLE] != 0
+    mf_q = np.full((n_states, n_actions), fp[F_MF_QINIT])
+    mf_goals = np.zeros(n_states, dtype=np.bool_)
+
+    # ---- MB (agents.mb.ModelBased)
+    mb_gamma, mb_tau, mb_threshold = fp[F_MB_GAMMA], fp[F_MB_TAU], fp[F_MB_THRESHOLD]
+    mb_rscale = fp[F_MB_RSCALE]
+    mb_single = ip[I_MB_SINGLE] != 0
+    window = ip[I_MB_WINDOW]
+    binary = ip[I_MB_BINARY] != 0
+    max_sweeps = ip[I_MB_MAX_SWEEPS]
+    in_place = ip[I_MB_IN_PLACE] != 0
+    paid_pairs = ip[I_MB_PAID_PAIRS] != 0
+    mb_q = np.full((n_states, n_actions), fp[F_MB_QINIT])
+    mb_goals = np.zeros(n_states, dtype=np.bool_)
+    arrival_reward = np.zeros(n_states)
+    paid_goal = np.full(n_pairs, -1, dtype=np.int64)
+    outcomes = np.zeros((n_pairs, window), dtype=np.int64)
+    counts = np.zeros((n_pairs, n_states), dtype=np.int64)
+    visits = np.zeros(n_pairs, dtype=np.int64)
+    hist_states = np.zeros((n_pairs, n_states), dtype=np.int64)
+    hist_bits = np.zeros((n_pairs, n_states), dtype=np.int64)
+    hist_n = np.zeros(n_pairs, dtype=np.int64)
+    state_order = np.zeros(n_states, dtype=np.int64)
+    n_order = 0
+    action_order = np.zeros((n_states, n_actions), dtype=np.int64)
+    n_action_order = np.zeros(n_states, dtype=np.int64)
+    pairs = np.zeros(n_pairs, dtype=np.int64)
+    n_sweep_pairs = 0
+    pairs_dirty = True
+    succ = outcomes if not binary else np.zeros((n_pairs, window), dtype=np.int64)
+    prob = np.zeros((n_pairs, window))
+    no_state_reward = np.zeros(n_states)
+    no_pair_reward = np.zeros(n_pairs)
+    pair_reward = np.zeros(n_pairs)
+    mask = (1 << window) - 1
+
+    # ---- the MC (agents.metacontroller.MetaController)
+    mc_alpha, mc_eta, mc_tau, floor = fp[F_MC_ALPHA], fp[F_MC_ETA], fp[F_MC_TAU], fp[F_MC_FLOOR]
+    h_scale = fp[F_H_SCALE]
+    argmax = ip[I_MC_ARGMAX] != 0
+    scaled = ip[I_MC_SCALED] != 0
+    refresh_all = ip[I_MC_REFRESH_ALL] != 0
+    first_both = ip[I_MC_FIRST_BOTH] != 0
+    criterion = ip[I_CRITERION]
+    crit_index = ip[I_CRIT_INDEX]
+    mc_probs = np.full((n_states, 2, n_actions), 1.0 / n_actions)
+    mc_time = np.zeros((n_states, 2))
+    visited = np.zeros(n_states, dtype=np.bool_)
+    reward_value = fp[F_REWARD_VALUE]
+    reset_paid = ip[I_RESET_PAID] != 0
+    discard = ip[I_DISCARD] != 0
+    learn_resets = not reset_paid
+
+    # scratch
+    scratch = np.empty(2 * n_actions)
+    logs = np.empty(2 * n_actions)
+    entropy = np.empty(2)
+    values = np.empty(2)
+    chances = np.empty(2)
+    weights = np.empty(max(n_actions, 2))
+    policy = np.empty(n_actions)
+    decision = np.empty(n_actions)
+    cum = np.empty(n_actions)
+    cum2 = np.empty(2)
+    costs = np.zeros(2)
+    run = np.empty(2, dtype=np.int64)
+
+    out_state = np.empty(n_steps, dtype=np.int32)
+    out_action = np.empty(n_steps, dtype=np.int8)
+    out_next = np.empty(n_steps, dtype=np.int32)
+    out_reward = np.empty(n_steps)
+    out_winner = np.empty(n_steps, dtype=np.int64)
+    out_p_mb = np.empty(n_steps)
+    out_h_mf = np.empty(n_steps)
+    out_h_mb = np.empty(n_steps)
+    out_ops = np.empty(n_steps, dtype=np.int64)
+    imc = 0
+
+    phantom = ip[I_PHANTOM] != 0
+    if ip[I_START_VISITED] != 0:
+        visited[state] = True
+
+    for step in range(-1 if phantom else 0, n_steps):
+        if step >= 0:
+            # -------- arbitration (MetaController.arbitrate)
+            if refresh_all:
+                _softmax(mf_q[state], mf_tau, weights, policy, neumaier)
+                for i in range(n_actions):
+                    mc_probs[state, 0, i] = mc_probs[state, 0, i] * (1.0 - mc_alpha)
+                    mc_probs[state, 0, i] = mc_probs[state, 0, i] + mc_alpha * policy[i]
+                _softmax(mb_q[state], mb_tau, weights, policy, neumaier)
+                for i in range(n_actions):
+                    mc_probs[state, 1, i] = mc_probs[state, 1, i] * (1.0 - mc_alpha)
+                    mc_probs[state, 1, i] = mc_probs[state, 1, i] + mc_alpha * policy[i]
+            _entropies(loop, mc_probs[state], floor, scratch, logs, entropy)
+            if criterion == EC:
+                weight = math.exp(-mc_eta * entropy[0])
+                t0, t1 = mc_time[state, 0], mc_time[state, 1]
+                if scaled:
+                    longest = max(t0, t1)
+                    if longest > 0.0:
+                        t0, t1 = t0 / longest, t1 / longest
+                    else:
+                        t0, t1 = 0.0, 0.0
+                values[0] = -(entropy[0] * h_scale + weight * t0)
+                values[1] = -(entropy[1] * h_scale + weight * t1)
+            elif criterion == ENTROPY:
+                values[0] = -entropy[0] * h_scale
+                values[1] = -entropy[1] * h_scale
+            elif criterion == RANDOM:
+                values[0] = 0.0
+                values[1] = 0.0
+            else:
+                values[0] = -np.inf
+                values[1] = -np.inf
+                values[crit_index] = 0.0
+            if not argmax:
+                _softmax(values, mc_tau, weights, chances, neumaier)
+            else:
+                best = max(values[0], values[1])
+                ties = (values[0] == best) + (values[1] == best)
+                chances[0] = (values[0] == best) / ties
+                chances[1] = (values[1] == best) / ties
+            top = max(chances[0], chances[1])
+            if top < 1.0:
+                cum2[0] = chances[0]
+                cum2[1] = chances[0] + chances[1]
+                winner = min(_bisect_right(cum2, 2, u_mc[imc] * cum2[1]), 1)
+                imc += 1
+            else:
+                winner = 0 if chances[0] == top else 1
+            n_run = 1
+            run[0] = winner
+            if first_both and not visited[state]:
+                other = 1 - winner
+                if values[other] > -np.inf:
+                    run[1] = other
+                    n_run = 2
+            visited[state] = True
+
+            # -------- inference (the winner's, and on a public first visit the other's)
+            cost_ops = 0
+            for j in range(n_run):
+                k = run[j]
+                if k == 0:
+                    ops = 1
+                else:
+                    if pairs_dirty:
+                        n_sweep_pairs = 0
+                        for oi in range(n_order):
+                            s = state_order[oi]
+                            if mb_goals[s]:
+                                continue
+                            for ai in range(n_action_order[s]):
+                                pairs[n_sweep_pairs] = s * n_actions + action_order[s, ai]
+                                n_sweep_pairs += 1
+                        pairs_dirty = False
+                    if not paid_pairs:
+                        ops = _sweeps(mb_q, succ, prob, arrival_reward, no_pair_reward,
+                                      pairs[:n_sweep_pairs], mb_gamma, mb_threshold,
+                                      max_sweeps, in_place)  # fmt: skip
+                    else:
+                        for p in range(n_pairs):
+                            pair_reward[p] = 0.0
+                            g = paid_goal[p]
+                            if g >= 0:
+                                tp = 0.0
+                                for h in range(hist_n[p]):
+                                    if hist_states[p, h] == g:
+                                        tp = prob[p, h]
+                                pair_reward[p] = tp * arrival_reward[g]
+                        ops = _sweeps(mb_q, succ, prob, no_state_reward, pair_reward,
+                                      pairs[:n_sweep_pairs], mb_gamma, mb_threshold,
+                                      max_sweeps, in_place)  # fmt: skip
+                cost_ops += ops
+                costs[k] = float(ops)
+
+            # -------- decision (the winner's softmax)
+            if winner == 0:
+                action = _softmax_decision(mf_q[state], mf_tau, u_decide[step], cum, decision)
+            else:
+                action = _softmax_decision(mb_q[state], mb_tau, u_decide[step], cum, decision)
+            for j in range(n_run):
+                k = run[j]
+                mc_time[state, k] = (1.0 - mc_alpha) * mc_time[state, k] + mc_alpha * costs[k]
+            if not refresh_all:
+                for i in range(n_actions):
+                    mc_probs[state, winner, i] = mc_probs[state, winner, i] * (1.0 - mc_alpha)
+                    mc_probs[state, winner, i] = mc_probs[state, winner, i] + mc_alpha * decision[i]
+
+            # -------- the world's step (World.step)
+            resets = w_paid if reset_paid else state == w_reward_state
+            if resets:
+                next_state = initial[int(u_world[iw] * n_initial)]
+                iw += 1
+                reward = 0.0
+            else:
+                pair = state * n_actions + action
+                ns = n_succ_w[w_table, pair]
+                kk = _bisect_right(cum_w[w_table, pair], ns, u_world[iw] * total_w[w_table, pair])
+                iw += 1
+                next_state = succ_w[w_table, pair, min(kk, ns - 1)]
+                reward = reward_value if next_state == w_reward_state else 0.0
+                if w_moved_now and discard:
+                    reward = 0.0
+            w_paid = reward > 0.0
+            w_t += 1
+            w_moved_now = False
+            while w_next_change < n_changes and change_at[w_next_change] <= w_t:
+                c = w_next_change
+                w_next_change += 1
+                if change_move[c] >= 0:
+                    w_reward_state = change_move[c]
+                    w_moved_now = change_at[c] == w_t
+                else:
+                    w_table = change_table[c]
+            learn = learn_resets or not resets
+            s, a, s2, r = state, action, next_state, reward
+        else:  # the public code's phantom transition (0, 0, 0, 0.0), learned before anything
+            learn = True
+            s, a, s2, r = 0, 0, 0, 0.0
+            winner, cost_ops, action, next_state, reward = 0, 0, 0, 0, 0.0
+
+        # -------- learning: every expert, from the executed transition
+        if learn:
+            # MF (ModelFree.learn)
+            if not mf_goals[s]:
+                became, _ = _observe(mf_goals, mf_single, s2, r)
+                if became:
+                    for i in range(n_actions):
+                        mf_q[s2, i] = 0.0
+                best = mf_q[s2, 0]
+                for i in range(1, n_actions):
+                    best = max(best, mf_q[s2, i])
+                target = mf_rscale * r + mf_gamma * best
+                mf_q[s, a] += mf_alpha * (target - mf_q[s, a])
+            # MB (ModelBased.learn)
+            if not mb_goals[s]:
+                became, dropped = _observe(mb_goals, mb_single, s2, r)
+                if became:
+                    for i in range(n_actions):
+                        mb_q[s2, i] = 0.0
+                    # _erase(s2)
+                    for p in range(s2 * n_actions, (s2 + 1) * n_actions):
+                        counts[p, :] = 0
+                        outcomes[p, :] = 0
+                        prob[p, :] = 0.0
+                        hist_n[p] = 0
+                        visits[p] = 0
+                        paid_goal[p] = -1
+                    if n_action_order[s2] > 0:
+                        for oi in range(n_order):
+                            if state_order[oi] == s2:
+                                for oj in range(oi, n_order - 1):
+                                    state_order[oj] = state_order[oj + 1]
+                                n_order -= 1
+                                break
+                        n_action_order[s2] = 0
+                if became or dropped:
+                    pairs_dirty = True
+                pair = s * n_actions + a
+                arrival_reward[s2] = mb_rscale * r
+                if r > 0.0:
+                    paid_goal[pair] = s2
+                if visits[pair] == 0:
+                    if n_action_order[s] == 0:
+                        state_order[n_order] = s
+                        n_order += 1
+                    action_order[s, n_action_order[s]] = a
+                    n_action_order[s] += 1
+                    pairs_dirty = True
+                if not binary:
+                    v = visits[pair]
+                    slot = v % window
+                    if v >= window:
+                        counts[pair, outcomes[pair, slot]] -= 1
+                    outcomes[pair, slot] = s2
+                    counts[pair, s2] += 1
+                    v += 1
+                    visits[pair] = v
+                    n = min(v, window)
+                    for i in range(n):
+                        prob[pair, i] = 1.0 / n
+                else:
+                    found = -1
+                    for h in range(hist_n[pair]):
+                        if hist_states[pair, h] == s2:
+                            found = h
+                    if found < 0:
+                        hist_states[pair, hist_n[pair]] = s2
+                        hist_bits[pair, hist_n[pair]] = 1
+                        hist_n[pair] += 1
+                    else:
+                        for h in range(hist_n[pair]):
+                            hit = 1 if hist_states[pair, h] == s2 else 0
+                            hist_bits[pair, h] = ((hist_bits[pair, h] << 1) | hit) & mask
+                    visits[pair] += 1
+                    k = hist_n[pair]
+                    total = 0
+                    for h in range(k):
+                        total += _popcount(hist_bits[pair, h])
+                    if k > succ.shape[1]:  # more next states seen than the arrays' width
+                        grown_succ = np.zeros((n_pairs, k), dtype=np.int64)
+                        grown_prob = np.zeros((n_pairs, k))
+                        grown_succ[:, : succ.shape[1]] = succ
+                        grown_prob[:, : prob.shape[1]] = prob
+                        succ, prob = grown_succ, grown_prob
+                    for h in range(k):
+                        succ[pair, h] = hist_states[pair, h]
+                        prob[pair, h] = _popcount(hist_bits[pair, h]) / total
+
+        if step >= 0:
+            out_state[step] = state
+            out_action[step] = action
+            out_next[step] = next_state
+            out_reward[step] = reward
+            out_winner[step] = winner
+            out_p_mb[step] = chances[1]
+            out_h_mf[step] = entropy[0]
+            out_h_mb[step] = entropy[1]
+            out_ops[step] = cost_ops
+            state = next_state
+    return (out_state, out_action, out_next, out_reward, out_winner, out_p_mb, out_h_mf,
+            out_h_mb, out_ops)  # fmt: skip
+
+
+@njit(cache=True)
+def _popcount(x: int) -> int:  # pragma: no cover
+    count = 0
+    while x:
+        x &= x - 1
+        count += 1
+    return int(count)
