@@ -1,0 +1,201 @@
+"""The compiled engine against the reference loop: identical traces, and which runs it takes."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from agents.base import AgentSetup
+from agents.criteria import EntropyAndCost
+from agents.mb import ModelBased
+from agents.mf import ModelFree
+from agents.params import PRESETS, MCParams, preset
+from metanav.core.provenance import Provenance
+from metanav.core.table import TransitionTable
+from sim import kernel
+from sim.engine import ENGINE_ENV, compiled_run, parameters
+from sim.loop import AGENTS, COLUMNS, NOT_MEASURED, build_agent, run_agent
+from sim.numpy_log import log_loop
+from sim.task import Change, Task, load_task, read_any_table
+
+
+def _random_table(seed: int, n_states: int = 12, n_actions: int = 4) -> TransitionTable:
+    """Each pair leads to 1-3 states, with counts 1-5; some pairs untried."""
+    rng = np.random.default_rng(seed)
+    counts = np.zeros((n_states, n_actions, n_states), dtype=np.int64)
+    for s in range(n_states):
+        for a in range(n_actions):
+            if rng.random() < 0.1:
+                continue  # untried: the world leaves the agent in place
+            succ = rng.choice(n_states, size=int(rng.integers(1, 4)), replace=False)
+            counts[s, a, succ] = rng.integers(1, 6, size=len(succ))
+    return TransitionTable(counts=counts)
+
+
+@pytest.fixture(scope="module")
+def world(tmp_path_factory: pytest.TempPathFactory) -> tuple[TransitionTable, Task]:
+    """A table and a task with every kind of change: the reward moves, a block, a table swap."""
+    swap = tmp_path_factory.mktemp("swap")
+    _random_table(7).write(swap, Provenance("transitions", 1))
+    task = Task(
+        steps=250,
+        initial_states=(0, 1),
+        reward_state=5,
+        changes=(
+            Change(100, move_reward=9),
+            Change(100, block=(3, 4)),
+            Change(180, table=swap),
+        ),
+    )
+    return _random_table(3), task
+
+
+def _assert_same(a: dict[str, np.ndarray], b: dict[str, np.ndarray], what: str) -> None:
+    assert list(a) == list(b) == list(COLUMNS), what
+    for name in COLUMNS:
+        assert a[name].dtype == b[name].dtype, (what, name)
+        nan_ok = a[name].dtype.kind == "f"
+        assert np.array_equal(a[name], b[name], equal_nan=nan_ok), (what, name)
+
+
+def _both(
+    table: TransitionTable,
+    task: Task,
+    agent: str,
+    *,
+    preset_name: str,
+    seed: int,
+    monkeypatch: pytest.MonkeyPatch,
+    steps: int | None = None,
+) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
+    run = {
+        "preset": preset_name,
+        "cost": "ops",
+        "seed": np.random.SeedSequence(seed),
+        "steps": steps,
+    }
+    monkeypatch.setenv(ENGINE_ENV, "python")
+    reference = run_agent(table, task, agent, **run)  # type: ignore[arg-type]
+    monkeypatch.setenv(ENGINE_ENV, "compiled")
+    run["seed"] = np.random.SeedSequence(seed)
+    compiled = run_agent(table, task, agent, **run)  # type: ignore[arg-type]
+    return reference, compiled
+
+
+@pytest.mark.parametrize("preset_name", ["paper", "public-code"])
+@pytest.mark.parametrize("agent", AGENTS)
+def test_compiled_traces_equal_the_reference_over_20_seeds(
+    world: tuple[TransitionTable, Task],
+    agent: str,
+    preset_name: str,
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    table, task = world
+    rewards = 0.0
+    for seed in range(20):
+        reference, compiled = _both(
+            table, task, agent, preset_name=preset_name, seed=seed, monkeypatch=monkeypatch
+        )
+        _assert_same(reference, compiled, f"{agent} {preset_name} seed {seed}")
+        rewards += float(compiled["reward"].sum())
+    assert rewards > 0  # the runs reach the goal: the rewarded paths are compared too
+
+
+def test_compiled_traces_equal_the_reference_on_the_real_arena(
+    shared_data: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The paper's arena and task (its table swap at the change), 400 actions past it."""
+    table = read_any_table(shared_data / "realisticNavWorld.json")
+    root = Path(__file__).resolve().parents[2]
+    task = load_task(root / "data" / "tasks" / "paper_real_arena.toml")
+    for preset_name in PRESETS:
+        for agent in ("MB", "MC-EC", "MC-Rnd"):
+            reference, compiled = _both(
+                table,
+                task,
+                agent,
+                preset_name=preset_name,
+                seed=0,
+                monkeypatch=monkeypatch,
+                steps=2000,
+            )
+            _assert_same(reference, compiled, f"{agent} {preset_name}")
+
+
+def test_the_engine_takes_ops_runs_of_the_paper_agents_and_nothing_else(
+    world: tuple[TransitionTable, Task],
+) -> None:
+    table, task = world
+    rules = PRESETS["paper"]
+
+    def streams() -> dict[str, np.random.Generator]:
+        return {
+            f"{n}_rng": np.random.default_rng(i) for i, n in enumerate(("world", "decide", "mc"))
+        }
+
+    setup = build_agent("MC-EC", table.n_states, table.n_actions, rules)
+    ran = compiled_run(table, task, setup, rules, cost="ops", n_steps=50, **streams())
+    assert ran is not None and (ran["cost_ns"] == NOT_MEASURED).all()
+    assert compiled_run(table, task, setup, rules, cost="wall", n_steps=50, **streams()) is None
+    # a custom expert pair, an unscaled criterion under a scaled preset: the Python loop
+    mf, mb = ModelFree(12, 4), ModelBased(12, 4)
+    assert parameters(AgentSetup((mb, mf), setup.criterion), rules, task, 4) is None
+    unscaled = EntropyAndCost(0, 4, scaled=False)
+    assert parameters(AgentSetup((mf, mb), unscaled), rules, task, 4) is None
+    # ... but the same criterion with a preset that says unscaled is compiled
+    eq7 = preset("paper", mc=MCParams(scaled=False))
+    assert parameters(AgentSetup((mf, mb), unscaled), eq7, task, 4) is not None
+
+
+def test_wall_cost_runs_take_the_python_loop(world: tuple[TransitionTable, Task]) -> None:
+    table, task = world
+    out = run_agent(table, task, "MB", cost="wall", seed=np.random.SeedSequence(0), steps=50)
+    assert (out["cost_ns"] > 0).all()  # measured around each inference: the reference loop
+
+
+def test_engine_off_by_environment(
+    world: tuple[TransitionTable, Task], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    table, task = world
+    rules = PRESETS["paper"]
+    setup = build_agent("MB", table.n_states, table.n_actions, rules)
+    monkeypatch.setenv(ENGINE_ENV, "python")
+    rng = np.random.default_rng(0)
+    run = compiled_run(
+        table, task, setup, rules, cost="ops", n_steps=5, world_rng=rng, decide_rng=rng, mc_rng=rng
+    )
+    assert run is None
+
+
+def test_numpy_log_loop_is_numpys_log() -> None:
+    from numba import njit
+
+    from sim.numpy_log import ufunc_log
+
+    @njit
+    def logs(loop: np.ndarray, x: np.ndarray) -> np.ndarray:  # pragma: no cover - compiled
+        out = np.empty_like(x)
+        ufunc_log(loop, x, out)
+        return out
+
+    x = np.random.default_rng(0).random(20_000) ** 5
+    for n in (1, 3, 16, 20_000):
+        assert np.array_equal(logs(log_loop(), x[:n].copy()), np.log(x[:n]))
+
+
+@pytest.mark.parametrize("n", [1, 2, 7, 8, 9, 15, 16, 17, 100, 128, 129, 300])
+def test_pairwise_sum_is_numpys(n: int) -> None:
+    a = np.random.default_rng(n).random(n) * 10.0 ** np.random.default_rng(n + 1).integers(-8, 8, n)
+    assert kernel._pairwise(a, 0, n) == a.sum()
+
+
+def test_python_sum_of_floats() -> None:
+    w = np.array([1e16, 1.0, -1e16, 3.0])
+    # left to right (CPython <= 3.11): 1e16 + 1 is lost
+    assert kernel._py_sum(w, 4, False) == 3.0
+    # Neumaier-compensated (CPython >= 3.12): the 1 is kept
+    assert kernel._py_sum(w, 4, True) == 4.0
+    assert kernel._py_sum(w, 4, sys.version_info >= (3, 12)) == sum(w.tolist())
