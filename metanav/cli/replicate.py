@@ -69,9 +69,16 @@ def replicate_command(  # noqa: PLR0917 - typer reads the parameters
     hold: Annotated[
         int, typer.Option(help="Steps a phase must last to count (selection phase timing).")
     ] = 100,
+    draw: Annotated[
+        bool,
+        typer.Option(
+            "--figures/--no-figures",
+            help="Draw the figures after the traces and summary are written (`metanav figures` "
+            "draws them later).",
+        ),
+    ] = True,
 ) -> None:
     """Run the chosen agents RUNS times each on TABLE and TASK; write traces, summary, figures."""
-    from sim.figures import figures_from_traces  # matplotlib: only when drawing
     from sim.replicate import replicate
     from sim.summary import summary_from_traces  # scipy.stats: only when summarising
 
@@ -100,6 +107,11 @@ def replicate_command(  # noqa: PLR0917 - typer reads the parameters
             f"   reward/MB {_ratio(ratio['reward'])}   cost/MB {_ratio(ratio['cost_s'])}"
             f"   backups/MB {_ratio(ratio['cost_ops'])}"
         )
+    if not draw:
+        say(f"summary -> {out / 'summary.md'}; figures skipped (`metanav figures {out}`)")
+        return
+    from sim.figures import figures_from_traces  # matplotlib: only when drawing
+
     written = figures_from_traces(out, window=window)
     say(f"summary -> {out / 'summary.md'}; {len(written)} figures -> {out / 'figures'}")
 

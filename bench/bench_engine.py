@@ -1,0 +1,288 @@
+"""The compiled run engine (issue 13): the issue's table re-measured in one run, medians of 3.
+
+Rows (each against the issue's target; the 1-minute load average printed at the start and end,
+since on this shared 2-core machine a load above 2 slows every wall figure):
+
+- the paper's protocol: 100 runs x MF, MB, MC-EC, MC-Rnd x 6400 actions, real arena, ``cost
+  ops``, 2 local workers — wall and the workers' CPU, and the peak memory of the parent
+  process; the same once on a 2-worker local Dask cluster, with its traces compared to the
+  local ones (target <= 20 s wall);
+- one MB-only 3200-action run, marginal (in a warm process, one worker), both presets, against
+  the public implementation's 57.1 s / 56.8 s (the issue's figures; the public code is not part
+  of the project) — target <= 0.057 s;
+- ``metanav replicate`` of 1 run x 10 steps, the whole process (with and without figures),
+  and ``metanav --help`` — targets 1.0 s and 0.5 s;
+- ``replicate --agents DQN``, 1 run x 6400, whole process against the run itself (1 vs 3 runs:
+  start-up = t1 - (t3 - t1) / 2) — target start-up <= 3 s (needs torch);
+- the compiled step's own cost per agent (CPU per action in a warm process): the MC's
+  arbitration is inside it and cannot be timed apart inside the kernel;
+- identical traces, reference Python loop against the engine, ``cost ops``: 20 seeds x the five
+  agents x both presets on the full task (6400 actions; ``quick``: 3 seeds, 1600 actions).
+
+Needs ../shared/data/realisticNavWorld.json; skipped with a reason without it.
+"""
+
+from __future__ import annotations
+
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+WORLD = ROOT.parent / "shared" / "data" / "realisticNavWorld.json"
+TASK = ROOT / "data" / "tasks" / "paper_real_arena.toml"
+PUBLIC_MB_3200_S = (57.1, 56.8)  # the issue's two measurements of the public implementation
+TARGETS = {
+    "protocol_wall_s": 20.0,
+    "mb_only_3200_s": 0.057,
+    "replicate_1x10_s": 1.0,
+    "help_s": 0.5,
+    "dqn_start_up_s": 3.0,
+}
+REPEATS = 3
+METANAV = [str(Path(sys.executable).parent / "metanav")]  # the console script
+
+
+def _env(**extra: str) -> dict[str, str]:
+    return {**os.environ, "PYTHONPATH": str(ROOT), **extra}
+
+
+def _load() -> float:
+    return round(os.getloadavg()[0], 2)
+
+
+def _protocol(table_dir: Path, tmp: Path, runs: int) -> dict[str, Any]:
+    from bench._rss import peak_mb
+    from sim.replicate import PAPER_AGENTS, replicate
+
+    walls, cpus = [], []
+    for repeat in range(REPEATS):
+        result = replicate(
+            table_dir,
+            TASK,
+            tmp / f"protocol{repeat}",
+            agents=PAPER_AGENTS,
+            runs=runs,
+            seed=repeat,
+            cost="ops",
+            workers=2,
+            progress=False,
+        )
+        walls.append(result.seconds)
+        cpus.append(result.cpu_seconds)
+        print(f"   protocol {repeat}: {result.seconds:.1f} s wall, {result.cpu_seconds:.1f} s CPU")
+    return {
+        "runs": runs,
+        "wall_s": [round(w, 2) for w in walls],
+        "wall_s_median": round(statistics.median(walls), 2),
+        "cpu_s_median": round(statistics.median(cpus), 2),
+        "us_per_action_cpu": round(statistics.median(cpus) / (runs * 4 * 6400) * 1e6, 2),
+        "parent_peak_mb": round(peak_mb(), 1),
+    }
+
+
+def _dask_protocol(table_dir: Path, tmp: Path, runs: int) -> dict[str, Any]:
+    try:
+        import distributed
+    except ImportError:
+        return {"skipped": "dask.distributed is not installed (pip install 'metanav[dask]')"}
+    import pyarrow.dataset as ds
+
+    from sim.replicate import PAPER_AGENTS, replicate
+
+    with distributed.LocalCluster(
+        n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None
+    ) as cluster:
+        started = time.perf_counter()
+        result = replicate(
+            table_dir,
+            TASK,
+            tmp / "dask",
+            agents=PAPER_AGENTS,
+            runs=runs,
+            seed=0,
+            cost="ops",
+            scheduler=cluster.scheduler_address,
+            progress=False,
+        )
+        wall = time.perf_counter() - started
+
+    def frame(out: Path) -> Any:
+        table = ds.dataset(out / "traces.parquet", partitioning="hive").to_table()
+        return table.to_pandas().sort_values(["agent", "run", "step"]).reset_index(drop=True)
+
+    same = frame(tmp / "dask").equals(frame(tmp / "protocol0"))
+    print(f"   dask: {result.seconds:.1f} s wall, identical to local: {same}")
+    return {
+        "runs": runs,
+        "wall_s": round(result.seconds, 2),
+        "wall_s_with_connect": round(wall, 2),
+        "cpu_s": round(result.cpu_seconds, 2),
+        "identical_to_local": same,
+    }
+
+
+def _mb_only(table: Any, task: Any) -> dict[str, Any]:
+    from sim.loop import run_agent
+
+    figures: dict[str, Any] = {}
+    for preset in ("paper", "public-code"):
+        run_agent(table, task, "MB", preset=preset, cost="ops", seed=np.random.SeedSequence(99))
+        times = []
+        for seed in range(max(REPEATS, 5)):
+            began = time.perf_counter()
+            run_agent(
+                table,
+                task,
+                "MB",
+                preset=preset,
+                cost="ops",
+                seed=np.random.SeedSequence(seed),
+                steps=3200,
+            )
+            times.append(time.perf_counter() - began)
+        median = statistics.median(times)
+        figures[preset] = {
+            "s_median": round(median, 4),
+            "x_public": [round(p / median) for p in PUBLIC_MB_3200_S],
+        }
+    return figures
+
+
+def _per_step(table: Any, task: Any) -> dict[str, Any]:
+    from sim.loop import AGENTS, run_agent
+
+    figures: dict[str, Any] = {}
+    for preset in ("paper", "public-code"):
+        row = {}
+        for agent in AGENTS:
+            cpu = []
+            for seed in range(REPEATS):
+                began = time.process_time()
+                out = run_agent(
+                    table, task, agent, preset=preset, cost="ops", seed=np.random.SeedSequence(seed)
+                )
+                cpu.append(time.process_time() - began)
+            row[agent] = {
+                "us_per_action": round(statistics.median(cpu) / len(out["step"]) * 1e6, 2),
+                "backups_per_action": round(float(out["cost_ops"].mean()), 1),
+            }
+        figures[preset] = row
+    return figures
+
+
+def _whole_process(args: list[str], **env: str) -> float:
+    times = []
+    for _ in range(REPEATS):
+        began = time.perf_counter()
+        subprocess.run(args, env=_env(**env), check=True, capture_output=True)
+        times.append(time.perf_counter() - began)
+    return round(statistics.median(times), 2)
+
+
+def _start_up(table_dir: Path, tmp: Path, quick: bool) -> dict[str, Any]:
+    replicate = [*METANAV, "replicate", str(table_dir), "--task", str(TASK), "--workers", "1"]
+    # the paper's task without its change at 1600 (a 10-step run refuses a change past its end)
+    short = tmp / "short.toml"
+    short.write_text("steps = 10\ninitial_states = [0, 32]\n[reward]\nstate = 18\nvalue = 1.0\n")
+    tiny = [*METANAV, "replicate", str(table_dir), "--task", str(short), "--workers", "1"]
+    tiny += ["--runs", "1", "--cost", "ops", "-o", str(tmp / "tiny")]
+    figures: dict[str, Any] = {
+        "help_s": _whole_process([*METANAV, "--help"]),
+        "replicate_1x10_s": _whole_process(tiny),
+        "replicate_1x10_no_figures_s": _whole_process([*tiny, "--no-figures"]),
+    }
+    try:
+        import torch  # noqa: F401
+    except ImportError:
+        figures["dqn"] = {"skipped": "torch is not installed"}
+        return figures
+    if quick:
+        figures["dqn"] = {"skipped": "quick run"}
+        return figures
+    dqn = [*replicate, "--agents", "DQN", "--no-figures", "-o", str(tmp / "dqn")]
+    one = _whole_process([*dqn, "--runs", "1"])
+    three = _whole_process([*dqn, "--runs", "3"])
+    figures["dqn"] = {
+        "one_run_s": one,
+        "three_runs_s": three,
+        "run_s": round((three - one) / 2, 2),
+        "start_up_s": round(one - (three - one) / 2, 2),
+    }
+    return figures
+
+
+def _compare(job: tuple[str, str, int, int]) -> tuple[str, str, int, bool]:
+    from sim.loop import COLUMNS, run_agent
+    from sim.task import load_task, read_any_table
+
+    agent, preset, seed, steps = job
+    table, task = read_any_table(WORLD), load_task(TASK)
+    runs = []
+    for engine in ("python", "compiled"):
+        os.environ["METANAV_ENGINE"] = engine
+        seq = np.random.SeedSequence(seed)
+        runs.append(run_agent(table, task, agent, preset=preset, cost="ops", seed=seq, steps=steps))
+    same = all(
+        runs[0][c].dtype == runs[1][c].dtype
+        and np.array_equal(runs[0][c], runs[1][c], equal_nan=runs[0][c].dtype.kind == "f")
+        for c in COLUMNS
+    )
+    return agent, preset, seed, same
+
+
+def _identical(quick: bool) -> dict[str, Any]:
+    from sim.loop import AGENTS
+
+    seeds, steps = (3, 1600) if quick else (20, 6400)
+    jobs = [
+        (a, p, s, steps) for p in ("paper", "public-code") for a in AGENTS for s in range(seeds)
+    ]
+    began = time.perf_counter()
+    with ProcessPoolExecutor(2) as pool:
+        results = list(pool.map(_compare, jobs))
+    differ = [f"{a}/{p}/seed {s}" for a, p, s, same in results if not same]
+    print(f"   identical traces: {len(results) - len(differ)} of {len(results)} runs")
+    return {
+        "runs_compared": len(results),
+        "seeds": seeds,
+        "steps": steps,
+        "identical": not differ,
+        "differ": differ,
+        "seconds": round(time.perf_counter() - began, 1),
+    }
+
+
+def run(quick: bool = False) -> dict[str, Any]:
+    if not WORLD.exists():
+        return {"skipped": f"{WORLD} is absent: the paper's arena is not on this machine"}
+    from metanav.core.provenance import Provenance
+    from sim.task import load_task, read_any_table
+    from sim.worldfile import import_world
+
+    figures: dict[str, Any] = {"load_start": _load(), "targets": TARGETS}
+    print(f"   load average {figures['load_start']}", flush=True)
+    table, task = read_any_table(WORLD), load_task(TASK)
+    runs = 10 if quick else 100
+    with tempfile.TemporaryDirectory(prefix="bench_engine.") as name:
+        tmp = Path(name)
+        table_dir = tmp / "table"
+        import_world(WORLD).write(table_dir, Provenance("transitions", 1))
+        figures["mb_only_3200"] = _mb_only(table, task)
+        figures["per_action"] = _per_step(table, task)
+        figures["protocol_local_2_workers"] = _protocol(table_dir, tmp, runs)
+        figures["protocol_dask_2_workers"] = _dask_protocol(table_dir, tmp, runs)
+        figures["start_up"] = _start_up(table_dir, tmp, quick)
+    figures["identical_traces"] = _identical(quick)
+    figures["load_end"] = _load()
+    for key, value in figures.items():
+        print(f"   {key}: {value}", flush=True)
+    return figures
