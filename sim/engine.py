@@ -9,11 +9,12 @@ is which is read from what :func:`sim.loop.build_agent` builds (the experts' and
 classes and parameters), not from its name, so a re-registered name cannot be run as something
 else.
 
+Both cost models: ``ops`` gives the reference's trace bit for bit; ``wall`` times each inference
+alone with the monotonic clock at the preset's resolution, as the Python loop does, but what it
+times is the compiled inference (docs/engine.md: what that means against the paper's figures).
+
 Not compiled (the Python loop runs them, with the same results as before):
 
-- ``cost = "wall"``: the paper's measured inference time needs a clock around each inference;
-  the kernel has none, and a compiled inference's time would not be the Python expert's time
-  either (docs/engine.md says what a compiled step's wall cost would mean);
 - the DQN and any expert or criterion other than the shipped ones;
 - :func:`sim.loop.run_agent_in` (a caller's own world: the stand-in's trials).
 
@@ -33,7 +34,7 @@ from agents.criteria import EntropyAndCost, EntropyOnly, Random, SingleExpert
 from agents.mb import ModelBased
 from agents.mf import ModelFree
 from sim import kernel as k
-from sim.numpy_log import log_loop
+from sim.native import log_loop
 from sim.task import block_counts, read_any_table
 
 if TYPE_CHECKING:
@@ -56,7 +57,13 @@ def enabled() -> bool:
 
 
 def parameters(
-    setup: AgentSetup, rules: Preset, task: Task, n_actions: int
+    setup: AgentSetup,
+    rules: Preset,
+    task: Task,
+    n_actions: int,
+    *,
+    cost: str = "ops",
+    fake_clock_ns: int | None = None,
 ) -> tuple[NDArray[np.float64], NDArray[np.int64]] | None:
     """The kernel's parameter vectors for this agent, or None if the kernel cannot run it."""
     experts, criterion = setup.experts, setup.criterion
@@ -108,6 +115,10 @@ def parameters(
     ip[k.I_REWARD_STATE] = task.reward_state
     ip[k.I_NEUMAIER] = sys.version_info >= (3, 12)  # CPython's float sum() became compensated
     ip[k.I_N_ACTIONS] = n_actions
+    if cost == "wall":
+        ip[k.I_CLOCK] = k.MONOTONIC if fake_clock_ns is None else k.FAKE
+        ip[k.I_FAKE_TICK] = fake_clock_ns or 0
+    ip[k.I_TICK] = mc.clock_ns
     return fp, ip
 
 
@@ -185,16 +196,18 @@ def compiled_run(
     world_rng: np.random.Generator,
     decide_rng: np.random.Generator,
     mc_rng: np.random.Generator,
+    fake_clock_ns: int | None = None,
 ) -> dict[str, NDArray[np.generic]] | None:
     """The run in the compiled kernel, with the columns of :func:`sim.loop.run_agent`, or None
     when the kernel does not do this run (see the module docstring).
 
     The generators are the run's own three streams, unused so far: the kernel takes their
-    doubles in the order the Python loop would.
+    doubles in the order the Python loop would. ``fake_clock_ns`` (tests, ``cost="wall"``):
+    instead of the clock, the i-th reading advances by ``fake_clock_ns * (1 + i % 7)``.
     """
-    if cost != "ops" or not enabled():
+    if cost not in ("ops", "wall") or not enabled():
         return None
-    params = parameters(setup, rules, task, table.n_actions)
+    params = parameters(setup, rules, task, table.n_actions, cost=cost, fake_clock_ns=fake_clock_ns)
     if params is None:
         return None
     fp, ip = params
@@ -216,9 +229,11 @@ def compiled_run(
         log_loop(),
         int(n_steps),
     )
-    state, action, next_state, reward, winner, p_mb, h_mf, h_mb, cost_ops = columns
+    state, action, next_state, reward, winner, p_mb, h_mf, h_mb, cost_ops = columns[:9]
+    cost_ns, mc_ns, learn_ns = columns[9:]
+    if cost == "ops":  # sim.loop.NOT_MEASURED: the clock was not read
+        cost_ns, mc_ns, learn_ns = (np.full(n_steps, -1, dtype=np.int64) for _ in range(3))
     names = np.asarray([e.name for e in setup.experts])
-    unmeasured = np.full(n_steps, -1, dtype=np.int64)
     return {
         "step": np.arange(n_steps, dtype=np.int32),
         "state": state,
@@ -229,8 +244,8 @@ def compiled_run(
         "p_mb": p_mb,
         "h_mf": h_mf,
         "h_mb": h_mb,
-        "cost_ns": unmeasured,
+        "cost_ns": cost_ns,
         "cost_ops": cost_ops,
-        "mc_ns": unmeasured.copy(),
-        "learn_ns": unmeasured.copy(),
+        "mc_ns": mc_ns,
+        "learn_ns": learn_ns,
     }

@@ -11,11 +11,13 @@ bit for bit (tests/sim/test_engine.py runs both on the same seeds):
   (``Generator.random(n)`` gives the same doubles as n calls of ``random()``, and each stream is
   used by one consumer: the world, the decisions, the MC);
 - sums follow the reference: Python's left-to-right ``sum`` and ``accumulate`` over floats,
-  numpy's pairwise sum in the entropy, numpy's own ``log`` (:mod:`sim.numpy_log`);
+  numpy's pairwise sum in the entropy, numpy's own ``log`` (:mod:`sim.native`);
 - ``math.exp`` is the C library's, as in CPython.
 
-What it does not do: the ``wall`` cost model (it would need a clock inside the kernel; such runs
-take the Python loop), experts other than MF and MB, criteria other than the shipped ones.
+The ``wall`` cost model reads the monotonic clock (:func:`sim.native.monotonic_ns`, that of
+``time.perf_counter_ns``) where the Python loop reads it; a fake clock replaces it in tests, so
+that decisions under ``wall`` can be compared with the reference's under the same readings.
+What it does not do: experts other than MF and MB, criteria other than the shipped ones.
 :mod:`sim.engine` decides which runs come here.
 """
 
@@ -28,12 +30,14 @@ from numba import njit
 from numpy.typing import NDArray
 
 from agents.mb import _sweeps
-from sim.numpy_log import ufunc_log
+from sim.native import monotonic_ns, ufunc_log
 
 __all__ = ["run_kernel"]
 
 # Criterion codes (sim.engine maps the criteria objects to these).
 EC, ENTROPY, RANDOM, SINGLE = 0, 1, 2, 3
+# Clocks: none (cost "ops"), the monotonic clock (cost "wall"), a fake one (tests).
+NO_CLOCK, MONOTONIC, FAKE = 0, 1, 2
 
 # Indices of the float and int parameter vectors (sim.engine fills them).
 (F_MF_ALPHA, F_MF_GAMMA, F_MF_TAU, F_MF_RSCALE, F_MB_GAMMA, F_MB_TAU, F_MB_THRESHOLD,
@@ -42,7 +46,8 @@ EC, ENTROPY, RANDOM, SINGLE = 0, 1, 2, 3
 (I_MF_SINGLE, I_MB_SINGLE, I_MB_WINDOW, I_MB_BINARY, I_MB_MAX_SWEEPS, I_MB_IN_PLACE,
  I_MB_PAID_PAIRS, I_MC_ARGMAX, I_MC_SCALED, I_MC_REFRESH_ALL, I_MC_FIRST_BOTH, I_CRITERION,
  I_CRIT_INDEX, I_START_STATE, I_START_VISITED, I_PHANTOM, I_RESET_PAID, I_DISCARD,
- I_REWARD_STATE, I_NEUMAIER, I_N_ACTIONS, N_INT) = range(22)  # fmt: skip
+ I_REWARD_STATE, I_NEUMAIER, I_N_ACTIONS, I_CLOCK, I_FAKE_TICK, I_TICK,
+ N_INT) = range(25)  # fmt: skip
 
 
 # ------------------------------------------------------------------------------ arithmetic
@@ -191,6 +196,18 @@ def _softmax_decision(
     return k
 
 
+@njit(cache=True)
+def _clock(kind: int, fake: NDArray[np.int64], tick: int) -> int:  # pragma: no cover
+    """A clock reading (ns). The fake clock's i-th reading advances by tick * (1 + i % 7)."""
+    if kind == MONOTONIC:
+        return int(monotonic_ns())
+    if kind == FAKE:
+        fake[1] += tick * (1 + fake[0] % 7)
+        fake[0] += 1
+        return int(fake[1])
+    return 0
+
+
 # ------------------------------------------------------------------------------ rewarded states
 
 
@@ -238,10 +255,13 @@ def run_kernel(  # noqa: PLR0917 - one run, in the reference's order
 ) -> tuple[
     NDArray[np.int32], NDArray[np.int8], NDArray[np.int32], NDArray[np.float64],
     NDArray[np.int64], NDArray[np.float64], NDArray[np.float64], NDArray[np.float64],
-    NDArray[np.int64],
+    NDArray[np.int64], NDArray[np.int64], NDArray[np.int64], NDArray[np.int64],
 ]:  # pragma: no cover  # fmt: skip
     """One run; returns (state, action, next_state, reward, winner, p_mb, h_mf, h_mb,
-    cost_ops), one entry per step. Experts: 0 = MF, 1 = MB."""
+    cost_ops, cost_ns, mc_ns, learn_ns), one entry per step. Experts: 0 = MF, 1 = MB.
+
+    The clock is read where the Python loop reads it, as often: around the MC's work, around
+    each inference alone, around the learning."""
     n_pairs = succ_w.shape[1]
     n_actions = ip[I_N_ACTIONS]
     n_states = n_pairs // n_actions
@@ -353,7 +373,16 @@ def run_kernel(  # noqa: PLR0917 - one run, in the reference's order
     out_h_mf = np.empty(n_steps)
     out_h_mb = np.empty(n_steps)
     out_ops = np.empty(n_steps, dtype=np.int64)
+    out_cost_ns = np.empty(n_steps, dtype=np.int64)
+    out_mc_ns = np.empty(n_steps, dtype=np.int64)
+    out_learn_ns = np.empty(n_steps, dtype=np.int64)
     imc = 0
+    clock = ip[I_CLOCK]
+    wall = clock != NO_CLOCK
+    fake = np.zeros(2, dtype=np.int64)
+    fake_tick = ip[I_FAKE_TICK]
+    tick = max(ip[I_TICK], 1)  # the resolution of the clock the MC reads
+    mc_ns = cost_ns = 0
 
     phantom = ip[I_PHANTOM] != 0
     if ip[I_START_VISITED] != 0:
@@ -362,6 +391,7 @@ def run_kernel(  # noqa: PLR0917 - one run, in the reference's order
     for step in range(-1 if phantom else 0, n_steps):
         if step >= 0:
             # -------- arbitration (MetaController.arbitrate)
+            began = _clock(clock, fake, fake_tick)
             if refresh_all:
                 _softmax(mf_q[state], mf_tau, weights, policy, neumaier)
                 for i in range(n_actions):
@@ -416,11 +446,13 @@ def run_kernel(  # noqa: PLR0917 - one run, in the reference's order
                     run[1] = other
                     n_run = 2
             visited[state] = True
+            mc_ns = _clock(clock, fake, fake_tick) - began
 
             # -------- inference (the winner's, and on a public first visit the other's)
-            cost_ops = 0
+            cost_ops = cost_ns = 0
             for j in range(n_run):
                 k = run[j]
+                started = _clock(clock, fake, fake_tick)
                 if k == 0:
                     ops = 1
                 else:
@@ -451,14 +483,17 @@ def run_kernel(  # noqa: PLR0917 - one run, in the reference's order
                         ops = _sweeps(mb_q, succ, prob, no_state_reward, pair_reward,
                                       pairs[:n_sweep_pairs], mb_gamma, mb_threshold,
                                       max_sweeps, in_place)  # fmt: skip
+                elapsed = _clock(clock, fake, fake_tick) - started
+                cost_ns += elapsed
                 cost_ops += ops
-                costs[k] = float(ops)
+                costs[k] = (elapsed - elapsed % tick) * 1e-9 if wall else float(ops)
 
             # -------- decision (the winner's softmax)
             if winner == 0:
                 action = _softmax_decision(mf_q[state], mf_tau, u_decide[step], cum, decision)
             else:
                 action = _softmax_decision(mb_q[state], mb_tau, u_decide[step], cum, decision)
+            began = _clock(clock, fake, fake_tick)
             for j in range(n_run):
                 k = run[j]
                 mc_time[state, k] = (1.0 - mc_alpha) * mc_time[state, k] + mc_alpha * costs[k]
@@ -466,6 +501,7 @@ def run_kernel(  # noqa: PLR0917 - one run, in the reference's order
                 for i in range(n_actions):
                     mc_probs[state, winner, i] = mc_probs[state, winner, i] * (1.0 - mc_alpha)
                     mc_probs[state, winner, i] = mc_probs[state, winner, i] + mc_alpha * decision[i]
+            mc_ns += _clock(clock, fake, fake_tick) - began
 
             # -------- the world's step (World.step)
             resets = w_paid if reset_paid else state == w_reward_state
@@ -501,6 +537,7 @@ def run_kernel(  # noqa: PLR0917 - one run, in the reference's order
             winner, cost_ops, action, next_state, reward = 0, 0, 0, 0, 0.0
 
         # -------- learning: every expert, from the executed transition
+        began = _clock(clock, fake, fake_tick) if step >= 0 else 0
         if learn:
             # MF (ModelFree.learn)
             if not mf_goals[s]:
@@ -598,9 +635,12 @@ def run_kernel(  # noqa: PLR0917 - one run, in the reference's order
             out_h_mf[step] = entropy[0]
             out_h_mb[step] = entropy[1]
             out_ops[step] = cost_ops
+            out_learn_ns[step] = _clock(clock, fake, fake_tick) - began
+            out_cost_ns[step] = cost_ns
+            out_mc_ns[step] = mc_ns
             state = next_state
     return (out_state, out_action, out_next, out_reward, out_winner, out_p_mb, out_h_mf,
-            out_h_mb, out_ops)  # fmt: skip
+            out_h_mb, out_ops, out_cost_ns, out_mc_ns, out_learn_ns)  # fmt: skip
 
 
 @njit(cache=True)

@@ -216,7 +216,7 @@ def run_agent(
     n_steps = task.steps if steps is None else int(steps)
     world_rng, decide_rng, mc_rng = (np.random.default_rng(s) for s in _streams(seed, 3))
     setup = build_agent(agent, table.n_states, table.n_actions, rules)
-    # The paper's agents under cost "ops" run in the compiled engine (same trace, bit for bit).
+    # The paper's agents run in the compiled engine (under "ops", the same trace bit for bit).
     compiled = compiled_run(
         table,
         task,

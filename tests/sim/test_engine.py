@@ -9,16 +9,16 @@ import numpy as np
 import pytest
 
 from agents.base import AgentSetup
-from agents.criteria import EntropyAndCost
+from agents.criteria import EntropyAndCost, SingleExpert
 from agents.mb import ModelBased
 from agents.mf import ModelFree
 from agents.params import PRESETS, MCParams, preset
 from metanav.core.provenance import Provenance
 from metanav.core.table import TransitionTable
-from sim import kernel
+from sim import kernel, loop
 from sim.engine import ENGINE_ENV, compiled_run, parameters
 from sim.loop import AGENTS, COLUMNS, NOT_MEASURED, build_agent, run_agent
-from sim.numpy_log import log_loop
+from sim.native import log_loop
 from sim.task import Change, Task, load_task, read_any_table
 
 
@@ -139,7 +139,8 @@ def test_the_engine_takes_ops_runs_of_the_paper_agents_and_nothing_else(
     setup = build_agent("MC-EC", table.n_states, table.n_actions, rules)
     ran = compiled_run(table, task, setup, rules, cost="ops", n_steps=50, **streams())
     assert ran is not None and (ran["cost_ns"] == NOT_MEASURED).all()
-    assert compiled_run(table, task, setup, rules, cost="wall", n_steps=50, **streams()) is None
+    dqn_like = AgentSetup((ModelFree(12, 4),), SingleExpert(0, "MF"))
+    assert compiled_run(table, task, dqn_like, rules, cost="ops", n_steps=50, **streams()) is None
     # a custom expert pair, an unscaled criterion under a scaled preset: the Python loop
     mf, mb = ModelFree(12, 4), ModelBased(12, 4)
     assert parameters(AgentSetup((mb, mf), setup.criterion), rules, task, 4) is None
@@ -150,10 +151,64 @@ def test_the_engine_takes_ops_runs_of_the_paper_agents_and_nothing_else(
     assert parameters(AgentSetup((mf, mb), unscaled), eq7, task, 4) is not None
 
 
-def test_wall_cost_runs_take_the_python_loop(world: tuple[TransitionTable, Task]) -> None:
+class _FakeClock:
+    """The kernel's fake clock: the i-th reading advances by tick * (1 + i % 7) ns."""
+
+    def __init__(self, tick: int) -> None:
+        self.tick, self.calls, self.now = tick, 0, 0
+
+    def __call__(self) -> int:
+        self.now += self.tick * (1 + self.calls % 7)
+        self.calls += 1
+        return self.now
+
+
+@pytest.mark.parametrize("preset_name", ["paper", "public-code"])
+@pytest.mark.parametrize("agent", ["MC-EC", "MC-Rnd", "MB"])
+def test_wall_cost_decisions_equal_the_reference_under_a_fake_clock(
+    world: tuple[TransitionTable, Task],
+    agent: str,
+    preset_name: str,
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """Under cost "wall" the MC filters clock readings: with the same (fake) readings, the same
+    decisions, and the same measured columns (the clock is read where the loop reads it)."""
+    table, task = world
+    rules = PRESETS[preset_name]
+    for seed in range(5):
+        tick = 700 + 100 * seed  # the public code's 1 us resolution truncates some readings
+        monkeypatch.setenv(ENGINE_ENV, "python")
+        monkeypatch.setattr(loop, "perf_counter_ns", _FakeClock(tick))
+        reference = run_agent(
+            table, task, agent, preset=preset_name, cost="wall", seed=np.random.SeedSequence(seed)
+        )
+        monkeypatch.setenv(ENGINE_ENV, "compiled")
+        streams = (np.random.default_rng(s) for s in loop._streams(np.random.SeedSequence(seed), 3))
+        world_rng, decide_rng, mc_rng = streams
+        setup = build_agent(agent, table.n_states, table.n_actions, rules)
+        compiled = compiled_run(
+            table,
+            task,
+            setup,
+            rules,
+            cost="wall",
+            n_steps=task.steps,
+            world_rng=world_rng,
+            decide_rng=decide_rng,
+            mc_rng=mc_rng,
+            fake_clock_ns=tick,
+        )
+        assert compiled is not None
+        _assert_same(reference, compiled, f"{agent} {preset_name} seed {seed}")
+        assert (compiled["cost_ns"] >= tick).all()
+
+
+def test_wall_cost_runs_are_timed_in_the_engine(world: tuple[TransitionTable, Task]) -> None:
     table, task = world
     out = run_agent(table, task, "MB", cost="wall", seed=np.random.SeedSequence(0), steps=50)
-    assert (out["cost_ns"] > 0).all()  # measured around each inference: the reference loop
+    assert (out["cost_ns"] > 0).all()  # the monotonic clock around each compiled inference
+    assert (out["mc_ns"] >= 0).all() and (out["learn_ns"] >= 0).all()
+    assert (out["cost_ops"][1:] > 0).all()  # nothing to back up before the first step
 
 
 def test_engine_off_by_environment(
@@ -173,7 +228,7 @@ def test_engine_off_by_environment(
 def test_numpy_log_loop_is_numpys_log() -> None:
     from numba import njit
 
-    from sim.numpy_log import ufunc_log
+    from sim.native import ufunc_log
 
     @njit
     def logs(loop: np.ndarray, x: np.ndarray) -> np.ndarray:  # pragma: no cover - compiled

@@ -1,5 +1,7 @@
-"""numpy's own ``log`` loop, callable from numba-compiled code, so that compiled entropies are
-bit-identical to :func:`agents.criteria.entropy_bits`.
+"""Native calls from numba-compiled code: numpy's own ``log`` loop, and the monotonic clock.
+
+numpy's ``log``, so that compiled entropies are bit-identical to
+:func:`agents.criteria.entropy_bits`.
 
 numpy computes ``np.log`` of float64 with SIMD code of its own (AVX-512 / SVML where the CPU has
 it), which differs from the C library's ``log`` — the one numba calls — in the last bit for about
@@ -11,6 +13,10 @@ same machine, whatever the CPU.
 :func:`log_loop` returns the loop's (function, context, auxdata) addresses as an int64 array, to
 be handed to compiled code as data (not a global, so numba's cache stays valid across
 processes); :func:`ufunc_log` calls it on a contiguous float64 array from compiled code.
+
+:func:`monotonic_ns` reads ``clock_gettime(CLOCK_MONOTONIC)``, the clock of CPython's
+``time.perf_counter_ns`` on Linux, so that a compiled run times each inference with the clock the
+Python loop uses.
 """
 
 from __future__ import annotations
@@ -21,10 +27,11 @@ from typing import Any
 import numpy as np
 from llvmlite import ir
 from numba import types
+from numba.core import cgutils
 from numba.extending import intrinsic
 from numpy.typing import NDArray
 
-__all__ = ["log_loop", "ufunc_log"]
+__all__ = ["log_loop", "monotonic_ns", "ufunc_log"]
 
 _CAPSULE = b"numpy_1.24_ufunc_call_info"
 _KEEP: list[object] = []  # the capsule owns the loop's context: keep it alive
@@ -91,3 +98,28 @@ def _ufunc_log(typingctx: Any, loop: Any, x: Any, out: Any) -> tuple[Any, Any]:
 
 #: ``ufunc_log(loop, x, out)`` in compiled code (typed Any: numba's intrinsic hides the call).
 ufunc_log: Any = intrinsic(_ufunc_log)
+
+
+_CLOCK_MONOTONIC = 1  # Linux's clockid_t, time.perf_counter's clock
+
+
+def _monotonic_ns(typingctx: Any) -> tuple[Any, Any]:
+    sig = types.int64()
+
+    def codegen(context: Any, builder: Any, signature: Any, args: Any) -> Any:
+        i64, i32 = ir.IntType(64), ir.IntType(32)
+        timespec = ir.LiteralStructType([i64, i64])
+        fnty = ir.FunctionType(i32, [i32, timespec.as_pointer()])
+        insert: Any = cgutils.get_or_insert_function  # untyped
+        fn = insert(builder.module, fnty, "clock_gettime")
+        now = builder.alloca(timespec)
+        builder.call(fn, [ir.Constant(i32, _CLOCK_MONOTONIC), now])
+        seconds = builder.load(builder.gep(now, [ir.Constant(i32, 0), ir.Constant(i32, 0)]))
+        nanos = builder.load(builder.gep(now, [ir.Constant(i32, 0), ir.Constant(i32, 1)]))
+        return builder.add(builder.mul(seconds, ir.Constant(i64, 1_000_000_000)), nanos)
+
+    return sig, codegen
+
+
+#: ``monotonic_ns()`` in compiled code: ``time.perf_counter_ns()``'s reading (Linux).
+monotonic_ns: Any = intrinsic(_monotonic_ns)
