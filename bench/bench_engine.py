@@ -14,8 +14,9 @@ since on this shared 2-core machine a load above 2 slows every wall figure):
   and ``metanav --help`` — targets 1.0 s and 0.5 s;
 - ``replicate --agents DQN``, 1 run x 6400, whole process against the run itself (1 vs 3 runs:
   start-up = t1 - (t3 - t1) / 2) — target start-up <= 3 s (needs torch);
-- the compiled step's own cost per agent (CPU per action in a warm process): the MC's
-  arbitration is inside it and cannot be timed apart inside the kernel;
+- the compiled step's own cost per agent (CPU per action in a warm process), and under ``cost
+  wall`` the MC's own time per step against MF's inference (both read in the kernel; the clock's
+  own cost, ~20-30 ns a pair of readings, is inside both);
 - identical traces, reference Python loop against the engine, ``cost ops``: 20 seeds x the five
   agents x both presets on the full task (6400 actions; ``quick``: 3 seeds, 1600 actions).
 
@@ -179,6 +180,27 @@ def _per_step(table: Any, task: Any) -> dict[str, Any]:
     return figures
 
 
+def _mc_overhead(table: Any, task: Any) -> dict[str, Any]:
+    """Under cost "wall" in the engine: the MC's own time per step (``mc_ns``) against MF's
+    inference (``cost_ns`` of the steps MF won), medians over the steps of 3 MC-EC runs."""
+    from sim.loop import run_agent
+
+    figures: dict[str, Any] = {}
+    for preset in ("paper", "public-code"):
+        mc, mf = [], []
+        for seed in range(REPEATS):
+            out = run_agent(
+                table, task, "MC-EC", preset=preset, cost="wall", seed=np.random.SeedSequence(seed)
+            )
+            mc.append(float(np.median(out["mc_ns"])))
+            mf.append(float(np.median(out["cost_ns"][out["winner"] == "MF"])))
+        figures[preset] = {
+            "mc_ns_per_step_median": round(statistics.median(mc)),
+            "mf_inference_ns_median": round(statistics.median(mf)),
+        }
+    return figures
+
+
 def _whole_process(args: list[str], **env: str) -> float:
     times = []
     for _ in range(REPEATS):
@@ -278,6 +300,7 @@ def run(quick: bool = False) -> dict[str, Any]:
         import_world(WORLD).write(table_dir, Provenance("transitions", 1))
         figures["mb_only_3200"] = _mb_only(table, task)
         figures["per_action"] = _per_step(table, task)
+        figures["mc_overhead_wall"] = _mc_overhead(table, task)
         figures["protocol_local_2_workers"] = _protocol(table_dir, tmp, runs)
         figures["protocol_dask_2_workers"] = _dask_protocol(table_dir, tmp, runs)
         figures["start_up"] = _start_up(table_dir, tmp, quick)
