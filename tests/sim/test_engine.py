@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from numba import njit
 
 from agents.base import AgentSetup
 from agents.criteria import EntropyAndCost, SingleExpert
@@ -18,7 +19,7 @@ from metanav.core.table import TransitionTable
 from sim import kernel, loop
 from sim.engine import ENGINE_ENV, compiled_run, parameters
 from sim.loop import AGENTS, COLUMNS, NOT_MEASURED, build_agent, run_agent
-from sim.native import log_loop
+from sim.native import log_loop, ufunc_log
 from sim.task import Change, Task, load_task, read_any_table
 
 
@@ -226,10 +227,6 @@ def test_engine_off_by_environment(
 
 
 def test_numpy_log_loop_is_numpys_log() -> None:
-    from numba import njit
-
-    from sim.native import ufunc_log
-
     @njit
     def logs(loop: np.ndarray, x: np.ndarray) -> np.ndarray:  # pragma: no cover - compiled
         out = np.empty_like(x)
