@@ -137,9 +137,9 @@ def _mb_only(table: Any, task: Any) -> dict[str, Any]:
     figures: dict[str, Any] = {}
     for preset in ("paper", "public-code"):
         run_agent(table, task, "MB", preset=preset, cost="ops", seed=np.random.SeedSequence(99))
-        times = []
+        times, cpu = [], []
         for seed in range(max(REPEATS, 5)):
-            began = time.perf_counter()
+            began, began_cpu = time.perf_counter(), time.process_time()
             run_agent(
                 table,
                 task,
@@ -150,10 +150,13 @@ def _mb_only(table: Any, task: Any) -> dict[str, Any]:
                 steps=3200,
             )
             times.append(time.perf_counter() - began)
-        median = statistics.median(times)
+            cpu.append(time.process_time() - began_cpu)
+        median, median_cpu = statistics.median(times), statistics.median(cpu)
         figures[preset] = {
             "s_median": round(median, 4),
+            "cpu_s_median": round(median_cpu, 4),
             "x_public": [round(p / median) for p in PUBLIC_MB_3200_S],
+            "x_public_cpu": [round(p / median_cpu) for p in PUBLIC_MB_3200_S],
         }
     return figures
 
