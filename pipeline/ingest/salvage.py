@@ -11,7 +11,7 @@ byte offset where reading failed.
 from __future__ import annotations
 
 import struct
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import IO, TYPE_CHECKING, Any
 
@@ -149,19 +149,46 @@ def open_ros1_salvage(path: Path, fallback: Typestore, extra: Typesdict) -> Reco
         for t, conn, raw in _scan_ros1(path, ids, {}, _Damage(str(path))):
             yield t, topic_of[conn], raw
 
+    return _scanned(
+        path,
+        "ros1",
+        "ros1",
+        topics=topics,
+        store=store,
+        stream=stream,
+        span=(first, last),
+        damage=damage,
+        unparsed=unparsed,
+    )
+
+
+def _scanned(
+    path: Path,
+    kind: str,
+    encoding: Encoding,
+    *,
+    topics: dict[str, TopicInfo],
+    store: Typestore,
+    stream: Callable[[set[str]], Iterator[RawMessage]],
+    span: tuple[int | None, int | None],
+    damage: _Damage,
+    unparsed: dict[str, str],
+) -> Recording:
+    """The recording a sequential scan read: what it lost, and whether the counts are the
+    file's own (only when nothing was lost: else the scan counted only what it could read)."""
     recording = Recording(
         path=path,
-        kind="ros1",
-        encoding="ros1",
+        kind=kind,
+        encoding=encoding,
         topics=topics,
         typestore=store,
         stream=stream,
-        start_ns=first or 0,
-        end_ns=last or 0,
+        start_ns=span[0] or 0,
+        end_ns=span[1] or 0,
         close=lambda: None,
     )
     recording.lost = damage.lost
-    recording.indexed = not damage.lost  # else the scan counted only what it could read
+    recording.indexed = not damage.lost
     recording.unparsed = unparsed
     return recording
 
@@ -236,18 +263,14 @@ def open_mcap_stream(path: Path, fallback: Typestore, extra: Typesdict, salvage:
                 if isinstance(record, Message) and record.channel_id in ids:
                     yield record.log_time, ids[record.channel_id], bytes(record.data)
 
-    recording = Recording(
-        path=path,
-        kind="mcap",
-        encoding=encoding,
+    return _scanned(
+        path,
+        "mcap",
+        encoding,
         topics=topics,
-        typestore=store,
+        store=store,
         stream=stream_messages,
-        start_ns=first or 0,
-        end_ns=last or 0,
-        close=lambda: None,
+        span=(first, last),
+        damage=damage,
+        unparsed=unparsed,
     )
-    recording.lost = damage.lost
-    recording.indexed = not damage.lost  # else the scan counted only what it could read
-    recording.unparsed = unparsed
-    return recording
