@@ -7,6 +7,8 @@ import typer
 __all__ = [
     "ACTION_TOPIC",
     "BUMP_TOPIC",
+    "DROP_JUMPS",
+    "MAX_SPEED",
     "MSG_DIR",
     "POSE_TOPIC",
     "SALVAGE",
@@ -31,3 +33,9 @@ SALVAGE = typer.Option(
 ACTION_TOPIC = typer.Option("--action-topic", help="Action commands (std_msgs/Int32, 0-7).")
 BUMP_TOPIC = typer.Option("--bump-topic", help="Bumper events (kobuki_msgs/BumperEvent).")
 STATE_TOPIC = typer.Option("--state-topic", help="The robot's own state label (std_msgs/Int32).")
+MAX_SPEED = typer.Option(
+    "--max-speed",
+    help="m/s: a pose reached faster than this from the one before it is a jump (flagged and "
+    "counted; a bit flip in a coordinate shows as one).",
+)
+DROP_JUMPS = typer.Option("--drop-jumps", help="Drop the poses that jump, instead of keeping them.")

@@ -11,6 +11,8 @@ from metanav.cli._app import app, say
 from metanav.cli._options import (
     ACTION_TOPIC,
     BUMP_TOPIC,
+    DROP_JUMPS,
+    MAX_SPEED,
     MSG_DIR,
     POSE_TOPIC,
     SALVAGE,
@@ -39,6 +41,8 @@ def ingest_command(  # noqa: PLR0917 - typer reads the parameters
     typestore: Annotated[str | None, TYPESTORE] = None,
     msg_dir: Annotated[Path | None, MSG_DIR] = None,
     salvage: Annotated[bool, SALVAGE] = False,
+    max_speed: Annotated[float, MAX_SPEED] = _DEFAULTS.max_speed,
+    drop_jumps: Annotated[bool, DROP_JUMPS] = False,
     stamps: Annotated[
         str,
         typer.Option(
@@ -64,6 +68,8 @@ def ingest_command(  # noqa: PLR0917 - typer reads the parameters
         typestore=typestore,
         msg_dir=msg_dir,
         salvage=salvage,
+        max_speed=max_speed,
+        drop_jumps=drop_jumps,
         action_topic=action_topic,
         bump_topic=bump_topic,
         state_topic=state_topic,

@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from pathlib import Path
 
 from metanav.core import topics
 from pipeline.errors import IngestOptionError
+from pipeline.ingest.plausible import DEFAULT_MAX_SPEED
 
 __all__ = ["STAMPS", "IngestOptions"]
 
@@ -30,6 +32,8 @@ class IngestOptions:
     inference_topic: str = topics.INFERENCE_NS
     stamps: str = "auto"  #: pose times: "header", "log" (receive time) or "auto" (see module)
     batch_size: int = 16_384  #: messages decoded (and rows written) at a time
+    max_speed: float = DEFAULT_MAX_SPEED  #: m/s; a pose reached faster is a jump (plausible.py)
+    drop_jumps: bool = False  #: drop the poses that jump, instead of flagging and counting them
 
     def __post_init__(self) -> None:
         if self.stamps not in STAMPS:
@@ -38,6 +42,9 @@ class IngestOptions:
         if self.batch_size < 1:
             msg = f"batch_size={self.batch_size!r} must be at least 1"
             raise IngestOptionError("batch_size", msg)
+        if not (math.isfinite(self.max_speed) and self.max_speed > 0):
+            msg = f"max_speed={self.max_speed!r} must be a speed in m/s above 0"
+            raise IngestOptionError("max_speed", msg)
 
     def event_topics(self) -> dict[str, str]:
         """Event topic → kind."""

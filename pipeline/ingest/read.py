@@ -51,6 +51,7 @@ from pipeline.errors import NoPoseSourceError, TopicError
 from pipeline.ingest.bags import merged_messages, open_recording
 from pipeline.ingest.chunks import ChunkPlan, LostRange, read_blocks
 from pipeline.ingest.options import IngestOptions
+from pipeline.ingest.plausible import TOLERANCE
 from pipeline.ingest.posemsgs import decode_pose_block, standard_layout
 from pipeline.ingest.reconcile import Reconciliation, reconcile
 from pipeline.ingest.recording import Recording
@@ -97,6 +98,9 @@ class IngestSummary:
     reconciliation: tuple[Reconciliation, ...] = ()
     """Each bag's topics read: counted by the bag = read + lost by cause
     (:mod:`pipeline.ingest.reconcile`)."""
+    jumps: int = 0
+    """Poses that jumped faster than ``max_speed`` (kept and warned of, or dropped and counted
+    under ``dropped["implausible_jump"]``)."""
 
     def to_dict(self) -> dict[str, Any]:
         raw = asdict(self)
@@ -363,6 +367,11 @@ def _summary(run: IngestRun, poses: int, events: int) -> IngestSummary:
         run.warnings.append(
             f"salvaged: {len(lost)} damaged stretch(es) lost; see 'lost' for their time ranges"
         )
+    if run.jumps.flagged and not run.jumps.drop:
+        run.warnings.append(
+            f"{run.jumps.flagged} pose(s) jump faster than max_speed={run.jumps.max_speed:g} m/s "
+            f"(+{TOLERANCE:g} m): kept; check the recording, or pass drop_jumps=True to drop them"
+        )
     return IngestSummary(
         pose_source=run.source.name,
         pose_type=run.source.msgtype,
@@ -379,4 +388,5 @@ def _summary(run: IngestRun, poses: int, events: int) -> IngestSummary:
             for i, r in enumerate(run.recordings)
         ),
         warnings=tuple(run.warnings),
+        jumps=run.jumps.flagged,
     )

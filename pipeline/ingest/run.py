@@ -2,7 +2,8 @@
 
 :mod:`pipeline.ingest.read` reads the bags and feeds this: pose messages are gathered per bag and
 decoded per batch (or composed through the tf chain), cleaned (:class:`Cleaner`: NaN,
-isolated outlier, duplicate and out-of-order stamps dropped and counted) and turned into rows of
+isolated outlier, duplicate and out-of-order stamps dropped and counted; jumps faster than a
+ground robot flagged, or dropped: :mod:`pipeline.ingest.plausible`) and turned into rows of
 the ``poses`` schema; event messages are decoded one by one into rows of the ``events`` schema.
 """
 
@@ -16,6 +17,7 @@ import numpy as np
 import pyarrow as pa
 
 from metanav.core.schemas import POSES
+from pipeline.ingest.plausible import JumpCheck
 from pipeline.ingest.posemsgs import PoseBatch, decode_poses, standard_layout
 from pipeline.ingest.recording import Recording
 from pipeline.ingest.sources import PoseSource
@@ -100,6 +102,7 @@ class IngestRun:
         self.options = options
         self.warnings: list[str] = list(source.warnings)
         self.cleaner: Cleaner | None = None
+        self.jumps = JumpCheck(options.max_speed, drop=options.drop_jumps)
         self.frames: set[str] = set()
         self.chain = TfChain(source.chain, source.static) if source.chain else None
         self.event_kinds = options.event_topics()
@@ -203,6 +206,10 @@ class IngestRun:
             self.cleaner = Cleaner(basis)
         t = batch.stamp if self.cleaner.basis == "header" else batch.t_log
         keep = self.cleaner.clean(batch, t)
+        jumped = self.jumps.check(t[keep], batch.x[keep], batch.y[keep], bag[keep])
+        if jumped.any():
+            self.cleaner.dropped["implausible_jump"] += int(jumped.sum())
+            keep = keep[~jumped]
         names = [n or "unknown" for n in batch.names]
         if "" in batch.names:
             note = f"{self.source.name}: empty header.frame_id; poses recorded in frame 'unknown'"
