@@ -9,6 +9,7 @@ from typing import Annotated
 import typer
 
 from metanav.cli._app import app, say
+from metanav.cli._options import SALVAGE, TYPESTORE
 from pipeline.errors import TrialsError
 
 
@@ -126,6 +127,8 @@ def trial_traces_command(
     msg_dir: Annotated[
         Path | None, typer.Option("--msg-dir", help="Folder of .msg files for custom types.")
     ] = None,
+    typestore: Annotated[str | None, TYPESTORE] = None,
+    salvage: Annotated[bool, SALVAGE] = False,
 ) -> None:
     """Map real trials onto the exploration's states: OUT/trials.parquet, in the traces schema."""
     from pipeline.gap.trials import TrialsOptions, is_public_log, trials_from_bags, trials_from_logs
@@ -138,7 +141,9 @@ def trial_traces_command(
     if input_format == "auto" and any(logs) and not all(logs):
         msg = "give either bags or the public implementation's logs, not both"
         raise TrialsError(msg)
-    ingest_options = IngestOptions(pose_topic=pose_topic, msg_dir=msg_dir)
+    ingest_options = IngestOptions(
+        pose_topic=pose_topic, msg_dir=msg_dir, typestore=typestore, salvage=salvage
+    )
     options = TrialsOptions(
         agent=agent, seed=seed, reward_state=reward_state, ingest=ingest_options
     )

@@ -215,3 +215,16 @@ def test_trial_bags_without_reward_need_the_rewarded_state(
     frame = pq.read_table(tmp_path / "out" / "trials.parquet").to_pandas()
     assert frame["reward"].tolist() == [0.0, 1.0]
     assert main(["trials", str(bags[0]), "-o", str(tmp_path / "x")]) == 1  # no --map
+
+
+def test_trials_takes_the_ingest_flags_its_errors_advise(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    # a damaged trial bag says "--salvage": the command must have it
+    bag = tmp_path / "t.bag"
+    bag.write_bytes(b"#ROSBAG V2.0\n" + bytes(64))
+    code = main(["trials", str(bag), "--map", str(tmp_path / "s.parquet"), "-o", str(tmp_path)])
+    assert code == 1
+    assert main(["trials", "--help"]) == 0
+    helptext = capsys.readouterr().out
+    assert "--salvage" in helptext and "--typestore" in helptext
