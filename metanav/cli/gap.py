@@ -86,10 +86,17 @@ def gap_command(
         f"{m['steps_compared']} steps; final reward real - sim {end['difference']['estimate']:.3g} "
         f"[{end['difference']['low']:.3g}, {end['difference']['high']:.3g}]"
     )
-    say(
-        f"dynamics: {dyn['pairs_flagged']} of {dyn['pairs_tested']} pairs flagged at FDR {fdr}; "
-        f"occupancy TV {m['visitation']['tv']:.3f} (p {m['visitation']['permutation_p']:.3g})"
+    dynamics = (
+        f"dynamics: {dyn['pairs_flagged']} of {dyn['pairs_tested']} pairs flagged at FDR {fdr}"
+        if dyn["recorded"]
+        else "dynamics: not compared"
     )
+    say(
+        f"{dynamics}; occupancy TV {m['visitation']['tv']:.3f} "
+        f"(p {m['visitation']['permutation_p']:.3g})"
+    )
+    for gone in m["not_compared"]:
+        say(f"not compared: {gone['section']} ({gone['reason']})")
     if m["not_recorded"]:
         say(f"not recorded in the trials: {', '.join(m['not_recorded'])}")
 

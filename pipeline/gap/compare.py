@@ -22,6 +22,12 @@ about 300 actions later). Three comparisons, each saying how many runs and steps
 Steps that cannot be compared are left out and counted: the reset after a paid arrival (the
 agent is carried back to a start state, SPEC "World and task"), steps without a recorded action,
 and states whose exploration row encodes a reset rather than dynamics (``reset_rows``).
+
+Partial logs (the public implementation's own log files record no action; a robot may record no
+inference time or no winner): every section runs on what the trials hold, and a section whose
+column is null throughout is left out with its reason in ``metrics["not_compared"]`` and in the
+report's headline — the reward and the occupancy need only states and rewards; the cost needs
+``cost_ns``, the selection ``winner``, the dynamics ``action``.
 """
 
 from __future__ import annotations
@@ -57,7 +63,8 @@ class GapResult:
     metrics: dict[str, Any]
     real: Runs
     sim: Runs
-    dynamics: DynamicsComparison
+    #: None where the trials hold no (state, action) pair to compare (no action recorded)
+    dynamics: DynamicsComparison | None
     visitation: VisitationComparison
     bands: dict[str, dict[str, NDArray[np.float64]]]
     change: int | None
@@ -242,6 +249,49 @@ def _selection(real: Runs, sim: Runs, change: int | None, options: GapOptions) -
     }
 
 
+def _dynamics_metrics(
+    inputs: GapInputs,
+    kept: pd.DataFrame,
+    dropped: dict[str, int],
+    dynamics: DynamicsComparison | None,
+    options: GapOptions,
+) -> dict[str, Any]:
+    base: dict[str, Any] = {
+        "trial_steps": len(inputs.trials),
+        "steps_used": len(kept),
+        "steps_left_out": dropped,
+    }
+    if dynamics is None:
+        note = (
+            "the trials record no action (the action column is null), so no (state, action) "
+            "pair can be set against the exploration table"
+            if inputs.trials["action"].isna().all()
+            else "no trial step is a transition of the dynamics (every one is a reset)"
+        )
+        return {"recorded": False, "note": note, **base}
+    pairs = dynamics.pairs
+    flagged = pairs[pairs["flagged"]]
+    return {
+        "recorded": True,
+        **base,
+        "pairs_seen": int(len(pairs) + len(dynamics.unexplored)),
+        "pairs_compared": len(pairs),
+        "pairs_tested": dynamics.tested,
+        "pairs_flagged": dynamics.flagged,
+        "resamples_per_pair": dynamics.resamples,
+        "flagged_rate": dynamics.flagged / dynamics.tested if dynamics.tested else None,
+        "pairs_unexplored": dynamics.unexplored.to_dict("records"),
+        "novel_next_states": dynamics.novel.to_dict("records"),
+        "mean_tv": float(pairs["tv"].mean()),
+        "mean_js": float(pairs["js"].mean()),
+        "weighted_tv": float(np.average(pairs["tv"], weights=pairs["n_trial"])),
+        "flagged": flagged[
+            ["state", "action", "n_trial", "n_explored", "tv", "js", "p", "q"]
+        ].to_dict("records"),
+        "options": asdict(options.dynamics),
+    }
+
+
 def compute_gap(inputs: GapInputs, options: GapOptions | None = None) -> GapResult:
     """All three comparisons on checked inputs."""
     options = options or GapOptions()
@@ -251,10 +301,12 @@ def compute_gap(inputs: GapInputs, options: GapOptions | None = None) -> GapResu
     change = inputs.change if inputs.change and inputs.change < steps else None
     # Dynamics use every trial step, not just the common horizon: more counts, same question.
     kept, dropped = dynamics_steps(inputs.trials, table)
-    counts = transition_counts(kept, table.n_states, table.n_actions)
-    explored = table.counts.copy()
-    explored[list(table.reset_rows)] = 0
-    dynamics = compare_dynamics(counts, explored, options.dynamics)
+    dynamics = None
+    if len(kept):
+        counts = transition_counts(kept, table.n_states, table.n_actions)
+        explored = table.counts.copy()
+        explored[list(table.reset_rows)] = 0
+        dynamics = compare_dynamics(counts, explored, options.dynamics)
     visitation = compare_visitation(
         _visits(real, table.n_states),
         _visits(sim, table.n_states),
@@ -282,37 +334,29 @@ def compute_gap(inputs: GapInputs, options: GapOptions | None = None) -> GapResu
         performance["cost"] = cost_metrics
     else:
         performance["cost"] = {"recorded": False, "note": "the robot did not record inference time"}
-    pairs = dynamics.pairs
-    flagged = pairs[pairs["flagged"]]
+    selection = _selection(real, sim, change, options)
+    dynamics_metrics = _dynamics_metrics(inputs, kept, dropped, dynamics, options)
+    sections = {
+        "cost": performance["cost"],
+        "selection": selection,
+        "dynamics": dynamics_metrics,
+    }
     metrics: dict[str, Any] = {
         "agent": inputs.agent,
         "real_runs": real.n_runs,
         "sim_runs": sim.n_runs,
         "steps_compared": steps,
         "change": change,
-        "not_recorded": [c for c in RECORDED if real.recorded(c) == 0.0],
+        "not_recorded": [c for c in (*RECORDED, "action") if real.recorded(c) == 0.0],
+        # the sections the logs could not feed, and why (the report's headline names them)
+        "not_compared": [
+            {"section": name, "reason": section["note"]}
+            for name, section in sections.items()
+            if section.get("recorded") is False
+        ],
         "performance": performance,
-        "selection": _selection(real, sim, change, options),
-        "dynamics": {
-            "trial_steps": len(inputs.trials),
-            "steps_used": len(kept),
-            "steps_left_out": dropped,
-            "pairs_seen": int(len(pairs) + len(dynamics.unexplored)),
-            "pairs_compared": len(pairs),
-            "pairs_tested": dynamics.tested,
-            "pairs_flagged": dynamics.flagged,
-            "resamples_per_pair": dynamics.resamples,
-            "flagged_rate": dynamics.flagged / dynamics.tested if dynamics.tested else None,
-            "pairs_unexplored": dynamics.unexplored.to_dict("records"),
-            "novel_next_states": dynamics.novel.to_dict("records"),
-            "mean_tv": float(pairs["tv"].mean()),
-            "mean_js": float(pairs["js"].mean()),
-            "weighted_tv": float(np.average(pairs["tv"], weights=pairs["n_trial"])),
-            "flagged": flagged[
-                ["state", "action", "n_trial", "n_explored", "tv", "js", "p", "q"]
-            ].to_dict("records"),
-            "options": asdict(options.dynamics),
-        },
+        "selection": selection,
+        "dynamics": dynamics_metrics,
         "visitation": {
             "real_runs": real.n_runs,
             "sim_runs": sim.n_runs,

@@ -119,12 +119,15 @@ def _read_traces(path: Path, what: str) -> tuple[pd.DataFrame, Provenance]:
         raise GapError(msg)
     provenance = read_traces_provenance(path)
     frame = traces_dataset(path).to_table().to_pandas()
-    missing = {"run", "agent", "step", "state", "action", "next_state", "reward"} - set(frame)
+    missing = {"run", "agent", "step", "state", "next_state", "reward"} - set(frame)
     if missing:
-        msg = f"{str(path)!r} lacks the traces columns {sorted(missing)!r}; give a traces file"
+        msg = (
+            f"{str(path)!r} lacks the traces columns {sorted(missing)!r}, which every section of "
+            "the report needs; give a traces file of `metanav trials` or `metanav replicate`"
+        )
         raise GapError(msg)
     frame["agent"] = frame["agent"].astype(str)
-    for column in RECORDED:
+    for column in (*RECORDED, "action"):  # what a log may lack: the report leaves out its part
         if column not in frame:
             frame[column] = pd.NA
     return frame, provenance

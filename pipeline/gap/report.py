@@ -102,6 +102,7 @@ def _selection_figure(result: GapResult, path: Path) -> None:
 
 
 def _dynamics_figure(result: GapResult, path: Path) -> None:
+    assert result.dynamics is not None
     pairs = result.dynamics.pairs
     dyn = result.metrics["dynamics"]
     fig, (left, right) = plt.subplots(1, 2, figsize=(11, 4.5))
@@ -202,14 +203,23 @@ def report_markdown(result: GapResult) -> str:
         "",
         "Headline:",
         "",
+    ]
+    for gone in m["not_compared"]:
+        lines.append(f"- **not compared: {gone['section']}** — {gone['reason']};")
+    lines += [
         f"- final cumulative reward, real − simulated: {_fmt(reward_end['difference']['estimate'])}"
         f" [{_fmt(reward_end['difference']['low'])}, {_fmt(reward_end['difference']['high'])}]"
         f" (Mann–Whitney p {_fmt(reward_end['mann_whitney_p'])});",
-        f"- dynamics: {dyn['pairs_flagged']} of {dyn['pairs_tested']} tested (state, action) "
-        f"pairs differ from the exploration at FDR {result.options.dynamics.fdr}"
-        f" ({_percent(dyn['flagged_rate'])}); mean JS distance {_fmt(dyn['mean_js'])};",
-        f"- state occupancy: TV {_fmt(vis['tv'])}, permutation p {_fmt(vis['permutation_p'])};",
     ]
+    if dyn["recorded"]:
+        lines.append(
+            f"- dynamics: {dyn['pairs_flagged']} of {dyn['pairs_tested']} tested (state, action) "
+            f"pairs differ from the exploration at FDR {result.options.dynamics.fdr}"
+            f" ({_percent(dyn['flagged_rate'])}); mean JS distance {_fmt(dyn['mean_js'])};"
+        )
+    lines.append(
+        f"- state occupancy: TV {_fmt(vis['tv'])}, permutation p {_fmt(vis['permutation_p'])};"
+    )
     if sel.get("recorded"):
         for seg in sel["segments"]:
             lines.append(
@@ -251,9 +261,27 @@ def report_markdown(result: GapResult) -> str:
                 f"{_fmt(seg['sim_p_mb_mean'])} |"
             )
         lines.append("")
+    lines += _dynamics_section(result)
+    lines += [
+        "## State occupancy",
+        "",
+        "![visitation](visitation.png)",
+        "",
+        f"{vis['real_runs']} real runs against {vis['sim_runs']} simulated, {vis['steps']} steps "
+        f"each: TV {_fmt(vis['tv'])}, JS {_fmt(vis['js'])}; permutation test of the run labels "
+        f"({vis['resamples']} resamples) p = {_fmt(vis['permutation_p'])}.",
+        "",
+    ]
+    return "\n".join(lines)
+
+
+def _dynamics_section(result: GapResult) -> list[str]:
+    m, dyn = result.metrics, result.metrics["dynamics"]
+    if result.dynamics is None:
+        return ["## Dynamics", "", f"Not compared: {dyn['note']}.", ""]
     opts = result.options.dynamics
     left_out = ", ".join(f"{k.replace('_', ' ')} {v}" for k, v in dyn["steps_left_out"].items())
-    lines += [
+    lines = [
         "## Dynamics",
         "",
         "![dynamics](dynamics.png)",
@@ -303,17 +331,7 @@ def report_markdown(result: GapResult) -> str:
             for r in result.dynamics.unexplored.head(_LISTED).itertuples()
         )
         lines += [f"Pairs tried in the trials, never in exploration (not tested): {listed}.", ""]
-    lines += [
-        "## State occupancy",
-        "",
-        "![visitation](visitation.png)",
-        "",
-        f"{vis['real_runs']} real runs against {vis['sim_runs']} simulated, {vis['steps']} steps "
-        f"each: TV {_fmt(vis['tv'])}, JS {_fmt(vis['js'])}; permutation test of the run labels "
-        f"({vis['resamples']} resamples) p = {_fmt(vis['permutation_p'])}.",
-        "",
-    ]
-    return "\n".join(lines)
+    return lines
 
 
 def write_report(result: GapResult, out_dir: Path) -> dict[str, Path]:
@@ -332,7 +350,8 @@ def write_report(result: GapResult, out_dir: Path) -> dict[str, Path]:
         figure("cost.png", _curve_figure, result, "cost", "cumulative inference cost (s)")
     if result.metrics["selection"].get("recorded"):
         figure("selection.png", _selection_figure, result)
-    figure("dynamics.png", _dynamics_figure, result)
+    if result.dynamics is not None:
+        figure("dynamics.png", _dynamics_figure, result)
     figure("visitation.png", _visitation_figure, result)
     with atomic_output(out_dir / "report.md") as tmp:
         tmp.write_text(report_markdown(result) + "\n")

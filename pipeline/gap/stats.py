@@ -262,11 +262,7 @@ def compare_dynamics(
     seen = n_trial > 0
     compared = seen & (n_explored > 0)
     if not compared.any():
-        msg = (
-            "no (state, action) pair of the trials was tried in the exploration: the trials and "
-            "the table share no states; check that both come from the same arena and map"
-        )
-        raise GapError(msg)
+        raise GapError(_nothing_in_common(n_trial, n_explored))
     un_s, un_a = np.nonzero(seen & (n_explored == 0))
     unexplored = pd.DataFrame(
         {"state": un_s, "action": un_a, "n_trial": n_trial[un_s, un_a]}
@@ -328,6 +324,35 @@ def compare_dynamics(
     return DynamicsComparison(
         pairs=pairs, novel=novel, unexplored=unexplored, options=options, resamples=resamples
     )
+
+
+def _nothing_in_common(n_trial: IntArray, n_explored: IntArray) -> str:
+    """Why no pair of the trials can be compared: no state in common, or no action."""
+    if not n_trial.any():
+        return (
+            "the trials hold no step with a recorded action: the dynamics need (state, action) "
+            "pairs; leave them out (compute_gap does when the action column is null)"
+        )
+    trial_states = np.flatnonzero(n_trial.sum(axis=1) > 0)
+    explored_states = np.flatnonzero(n_explored.sum(axis=1) > 0)
+    shared = np.intersect1d(trial_states, explored_states)
+    if shared.size == 0:
+        return (
+            f"no (state, action) pair of the trials was tried in the exploration: the trials "
+            f"visit states {_listed(trial_states)}, the exploration tried actions only in "
+            f"{_listed(explored_states)}, so they share no states; check that both come from "
+            "the same arena and map"
+        )
+    return (
+        f"no (state, action) pair of the trials was tried in the exploration, though both visit "
+        f"the states {_listed(shared)}: the actions differ; check that both number the actions "
+        "alike"
+    )
+
+
+def _listed(states: IntArray, most: int = 10) -> str:
+    shown = ", ".join(str(int(s)) for s in states[:most])
+    return f"[{shown}{', ...' if states.size > most else ''}]"
 
 
 def resamples_needed(tests: int, options: DynamicsOptions) -> int:

@@ -286,3 +286,74 @@ def test_cli_bad_settings_name_the_flags(
     assert main([*args, *flags]) == 1
     assert capsys.readouterr().err == f"error: {message}\n"
     assert not (tmp_path / "r").exists()
+
+
+def test_gap_on_trials_without_actions_writes_all_but_the_dynamics(
+    inputs: dict[str, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    # The public implementation's logs record no action: every section but the dynamics runs.
+    real = pd.read_parquet(inputs["trials"])
+    real["action"] = None
+    trials = _write_traces(real, tmp_path / "logs" / "trials.parquet", {})
+    full = compute_gap(load_inputs(inputs["trials"], inputs["sim"], inputs["table"], _fast()),
+                       _fast()).metrics  # fmt: skip
+    partial = compute_gap(load_inputs(trials, inputs["sim"], inputs["table"], _fast()),
+                          _fast()).metrics  # fmt: skip
+    # the rest is the full report's, to the number: the action feeds nothing else
+    for key in ("performance", "selection", "visitation"):
+        assert partial[key] == full[key], key
+    out = tmp_path / "report"
+    args = ["gap", "--trials", str(trials), "--sim", str(inputs["sim"]),
+            "--table", str(inputs["table"]), "-o", str(out), "--resamples", "199"]  # fmt: skip
+    assert main(args) == 0
+    assert "not compared: dynamics (the trials record no action" in capsys.readouterr().err
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["not_compared"] == [
+        {
+            "section": "dynamics",
+            "reason": "the trials record no action (the action column is null), so no (state, "
+            "action) pair can be set against the exploration table",
+        }
+    ]
+    assert metrics["not_recorded"] == ["p_mb", "h_mf", "h_mb", "cost_ops", "mc_ns", "action"]
+    assert metrics["dynamics"]["recorded"] is False
+    assert metrics["dynamics"]["steps_used"] == 0
+    assert (
+        metrics["dynamics"]["steps_left_out"]["no_action_recorded"]
+        == 2400 - (metrics["dynamics"]["steps_left_out"]["reset_after_reward"])
+    )
+    assert metrics["figures"] == ["cost.png", "reward.png", "selection.png", "visitation.png"]
+    assert not (out / "dynamics.png").exists()
+    report = (out / "report.md").read_text()
+    headline = report.split("## Cumulative reward")[0]
+    assert "**not compared: dynamics** — the trials record no action" in headline
+    assert "pairs differ from the exploration" not in headline
+    assert "## Dynamics\n\nNot compared: the trials record no action" in report
+    assert "MF takes over (steps 0–200)" in headline
+
+
+def test_gap_on_trials_without_an_action_column(inputs: dict[str, Path], tmp_path: Path) -> None:
+    real = pd.read_parquet(inputs["trials"]).drop(columns=["action"])
+    path = tmp_path / "no_action.parquet"
+    write_parquet_atomic(
+        pa.Table.from_pandas(real, preserve_index=False), path, Provenance(TRACES.name, 1)
+    )
+    result = compute_gap(load_inputs(path, inputs["sim"], inputs["table"], _fast()), _fast())
+    assert result.dynamics is None
+    assert [g["section"] for g in result.metrics["not_compared"]] == ["dynamics"]
+
+
+def test_gap_says_why_no_pair_can_be_compared() -> None:
+    from pipeline.gap.stats import compare_dynamics
+
+    trial = np.zeros((N_STATES, N_ACTIONS, N_STATES), dtype=np.int64)
+    explored = np.zeros_like(trial)
+    explored[1, 0, 2] = explored[2, 0, 3] = 5
+    trial[1, 1, 0] = trial[2, 1, 1] = 3  # the same states, only the other action
+    with pytest.raises(GapError, match=r"though both visit the states \[1, 2\]: the actions"):
+        compare_dynamics(trial, explored)
+    trial[:] = 0
+    trial[3, 1, 2] = 4
+    with pytest.raises(GapError, match=r"visit states \[3\], the exploration tried actions only "
+                       r"in \[1, 2\], so they share no states"):  # fmt: skip
+        compare_dynamics(trial, explored)
