@@ -16,8 +16,8 @@ real runs with 100 simulated ones). Everything here is a pure function of arrays
   Benjamini–Hochberg control of the false discovery rate over the pairs tested;
 - :func:`compare_visitation` — state occupancy, real against simulated runs, with a run-level
   permutation test (steps within a run are not independent, runs are);
-- :func:`bootstrap_difference` and :func:`mean_band` for the curves (the phases of expert
-  selection are the simulator's rule, :func:`sim.phases.phase_timing`).
+- :func:`bootstrap_difference` (studentized) and :func:`mean_band` for the curves (the phases of
+  expert selection are the simulator's rule, :func:`sim.phases.phase_timing`).
 
 Monte Carlo p-values are ``(1 + #{T_b >= T_obs}) / (B + 1)``, valid at any count; a pair's draws
 come from ``SeedSequence(seed, spawn_key=(s, a))`` so that its p-value does not depend on which
@@ -429,19 +429,41 @@ class Interval(NamedTuple):
 def bootstrap_difference(
     real: FloatArray, sim: FloatArray, resamples: int = 10000, level: float = 0.95, seed: int = 0
 ) -> Interval:
-    """mean(real) - mean(sim), percentile bootstrap CI, both groups resampled independently."""
+    """mean(real) - mean(sim) with a studentized (bootstrap-t) CI, the groups resampled apart.
+
+    Studentized, not percentile: with the paper's 10 real runs the percentile interval is too
+    narrow (its spread is the plug-in one, sqrt((n-1)/n) of the sample's, and it ignores the
+    t quantiles); on two samples of one process it covered the true difference of 0 at 91 % for
+    a nominal 95 %, the bootstrap-t at 95 % (:mod:`pipeline.gap.calibrate`). Each resample's
+    difference is scaled by its own Welch standard error; resamples whose error is 0 (a group
+    drawn as one repeated value) carry no scale and are left out. A group of one run, or no
+    usable resample, falls back to the percentile interval.
+    """
     real = np.asarray(real, dtype=np.float64)
     sim = np.asarray(sim, dtype=np.float64)
     if real.size == 0 or sim.size == 0:
         msg = "a bootstrap difference needs at least one real and one simulated run"
         raise GapError(msg)
     rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(1,)))
-    real_means = real[rng.integers(0, real.size, (resamples, real.size))].mean(axis=1)
-    sim_means = sim[rng.integers(0, sim.size, (resamples, sim.size))].mean(axis=1)
-    diffs = real_means - sim_means
+    real_draws = real[rng.integers(0, real.size, (resamples, real.size))]
+    sim_draws = sim[rng.integers(0, sim.size, (resamples, sim.size))]
+    diffs = real_draws.mean(axis=1) - sim_draws.mean(axis=1)
+    estimate = float(real.mean() - sim.mean())
     tail = (1 - level) / 2 * 100
     low, high = np.percentile(diffs, [tail, 100 - tail])
-    return Interval(float(real.mean() - sim.mean()), float(low), float(high), level, resamples)
+    if real.size > 1 and sim.size > 1:
+        error = math.sqrt(real.var(ddof=1) / real.size + sim.var(ddof=1) / sim.size)
+        errors = np.sqrt(
+            real_draws.var(axis=1, ddof=1) / real.size + sim_draws.var(axis=1, ddof=1) / sim.size
+        )
+        usable = errors > 0
+        if error == 0.0:
+            low = high = estimate
+        elif usable.any():
+            t = (diffs[usable] - estimate) / errors[usable]
+            t_low, t_high = np.percentile(t, [tail, 100 - tail])
+            low, high = estimate - t_high * error, estimate - t_low * error
+    return Interval(estimate, float(low), float(high), level, resamples)
 
 
 def mean_band(

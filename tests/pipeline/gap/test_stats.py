@@ -128,13 +128,14 @@ def test_benjamini_hochberg_against_a_hand_computed_case() -> None:
 def test_bootstrap_interval_covers_a_known_difference() -> None:
     rng = np.random.default_rng(11)
     covered = 0
-    for _ in range(60):
+    for _ in range(300):
         real = rng.normal(3.0, 1.0, 10)
         sim = rng.normal(1.0, 1.0, 100)
         interval = bootstrap_difference(real, sim, resamples=2000, seed=int(rng.integers(1e9)))
         covered += interval.low <= 2.0 <= interval.high
-    # nominal 95 %; the percentile bootstrap with 10 runs is a little narrow
-    assert covered >= 51
+    # nominal 95 % (285 of 300): the bootstrap-t covers 281; the percentile interval, too narrow
+    # with 10 runs, covered 270 here
+    assert covered >= 275
     one = bootstrap_difference(np.array([3.0, 4.0]), np.array([1.0, 1.0, 1.0]), 500, seed=1)
     assert one.estimate == pytest.approx(2.5)
     assert 2.0 <= one.low <= 2.5 <= one.high <= 3.0
