@@ -139,7 +139,7 @@ def null_calibration(
     totals = {q: _totals(pool, q, runs) for q in quantities}
     visits = _visits(pool, runs, n_states)
     kept, _ = dynamics_steps(pool, table)  # as the report: resets are not dynamics
-    by_run = {int(str(r)): g for r, g in kept.groupby("run")}
+    by_run = dict(list(kept.groupby("run")))
     tail = 1 - options.level
     rows = []
     for rep in range(options.repetitions):
