@@ -33,7 +33,7 @@ Seeds: trial ``i`` uses ``SeedSequence(seed, spawn_key=(i, k))`` for k = 0 physi
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any, NamedTuple
@@ -65,6 +65,7 @@ from standin.robot import EPOCH_NS, N_ACTIONS, Outcome, Robot, RobotParams
 
 __all__ = [
     "DECISION_TOPICS",
+    "RobotFactory",
     "TrialRobot",
     "TrialsConfig",
     "TrialsRun",
@@ -275,6 +276,11 @@ def _stream(seed: int, trial: int, k: int) -> np.random.SeedSequence:
     return np.random.SeedSequence(seed, spawn_key=(trial, k))
 
 
+#: What makes a trial's robot: :class:`TrialRobot`'s signature (the physical stand-in), or
+#: another's (the table-driven one, :class:`standin.table_robot.TableRobot`).
+RobotFactory = Callable[..., TrialRobot]
+
+
 def run_trial(
     config: TrialsConfig,
     task: Task,
@@ -283,15 +289,17 @@ def run_trial(
     trial: int,
     *,
     rules: Preset | None = None,
+    robot_factory: RobotFactory = TrialRobot,
 ) -> TrialsRun:
     """Run one closed-loop trial of ``config.agent`` (no recording) under ``rules``, the preset
-    ``config.preset`` resolved (by default here; :func:`synth_trials` resolves it once)."""
+    ``config.preset`` resolved (by default here; :func:`synth_trials` resolves it once), on the
+    robot ``robot_factory`` makes."""
     rules = resolve_preset(config.preset) if rules is None else rules
     params = RobotParams(rate=config.rate)
     carry_rng = np.random.default_rng(_stream(config.seed, trial, 3))
     start = int(carry_rng.choice(task.initial_states))
     x, y = centres[start]
-    robot = TrialRobot(
+    robot = robot_factory(
         arena,
         centres,
         params,
@@ -382,9 +390,15 @@ def synth_trials(
     config: TrialsConfig | None = None,
     task: Task | None = None,
     on_trial: Callable[[int], None] | None = None,
+    *,
+    robot_factory: RobotFactory = TrialRobot,
+    dynamics: Mapping[str, Any] | None = None,
 ) -> dict[str, Any]:
     """Record ``config.trials`` closed-loop trials as bags in ``out_dir``, with ``task.toml``
-    (the task, for `metanav replicate`) and ``trials.json`` (what was run; the blocking wall)."""
+    (the task, for `metanav replicate`) and ``trials.json`` (what was run; the blocking wall).
+
+    ``robot_factory``: the robot of each trial (default the physical stand-in); ``dynamics``
+    says what it is in ``trials.json`` (default ``{"kind": "physics"}``)."""
     config = config or TrialsConfig()
     resolve_agent(config.agent)
     rules = resolve_preset(config.preset)
@@ -419,7 +433,9 @@ def synth_trials(
     out_dir.mkdir(parents=True, exist_ok=True)
     summaries = []
     for trial in range(config.trials):
-        run = run_trial(config, task, arena, centres, trial, rules=rules)
+        run = run_trial(
+            config, task, arena, centres, trial, rules=rules, robot_factory=robot_factory
+        )
         odometry_rng = np.random.default_rng(_stream(config.seed, trial, 2))
         msgs = messages(
             run.robot.timeline(), OdometryModel(), odometry_rng, ros_version(config.fmt)
@@ -452,6 +468,7 @@ def synth_trials(
             "changes": [[c.at, c.move_reward] for c in task.changes],
         },
         "wall": list(wall) if wall is not None else None,
+        "dynamics": dict(dynamics) if dynamics is not None else {"kind": "physics"},
         "arena": arena.describe(),
         "trials": summaries,
     }

@@ -62,10 +62,23 @@ def record_trials_command(
     change_at: Annotated[
         int | None, typer.Option("--change-at", help="...at this step (default: mid-trial).")
     ] = None,
+    dynamics: Annotated[
+        str,
+        typer.Option(
+            "--dynamics",
+            help="'physics' (the continuous stand-in) or 'table': each action's outcome drawn "
+            "from --table, the exploration's own table (the null of the trial/bag/reading path).",
+        ),
+    ] = "physics",
+    table: Annotated[
+        Path | None,
+        typer.Option("--table", help="With --dynamics table: the folder of transitions.parquet."),
+    ] = None,
 ) -> None:
     """Run an agent closed-loop on the stand-in robot and record each trial as a bag."""
     # Imported here: the agents and the robot are not needed by the other commands.
     from sim.task import load_task
+    from standin.table_robot import trial_robot
     from standin.trials import TrialsConfig, parse_pair, read_centres, synth_trials
 
     config = TrialsConfig(
@@ -83,9 +96,18 @@ def record_trials_command(
     )
     centres = read_centres(map_path)
     base = load_task(task, steps=steps) if task is not None else None
+    factory, described = trial_robot(dynamics, table)
     with progress_bar() as bar:
         done = bar.add_task("trials", total=trials)
-        record = synth_trials(out, centres, config, base, lambda _: bar.advance(done))
+        record = synth_trials(
+            out,
+            centres,
+            config,
+            base,
+            lambda _: bar.advance(done),
+            robot_factory=factory,
+            dynamics=described,
+        )
     for trial in record["trials"]:
         say(
             f"{trial['bag']}: {trial['actions']} actions, reward {trial['reward']:g}, "

@@ -42,6 +42,7 @@ from scipy import stats
 
 from metanav.core.provenance import InputFile, Provenance
 from metanav.core.table import TABLE_FILE, TransitionTable
+from pipeline.gap.entry import STEPS_FILE, entry_effects, read_exploration_steps
 from pipeline.gap.inputs import RECORDED, GapInputs, GapOptions, Runs, load_inputs, traces_path
 from pipeline.gap.stats import (
     DynamicsComparison,
@@ -67,6 +68,9 @@ class GapResult:
     dynamics: DynamicsComparison | None
     visitation: VisitationComparison
     bands: dict[str, dict[str, NDArray[np.float64]]]
+    #: per divergent pair, outcomes against the exploration pooled and by entry side
+    #: (:mod:`pipeline.gap.entry`); None without the exploration's steps or the trials' actions
+    entry: pd.DataFrame | None
     change: int | None
     options: GapOptions
     provenance: Provenance
@@ -292,6 +296,30 @@ def _dynamics_metrics(
     }
 
 
+def _entry(
+    inputs: GapInputs, dynamics: DynamicsComparison | None, options: GapOptions
+) -> tuple[pd.DataFrame | None, dict[str, Any]]:
+    """The most divergent tested pairs, by entry side (:mod:`pipeline.gap.entry`)."""
+    if dynamics is None:
+        return None, {"recorded": False, "note": "the trials record no action"}
+    exploration = read_exploration_steps(inputs.paths[2])
+    if exploration is None:
+        note = f"no exploration {STEPS_FILE} beside the table: the entry sides are unknown"
+        return None, {"recorded": False, "note": note}
+    tested = dynamics.pairs[dynamics.pairs["tested"]].head(options.top)
+    effects = entry_effects(inputs.trials, exploration, tested, inputs.table.n_states)
+    weights = effects["n_trial"].to_numpy(np.float64)
+    matched = effects["tv_entry"].fillna(effects["tv_pooled"]).to_numpy(np.float64)
+    return effects, {
+        "recorded": True,
+        "pairs": effects.to_dict("records"),
+        "weighted_tv_pooled": float(np.average(effects["tv_pooled"], weights=weights))
+        if len(effects)
+        else None,
+        "weighted_tv_entry": float(np.average(matched, weights=weights)) if len(effects) else None,
+    }
+
+
 def compute_gap(inputs: GapInputs, options: GapOptions | None = None) -> GapResult:
     """All three comparisons on checked inputs."""
     options = options or GapOptions()
@@ -335,6 +363,7 @@ def compute_gap(inputs: GapInputs, options: GapOptions | None = None) -> GapResu
     else:
         performance["cost"] = {"recorded": False, "note": "the robot did not record inference time"}
     selection = _selection(real, sim, change, options)
+    entry, entry_metrics = _entry(inputs, dynamics, options)
     dynamics_metrics = _dynamics_metrics(inputs, kept, dropped, dynamics, options)
     sections = {
         "cost": performance["cost"],
@@ -357,6 +386,7 @@ def compute_gap(inputs: GapInputs, options: GapOptions | None = None) -> GapResu
         "performance": performance,
         "selection": selection,
         "dynamics": dynamics_metrics,
+        "entry": entry_metrics,
         "visitation": {
             "real_runs": real.n_runs,
             "sim_runs": sim.n_runs,
@@ -379,4 +409,6 @@ def compute_gap(inputs: GapInputs, options: GapOptions | None = None) -> GapResu
         ],
         parameters={**asdict(options), "trial_parameters": dict(inputs.trial_parameters)},
     )
-    return GapResult(metrics, real, sim, dynamics, visitation, bands, change, options, provenance)
+    return GapResult(
+        metrics, real, sim, dynamics, visitation, bands, entry, change, options, provenance
+    )

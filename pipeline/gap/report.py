@@ -25,7 +25,7 @@ if TYPE_CHECKING:
 
     from pipeline.gap.compare import GapResult
 
-__all__ = ["FIGURES", "report_markdown", "write_report"]
+__all__ = ["FIGURES", "entry_sentences", "report_markdown", "write_report"]
 
 FIGURES = ("reward.png", "cost.png", "selection.png", "dynamics.png", "visitation.png")
 _LISTED = 20  # entries of a list shown in the report (metrics.json has them all)
@@ -220,6 +220,8 @@ def report_markdown(result: GapResult) -> str:
     lines.append(
         f"- state occupancy: TV {_fmt(vis['tv'])}, permutation p {_fmt(vis['permutation_p'])};"
     )
+    for sentence in entry_sentences(result, most=2):
+        lines.append(f"- where the table is wrong: {sentence};")
     if sel.get("recorded"):
         for seg in sel["segments"]:
             lines.append(
@@ -331,7 +333,60 @@ def _dynamics_section(result: GapResult) -> list[str]:
             for r in result.dynamics.unexplored.head(_LISTED).itertuples()
         )
         lines += [f"Pairs tried in the trials, never in exploration (not tested): {listed}.", ""]
-    return lines
+    return lines + _entry_section(result)
+
+
+def _side(state: int) -> str:
+    return "a reset" if state < 0 else str(state)
+
+
+def entry_sentences(result: GapResult, most: int = 3) -> list[str]:
+    """Where the simulator is wrong: the pairs whose divergence is the side they are entered
+    from (re-weighting the exploration to the trials' sides at least halves it)."""
+    if result.entry is None or result.entry.empty:
+        return []
+    effects = result.entry.dropna(subset=["tv_entry"])
+    located = effects[effects["tv_entry"] <= effects["tv_pooled"] / 2]
+    located = located.sort_values("n_trial", ascending=False).head(most)
+    return [
+        f"({r['state']}, {r['action']}) depends on where the robot enters state {r['state']}: "
+        f"the trials entered it from {_side(r['trial_side'])} at {r['trial_side_share']:.0%} of "
+        f"their {r['n_trial']} tries, the exploration at {r['explored_side_share']:.0%} of its "
+        f"{r['n_explored']}; the table's average is TV {r['tv_pooled']:.2f} from the trials, "
+        f"the exploration's outcomes from the trials' sides TV {r['tv_entry']:.2f}"
+        for r in located.to_dict("records")
+    ]
+
+
+def _entry_section(result: GapResult) -> list[str]:
+    entry = result.metrics["entry"]
+    lines = ["### Where the table is wrong: the side a state is entered from", ""]
+    if not entry["recorded"]:
+        return [*lines, f"Not compared: {entry['note']}.", ""]
+    lines += [
+        "A state is a region; the table averages an action's outcomes over where in it the "
+        "exploration stood. For the most divergent tested pairs, the trials' outcomes against "
+        "the exploration's pooled (the table) and against the exploration's re-weighted to the "
+        "side the trials entered the state from (the last state before it; a reset: from "
+        "nowhere). A divergence that vanishes once re-weighted is the abstraction's: the state "
+        "would need the entry side. Over these pairs, the trial-weighted TV falls from "
+        f"{_fmt(entry['weighted_tv_pooled'])} to {_fmt(entry['weighted_tv_entry'])}.",
+        "",
+        "| state | action | n trials | TV to the table | TV, same entry side | trials' side "
+        "(share) | exploration's share from it | tries whose side the exploration saw |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for r in entry["pairs"]:
+        tv_entry = None if np.isnan(r["tv_entry"]) else float(r["tv_entry"])
+        lines.append(
+            f"| {r['state']} | {r['action']} | {r['n_trial']} | {r['tv_pooled']:.3f} | "
+            f"{_fmt(tv_entry)} | {_side(r['trial_side'])} ({r['trial_side_share']:.0%}) | "
+            f"{r['explored_side_share']:.0%} | {r['covered']:.0%} |"
+        )
+    sentences = entry_sentences(result)
+    if sentences:
+        lines += ["", *(f"- {s}." for s in sentences)]
+    return [*lines, ""]
 
 
 def write_report(result: GapResult, out_dir: Path) -> dict[str, Path]:
