@@ -26,9 +26,9 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from standin.arena import Arena
 from metanav.core.provenance import InputFile
 from metanav.core.table import TABLE_FILE, TransitionTable
+from standin.arena import Arena
 from standin.errors import StandinError, StandinOptionError
 from standin.robot import BUMPER_CENTER, EPOCH_NS, Outcome, RobotParams
 from standin.trials import RobotFactory, TrialRobot
@@ -116,7 +116,7 @@ def trial_robot(
         msg = f"dynamics={dynamics!r} must be 'physics' or 'table'"
         raise StandinOptionError("dynamics", msg)
     if table is None:
-        msg = "dynamics='table' needs table=, the exploration's transitions folder"
+        msg = "dynamics='table' needs table=DIR, the exploration's transitions folder"
         raise StandinOptionError("table", msg)
     table = Path(table)
     loaded = TransitionTable.read(table)

@@ -88,7 +88,9 @@ def entry_effects(
     trials = trials[~paid_before & trials["action"].notna()]
     explored = exploration.assign(side=entered_from(exploration))
     rows = []
-    for s, a in zip(pairs["state"].to_numpy(np.int64), pairs["action"].to_numpy(np.int64)):
+    for s, a in zip(
+        pairs["state"].to_numpy(np.int64), pairs["action"].to_numpy(np.int64), strict=True
+    ):
         t = trials[(trials["state"] == s) & (trials["action"] == a)]
         e = explored[(explored["state"] == s) & (explored["action"] == a)]
         if t.empty or e.empty:
