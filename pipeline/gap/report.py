@@ -341,11 +341,14 @@ def _side(state: int) -> str:
 
 
 def entry_sentences(result: GapResult, most: int = 3) -> list[str]:
-    """Where the simulator is wrong: the pairs whose divergence is the side they are entered
-    from (re-weighting the exploration to the trials' sides at least halves it)."""
-    if result.entry is None or result.entry.empty:
+    """Where the simulator is wrong: the flagged pairs whose divergence is the side they are
+    entered from (re-weighting the exploration to the trials' sides at least halves it). Only
+    flagged ones: on two samples of one process a small TV can halve by chance."""
+    if result.entry is None or result.entry.empty or result.dynamics is None:
         return []
-    effects = result.entry.dropna(subset=["tv_entry"])
+    pairs = result.dynamics.pairs
+    flagged = pairs.loc[pairs["flagged"], ["state", "action"]]
+    effects = result.entry.merge(flagged, on=["state", "action"]).dropna(subset=["tv_entry"])
     located = effects[effects["tv_entry"] <= effects["tv_pooled"] / 2]
     located = located.sort_values("n_trial", ascending=False).head(most)
     return [
@@ -368,8 +371,9 @@ def _entry_section(result: GapResult) -> list[str]:
         "exploration stood. For the most divergent tested pairs, the trials' outcomes against "
         "the exploration's pooled (the table) and against the exploration's re-weighted to the "
         "side the trials entered the state from (the last state before it; a reset: from "
-        "nowhere). A divergence that vanishes once re-weighted is the abstraction's: the state "
-        "would need the entry side. Over these pairs, the trial-weighted TV falls from "
+        "nowhere). A flagged divergence that vanishes once re-weighted is the abstraction's: the "
+        "state would need the entry side (the exploration's rows from one side are small "
+        "samples: read the TV as a distance, not a test). Over these pairs, the trial-weighted TV falls from "
         f"{_fmt(entry['weighted_tv_pooled'])} to {_fmt(entry['weighted_tv_entry'])}.",
         "",
         "| state | action | n trials | TV to the table | TV, same entry side | trials' side "
