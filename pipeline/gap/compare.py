@@ -290,7 +290,7 @@ def _dynamics_metrics(
         "mean_js": float(pairs["js"].mean()),
         "weighted_tv": float(np.average(pairs["tv"], weights=pairs["n_trial"])),
         "flagged": flagged[
-            ["state", "action", "n_trial", "n_explored", "tv", "js", "p", "q"]
+            ["state", "action", "n_trial", "n_explored", "tv", "js", "p", "q", "explore_more"]
         ].to_dict("records"),
         "options": asdict(options.dynamics),
     }

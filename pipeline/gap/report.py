@@ -311,6 +311,18 @@ def _dynamics_section(result: GapResult) -> list[str]:
             f"{row['novel'] or ''} |"
         )
     lines.append("")
+    flagged = result.dynamics.pairs[result.dynamics.pairs["flagged"]]
+    if len(flagged):
+        asks = ", ".join(
+            f"({r['state']}, {r['action']}) {r['explore_more']} more (has {r['n_explored']})"
+            for r in flagged.to_dict("records")
+        )
+        lines += [
+            "What to do next: explore the flagged pairs until their table rows are known to "
+            "within half the divergence seen (then a divergence that stays is the robot's, not "
+            f"the exploration's noise): {asks} tries.",
+            "",
+        ]
     novel = result.dynamics.novel.sort_values("count", ascending=False, kind="stable")
     if len(novel):
         shown = novel.head(_LISTED)

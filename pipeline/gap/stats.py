@@ -52,6 +52,7 @@ __all__ = [
     "mc_homogeneity",
     "mean_band",
     "resamples_needed",
+    "samples_to_resolve",
     "total_variation",
 ]
 
@@ -304,6 +305,13 @@ def compare_dynamics(
     qvalue = np.full(len(s_idx), np.nan)
     qvalue[tested] = benjamini_hochberg(pvalue[tested])
     novel_per_pair = (novel_mask[s_idx, a_idx]).sum(axis=1)
+    resolve = np.array(
+        [
+            samples_to_resolve(trial_rows[i], explored_rows[i], float(tv[i]))
+            for i in range(len(s_idx))
+        ],
+        dtype=np.int64,
+    )
     pairs = pd.DataFrame(
         {
             "state": s_idx.astype(np.int64),
@@ -318,6 +326,8 @@ def compare_dynamics(
             "flagged": tested & (np.nan_to_num(qvalue, nan=1.0) <= options.fdr),
             "tested": tested,
             "novel": novel_per_pair,
+            #: exploration tries still needed for the row to be known to within tv / 2
+            "explore_more": np.maximum(resolve - n_explored[s_idx, a_idx], 0),
         }
     )
     pairs = pairs.sort_values(["js", "n_trial"], ascending=[False, False], ignore_index=True)
@@ -353,6 +363,19 @@ def _nothing_in_common(n_trial: IntArray, n_explored: IntArray) -> str:
 def _listed(states: IntArray, most: int = 10) -> str:
     shown = ", ".join(str(int(s)) for s in states[:most])
     return f"[{shown}{', ...' if states.size > most else ''}]"
+
+
+def samples_to_resolve(trial: IntArray, explored: IntArray, tv: float) -> int:
+    """Exploration tries of a pair, in all, for its table row to be known to within half the
+    divergence ``tv`` seen in the trials: the n at which the row's expected sampling error,
+    E[TV(p_n, p)] ~ sum_i sqrt(p_i (1 - p_i) / (2 pi n)) (each |p_n,i - p_i| is about half-normal),
+    is ``tv / 2``, with p the pooled outcomes of both. Beyond it a divergence that stays is the
+    robot's, not the exploration's noise; the report gives it minus the tries already made."""
+    pooled = _normalise(np.asarray(trial, np.float64) + np.asarray(explored, np.float64))
+    spread = float(np.sqrt(pooled * (1 - pooled)).sum())
+    if tv <= 0 or spread == 0:
+        return 0
+    return math.ceil(spread**2 / (2 * math.pi * (tv / 2) ** 2))
 
 
 def resamples_needed(tests: int, options: DynamicsOptions) -> int:

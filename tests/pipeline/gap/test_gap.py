@@ -142,6 +142,8 @@ def test_gap_finds_the_blocked_passage_and_the_lost_reward(inputs: dict[str, Pat
     top = result.dynamics.pairs.iloc[0]
     assert (top["state"], top["action"]) == (2, 0)
     assert top["tv"] == pytest.approx(0.8, abs=0.1)  # 0.8 of the mass moved from 3 to 2
+    # 200 exploration tries already pin the row far below half that divergence
+    assert next(f for f in m["dynamics"]["flagged"] if f["state"] == 2)["explore_more"] == 0
     # the resets after each reward are not dynamics
     assert m["dynamics"]["steps_left_out"]["reset_after_reward"] == int(
         (loaded.trials["state"] == GOAL).sum()

@@ -255,3 +255,14 @@ def test_bad_dynamics_options_name_the_argument(options: dict[str, object], mess
     with pytest.raises(GapError, match=message) as err:
         DynamicsOptions(**options)  # type: ignore[arg-type]
     assert isinstance(err.value, OptionError) and err.value.argument == next(iter(options))
+
+
+def test_samples_to_resolve_a_divergence() -> None:
+    from pipeline.gap.stats import samples_to_resolve
+
+    # pooled (4 + 4) / 16 = 1/2 on two next states: sum sqrt(p (1 - p)) = 1; tv 0.5 ->
+    # n = 1 / (2 pi 0.25^2) = 2.55 -> 3 tries
+    assert samples_to_resolve(np.array([8, 0]), np.array([0, 8]), 0.5) == 3
+    # a quarter of the divergence needs 16 times the tries: n = 1 / (2 pi 0.0625^2) = 40.7
+    assert samples_to_resolve(np.array([8, 0]), np.array([0, 8]), 0.125) == 41
+    assert samples_to_resolve(np.array([5, 0]), np.array([7, 0]), 0.0) == 0
