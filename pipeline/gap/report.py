@@ -385,8 +385,8 @@ def _entry_section(result: GapResult) -> list[str]:
         "side the trials entered the state from (the last state before it; a reset: from "
         "nowhere). A flagged divergence that vanishes once re-weighted is the abstraction's: the "
         "state would need the entry side (the exploration's rows from one side are small "
-        "samples: read the TV as a distance, not a test). Over these pairs, the trial-weighted TV falls from "
-        f"{_fmt(entry['weighted_tv_pooled'])} to {_fmt(entry['weighted_tv_entry'])}.",
+        "samples: read the TV as a distance, not a test). Over these pairs, the trial-weighted "
+        f"TV falls from {_fmt(entry['weighted_tv_pooled'])} to {_fmt(entry['weighted_tv_entry'])}.",
         "",
         "| state | action | n trials | TV to the table | TV, same entry side | trials' side "
         "(share) | exploration's share from it | tries whose side the exploration saw |",

@@ -96,7 +96,8 @@ def test_table_driven_trials_are_samples_of_the_simulator(
     interval = bootstrap_difference(rewards, sim, 2000, seed=0)
     with capsys.disabled():
         print(
-            f"\ntable-driven trials {rewards.tolist()} vs simulated mean {sim.mean():.2f}: {interval}"
+            f"\ntable-driven trials {rewards.tolist()} vs simulated mean {sim.mean():.2f}: "
+            f"{interval}"
         )
     assert interval.low <= 0.0 <= interval.high, interval
     kept, _ = dynamics_steps(traces, table)
