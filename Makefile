@@ -12,7 +12,7 @@ TASK   ?= data/tasks/sample_goal_change.toml
 REPLICATE_OUT ?= out/replicate
 GAP_OUT ?= out/gap
 
-.PHONY: install test lint type bench transitions replicate gap clean help
+.PHONY: install test lint type bench transitions replicate gap gap-null clean help
 
 help:  ## list the targets
 	@grep -E '^[a-z-]+:.*## ' $(MAKEFILE_LIST) | sed 's/:.*## /\t/'
@@ -58,6 +58,14 @@ gap: $(STAMP)  ## stand-in exploration -> transitions -> replications -> stand-i
 	$(BIN)/metanav trials $(GAP_OUT)/trial_bags/trial_*.bag --map $(GAP_OUT)/transitions/states.parquet --agent MC-EC --seed 1 -o $(GAP_OUT)/trials
 	$(BIN)/metanav gap --trials $(GAP_OUT)/trials --sim $(GAP_OUT)/replicate --table $(GAP_OUT)/transitions -o $(GAP_OUT)/report
 	@echo "report: $(GAP_OUT)/report/report.md"
+
+# The null of the trial path, after `make gap`: the same trials with the robot moved by the
+# exploration's own table instead of physics; the report should find no gap (docs/reality-gap).
+gap-null: $(STAMP)  ## table-driven stand-in trials -> the same reading and report (after `make gap`)
+	$(BIN)/metanav synth trials --map $(GAP_OUT)/transitions/states.parquet --agent MC-EC --trials 10 --steps 1600 --seed 1 --dynamics table --table $(GAP_OUT)/transitions -o $(GAP_OUT)/table_bags
+	$(BIN)/metanav trials $(GAP_OUT)/table_bags/trial_*.bag --map $(GAP_OUT)/transitions/states.parquet --agent MC-EC --seed 1 -o $(GAP_OUT)/table_trials
+	$(BIN)/metanav gap --trials $(GAP_OUT)/table_trials --sim $(GAP_OUT)/replicate --table $(GAP_OUT)/transitions -o $(GAP_OUT)/table_report
+	@echo "report: $(GAP_OUT)/table_report/report.md"
 
 clean:  ## remove outputs and the virtual environment
 	rm -rf out $(VENV) .mypy_cache .ruff_cache .pytest_cache

@@ -312,15 +312,24 @@ def _dynamics_section(result: GapResult) -> list[str]:
         )
     lines.append("")
     flagged = result.dynamics.pairs[result.dynamics.pairs["flagged"]]
-    if len(flagged):
+    short = flagged[flagged["explore_more"] > 0]
+    if len(short):
         asks = ", ".join(
             f"({r['state']}, {r['action']}) {r['explore_more']} more (has {r['n_explored']})"
-            for r in flagged.to_dict("records")
+            for r in short.to_dict("records")
         )
         lines += [
-            "What to do next: explore the flagged pairs until their table rows are known to "
+            "What to do next: explore these flagged pairs until their table rows are known to "
             "within half the divergence seen (then a divergence that stays is the robot's, not "
             f"the exploration's noise): {asks} tries.",
+            "",
+        ]
+    elif len(flagged):
+        lines += [
+            f"What to do next: the {len(flagged)} flagged pairs' rows are already known to "
+            "within half the divergence seen: more exploration of them would not remove it; "
+            "the table's states miss what the robot's outcomes depend on (see the entry side "
+            "below).",
             "",
         ]
     novel = result.dynamics.novel.sort_values("count", ascending=False, kind="stable")
