@@ -142,6 +142,11 @@ def test_gap_finds_the_blocked_passage_and_the_lost_reward(inputs: dict[str, Pat
     top = result.dynamics.pairs.iloc[0]
     assert (top["state"], top["action"]) == (2, 0)
     assert top["tv"] == pytest.approx(0.8, abs=0.1)  # 0.8 of the mass moved from 3 to 2
+    # no exploration steps.parquet beside this table: the entry sides are unknown, and said so
+    assert m["entry"] == {
+        "recorded": False,
+        "note": "no exploration steps.parquet beside the table: the entry sides are unknown",
+    }
     # 200 exploration tries already pin the row far below half that divergence
     assert next(f for f in m["dynamics"]["flagged"] if f["state"] == 2)["explore_more"] == 0
     # the resets after each reward are not dynamics
