@@ -21,6 +21,7 @@ from metanav.core.provenance import Provenance, describe_inputs
 from metanav.core.schemas import STATES
 from pipeline.ingest.read import IngestOptions
 from pipeline.transitions.estimate import MapOptions, build_map, build_tables, transitions_from_bags
+from pipeline.transitions.fold import fold_trials
 from pipeline.transitions.steps import SegmentOptions
 from pipeline.transitions.topology import DEFAULT_SPACING
 
@@ -181,6 +182,14 @@ def transitions_command(  # noqa: PLR0917 - typer reads the parameters
     action_topic: Annotated[str, ACTION_TOPIC] = _INGEST.action_topic,
     bump_topic: Annotated[str, BUMP_TOPIC] = _INGEST.bump_topic,
     state_topic: Annotated[str, STATE_TOPIC] = _INGEST.state_topic,
+    fold: Annotated[
+        list[Path] | None,
+        typer.Option(
+            "--fold-trials",
+            help="trials.parquet of `metanav trials` on this map (with --map): its transitions "
+            "are added to the table as more experience (resets left out; repeatable).",
+        ),
+    ] = None,
 ) -> None:
     """Ingest recordings and make the map, the steps and the transition table in one go."""
     ingest_options = IngestOptions(
@@ -217,3 +226,5 @@ def transitions_command(  # noqa: PLR0917 - typer reads the parameters
         say(f"warning: {warning}")
     for line in result.summary_lines():
         say(line)
+    for path, added in fold_trials(out, fold or []).items():
+        say(f"folded: {added} trial transitions of {path} into {out / 'transitions.parquet'}")

@@ -1,0 +1,76 @@
+"""Trials folded into the transition table as more experience, resets left out."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pyarrow as pa
+import pytest
+
+from metanav.core.atomic import write_parquet_atomic
+from metanav.core.provenance import Provenance, read_provenance
+from metanav.core.schemas import TRACES, TRANSITIONS
+from metanav.core.table import TABLE_FILE, TransitionTable
+from pipeline.errors import TrialsError
+from pipeline.transitions.fold import fold_trials
+
+
+def _trials(path: Path, rows: list[tuple[int, int, int, float | None, int]], n_states: int) -> Path:
+    """rows: (state, action or None, next_state, reward, run)."""
+    frame = pd.DataFrame(rows, columns=["state", "action", "next_state", "reward", "run"])
+    frame["step"] = frame.groupby("run").cumcount()
+    frame["agent"], frame["seed"] = "MC-EC", 0
+    for name in TRACES.arrow.names:
+        if name not in frame:
+            frame[name] = None
+    table = pa.Table.from_pandas(frame[TRACES.arrow.names], schema=TRACES.arrow,
+                                 preserve_index=False)  # fmt: skip
+    parameters = {"map": {"n_states": n_states}}
+    write_parquet_atomic(
+        table, path, Provenance(TRACES.name, TRACES.version, parameters=parameters)
+    )
+    return path
+
+
+@pytest.fixture
+def table_dir(tmp_path: Path) -> Path:
+    counts = np.zeros((3, 2, 3), dtype=np.int64)
+    counts[0, 0, 1] = counts[1, 0, 2] = counts[2, 1, 0] = 4
+    TransitionTable(counts=counts).write(tmp_path / "explore", Provenance("transitions", 1))
+    return tmp_path / "explore"
+
+
+def test_trials_add_their_transitions_but_not_the_resets(table_dir: Path, tmp_path: Path) -> None:
+    rows = [
+        (0, 0, 1, 0.0, 0),
+        (1, 0, 2, 1.0, 0),  # paid
+        (2, 1, 0, 0.0, 0),  # the reset: the hand, not dynamics
+        (0, 0, 0, 0.0, 0),  # a bump
+        (0, 1, 2, 0.0, 1),  # a new run: a transition the exploration never saw
+    ]
+    trials = _trials(tmp_path / "trials.parquet", rows, n_states=3)
+    assert fold_trials(table_dir, [trials]) == {str(trials): 4}
+    table = TransitionTable.read(table_dir)
+    assert table.counts[0, 0].tolist() == [1, 5, 0]
+    assert table.counts[1, 0, 2] == 5
+    assert table.counts[2, 1, 0] == 4  # the reset was not added
+    assert table.counts[0, 1].tolist() == [0, 0, 1]
+    assert int(table.counts.sum()) == 12 + 4
+    provenance = read_provenance(table_dir / TABLE_FILE, TRANSITIONS.name, TRANSITIONS.version)
+    assert provenance.inputs[-1].path.endswith("trials.parquet")
+    assert provenance.parameters["folded_trials"] == {str(trials): 4}
+
+
+def test_fold_refuses_trials_without_actions_or_of_another_map(
+    table_dir: Path, tmp_path: Path
+) -> None:
+    logs = _trials(tmp_path / "logs.parquet", [(0, None, 1, 0.0, 0)], n_states=3)  # type: ignore[list-item]
+    with pytest.raises(TrialsError, match=r"record no action .* no \(state, action\) transition"):
+        fold_trials(table_dir, [logs])
+    other = _trials(tmp_path / "other.parquet", [(0, 0, 1, 0.0, 0)], n_states=38)
+    with pytest.raises(TrialsError, match=r"mapped on 38 states, the table has 3"):
+        fold_trials(table_dir, [other])
+    before = TransitionTable.read(table_dir).counts
+    assert int(before.sum()) == 12  # nothing written after a refusal
