@@ -23,7 +23,7 @@ import pandas as pd
 
 from metanav.core.provenance import InputFile, Provenance, read_provenance
 from metanav.core.schemas import TRANSITIONS
-from metanav.core.states import STATES_FILE
+from metanav.core.states import STATES_FILE, read_states
 from metanav.core.table import TABLE_FILE, TransitionTable
 from metanav.core.traces import read_traces_provenance, traces_dataset, traces_files
 from pipeline.errors import TrialsError
@@ -50,11 +50,22 @@ def trial_counts(frame: pd.DataFrame, table: TransitionTable) -> tuple[np.ndarra
     return counts, int((~keep).sum())
 
 
+def _same_centres(trial_map: str | None, states: Path) -> bool:
+    """Whether the trials' map file, where it still exists, has the table's centres: a map
+    reused with ``--map`` is rewritten (a new provenance, a new sha256) but the same states."""
+    if not trial_map or not Path(trial_map).exists():
+        return False
+    mine, theirs = read_states(states).centres, read_states(Path(trial_map)).centres
+    return mine.shape == theirs.shape and bool(np.allclose(mine, theirs))
+
+
 def _check_map(path: Path, parameters: dict[str, Any], table_dir: Path, n_states: int) -> None:
     trial_map = parameters.get("map") or {}
     states = table_dir / STATES_FILE
     sha = trial_map.get("sha256")
-    if sha and states.exists() and InputFile.of(states).sha256 != sha:
+    if sha and states.exists() and InputFile.of(states).sha256 != sha and not _same_centres(
+        trial_map.get("path"), states
+    ):
         msg = (
             f"the trials {str(path)!r} were mapped on {trial_map.get('path')!r}, not on "
             f"{str(states)!r}: their states are another map's; map them with this one"

@@ -7,11 +7,12 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pyarrow as pa
+import pyarrow.parquet
 import pytest
 
 from metanav.core.atomic import write_parquet_atomic
-from metanav.core.provenance import Provenance, read_provenance
-from metanav.core.schemas import TRACES, TRANSITIONS
+from metanav.core.provenance import InputFile, Provenance, read_provenance
+from metanav.core.schemas import STATES, TRACES, TRANSITIONS
 from metanav.core.table import TABLE_FILE, TransitionTable
 from pipeline.errors import TrialsError
 from pipeline.transitions.fold import fold_trials
@@ -74,3 +75,38 @@ def test_fold_refuses_trials_without_actions_or_of_another_map(
         fold_trials(table_dir, [other])
     before = TransitionTable.read(table_dir).counts
     assert int(before.sum()) == 12  # nothing written after a refusal
+
+
+def _states(path: Path, xs: list[float], made_by: str = "transitions") -> Path:
+    table = pa.table(
+        {"state": np.arange(len(xs), dtype=np.int32), "x": xs, "y": [0.5] * len(xs),
+         "samples": np.ones(len(xs), dtype=np.int64)},
+        schema=STATES.arrow,
+    )  # fmt: skip
+    summary = {"frame": "map", "made_by": made_by}
+    write_parquet_atomic(table, path, Provenance("states", 1, summary=summary))
+    return path
+
+
+def test_fold_takes_a_reused_map_and_refuses_another(table_dir: Path, tmp_path: Path) -> None:
+    # the table's own map, rewritten by `--map` reuse (a new file, the same centres), is the
+    # trials' map; another map of as many states is not
+    mine = _states(table_dir / "states.parquet", [0.5, 1.5, 2.5])
+    reused = _states(tmp_path / "first" / "states.parquet", [0.5, 1.5, 2.5], "the first run")
+    other = _states(tmp_path / "other" / "states.parquet", [0.5, 1.0, 2.5])
+    assert InputFile.of(mine).sha256 != InputFile.of(reused).sha256
+    rows = [(0, 0, 1, 0.0, 0)]
+
+    def mapped_on(states: Path, name: str) -> Path:
+        path = _trials(tmp_path / name, rows, n_states=3)
+        frame = pa.parquet.read_table(path)
+        parameters = {"map": {"n_states": 3, **vars(InputFile.of(states))}}
+        write_parquet_atomic(frame, path, Provenance(TRACES.name, TRACES.version,
+                                                     parameters=parameters))  # fmt: skip
+        return path
+
+    assert fold_trials(table_dir, [mapped_on(reused, "a.parquet")]) == {
+        str(tmp_path / "a.parquet"): 1
+    }
+    with pytest.raises(TrialsError, match=r"were mapped on .*other/states.parquet.*another map"):
+        fold_trials(table_dir, [mapped_on(other, "b.parquet")])
