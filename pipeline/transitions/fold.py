@@ -63,8 +63,11 @@ def _check_map(path: Path, parameters: dict[str, Any], table_dir: Path, n_states
     trial_map = parameters.get("map") or {}
     states = table_dir / STATES_FILE
     sha = trial_map.get("sha256")
-    if sha and states.exists() and InputFile.of(states).sha256 != sha and not _same_centres(
-        trial_map.get("path"), states
+    if (
+        sha
+        and states.exists()
+        and InputFile.of(states).sha256 != sha
+        and not _same_centres(trial_map.get("path"), states)
     ):
         msg = (
             f"the trials {str(path)!r} were mapped on {trial_map.get('path')!r}, not on "
