@@ -25,7 +25,7 @@ if TYPE_CHECKING:
 
     from pipeline.gap.compare import GapResult
 
-__all__ = ["FIGURES", "report_markdown", "write_report"]
+__all__ = ["FIGURES", "entry_sentences", "report_markdown", "write_report"]
 
 FIGURES = ("reward.png", "cost.png", "selection.png", "dynamics.png", "visitation.png")
 _LISTED = 20  # entries of a list shown in the report (metrics.json has them all)
@@ -102,6 +102,7 @@ def _selection_figure(result: GapResult, path: Path) -> None:
 
 
 def _dynamics_figure(result: GapResult, path: Path) -> None:
+    assert result.dynamics is not None
     pairs = result.dynamics.pairs
     dyn = result.metrics["dynamics"]
     fig, (left, right) = plt.subplots(1, 2, figsize=(11, 4.5))
@@ -202,14 +203,25 @@ def report_markdown(result: GapResult) -> str:
         "",
         "Headline:",
         "",
+    ]
+    for gone in m["not_compared"]:
+        lines.append(f"- **not compared: {gone['section']}** — {gone['reason']};")
+    lines += [
         f"- final cumulative reward, real − simulated: {_fmt(reward_end['difference']['estimate'])}"
         f" [{_fmt(reward_end['difference']['low'])}, {_fmt(reward_end['difference']['high'])}]"
         f" (Mann–Whitney p {_fmt(reward_end['mann_whitney_p'])});",
-        f"- dynamics: {dyn['pairs_flagged']} of {dyn['pairs_tested']} tested (state, action) "
-        f"pairs differ from the exploration at FDR {result.options.dynamics.fdr}"
-        f" ({_percent(dyn['flagged_rate'])}); mean JS distance {_fmt(dyn['mean_js'])};",
-        f"- state occupancy: TV {_fmt(vis['tv'])}, permutation p {_fmt(vis['permutation_p'])};",
     ]
+    if dyn["recorded"]:
+        lines.append(
+            f"- dynamics: {dyn['pairs_flagged']} of {dyn['pairs_tested']} tested (state, action) "
+            f"pairs differ from the exploration at FDR {result.options.dynamics.fdr}"
+            f" ({_percent(dyn['flagged_rate'])}); mean JS distance {_fmt(dyn['mean_js'])};"
+        )
+    lines.append(
+        f"- state occupancy: TV {_fmt(vis['tv'])}, permutation p {_fmt(vis['permutation_p'])};"
+    )
+    for sentence in entry_sentences(result, most=2):
+        lines.append(f"- where the table is wrong: {sentence};")
     if sel.get("recorded"):
         for seg in sel["segments"]:
             lines.append(
@@ -251,9 +263,27 @@ def report_markdown(result: GapResult) -> str:
                 f"{_fmt(seg['sim_p_mb_mean'])} |"
             )
         lines.append("")
+    lines += _dynamics_section(result)
+    lines += [
+        "## State occupancy",
+        "",
+        "![visitation](visitation.png)",
+        "",
+        f"{vis['real_runs']} real runs against {vis['sim_runs']} simulated, {vis['steps']} steps "
+        f"each: TV {_fmt(vis['tv'])}, JS {_fmt(vis['js'])}; permutation test of the run labels "
+        f"({vis['resamples']} resamples) p = {_fmt(vis['permutation_p'])}.",
+        "",
+    ]
+    return "\n".join(lines)
+
+
+def _dynamics_section(result: GapResult) -> list[str]:
+    m, dyn = result.metrics, result.metrics["dynamics"]
+    if result.dynamics is None:
+        return ["## Dynamics", "", f"Not compared: {dyn['note']}.", ""]
     opts = result.options.dynamics
     left_out = ", ".join(f"{k.replace('_', ' ')} {v}" for k, v in dyn["steps_left_out"].items())
-    lines += [
+    lines = [
         "## Dynamics",
         "",
         "![dynamics](dynamics.png)",
@@ -281,6 +311,27 @@ def report_markdown(result: GapResult) -> str:
             f"{row['novel'] or ''} |"
         )
     lines.append("")
+    flagged = result.dynamics.pairs[result.dynamics.pairs["flagged"]]
+    short = flagged[flagged["explore_more"] > 0]
+    if len(short):
+        asks = ", ".join(
+            f"({r['state']}, {r['action']}) {r['explore_more']} more (has {r['n_explored']})"
+            for r in short.to_dict("records")
+        )
+        lines += [
+            "What to do next: explore these flagged pairs until their table rows are known to "
+            "within half the divergence seen (then a divergence that stays is the robot's, not "
+            f"the exploration's noise): {asks} tries.",
+            "",
+        ]
+    elif len(flagged):
+        lines += [
+            f"What to do next: the {len(flagged)} flagged pairs' rows are already known to "
+            "within half the divergence seen: more exploration of them would not remove it; "
+            "the table's states miss what the robot's outcomes depend on (see the entry side "
+            "below).",
+            "",
+        ]
     novel = result.dynamics.novel.sort_values("count", ascending=False, kind="stable")
     if len(novel):
         shown = novel.head(_LISTED)
@@ -303,17 +354,64 @@ def report_markdown(result: GapResult) -> str:
             for r in result.dynamics.unexplored.head(_LISTED).itertuples()
         )
         lines += [f"Pairs tried in the trials, never in exploration (not tested): {listed}.", ""]
-    lines += [
-        "## State occupancy",
-        "",
-        "![visitation](visitation.png)",
-        "",
-        f"{vis['real_runs']} real runs against {vis['sim_runs']} simulated, {vis['steps']} steps "
-        f"each: TV {_fmt(vis['tv'])}, JS {_fmt(vis['js'])}; permutation test of the run labels "
-        f"({vis['resamples']} resamples) p = {_fmt(vis['permutation_p'])}.",
-        "",
+    return lines + _entry_section(result)
+
+
+def _side(state: int) -> str:
+    return "a reset" if state < 0 else str(state)
+
+
+def entry_sentences(result: GapResult, most: int = 3) -> list[str]:
+    """Where the simulator is wrong: the flagged pairs whose divergence is the side they are
+    entered from (re-weighting the exploration to the trials' sides at least halves it). Only
+    flagged ones: on two samples of one process a small TV can halve by chance."""
+    if result.entry is None or result.entry.empty or result.dynamics is None:
+        return []
+    pairs = result.dynamics.pairs
+    flagged = pairs.loc[pairs["flagged"], ["state", "action"]]
+    effects = result.entry.merge(flagged, on=["state", "action"]).dropna(subset=["tv_entry"])
+    located = effects[effects["tv_entry"] <= effects["tv_pooled"] / 2]
+    located = located.sort_values("n_trial", ascending=False).head(most)
+    return [
+        f"({r['state']}, {r['action']}) depends on where the robot enters state {r['state']}: "
+        f"the trials entered it from {_side(r['trial_side'])} at {r['trial_side_share']:.0%} of "
+        f"their {r['n_trial']} tries, the exploration at {r['explored_side_share']:.0%} of its "
+        f"{r['n_explored']}; the table's average is TV {r['tv_pooled']:.2f} from the trials, "
+        f"the exploration's outcomes from the trials' sides TV {r['tv_entry']:.2f}"
+        for r in located.to_dict("records")
     ]
-    return "\n".join(lines)
+
+
+def _entry_section(result: GapResult) -> list[str]:
+    entry = result.metrics["entry"]
+    lines = ["### Where the table is wrong: the side a state is entered from", ""]
+    if not entry["recorded"]:
+        return [*lines, f"Not compared: {entry['note']}.", ""]
+    lines += [
+        "A state is a region; the table averages an action's outcomes over where in it the "
+        "exploration stood. For the most divergent tested pairs, the trials' outcomes against "
+        "the exploration's pooled (the table) and against the exploration's re-weighted to the "
+        "side the trials entered the state from (the last state before it; a reset: from "
+        "nowhere). A flagged divergence that vanishes once re-weighted is the abstraction's: the "
+        "state would need the entry side (the exploration's rows from one side are small "
+        "samples: read the TV as a distance, not a test). Over these pairs, the trial-weighted "
+        f"TV falls from {_fmt(entry['weighted_tv_pooled'])} to {_fmt(entry['weighted_tv_entry'])}.",
+        "",
+        "| state | action | n trials | TV to the table | TV, same entry side | trials' side "
+        "(share) | exploration's share from it | tries whose side the exploration saw |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for r in entry["pairs"]:
+        tv_entry = None if np.isnan(r["tv_entry"]) else float(r["tv_entry"])
+        lines.append(
+            f"| {r['state']} | {r['action']} | {r['n_trial']} | {r['tv_pooled']:.3f} | "
+            f"{_fmt(tv_entry)} | {_side(r['trial_side'])} ({r['trial_side_share']:.0%}) | "
+            f"{r['explored_side_share']:.0%} | {r['covered']:.0%} |"
+        )
+    sentences = entry_sentences(result)
+    if sentences:
+        lines += ["", *(f"- {s}." for s in sentences)]
+    return [*lines, ""]
 
 
 def write_report(result: GapResult, out_dir: Path) -> dict[str, Path]:
@@ -332,7 +430,8 @@ def write_report(result: GapResult, out_dir: Path) -> dict[str, Path]:
         figure("cost.png", _curve_figure, result, "cost", "cumulative inference cost (s)")
     if result.metrics["selection"].get("recorded"):
         figure("selection.png", _selection_figure, result)
-    figure("dynamics.png", _dynamics_figure, result)
+    if result.dynamics is not None:
+        figure("dynamics.png", _dynamics_figure, result)
     figure("visitation.png", _visitation_figure, result)
     with atomic_output(out_dir / "report.md") as tmp:
         tmp.write_text(report_markdown(result) + "\n")

@@ -16,8 +16,8 @@ real runs with 100 simulated ones). Everything here is a pure function of arrays
   Benjamini–Hochberg control of the false discovery rate over the pairs tested;
 - :func:`compare_visitation` — state occupancy, real against simulated runs, with a run-level
   permutation test (steps within a run are not independent, runs are);
-- :func:`bootstrap_difference` and :func:`mean_band` for the curves (the phases of expert
-  selection are the simulator's rule, :func:`sim.phases.phase_timing`).
+- :func:`bootstrap_difference` (studentized) and :func:`mean_band` for the curves (the phases of
+  expert selection are the simulator's rule, :func:`sim.phases.phase_timing`).
 
 Monte Carlo p-values are ``(1 + #{T_b >= T_obs}) / (B + 1)``, valid at any count; a pair's draws
 come from ``SeedSequence(seed, spawn_key=(s, a))`` so that its p-value does not depend on which
@@ -52,6 +52,7 @@ __all__ = [
     "mc_homogeneity",
     "mean_band",
     "resamples_needed",
+    "samples_to_resolve",
     "total_variation",
 ]
 
@@ -262,11 +263,7 @@ def compare_dynamics(
     seen = n_trial > 0
     compared = seen & (n_explored > 0)
     if not compared.any():
-        msg = (
-            "no (state, action) pair of the trials was tried in the exploration: the trials and "
-            "the table share no states; check that both come from the same arena and map"
-        )
-        raise GapError(msg)
+        raise GapError(_nothing_in_common(n_trial, n_explored))
     un_s, un_a = np.nonzero(seen & (n_explored == 0))
     unexplored = pd.DataFrame(
         {"state": un_s, "action": un_a, "n_trial": n_trial[un_s, un_a]}
@@ -308,6 +305,13 @@ def compare_dynamics(
     qvalue = np.full(len(s_idx), np.nan)
     qvalue[tested] = benjamini_hochberg(pvalue[tested])
     novel_per_pair = (novel_mask[s_idx, a_idx]).sum(axis=1)
+    resolve = np.array(
+        [
+            samples_to_resolve(trial_rows[i], explored_rows[i], float(tv[i]))
+            for i in range(len(s_idx))
+        ],
+        dtype=np.int64,
+    )
     pairs = pd.DataFrame(
         {
             "state": s_idx.astype(np.int64),
@@ -322,12 +326,56 @@ def compare_dynamics(
             "flagged": tested & (np.nan_to_num(qvalue, nan=1.0) <= options.fdr),
             "tested": tested,
             "novel": novel_per_pair,
+            #: exploration tries still needed for the row to be known to within tv / 2
+            "explore_more": np.maximum(resolve - n_explored[s_idx, a_idx], 0),
         }
     )
     pairs = pairs.sort_values(["js", "n_trial"], ascending=[False, False], ignore_index=True)
     return DynamicsComparison(
         pairs=pairs, novel=novel, unexplored=unexplored, options=options, resamples=resamples
     )
+
+
+def _nothing_in_common(n_trial: IntArray, n_explored: IntArray) -> str:
+    """Why no pair of the trials can be compared: no state in common, or no action."""
+    if not n_trial.any():
+        return (
+            "the trials hold no step with a recorded action: the dynamics need (state, action) "
+            "pairs; leave them out (compute_gap does when the action column is null)"
+        )
+    trial_states = np.flatnonzero(n_trial.sum(axis=1) > 0)
+    explored_states = np.flatnonzero(n_explored.sum(axis=1) > 0)
+    shared = np.intersect1d(trial_states, explored_states)
+    if shared.size == 0:
+        return (
+            f"no (state, action) pair of the trials was tried in the exploration: the trials "
+            f"visit states {_listed(trial_states)}, the exploration tried actions only in "
+            f"{_listed(explored_states)}, so they share no states; check that both come from "
+            "the same arena and map"
+        )
+    return (
+        f"no (state, action) pair of the trials was tried in the exploration, though both visit "
+        f"the states {_listed(shared)}: the actions differ; check that both number the actions "
+        "alike"
+    )
+
+
+def _listed(states: IntArray, most: int = 10) -> str:
+    shown = ", ".join(str(int(s)) for s in states[:most])
+    return f"[{shown}{', ...' if states.size > most else ''}]"
+
+
+def samples_to_resolve(trial: IntArray, explored: IntArray, tv: float) -> int:
+    """Exploration tries of a pair, in all, for its table row to be known to within half the
+    divergence ``tv`` seen in the trials: the n at which the row's expected sampling error,
+    E[TV(p_n, p)] ~ sum_i sqrt(p_i (1 - p_i) / (2 pi n)) (each |p_n,i - p_i| is about half-normal),
+    is ``tv / 2``, with p the pooled outcomes of both. Beyond it a divergence that stays is the
+    robot's, not the exploration's noise; the report gives it minus the tries already made."""
+    pooled = _normalise(np.asarray(trial, np.float64) + np.asarray(explored, np.float64))
+    spread = float(np.sqrt(pooled * (1 - pooled)).sum())
+    if tv <= 0 or spread == 0:
+        return 0
+    return math.ceil(spread**2 / (2 * math.pi * (tv / 2) ** 2))
 
 
 def resamples_needed(tests: int, options: DynamicsOptions) -> int:
@@ -404,19 +452,41 @@ class Interval(NamedTuple):
 def bootstrap_difference(
     real: FloatArray, sim: FloatArray, resamples: int = 10000, level: float = 0.95, seed: int = 0
 ) -> Interval:
-    """mean(real) - mean(sim), percentile bootstrap CI, both groups resampled independently."""
+    """mean(real) - mean(sim) with a studentized (bootstrap-t) CI, the groups resampled apart.
+
+    Studentized, not percentile: with the paper's 10 real runs the percentile interval is too
+    narrow (its spread is the plug-in one, sqrt((n-1)/n) of the sample's, and it ignores the
+    t quantiles); on two samples of one process it covered the true difference of 0 at 91 % for
+    a nominal 95 %, the bootstrap-t at 95 % (:mod:`pipeline.gap.calibrate`). Each resample's
+    difference is scaled by its own Welch standard error; resamples whose error is 0 (a group
+    drawn as one repeated value) carry no scale and are left out. A group of one run, or no
+    usable resample, falls back to the percentile interval.
+    """
     real = np.asarray(real, dtype=np.float64)
     sim = np.asarray(sim, dtype=np.float64)
     if real.size == 0 or sim.size == 0:
         msg = "a bootstrap difference needs at least one real and one simulated run"
         raise GapError(msg)
     rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(1,)))
-    real_means = real[rng.integers(0, real.size, (resamples, real.size))].mean(axis=1)
-    sim_means = sim[rng.integers(0, sim.size, (resamples, sim.size))].mean(axis=1)
-    diffs = real_means - sim_means
+    real_draws = real[rng.integers(0, real.size, (resamples, real.size))]
+    sim_draws = sim[rng.integers(0, sim.size, (resamples, sim.size))]
+    diffs = real_draws.mean(axis=1) - sim_draws.mean(axis=1)
+    estimate = float(real.mean() - sim.mean())
     tail = (1 - level) / 2 * 100
     low, high = np.percentile(diffs, [tail, 100 - tail])
-    return Interval(float(real.mean() - sim.mean()), float(low), float(high), level, resamples)
+    if real.size > 1 and sim.size > 1:
+        error = math.sqrt(real.var(ddof=1) / real.size + sim.var(ddof=1) / sim.size)
+        errors = np.sqrt(
+            real_draws.var(axis=1, ddof=1) / real.size + sim_draws.var(axis=1, ddof=1) / sim.size
+        )
+        usable = errors > 0
+        if error == 0.0:
+            low = high = estimate
+        elif usable.any():
+            t = (diffs[usable] - estimate) / errors[usable]
+            t_low, t_high = np.percentile(t, [tail, 100 - tail])
+            low, high = estimate - t_high * error, estimate - t_low * error
+    return Interval(estimate, float(low), float(high), level, resamples)
 
 
 def mean_band(

@@ -128,13 +128,14 @@ def test_benjamini_hochberg_against_a_hand_computed_case() -> None:
 def test_bootstrap_interval_covers_a_known_difference() -> None:
     rng = np.random.default_rng(11)
     covered = 0
-    for _ in range(60):
+    for _ in range(300):
         real = rng.normal(3.0, 1.0, 10)
         sim = rng.normal(1.0, 1.0, 100)
         interval = bootstrap_difference(real, sim, resamples=2000, seed=int(rng.integers(1e9)))
         covered += interval.low <= 2.0 <= interval.high
-    # nominal 95 %; the percentile bootstrap with 10 runs is a little narrow
-    assert covered >= 51
+    # nominal 95 % (285 of 300): the bootstrap-t covers 281; the percentile interval, too narrow
+    # with 10 runs, covered 270 here
+    assert covered >= 275
     one = bootstrap_difference(np.array([3.0, 4.0]), np.array([1.0, 1.0, 1.0]), 500, seed=1)
     assert one.estimate == pytest.approx(2.5)
     assert 2.0 <= one.low <= 2.5 <= one.high <= 3.0
@@ -254,3 +255,14 @@ def test_bad_dynamics_options_name_the_argument(options: dict[str, object], mess
     with pytest.raises(GapError, match=message) as err:
         DynamicsOptions(**options)  # type: ignore[arg-type]
     assert isinstance(err.value, OptionError) and err.value.argument == next(iter(options))
+
+
+def test_samples_to_resolve_a_divergence() -> None:
+    from pipeline.gap.stats import samples_to_resolve
+
+    # pooled (4 + 4) / 16 = 1/2 on two next states: sum sqrt(p (1 - p)) = 1; tv 0.5 ->
+    # n = 1 / (2 pi 0.25^2) = 2.55 -> 3 tries
+    assert samples_to_resolve(np.array([8, 0]), np.array([0, 8]), 0.5) == 3
+    # a quarter of the divergence needs 16 times the tries: n = 1 / (2 pi 0.0625^2) = 40.7
+    assert samples_to_resolve(np.array([8, 0]), np.array([0, 8]), 0.125) == 41
+    assert samples_to_resolve(np.array([5, 0]), np.array([7, 0]), 0.0) == 0
