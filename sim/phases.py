@@ -32,11 +32,14 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.ndimage import uniform_filter1d
 
+from sim.errors import SimOptionError
+
 __all__ = [
     "HOLD",
     "THRESHOLD",
     "WINDOW",
     "Phases",
+    "check_phase_options",
     "mb_share",
     "phase_timing",
     "rule_text",
@@ -56,6 +59,22 @@ class Phases(NamedTuple):
 
     mb_leads: int | None
     mf_takes_over: int | None
+
+
+def check_phase_options(
+    *, window: int | None = None, hold: int | None = None, steps: int | None = None
+) -> None:
+    """Refuse a ``window`` or ``hold`` the rule cannot use, before any work: at least 1, and at
+    most ``steps`` (a run's actions) when known."""
+    for name, value in (("window", window), ("hold", hold)):
+        if value is None:
+            continue
+        if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < 1:
+            msg = f"{name}={value!r} must be a whole number of steps, at least 1"
+            raise SimOptionError(name, msg)
+        if steps is not None and value > steps:
+            msg = f"{name}={value!r} is longer than a run ({steps} steps); choose at most {steps}"
+            raise SimOptionError(name, msg)
 
 
 def mb_share(winner_mb: ArrayLike) -> NDArray[np.float64]:

@@ -28,13 +28,18 @@ a failed replication leaves no partial traces.
 
 from __future__ import annotations
 
+import contextlib
+import ctypes
 import itertools
 import multiprocessing
 import os
+import signal
+import threading
 import time
+import warnings
 from collections import deque
 from collections.abc import Callable, Iterator, Sequence
-from concurrent.futures import Future, ProcessPoolExecutor
+from concurrent.futures import CancelledError, Future, ProcessPoolExecutor
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
@@ -52,6 +57,8 @@ from metanav.core.table import TABLE_FILE, TransitionTable
 from metanav.core.traces import FILE_SCHEMA, TRACES_DIR, replication_writer
 from sim.errors import SimError, SimOptionError
 from sim.loop import NOT_MEASURED, run_agent
+from sim.phases import check_phase_options
+from sim.reach import reach_warnings
 from sim.resolve import resolve_agents, resolve_preset
 from sim.task import Change, Task, load_task, read_any_table, validate
 
@@ -156,11 +163,36 @@ def _warm_up(setup: _Setup) -> None:
         )
 
 
+_PR_SET_PDEATHSIG = 1
+
 # A worker process's copy of the setup, set once by the pool's initializer.
 _WORKER_SETUP: list[_Setup] = []
 
 
+def _die_with_parent() -> None:
+    """End this worker when the process that started it dies, even by SIGKILL.
+
+    Without it a killed ``replicate`` leaves its workers (and, through them, multiprocessing's
+    resource tracker) running. On Linux the kernel sends SIGKILL at once (``PR_SET_PDEATHSIG``);
+    elsewhere, and as a fallback, a thread notices the parent change within half a second.
+    """
+    parent = os.getppid()
+    with contextlib.suppress(OSError, AttributeError):
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(_PR_SET_PDEATHSIG, signal.SIGKILL)
+    if os.getppid() != parent:  # died before the request took effect
+        os._exit(1)
+
+    def watch() -> None:
+        while os.getppid() == parent:
+            time.sleep(0.5)
+        os._exit(1)
+
+    threading.Thread(target=watch, name="metanav-parent-watch", daemon=True).start()
+
+
 def _init_worker(setup: _Setup) -> None:
+    _die_with_parent()
     _WORKER_SETUP[:] = [setup]
     _warm_up(setup)
 
@@ -241,6 +273,44 @@ def _local(setup: _Setup, workers: int) -> Iterator[_Submit]:
     pool.shutdown(wait=True)
 
 
+_NO_WORKERS_WAIT = "10s"
+
+
+def _dask_fault(address: str, err: BaseException) -> SimError:
+    """A one-line error for a fault of the cluster (not of a run), saying what to do."""
+    import distributed
+
+    if isinstance(err, distributed.KilledWorker):
+        what = f"a run killed every Dask worker that tried it ({err})"
+        fix = "check the workers' memory and logs"
+    elif isinstance(err, CancelledError):
+        what = "the runs were cancelled: the Dask cluster lost its workers"
+        fix = "restart the workers and run again"
+    elif isinstance(err, OSError | TimeoutError):
+        what = f"the Dask scheduler {address!r} stopped answering ({type(err).__name__}: {err})"
+        fix = "check that it is running and run again"
+    else:
+        what = f"the Dask cluster failed ({type(err).__name__}: {err})"
+        fix = "check the scheduler and workers and run again"
+    return SimError(f"{what}; {fix} (nothing was written)")
+
+
+class _DaskPending:
+    """A Dask future whose cluster faults become one-line SimErrors."""
+
+    def __init__(self, future: Any, address: str) -> None:
+        self._future, self._address = future, address
+
+    def result(self) -> _Result:
+        import distributed
+
+        try:
+            result: _Result = self._future.result()
+        except (CancelledError, OSError, TimeoutError, distributed.KilledWorker) as err:
+            raise _dask_fault(self._address, err) from err
+        return result
+
+
 @contextmanager
 def _dask(setup: _Setup, address: str) -> Iterator[_Submit]:
     try:
@@ -254,15 +324,33 @@ def _dask(setup: _Setup, address: str) -> Iterator[_Submit]:
     try:
         connect: Any = distributed.Client  # untyped library
         client = connect(address, timeout="10s")
+    except ValueError as err:
+        msg = (
+            f"scheduler={address!r} is not a Dask scheduler address ({err}); "
+            "give one like tcp://host:8786"
+        )
+        raise SimOptionError("scheduler", msg) from err
     except (OSError, TimeoutError) as err:
         msg = f"cannot reach the Dask scheduler {address!r} ({err}); check the address"
         raise SimError(msg) from err
     try:
-        [shared] = client.scatter([setup], broadcast=True)
-        client.run(_warm_up, setup)
-        yield lambda job: client.submit(_timed_run, shared, job, pure=False)
+        try:
+            client.wait_for_workers(1, timeout=_NO_WORKERS_WAIT)
+        except TimeoutError as err:
+            msg = (
+                f"the Dask scheduler {address!r} has no workers (none joined in "
+                f"{_NO_WORKERS_WAIT}); start some with `dask worker {address}`"
+            )
+            raise SimError(msg) from err
+        try:
+            [shared] = client.scatter([setup], broadcast=True)
+            client.run(_warm_up, setup)
+        except (CancelledError, OSError, TimeoutError) as err:
+            raise _dask_fault(address, err) from err
+        yield lambda job: _DaskPending(client.submit(_timed_run, shared, job, pure=False), address)
     finally:
-        client.close()
+        with contextlib.suppress(Exception):  # a lost scheduler: closing fails too
+            client.close(timeout=5)
 
 
 # ------------------------------------------------------------------------------ replicate
@@ -282,10 +370,17 @@ def replicate(
     workers: int | None = None,
     scheduler: str | None = None,
     progress: bool | None = None,
+    window: int | None = None,
+    hold: int | None = None,
+    on_warning: Callable[[str], None] | None = None,
 ) -> ReplicationResult:
     """Run ``runs`` × ``agents`` and write ``out_dir/traces.parquet``; see the module docstring.
 
-    ``progress=None`` shows a bar on a terminal only.
+    ``progress=None`` shows a bar on a terminal, and a line every few seconds elsewhere.
+    ``window`` and ``hold``, the phase options of the summary that will follow, are checked
+    against the run's steps before any run. A task whose reward cannot be reached
+    (:func:`sim.reach.reach_warnings`) is run, after a warning to ``on_warning`` (default:
+    :func:`warnings.warn`).
     """
     names = resolve_agents(agents)
     rules = resolve_preset(preset)
@@ -295,6 +390,12 @@ def replicate(
     task = load_task(Path(task_path), steps=steps)
     validate(task, table)
     n_steps = int(task.steps)
+    check_phase_options(window=window, hold=hold, steps=n_steps)
+    for message in reach_warnings(task, table):
+        if on_warning is None:
+            warnings.warn(message, stacklevel=2)
+        else:
+            on_warning(message)
     setup = _Setup(table, task, seed, rules, cost, n_steps, names)
     workers = workers or os.cpu_count() or 1
     jobs = [_Job(run, agent) for run in range(runs) for agent in names]

@@ -43,7 +43,9 @@ over "towards the 800th action", and the same again after the change at 1600.
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
+import json
 import math
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -54,7 +56,7 @@ from numpy.typing import NDArray
 from scipy import stats
 
 from metanav.core.atomic import atomic_output, write_json_atomic
-from metanav.core.provenance import json_safe
+from metanav.core.provenance import InputFile, Provenance, json_safe
 from metanav.core.traces import TRACES_DIR, read_traces_provenance
 from sim.curves import AgentCurves, load_curves
 from sim.errors import SimError
@@ -390,6 +392,11 @@ def summary_markdown(summary: Mapping[str, Any], title: str = "Replication summa
     return "\n".join(lines)
 
 
+#: ``summary.json``'s provenance: its schema name and version (1: the first with provenance).
+SUMMARY_SCHEMA = "summary"
+SUMMARY_VERSION = 1
+
+
 def write_summary(summary: Mapping[str, Any], out_dir: Path, title: str | None = None) -> None:
     """Write ``summary.json`` and ``summary.md`` into ``out_dir``, atomically."""
     out_dir = Path(out_dir)
@@ -413,6 +420,18 @@ def summary_from_traces(out_dir: Path, *, window: int = WINDOW, hold: int = HOLD
         window=window,
         hold=hold,
         parameters=parameters,
+    )
+    # The provenance of the Parquet files, in the JSON: the table and task with their sha256, the
+    # traces themselves (named inside the folder: it may be built elsewhere and moved in), the
+    # summary's own parameters and metanav's version.
+    traces_file = dataclasses.replace(InputFile.of(traces), path=TRACES_DIR)
+    summary["provenance"] = json.loads(
+        Provenance(
+            SUMMARY_SCHEMA,
+            SUMMARY_VERSION,
+            inputs=[*provenance.inputs, traces_file],
+            parameters={"window": window, "hold": hold, "traces": dict(provenance.parameters)},
+        ).to_json()
     )
     title = f"Replication summary: {Path(str(parameters.get('table', ''))).name}"
     write_summary(summary, out_dir, title)

@@ -28,6 +28,8 @@ SPEC "The paper's arena files") can be acted from while its state is not the rew
 
 from __future__ import annotations
 
+import itertools
+import math
 import tomllib
 from dataclasses import dataclass, replace
 from functools import lru_cache
@@ -113,6 +115,8 @@ def load_task(path: Path | str, *, steps: int | None = None) -> Task:
     for key in ("steps", "initial_states", "reward"):
         if key not in raw and not (key == "steps" and steps is not None):
             raise _fail(where, f"missing {key!r}; see data/tasks/paper_goal_change.toml")
+    if "steps" in raw:  # checked even when overridden: a bad file is bad whatever the caller
+        _int(where, "steps", raw["steps"], minimum=1)
     n_steps = _int(where, "steps", raw["steps"] if steps is None else steps, minimum=1)
     initial = raw["initial_states"]
     if not isinstance(initial, list) or not initial:
@@ -127,11 +131,19 @@ def load_task(path: Path | str, *, steps: int | None = None) -> Task:
     value = reward.get("value", 1.0)
     if isinstance(value, bool) or not isinstance(value, int | float):
         raise _fail(where, f"reward value must be a number, not {value!r}")
+    if not math.isfinite(value):
+        raise _fail(where, f"reward value must be a finite number, not {value!r}")
     raw_changes = raw.get("change", [])
     if not isinstance(raw_changes, list):
         raise _fail(where, "changes are written [[change]] (an array of tables)")
     changes = [_change(where, path.parent, entry, n_steps) for entry in raw_changes]
-    changes.sort(key=lambda c: c.at)  # stable: changes at one step apply in file order
+    for before, after in itertools.pairwise(changes):  # changes at one step: in file order
+        if after.at < before.at:
+            raise _fail(
+                where,
+                f"the change at step {after.at} is listed after the one at step {before.at}; "
+                "list the [[change]] tables in the order of their steps",
+            )
     return Task(
         steps=n_steps,
         initial_states=initial_states,

@@ -59,6 +59,8 @@ _ORDER = "world_state_order"
 _ENTRY_FIELDS = "world_entry_fields"
 _MERGED = "world_duplicates_merged"
 _SOURCE = "world_source"
+#: Top-level fields of the public files that count something (kept, and checked on import).
+_COUNT_FIELDS = ("timecount", "actioncount")
 
 
 def detect_reset_rows(counts: NDArray[np.int64]) -> tuple[int, ...]:
@@ -122,12 +124,18 @@ def import_world(
             "give a world file of the public implementation's format"
         )
         raise WorldFileError(msg)
+    for name in _COUNT_FIELDS:
+        value = raw.get(name, 0)
+        if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+            msg = f"{where!r}: {name!r} is {value!r}; it counts, so it must be an integer >= 0"
+            raise WorldFileError(msg)
     entries = raw[_LIST_KEY]
     if not isinstance(entries, list):
         msg = f"{where!r}: {_LIST_KEY!r} must be a list of states, not {type(entries).__name__}"
         raise WorldFileError(msg)
 
     triples: list[tuple[int, int, int, int]] = []
+    where_from: list[str] = []  # the key of each triple, to name it
     order: list[int] = []
     entry_fields: dict[str, dict[str, Any]] = {}
     for i, entry in enumerate(entries):
@@ -159,6 +167,7 @@ def import_world(
             target = _integer(transition, "state", tkey, where)
             count = _integer(transition, "prob", tkey, where, what="a count")
             triples.append((state, action, target, count))
+            where_from.append(tkey)
 
     if not triples:
         msg = f"{where!r} has no transitions; a world needs at least one counted transition"
@@ -167,6 +176,15 @@ def import_world(
     if table_rows.min(axis=0)[[0, 2, 3]].min() < 0:
         msg = f"{where!r} has a negative state id or count; ids and counts are >= 0"
         raise WorldFileError(msg)
+    listed = set(order)
+    for (_, _, target, _), tkey in zip(triples, where_from, strict=True):
+        if target not in listed:
+            msg = (
+                f"{where!r}: {tkey}.state is {target!r}, a state no entry of the file lists "
+                f"(it lists {len(order)} states, {min(order)}..{max(order)}); fix the next state "
+                "or add the state's entry"
+            )
+            raise WorldFileError(msg)
     n_states = int(max(table_rows[:, 0].max(), table_rows[:, 2].max())) + 1
     counts = np.zeros((n_states, n_actions, n_states), dtype=np.int64)
     np.add.at(counts, (table_rows[:, 0], table_rows[:, 1], table_rows[:, 2]), table_rows[:, 3])

@@ -10,7 +10,8 @@ import typer
 # The registry's names alone: building the CLI imports neither numba nor torch (agents.registry).
 from agents.registry import AGENTS, PAPER_AGENTS
 from metanav.cli._app import app, say
-from sim.phases import HOLD, WINDOW
+from metanav.core.outfolder import output_folder
+from sim.phases import HOLD, WINDOW, check_phase_options
 
 
 @app.command("replicate")
@@ -66,38 +67,53 @@ def replicate_command(  # noqa: PLR0917 - typer reads the parameters
         int, typer.Option(help="Steps a phase must last to count (selection phase timing).")
     ] = HOLD,
 ) -> None:
-    """Run the chosen agents RUNS times each on TABLE and TASK; write traces, summary, figures."""
+    """Run the chosen agents RUNS times each on TABLE and TASK; write traces, summary, figures.
+
+    The output folder is one unit: everything is built in a hidden folder beside it and swapped
+    in at the end, so that a killed run leaves the old result whole; a folder another run is
+    writing is refused.
+    """
     from sim.figures import figures_from_traces  # matplotlib: only when drawing
     from sim.replicate import replicate
     from sim.summary import summary_from_traces  # scipy.stats: only when summarising
 
-    result = replicate(
-        table,
-        task,
-        out,
-        agents=agents,
-        runs=runs,
-        steps=steps,
-        seed=seed,
-        preset=preset,
-        cost=cost,
-        workers=workers,
-        scheduler=scheduler,
-    )
-    say(
-        f"{result.rows} steps of {runs} runs in {result.seconds:.1f} s wall "
-        f"({result.cpu_seconds:.1f} s CPU in the workers) -> {result.traces}"
-    )
-    summary = summary_from_traces(out, window=window, hold=hold)
-    for name, entry in summary["agents"].items():
-        reward, ratio = entry["reward"]["end"], entry["ratio_to_MB"]
-        say(
-            f"  {name:7s} reward {reward['mean']:.1f} ± {reward['sd']:.1f}"
-            f"   reward/MB {_ratio(ratio['reward'])}   cost/MB {_ratio(ratio['cost_s'])}"
-            f"   backups/MB {_ratio(ratio['cost_ops'])}"
+    with output_folder(out) as folder:
+        for path in folder.stale:
+            say(f"warning: removed {str(path)!r}, left by a run that was killed")
+        staging = folder.staging
+        result = replicate(
+            table,
+            task,
+            staging,
+            agents=agents,
+            runs=runs,
+            steps=steps,
+            seed=seed,
+            preset=preset,
+            cost=cost,
+            workers=workers,
+            scheduler=scheduler,
+            window=window,
+            hold=hold,
+            on_warning=lambda message: say(f"warning: {message}"),
         )
-    written = figures_from_traces(out, window=window)
-    say(f"summary -> {out / 'summary.md'}; {len(written)} figures -> {out / 'figures'}")
+        say(
+            f"{result.rows} steps of {runs} runs in {result.seconds:.1f} s wall "
+            f"({result.cpu_seconds:.1f} s CPU in the workers)"
+        )
+        summary = summary_from_traces(staging, window=window, hold=hold)
+        for name, entry in summary["agents"].items():
+            reward, ratio = entry["reward"]["end"], entry["ratio_to_MB"]
+            say(
+                f"  {name:7s} reward {reward['mean']:.1f} ± {reward['sd']:.1f}"
+                f"   reward/MB {_ratio(ratio['reward'])}   cost/MB {_ratio(ratio['cost_s'])}"
+                f"   backups/MB {_ratio(ratio['cost_ops'])}"
+            )
+        written = figures_from_traces(staging, window=window)
+    say(
+        f"traces -> {out / 'traces.parquet'}; summary -> {out / 'summary.md'}; "
+        f"{len(written)} figures -> {out / 'figures'}"
+    )
 
 
 @app.command("figures")
@@ -119,6 +135,7 @@ def figures_command(
     from sim.figures import figures_from_traces  # matplotlib: only when drawing
     from sim.summary import summary_from_traces  # scipy.stats: only when summarising
 
+    check_phase_options(window=window, hold=hold)
     if summary:
         summary_from_traces(out, window=window, hold=hold)
     written = figures_from_traces(out, window=window)

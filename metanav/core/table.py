@@ -29,6 +29,7 @@ from metanav.core.atomic import write_parquet_atomic
 from metanav.core.errors import TableError
 from metanav.core.provenance import Provenance, read_provenance
 from metanav.core.schemas import TRANSITIONS
+from metanav.core.table_check import check_table_frame
 
 __all__ = ["TABLE_FILE", "TransitionTable"]
 
@@ -113,17 +114,24 @@ class TransitionTable:
         if missing:
             msg = f"a transition frame needs the columns {sorted(missing)!r}"
             raise TableError(msg)
+        unusable = [c for c in ("state", "action", "next_state", "count") if frame[c].isna().any()]
+        if unusable:
+            msg = f"a transition frame's {unusable[0]!r} has a missing or NaN value"
+            raise TableError(msg)
         s = frame["state"].to_numpy(np.int64)
         a = frame["action"].to_numpy(np.int64)
         s2 = frame["next_state"].to_numpy(np.int64)
         n = frame["count"].to_numpy(np.int64)
         highest = int(max(s.max(initial=-1), s2.max(initial=-1)))
+        lowest = int(min(s.min(initial=0), s2.min(initial=0)))
         size = highest + 1 if n_states is None else n_states
-        if highest >= size or (len(s) and min(s.min(), s2.min()) < 0):
-            msg = f"state ids must lie in 0..{size - 1}, found {highest!r}"
+        if highest >= size or lowest < 0:
+            found = lowest if lowest < 0 else highest
+            msg = f"state ids must lie in 0..{size - 1}, found {found!r}"
             raise TableError(msg)
         if len(a) and (a.min() < 0 or a.max() >= n_actions):
-            msg = f"actions must lie in 0..{n_actions - 1}, found {int(a.max())!r}"
+            found = int(a.min()) if a.min() < 0 else int(a.max())
+            msg = f"actions must lie in 0..{n_actions - 1}, found {found!r}"
             raise TableError(msg)
         counts = np.zeros((size, n_actions, size), dtype=np.int64)
         np.add.at(counts, (s, a, s2), n)
@@ -165,10 +173,18 @@ class TransitionTable:
         provenance = read_provenance(path, TRANSITIONS.name, TRANSITIONS.version)
         frame = pq.read_table(path).to_pandas()
         summary = provenance.summary
+        sizes = {}
+        for key in ("n_states", "n_actions"):
+            value = summary.get(key)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                msg = f"{str(path)!r}: its metadata gives {key} {value!r}; expected an integer >= 1"
+                raise TableError(msg)
+            sizes[key] = value
+        check_table_frame(frame, repr(str(path)), sizes["n_states"], sizes["n_actions"])
         return cls.from_frame(
             frame,
-            n_states=int(summary["n_states"]),
-            n_actions=int(summary["n_actions"]),
+            n_states=sizes["n_states"],
+            n_actions=sizes["n_actions"],
             reset_rows=tuple(int(s) for s in summary.get("reset_rows", [])),
             extra=dict(provenance.parameters.get("table_extra", {})),
         )

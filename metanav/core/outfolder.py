@@ -1,0 +1,158 @@
+"""An output folder as one unit: built beside its place, swapped in whole, one run at a time.
+
+A command that makes several outputs that belong together (``metanav replicate``: traces,
+summary and figures) builds them all in a hidden staging folder beside the target,
+``.NAME.*.staging``, with :func:`output_folder`, which then swaps the staging folder and the
+target in one step (``renameat2(RENAME_EXCHANGE)`` on Linux) and deletes the old result only
+after. After a kill at any moment the visible folder is wholly the old result or wholly the new
+one; nothing of one run is mixed with the other's.
+
+- A lock, ``.NAME.lock`` beside the target (``flock``; the kernel drops it when its holder dies,
+  so a killed run does not leave it stuck), refuses a second run into the same folder at once.
+- Staging folders left by killed runs (and an old result a kill caught before its deletion)
+  are removed by the next run, which holds the lock and so knows they are nobody's; their paths
+  are given back (:attr:`OutputFolder.stale`) for the caller to name.
+
+Where the exchange is not available (another OS, a file system without it), the old folder is
+renamed aside first and the new one renamed in: a kill between the two renames leaves the
+target missing and the old result in a ``.NAME.*.staging`` folder, which the next run removes.
+The lock file stays beside the folder (deleting it would race with a run opening it); it is
+empty and hidden.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import ctypes
+import errno
+import fcntl
+import os
+import shutil
+import tempfile
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from metanav.core.errors import OutputError
+
+__all__ = ["OutputFolder", "output_folder"]
+
+_AT_FDCWD = -100
+_RENAME_EXCHANGE = 2
+
+
+@dataclass
+class OutputFolder:
+    """Where a run builds its outputs (``staging``) and what it found to clean up (``stale``)."""
+
+    target: Path
+    staging: Path
+    stale: list[Path] = field(default_factory=list)
+
+
+def _lock_path(target: Path) -> Path:
+    return target.parent / f".{target.name}.lock"
+
+
+@contextlib.contextmanager
+def _locked(target: Path) -> Iterator[None]:
+    lock = _lock_path(target)
+    try:
+        target.parent.mkdir(parents=True, exist_ok=True)
+        fd = os.open(lock, os.O_RDWR | os.O_CREAT, 0o666)
+    except OSError as err:
+        msg = f"cannot write in the output folder {str(target.parent)!r}: {err.strerror}"
+        raise OutputError(msg) from err
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError as err:
+            holder = os.pread(fd, 32, 0).decode(errors="replace").strip() or "?"
+            msg = (
+                f"the output folder {str(target)!r} is in use by another run (pid {holder}); "
+                "wait for it to finish or write elsewhere"
+            )
+            raise OutputError(msg) from err
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
+        yield
+    finally:
+        os.close(fd)  # releases the lock
+
+
+def _remove(path: Path) -> None:
+    if path.is_dir() and not path.is_symlink():
+        shutil.rmtree(path, ignore_errors=True)
+    else:
+        path.unlink(missing_ok=True)
+
+
+def _exchange(staging: Path, target: Path) -> bool:
+    """Swap ``staging`` and ``target`` in one step; False where the system cannot."""
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        renameat2 = libc.renameat2
+    except (OSError, AttributeError):
+        return False
+    done = renameat2(
+        _AT_FDCWD, os.fsencode(staging), _AT_FDCWD, os.fsencode(target), _RENAME_EXCHANGE
+    )
+    if done == 0:
+        return True
+    code = ctypes.get_errno()
+    if code in (errno.EINVAL, errno.ENOSYS, errno.EOPNOTSUPP):
+        return False
+    msg = f"cannot swap the new output into {str(target)!r}: {os.strerror(code)}"
+    raise OutputError(msg)
+
+
+def _swap_in(staging: Path, target: Path) -> None:
+    """Put ``staging`` at ``target``; the old target ends up at ``staging``'s name (deleted by
+    the caller)."""
+    if not (target.exists() or target.is_symlink()):
+        staging.rename(target)
+        return
+    if _exchange(staging, target):
+        return
+    aside = Path(tempfile.mkdtemp(prefix=f".{target.name}.", suffix=".staging", dir=target.parent))
+    aside.rmdir()
+    try:
+        target.rename(aside)
+        staging.rename(target)
+    except OSError as err:
+        msg = f"cannot move the new output into place at {str(target)!r}: {err.strerror}"
+        raise OutputError(msg) from err
+    aside.rename(staging)
+
+
+@contextlib.contextmanager
+def output_folder(target: Path) -> Iterator[OutputFolder]:
+    """Yield an empty staging folder beside ``target``; on success it becomes ``target`` whole.
+
+    Refuses at once (:class:`OutputError`) while another run holds ``target``. On failure the
+    staging folder goes and ``target`` is as it was. See the module docstring.
+    """
+    target = Path(target).absolute()
+    with _locked(target):
+        stale = sorted(target.parent.glob(f".{target.name}.*.staging"))
+        for path in stale:
+            _remove(path)
+        try:
+            staging = Path(
+                tempfile.mkdtemp(prefix=f".{target.name}.", suffix=".staging", dir=target.parent)
+            )
+            staging.chmod(0o777 & ~_umask())
+        except OSError as err:
+            msg = f"cannot write in the output folder {str(target.parent)!r}: {err.strerror}"
+            raise OutputError(msg) from err
+        try:
+            yield OutputFolder(target, staging, stale)
+            _swap_in(staging, target)
+        finally:
+            _remove(staging)  # the failed run's staging, or the old result after the swap
+
+
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
