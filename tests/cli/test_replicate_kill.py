@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -129,18 +130,28 @@ def _when_drawing(out: Path) -> bool:
     return staging is not None and any((staging / "figures").glob("*"))
 
 
+@pytest.fixture(scope="module")
+def old_result(arena: tuple[Path, Path], tmp_path_factory: pytest.TempPathFactory) -> Path:
+    out = tmp_path_factory.mktemp("old") / "out"
+    first = subprocess.run(_command(arena, out, *OLD), env=_env(), capture_output=True, text=True)
+    assert first.returncode == 0, first.stderr
+    assert _which_run(out) == "old"
+    return out
+
+
+# Each case runs `metanav replicate` twice (~10-20 s each on this 2-core machine, most of it
+# starting Python and the workers): about 2 minutes in all, with the slow checks.
+@pytest.mark.slow
 @pytest.mark.parametrize(
     "moment",
     [_when_staging, _when_traces_complete, _when_drawing],
     ids=["staging", "traces-complete", "drawing-figures"],
 )
 def test_a_killed_rerun_leaves_the_old_result_or_the_new_whole(
-    arena: tuple[Path, Path], tmp_path: Path, moment: Callable[[Path], bool]
+    arena: tuple[Path, Path], old_result: Path, tmp_path: Path, moment: Callable[[Path], bool]
 ) -> None:
     out = tmp_path / "out"
-    first = subprocess.run(_command(arena, out, *OLD), env=_env(), capture_output=True, text=True)
-    assert first.returncode == 0, first.stderr
-    assert _which_run(out) == "old"
+    shutil.copytree(old_result, out)
 
     run = subprocess.Popen(_command(arena, out, *NEW), env=_env(), stderr=subprocess.PIPE)
     deadline = time.monotonic() + 120
