@@ -64,15 +64,16 @@ class Phases(NamedTuple):
 def check_phase_options(
     *, window: int | None = None, hold: int | None = None, steps: int | None = None
 ) -> None:
-    """Refuse a ``window`` or ``hold`` the rule cannot use, before any work: at least 1, and at
-    most ``steps`` (a run's actions) when known."""
+    """Refuse a ``window`` or ``hold`` the rule cannot use, before any work: at least 1, and a
+    ``window`` at most ``steps`` (a run's actions) when known. (A ``hold`` longer than the run is
+    the rule's own "or to the segment's end".)"""
     for name, value in (("window", window), ("hold", hold)):
         if value is None:
             continue
         if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < 1:
             msg = f"{name}={value!r} must be a whole number of steps, at least 1"
             raise SimOptionError(name, msg)
-        if steps is not None and value > steps:
+        if name == "window" and steps is not None and value > steps:
             msg = f"{name}={value!r} is longer than a run ({steps} steps); choose at most {steps}"
             raise SimOptionError(name, msg)
 

@@ -30,8 +30,13 @@ PROBABILITY_TOLERANCE = 1e-6
 _IDS = ("state", "action", "next_state")
 
 
+def _plain(value: object) -> object:
+    """A numpy scalar as the Python value it holds (``0``, not ``np.int32(0)``)."""
+    return value.item() if isinstance(value, np.generic) else value
+
+
 def _row(frame: pd.DataFrame, i: int) -> str:
-    values = ", ".join(f"{c} {frame[c].iloc[i]!r}" for c in _IDS if c in frame.columns)
+    values = ", ".join(f"{c} {_plain(frame[c].iloc[i])!r}" for c in _IDS if c in frame.columns)
     return f"row {i} ({values})"
 
 
@@ -44,7 +49,7 @@ def _integral(frame: pd.DataFrame, column: str, where: str) -> np.ndarray:
         )
         msg = (
             f"{where}: {column} must hold integers, but {_row(frame, bad)} has "
-            f"{series.iloc[bad]!r}; rewrite the table with integer ids and counts"
+            f"{_plain(series.iloc[bad])!r}; rewrite the table with integer ids and counts"
         )
         raise TableError(msg)
     values = series.to_numpy(dtype=np.float64, na_value=np.nan)
@@ -53,7 +58,7 @@ def _integral(frame: pd.DataFrame, column: str, where: str) -> np.ndarray:
         bad = int(np.flatnonzero(~whole)[0])
         msg = (
             f"{where}: {column} must hold whole numbers, but {_row(frame, bad)} has "
-            f"{series.iloc[bad]!r}; rewrite the table with integer ids and counts"
+            f"{_plain(series.iloc[bad])!r}; rewrite the table with integer ids and counts"
         )
         raise TableError(msg)
     return values.astype(np.int64)

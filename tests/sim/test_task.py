@@ -60,12 +60,12 @@ def test_paper_arena_task_validates_on_the_real_arena(shared_data: Path) -> None
         validate(load_task(REPO / "data" / "tasks" / "paper_goal_change.toml"), table)
 
 
-def test_changes_sorted_and_relative_table_path(tmp_path: Path) -> None:
+def test_changes_in_order_and_relative_table_path(tmp_path: Path) -> None:
     sub = tmp_path / "tables" / "other"
     sub.mkdir(parents=True)
     _table().write(sub, Provenance("x", 1))
     text = (
-        BASE + '[[change]]\nat = 50\ntable = "tables/other"\n[[change]]\nat = 10\nblock = [0, 4]\n'
+        BASE + '[[change]]\nat = 10\nblock = [0, 4]\n[[change]]\nat = 50\ntable = "tables/other"\n'
     )
     task = load_task(_write(tmp_path, text))
     assert [(c.at, c.kind) for c in task.changes] == [(10, "block"), (50, "table")]
@@ -87,6 +87,13 @@ def test_changes_sorted_and_relative_table_path(tmp_path: Path) -> None:
         (BASE + "[[change]]\nat = 5\nblock = [1, 1]\n", r"two different states"),
         (BASE + "[[change]]\nat = 5\nwhat = 1\n", r"unknown \[\[change\]\] keys \['what'\]"),
         ("steps = [1\n", r"is not valid TOML"),
+        (
+            BASE + "[[change]]\nat = 50\nmove_reward = 3\n[[change]]\nat = 10\nmove_reward = 1\n",
+            r"the change at step 10 is listed after the one at step 50; list the \[\[change\]\] "
+            r"tables in the order of their steps$",
+        ),
+        (BASE.replace("value = 1.0", "value = nan"), r"reward value must be a finite number"),
+        (BASE.replace("value = 1.0", "value = -inf"), r"reward value must be a finite number"),
     ],
 )
 def test_load_refusals(tmp_path: Path, text: str, match: str) -> None:
