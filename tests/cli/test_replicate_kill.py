@@ -133,7 +133,9 @@ def _when_drawing(out: Path) -> bool:
 @pytest.fixture(scope="module")
 def old_result(arena: tuple[Path, Path], tmp_path_factory: pytest.TempPathFactory) -> Path:
     out = tmp_path_factory.mktemp("old") / "out"
-    first = subprocess.run(_command(arena, out, *OLD), env=_env(), capture_output=True, text=True)
+    first = subprocess.run(
+        _command(arena, out, *OLD), check=False, env=_env(), capture_output=True, text=True
+    )
     assert first.returncode == 0, first.stderr
     assert _which_run(out) == "old"
     return out
@@ -175,7 +177,9 @@ def test_a_killed_rerun_leaves_the_old_result_or_the_new_whole(
     assert not [p for p in children if _alive(p)], "processes of the killed run live on"
 
     left = _staging(out)
-    again = subprocess.run(_command(arena, out, *NEW), env=_env(), capture_output=True, text=True)
+    again = subprocess.run(
+        _command(arena, out, *NEW), check=False, env=_env(), capture_output=True, text=True
+    )
     assert again.returncode == 0, again.stderr
     assert _which_run(out) == "new"
     assert _staging(out) == []
@@ -189,11 +193,13 @@ def test_a_second_run_into_the_same_folder_is_refused(
     out = tmp_path / "out"
     with output_folder(out):  # another run holds the folder
         busy = subprocess.run(
-            _command(arena, out, *NEW), env=_env(), capture_output=True, text=True
+            _command(arena, out, *NEW), check=False, env=_env(), capture_output=True, text=True
         )
-        with pytest.raises(OutputError, match=r"is in use by another run \(pid \d+\)"):
-            with output_folder(out):
-                pass
+        with (
+            pytest.raises(OutputError, match=r"is in use by another run \(pid \d+\)"),
+            output_folder(out),
+        ):
+            pass
     assert busy.returncode == 1
     lines = busy.stderr.strip().splitlines()
     assert lines == [

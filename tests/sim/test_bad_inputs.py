@@ -51,7 +51,9 @@ def _rewrite(good: Path, where: Path, edit: Callable[[pd.DataFrame], pd.DataFram
     return where
 
 
-def _replicate(capsys: pytest.CaptureFixture[str], table: Path, task: Path, out: Path, *extra: str) -> tuple[int, str]:  # fmt: skip
+def _replicate(
+    capsys: pytest.CaptureFixture[str], table: Path, task: Path, out: Path, *extra: str
+) -> tuple[int, str]:
     argv = ["replicate", str(table), "--task", str(task), "-o", str(out), "--agents", "MF"]
     code = main([*argv, "--runs", "1", "--workers", "1", "--cost", "ops", *extra])
     return code, capsys.readouterr().err
@@ -187,7 +189,7 @@ def test_bad_world_files_are_refused(tmp_path: Path, capsys: pytest.CaptureFixtu
 
 
 @pytest.mark.parametrize(
-    ("text", "extra", "pattern"),
+    "case",
     [
         (TASK.replace("1.0", "nan"), (), r"reward value must be a finite number, not nan"),
         (TASK + "[[change]]\nat = 50\nmove_reward = 2\n[[change]]\nat = 10\nmove_reward = 1\n",
@@ -205,10 +207,9 @@ def test_bad_tasks_and_options_are_refused_before_any_work(
     good: Path,
     tmp_path: Path,
     capsys: pytest.CaptureFixture[str],
-    text: str,
-    extra: tuple[str, ...],
-    pattern: str,
+    case: tuple[str, tuple[str, ...], str],
 ) -> None:
+    text, extra, pattern = case
     task = tmp_path / "task.toml"
     task.write_text(text)
     code, err = _replicate(capsys, good, task, tmp_path / "out", *extra)
