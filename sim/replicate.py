@@ -276,11 +276,15 @@ def _local(setup: _Setup, workers: int) -> Iterator[_Submit]:
 _NO_WORKERS_WAIT = "10s"
 
 
-def _dask_fault(address: str, err: BaseException) -> SimError:
+def _dask_fault(address: str, err: BaseException, client: Any = None) -> SimError:
     """A one-line error for a fault of the cluster (not of a run), saying what to do."""
     import distributed
 
-    if isinstance(err, distributed.KilledWorker):
+    connected = client is None or getattr(client, "status", "running") == "running"
+    if not connected:
+        what = f"the connection to the Dask scheduler {address!r} was lost"
+        fix = "check that the scheduler is running and run again"
+    elif isinstance(err, distributed.KilledWorker):
         what = f"a run killed every Dask worker that tried it ({err})"
         fix = "check the workers' memory and logs"
     elif isinstance(err, CancelledError):
@@ -298,8 +302,8 @@ def _dask_fault(address: str, err: BaseException) -> SimError:
 class _DaskPending:
     """A Dask future whose cluster faults become one-line SimErrors."""
 
-    def __init__(self, future: Any, address: str) -> None:
-        self._future, self._address = future, address
+    def __init__(self, future: Any, address: str, client: Any) -> None:
+        self._future, self._address, self._client = future, address, client
 
     def result(self) -> _Result:
         import distributed
@@ -307,7 +311,7 @@ class _DaskPending:
         try:
             result: _Result = self._future.result()
         except (CancelledError, OSError, TimeoutError, distributed.KilledWorker) as err:
-            raise _dask_fault(self._address, err) from err
+            raise _dask_fault(self._address, err, self._client) from err
         return result
 
 
@@ -346,8 +350,10 @@ def _dask(setup: _Setup, address: str) -> Iterator[_Submit]:
             [shared] = client.scatter([setup], broadcast=True)
             client.run(_warm_up, setup)
         except (CancelledError, OSError, TimeoutError) as err:
-            raise _dask_fault(address, err) from err
-        yield lambda job: _DaskPending(client.submit(_timed_run, shared, job, pure=False), address)
+            raise _dask_fault(address, err, client) from err
+        yield lambda job: _DaskPending(
+            client.submit(_timed_run, shared, job, pure=False), address, client
+        )
     finally:
         with contextlib.suppress(Exception):  # a lost scheduler: closing fails too
             client.close(timeout=5)
