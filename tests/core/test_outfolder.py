@@ -1,0 +1,87 @@
+"""The output folder as one unit (core.outfolder), and progress lines off a terminal."""
+
+from __future__ import annotations
+
+import io
+import sys
+from pathlib import Path
+
+import pytest
+
+from metanav.core.errors import OutputError
+from metanav.core.outfolder import output_folder
+from metanav.core.progress import LineProgress, progress_bar
+
+
+def _files(folder: Path) -> dict[str, str]:
+    return {str(p.relative_to(folder)): p.read_text() for p in folder.rglob("*") if p.is_file()}
+
+
+def test_the_new_folder_replaces_the_old_whole(tmp_path: Path) -> None:
+    out = tmp_path / "out"
+    (out / "figures").mkdir(parents=True)
+    (out / "figures" / "map.png").write_text("old map")
+    (out / "summary.json").write_text("old")
+    with output_folder(out) as folder:
+        assert folder.staging.parent == tmp_path and folder.staging.name.startswith(".out.")
+        assert _files(out) == {"figures/map.png": "old map", "summary.json": "old"}
+        (folder.staging / "summary.json").write_text("new")
+    assert _files(out) == {"summary.json": "new"}  # the old run's figure went with it
+    assert sorted(p.name for p in tmp_path.iterdir()) == [".out.lock", "out"]
+
+
+def test_a_failure_leaves_the_old_folder(tmp_path: Path) -> None:
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "traces").write_text("old")
+    with pytest.raises(RuntimeError, match="boom"), output_folder(out) as folder:
+        (folder.staging / "traces").write_text("half")
+        raise RuntimeError("boom")
+    assert _files(out) == {"traces": "old"}
+    assert sorted(p.name for p in tmp_path.iterdir()) == [".out.lock", "out"]
+
+
+def test_stale_staging_is_removed_and_named(tmp_path: Path) -> None:
+    out = tmp_path / "out"
+    stale = [tmp_path / ".out.abc.staging", tmp_path / ".out.def.staging"]
+    stale[0].mkdir()
+    (stale[0] / "traces.parquet").write_text("killed")
+    stale[1].write_text("")
+    (tmp_path / ".other.x.staging").mkdir()  # another folder's: not ours to remove
+    with output_folder(out) as folder:
+        assert folder.stale == stale
+    assert not any(p.exists() for p in stale)
+    assert (tmp_path / ".other.x.staging").exists()
+
+
+def test_a_second_writer_is_refused_and_the_lock_dies_with_its_holder(tmp_path: Path) -> None:
+    out = tmp_path / "out"
+    with output_folder(out), pytest.raises(OutputError, match=r"in use by another run"):  # noqa: SIM117
+        with output_folder(out):
+            pass
+    with output_folder(out) as folder:  # released: the next run goes ahead
+        (folder.staging / "x").write_text("1")
+    assert _files(out) == {"x": "1"}
+
+
+def test_lines_every_few_seconds_off_a_terminal(monkeypatch: pytest.MonkeyPatch) -> None:
+    clock = iter([0.0, 1.0, 6.0, 7.0, 12.5, 13.0])
+    monkeypatch.setattr("metanav.core.progress.time.monotonic", lambda: next(clock))
+    err = io.StringIO()
+    monkeypatch.setattr(sys, "stderr", err)
+    bar = LineProgress(every=5.0)
+    task = bar.add_task("4 runs", total=4)  # t = 0
+    for _ in range(4):  # t = 1 (quiet), 6 (a line), 7 (quiet), 12.5 (a line, and the last)
+        bar.advance(task)
+    lines = err.getvalue().splitlines()
+    assert [line.split(",")[0] for line in lines] == ["4 runs: 2/4 (50 %)", "4 runs: 4/4 (100 %)"]
+
+
+def test_progress_bar_off_a_terminal_is_lines_and_false_is_silent(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    monkeypatch.setattr(sys, "stderr", io.StringIO())
+    with progress_bar() as bar:
+        assert isinstance(bar, LineProgress)
+    with progress_bar(False) as bar:
+        assert not isinstance(bar, LineProgress)
