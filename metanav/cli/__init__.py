@@ -12,9 +12,12 @@ from __future__ import annotations
 import importlib
 import os
 import sys
+import warnings
+from typing import TextIO
 
 from metanav.cli._app import DEBUG, app
 from metanav.cli._flags import in_flags
+from metanav.core.atomic import StaleOutputWarning
 from metanav.core.errors import MetanavError
 
 __all__ = ["app", "console", "main"]
@@ -38,7 +41,9 @@ def main(argv: list[str] | None = None) -> int:
     args = argv if argv is not None else sys.argv[1:]
     debug = os.environ.get("METANAV_DEBUG", "") not in ("", "0") or "--debug" in args
     try:
-        app(args=argv, prog_name="metanav")  # standalone: typer reports usage errors itself
+        with warnings.catch_warnings():
+            warnings.showwarning = _show_warning
+            app(args=argv, prog_name="metanav")  # standalone: typer reports usage errors itself
     except SystemExit as done:
         return done.code if isinstance(done.code, int) else (0 if done.code is None else 1)
     except MetanavError as err:
@@ -58,6 +63,24 @@ def main(argv: list[str] | None = None) -> int:
         )
         return 2
     return 0
+
+
+_SHOW_WARNING = warnings.showwarning
+
+
+def _show_warning(  # noqa: PLR0917 - the signature of warnings.showwarning
+    message: Warning | str,
+    category: type[Warning],
+    filename: str,
+    lineno: int,
+    file: TextIO | None = None,
+    line: str | None = None,
+) -> None:
+    """Our warnings as one line, ``warning: ...``, like our errors; others as Python shows them."""
+    if issubclass(category, StaleOutputWarning):
+        sys.stderr.write(f"warning: {message}\n")
+        return
+    _SHOW_WARNING(message, category, filename, lineno, file, line)
 
 
 def _one_line(err: BaseException) -> str:

@@ -13,7 +13,9 @@ Two ways in, one rule (build beside the target, then rename into place, on one f
   it only once the new one is in place: a crash in between leaves the old one in the hidden
   ``.NAME.*.tmp`` folder, never neither.
 
-On failure the temporary file or the staging folder goes, and the target is as it was.
+On failure the temporary file or the staging folder goes, and the target is as it was. Their
+names carry the process id (``.NAME.PID.*.tmp``), so that those a killed run left are removed
+by the next run writing the same output, each named in a :class:`StaleOutputWarning`.
 Outputs get the usual mode under the umask (``0o666``/``0o777 & ~umask``), not the ``0600`` of a
 temporary file. Nothing is fsynced (as before this module): a failed *run* leaves no partial
 output; a power cut right after a rename is left to the file system's journal.
@@ -26,6 +28,7 @@ import json
 import os
 import shutil
 import tempfile
+import warnings
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -38,6 +41,7 @@ from metanav.core.provenance import METADATA_KEY, Provenance
 
 __all__ = [
     "ParquetStream",
+    "StaleOutputWarning",
     "atomic_output",
     "staged_folder",
     "staged_output",
@@ -45,6 +49,10 @@ __all__ = [
     "write_json_atomic",
     "write_parquet_atomic",
 ]
+
+
+class StaleOutputWarning(UserWarning):
+    """A temporary file or staging folder that a killed run left, removed by this one."""
 
 
 def _make_folder(folder: Path) -> None:
@@ -61,6 +69,45 @@ def _umask() -> int:
     return mask
 
 
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True  # someone else's process
+    return True
+
+
+def _remove_stale(parent: Path, name: str) -> None:
+    """Remove the temporary files and staging folders of ``name`` that a killed run left.
+
+    Each is named ``.NAME.PID.*.tmp`` after the process that made it, so one whose process is
+    gone is nobody's (a live process of that number, even a reused one, keeps it: the safe
+    side). Each removal is named in a :class:`StaleOutputWarning`.
+    """
+    prefix = f".{name}."
+    try:
+        entries = list(parent.iterdir())
+    except OSError:
+        return
+    for entry in sorted(entries):
+        if not (entry.name.startswith(prefix) and entry.name.endswith(".tmp")):
+            continue
+        pid = entry.name[len(prefix) :].split(".", 1)[0]
+        if not pid.isdigit() or int(pid) == os.getpid() or _alive(int(pid)):
+            continue
+        if entry.is_dir() and not entry.is_symlink():
+            shutil.rmtree(entry, ignore_errors=True)
+        else:
+            entry.unlink(missing_ok=True)
+        warnings.warn(
+            f"removed {str(entry)!r}, left by a run that was killed (pid {pid})",
+            StaleOutputWarning,
+            stacklevel=3,
+        )
+
+
 @contextlib.contextmanager
 def atomic_output(path: Path) -> Iterator[Path]:
     """Yield a temporary path beside ``path``; on success it replaces ``path``, on error it goes.
@@ -69,7 +116,10 @@ def atomic_output(path: Path) -> Iterator[Path]:
     """
     path = Path(path)
     _make_folder(path.parent)
-    fd, tmp_name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    _remove_stale(path.parent, path.name)
+    fd, tmp_name = tempfile.mkstemp(
+        prefix=f".{path.name}.{os.getpid()}.", suffix=".tmp", dir=path.parent
+    )
     os.close(fd)
     tmp = Path(tmp_name)
     try:
@@ -86,8 +136,11 @@ def atomic_output(path: Path) -> Iterator[Path]:
 def _staging(parent: Path, name: str) -> Iterator[Path]:
     """A hidden folder ``parent/.NAME.*.tmp``, removed at the end whatever happened."""
     _make_folder(parent)
+    _remove_stale(parent, name)
     try:
-        staging = Path(tempfile.mkdtemp(prefix=f".{name}.", suffix=".tmp", dir=parent))
+        staging = Path(
+            tempfile.mkdtemp(prefix=f".{name}.{os.getpid()}.", suffix=".tmp", dir=parent)
+        )
     except OSError as err:
         msg = f"cannot write in the output folder {str(parent)!r}: {err.strerror}"
         raise OutputError(msg) from err

@@ -1,13 +1,17 @@
-"""The output folder as one unit (core.outfolder), and progress lines off a terminal."""
+"""The output folder as one unit (core.outfolder), the removal of what killed writers left
+(core.atomic), and progress lines off a terminal."""
 
 from __future__ import annotations
 
 import io
+import os
+import subprocess
 import sys
 from pathlib import Path
 
 import pytest
 
+from metanav.core.atomic import StaleOutputWarning, staged_folder, write_json_atomic
 from metanav.core.errors import OutputError
 from metanav.core.outfolder import output_folder
 from metanav.core.progress import LineProgress, progress_bar
@@ -85,3 +89,30 @@ def test_progress_bar_off_a_terminal_is_lines_and_false_is_silent(
         assert isinstance(bar, LineProgress)
     with progress_bar(False) as bar:
         assert not isinstance(bar, LineProgress)
+
+
+def _dead_pid() -> int:
+    child = subprocess.Popen(["true"])
+    child.wait()
+    return child.pid
+
+
+def test_a_killed_writers_temporary_files_go_with_the_next_write(tmp_path: Path) -> None:
+    dead = _dead_pid()
+    stale_file = tmp_path / f".poses.parquet.{dead}.x1.tmp"
+    stale_file.write_bytes(b"")  # a ParquetStream killed before its rename
+    stale_folder = tmp_path / f".transitions.{dead}.x2.tmp"
+    (stale_folder / "part").mkdir(parents=True)  # a staged folder killed before its swap
+    live = tmp_path / f".poses.parquet.{os.getppid()}.x3.tmp"  # a live run's: kept
+    live.write_bytes(b"")
+    with pytest.warns(StaleOutputWarning) as caught:
+        write_json_atomic({"a": 1}, tmp_path / "poses.parquet")
+        with staged_folder(tmp_path / "transitions") as made:
+            (made / "t").write_text("new")
+    assert [str(w.message) for w in caught] == [
+        f"removed {str(stale_file)!r}, left by a run that was killed (pid {dead})",
+        f"removed {str(stale_folder)!r}, left by a run that was killed (pid {dead})",
+    ]
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted(
+        ["poses.parquet", "transitions", live.name]
+    )
