@@ -13,6 +13,9 @@ from metanav.cli._app import app, say
 from metanav.core.outfolder import output_folder
 from sim.phases import HOLD, WINDOW, check_phase_options
 
+#: What a replication's folder holds; anything else in ``-o`` is refused rather than deleted.
+RESULT_CONTENTS = ("traces.parquet", "summary.json", "summary.md", "figures")
+
 
 @app.command("replicate")
 def replicate_command(  # noqa: PLR0917 - typer reads the parameters
@@ -77,7 +80,7 @@ def replicate_command(  # noqa: PLR0917 - typer reads the parameters
     from sim.replicate import replicate
     from sim.summary import summary_from_traces  # scipy.stats: only when summarising
 
-    with output_folder(out) as folder:
+    with output_folder(out, contents=RESULT_CONTENTS) as folder:
         for path in folder.stale:
             say(f"warning: removed {str(path)!r}, left by a run that was killed")
         staging = folder.staging

@@ -29,7 +29,7 @@ import fcntl
 import os
 import shutil
 import tempfile
-from collections.abc import Iterator
+from collections.abc import Collection, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -125,15 +125,38 @@ def _swap_in(staging: Path, target: Path) -> None:
     aside.rename(staging)
 
 
+def _check_replaceable(target: Path, contents: Collection[str] | None) -> None:
+    """Refuse to replace a folder that holds anything but ``contents`` (an earlier result):
+    swapping out ``-o .`` or a folder of the user's files would delete them."""
+    if contents is None or not target.exists():
+        return
+    if not target.is_dir():
+        msg = f"the output {str(target)!r} is a file, not a folder; give a folder to write into"
+        raise OutputError(msg)
+    foreign = sorted(p.name for p in target.iterdir() if p.name not in contents)
+    if foreign:
+        msg = (
+            f"the output folder {str(target)!r} holds {foreign[0]!r}, which this run does not "
+            f"make (it makes {', '.join(sorted(contents))}) and would delete with the old "
+            "result; give an empty folder or an earlier result of the same command"
+        )
+        raise OutputError(msg)
+
+
 @contextlib.contextmanager
-def output_folder(target: Path) -> Iterator[OutputFolder]:
+def output_folder(
+    target: Path, *, contents: Collection[str] | None = None
+) -> Iterator[OutputFolder]:
     """Yield an empty staging folder beside ``target``; on success it becomes ``target`` whole.
 
-    Refuses at once (:class:`OutputError`) while another run holds ``target``. On failure the
-    staging folder goes and ``target`` is as it was. See the module docstring.
+    Refuses at once (:class:`OutputError`) while another run holds ``target``, and, given the
+    names of what a result holds (``contents``), a ``target`` that holds anything else. On
+    failure the staging folder goes and ``target`` is as it was. See the module docstring.
     """
     target = Path(target).absolute()
+    _check_replaceable(target, contents)
     with _locked(target):
+        _check_replaceable(target, contents)  # again, now that no other run can change it
         stale = sorted(target.parent.glob(f".{target.name}.*.staging"))
         for path in stale:
             _remove(path)

@@ -116,3 +116,20 @@ def test_a_killed_writers_temporary_files_go_with_the_next_write(tmp_path: Path)
     assert sorted(p.name for p in tmp_path.iterdir()) == sorted(
         ["poses.parquet", "transitions", live.name]
     )
+
+
+def test_a_folder_holding_other_files_is_refused_not_deleted(tmp_path: Path) -> None:
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "summary.json").write_text("old")
+    (out / "notes.txt").write_text("mine")
+    with (
+        pytest.raises(
+            OutputError,
+            match=r"holds 'notes.txt', which this run does not make \(it makes figures, "
+            r"summary.json\) and would delete with the old result; give an empty folder",
+        ),
+        output_folder(out, contents=("summary.json", "figures")),
+    ):
+        pass
+    assert _files(out) == {"notes.txt": "mine", "summary.json": "old"}
