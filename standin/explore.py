@@ -29,6 +29,7 @@ and moved into place at the end.
 
 from __future__ import annotations
 
+import json
 import math
 import time
 from collections.abc import Callable
@@ -70,6 +71,9 @@ __all__ = [
     "synth_explore",
     "truth_path",
 ]
+
+#: The schema name of ``truth.json``'s provenance (version 1: the first with provenance).
+TRUTH_RECORD = "truth"
 
 #: Longest recording accepted (h): a 13-hour ROS 1 bag is already about a gigabyte.
 MAX_HOURS = 48.0
@@ -325,4 +329,7 @@ def _write_truth(
         "counts": summary,
         "files": ["centres.parquet", "steps.parquet", "poses.parquet", "truth.json"],
     }
+    # The provenance the Parquet files carry, in the JSON (an exploration has no inputs: its
+    # parameters and seed make it).
+    truth["provenance"] = json.loads(Provenance(TRUTH_RECORD, 1, parameters=parameters).to_json())
     write_json_atomic(truth, folder / "truth.json")

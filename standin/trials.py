@@ -33,7 +33,8 @@ Seeds: trial ``i`` uses ``SeedSequence(seed, spawn_key=(i, k))`` for k = 0 physi
 
 from __future__ import annotations
 
-from collections.abc import Callable, Mapping
+import json
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any, NamedTuple
@@ -44,6 +45,7 @@ from numpy.typing import NDArray
 from agents.params import Preset
 from metanav.core import topics
 from metanav.core.atomic import atomic_output, staged_output, write_json_atomic
+from metanav.core.provenance import Provenance, describe_inputs, json_safe
 from metanav.core.states import read_states
 from sim.loop import run_agent_in, seed_experts
 from sim.resolve import agent_setup, resolve_agent, resolve_preset
@@ -78,6 +80,9 @@ __all__ = [
     "synth_trials",
     "with_wall",
 ]
+
+#: The schema name of ``trials.json``'s provenance (version 1: the first with provenance).
+TRIALS_RECORD = "trials-record"
 
 #: The decision layer's extra topics in a trial bag, and their types.
 DECISION_TOPICS = {
@@ -393,6 +398,7 @@ def synth_trials(
     *,
     robot_factory: RobotFactory = TrialRobot,
     dynamics: Mapping[str, Any] | None = None,
+    inputs: Sequence[Path] = (),
 ) -> dict[str, Any]:
     """Record ``config.trials`` closed-loop trials as bags in ``out_dir``, with ``task.toml``
     (the task, for `metanav replicate`) and ``trials.json`` (what was run; the blocking wall).
@@ -472,6 +478,13 @@ def synth_trials(
         "arena": arena.describe(),
         "trials": summaries,
     }
+    # The provenance the Parquet files carry, in the JSON: the inputs (the map, a task file, a
+    # table the robot sampled) with their sha256, every parameter, metanav's version.
+    record["provenance"] = json.loads(
+        Provenance(
+            TRIALS_RECORD, 1, inputs=describe_inputs(inputs), parameters=json_safe(asdict(config))
+        ).to_json()
+    )
     write_json_atomic(record, out_dir / "trials.json")
     return record
 

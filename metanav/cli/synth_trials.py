@@ -107,6 +107,7 @@ def record_trials_command(
             lambda _: bar.advance(done),
             robot_factory=factory,
             dynamics=described,
+            inputs=[p for p in (map_path, task, table) if p is not None],
         )
     for trial in record["trials"]:
         say(

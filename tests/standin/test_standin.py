@@ -533,6 +533,8 @@ def test_cli_synth_explore(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -
     assert (out / "metadata.yaml").is_file() and (out / "cli.mcap").is_file()
     truth = json.loads((tmp_path / "cli.truth" / "truth.json").read_text())
     assert (truth["seed"], truth["format"], truth["compression"]) == (4, "ros2-mcap", "zstd")
+    assert truth["provenance"]["schema"] == "truth"
+    assert truth["provenance"]["parameters"]["seed"] == 4 and truth["provenance"]["metanav_version"]
     assert main([*argv, "-o", str(out)]) == 1
     assert capsys.readouterr().err.count("\n") == 1
 

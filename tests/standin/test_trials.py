@@ -153,6 +153,11 @@ def test_synth_trials_read_back_through_metanav_trials(tmp_path: Path, stand_in_
     assert main(["synth", "trials", "--map", str(stand_in_map), "-o", str(out), "--agent", "MB",
                  "--trials", "1", "--steps", "60", "--seed", "4", "--task", task]) == 0  # fmt: skip
     record = json.loads((out / "trials.json").read_text())
+    # trials.json carries the provenance the Parquet files do: the map and task with their sha256
+    provenance = record["provenance"]
+    assert provenance["schema"] == "trials-record" and provenance["parameters"]["seed"] == 4
+    assert [Path(i["path"]).name for i in provenance["inputs"]] == [stand_in_map.name, "near.toml"]
+    assert all(len(i["sha256"]) == 64 for i in provenance["inputs"])
     assert main(["trials", str(out / "trial_000.bag"), "--map", str(stand_in_map), "--agent", "MB",
                  "-o", str(tmp_path / "traces")]) == 0  # fmt: skip
     import pyarrow.parquet as pq
