@@ -107,6 +107,9 @@ class Criterion(Protocol):
     ``entropy`` (bits) and ``time`` (the filtered inference cost, in the run's cost unit) have one
     entry per expert, in the MC's expert order. The MC draws from its selection rule over the
     returned values; ``-inf`` excludes an expert (the single-expert criteria), equal values tie.
+
+    A criterion with per-state data of its own also defines ``locate(state: int) -> None``: the
+    MC calls it with the current state just before :meth:`values` (:mod:`agents.arbiters`).
     """
 
     #: A short name ("entropy-cost", "entropy", "random", "only-MF", ...).

@@ -62,11 +62,15 @@ class MetaController:
         self.probs = np.full((n_states, n_experts, n_actions), 1.0 / n_actions)
         self.time = np.zeros((n_states, n_experts))
         self.visited = np.zeros(n_states, dtype=bool)
+        # A criterion that keeps per-state data of its own (agents.arbiters) is told the state.
+        self._locate = getattr(criterion, "locate", None)
 
     def arbitrate(self, state: int, rng: np.random.Generator) -> Arbitration:
         """Compute the expert values in ``state`` and draw the winner (eqs. 6-7)."""
         p = self.params
         entropy = entropy_bits(self.probs[state], p.entropy_floor)
+        if self._locate is not None:
+            self._locate(state)
         values = self.criterion.values(entropy, self.time[state])
         if p.selection == "softmax":
             chances = softmax(values, p.tau)

@@ -14,11 +14,14 @@ from typing import Literal
 
 __all__ = [
     "PRESETS",
+    "GateParams",
     "MBParams",
     "MCParams",
     "MFParams",
     "Preset",
+    "ReliabilityParams",
     "RunRules",
+    "VOIParams",
     "preset",
 ]
 
@@ -124,6 +127,65 @@ class RunRules:
 
 
 @dataclass(frozen=True)
+class ReliabilityParams:
+    """MC-Rel: reliability-based arbitration (Lee, Shimojo & O'Doherty 2014; agents.arbiters).
+
+    Not Lee et al.'s fitted values (fitted to people on a two-stage task, they do not transfer):
+    defaults chosen so that P(MB) rises within a few steps of unreliable MF and falls within a
+    few tens once both are reliable; a sweep moves them.
+    """
+
+    rpe_rate: float = 0.2
+    """Rate of the filter on MF's absolute reward prediction error (Pearce-Hall-like)."""
+    spe_rate: float = 0.2
+    """Rate of the filter on MB's state prediction error, 1 - T(s, a, s')."""
+    rpe_max: float = 1.0
+    """The absolute RPE taken as fully unreliable: chi_MF = 1 - min(filtered |RPE| / this, 1)."""
+    mf_to_mb_a: float = 1.0
+    """A of the MF -> MB rate alpha(chi_MF) = A / (1 + exp(B chi_MF))."""
+    mf_to_mb_b: float = 5.0
+    """B of the MF -> MB rate."""
+    mb_to_mf_a: float = 1.0
+    """A of the MB -> MF rate beta(chi_MB) = A / (1 + exp(B chi_MB))."""
+    mb_to_mf_b: float = 5.0
+    """B of the MB -> MF rate (positive: an unreliable MB hands over to MF, as in Lee et al.)."""
+    p_mb_start: float = 0.5
+    """P(MB) at the start of a run."""
+
+
+@dataclass(frozen=True)
+class VOIParams:
+    """MC-VOI: value of information against the cost of deliberation (Keramati et al. 2011)."""
+
+    prior_sd: float = 0.5
+    """Standard deviation of MF's Q estimate of a pair before its first RPE."""
+    variance_rate: float = 0.2
+    """Rate of the filter on squared RPEs that estimates MF's uncertainty per (s, a)."""
+    reward_rate: float = 0.05
+    """Rate of the filter on rewards that estimates the average reward per step, R-bar."""
+    price: float = 1.0
+    """Steps of reward lost per unit of scaled deliberation time: cost = price R-bar T_MB."""
+
+
+@dataclass(frozen=True)
+class GateParams:
+    """MC-Gate: MB only while MF's current policy entropy is high, with hysteresis."""
+
+    on_bits: float = 1.0
+    """MB takes a state over when H(MF's policy there) rises above this (bits)."""
+    off_bits: float = 0.5
+    """MF takes it back when that entropy falls under this (bits; at most ``on_bits``)."""
+
+    def __post_init__(self) -> None:
+        if not 0.0 <= self.off_bits <= self.on_bits:
+            msg = (
+                f"off_bits={self.off_bits!r} must lie between 0 and on_bits={self.on_bits!r} "
+                "(MF takes a state back at a lower entropy than MB takes it over)"
+            )
+            raise ValueError(msg)
+
+
+@dataclass(frozen=True)
 class Preset:
     """Everything a preset switches, for every part of a run."""
 
@@ -132,6 +194,9 @@ class Preset:
     mb: MBParams = field(default_factory=MBParams)
     mc: MCParams = field(default_factory=MCParams)
     run: RunRules = field(default_factory=RunRules)
+    reliability: ReliabilityParams = field(default_factory=ReliabilityParams)
+    voi: VOIParams = field(default_factory=VOIParams)
+    gate: GateParams = field(default_factory=GateParams)
 
 
 PAPER = Preset("paper")

@@ -46,6 +46,9 @@ _REGISTRY: dict[str, AgentFactory | str] = {
     "MC-Rnd": "agents.setups:mc_rnd",
     "DQN": "agents.dqn:dqn_agent",
     "DQN-Adam": "agents.dqn:dqn_adam_agent",
+    "MC-Rel": "agents.setups:mc_rel",
+    "MC-VOI": "agents.setups:mc_voi",
+    "MC-Gate": "agents.setups:mc_gate",
 }
 
 #: Every built-in agent, in the canonical order.

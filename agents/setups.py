@@ -9,13 +9,14 @@ criterion always picks its own. The registry (:mod:`agents.registry`) builds the
 
 from __future__ import annotations
 
+from agents.arbiters import EntropyGate, Reliability, ValueOfInformation, Watched
 from agents.base import AgentSetup
 from agents.criteria import EntropyAndCost, EntropyOnly, Random, SingleExpert
 from agents.mb import ModelBased
 from agents.mf import ModelFree
 from agents.params import Preset
 
-__all__ = ["mb_only", "mc_e", "mc_ec", "mc_rnd", "mf_only"]
+__all__ = ["mb_only", "mc_e", "mc_ec", "mc_gate", "mc_rel", "mc_rnd", "mc_voi", "mf_only"]
 
 
 def _experts(n_states: int, n_actions: int, preset: Preset) -> tuple[ModelFree, ModelBased]:
@@ -47,3 +48,28 @@ def mc_e(n_states: int, n_actions: int, preset: Preset) -> AgentSetup:
 def mc_rnd(n_states: int, n_actions: int, preset: Preset) -> AgentSetup:
     """MC-Rnd: the meta-controller flipping a fair coin between the experts."""
     return AgentSetup(_experts(n_states, n_actions, preset), Random())
+
+
+# ---------------------------------------------------------------- criteria from the literature
+# (agents.arbiters): the same two experts, their parameters in the preset's records.
+
+
+def mc_rel(n_states: int, n_actions: int, preset: Preset) -> AgentSetup:
+    """MC-Rel: reliability-based arbitration from prediction errors (Lee et al. 2014)."""
+    mf, mb = _experts(n_states, n_actions, preset)
+    criterion = Reliability(preset.reliability, tau=preset.mc.tau)
+    return AgentSetup((Watched(mf, mb, criterion), mb), criterion)
+
+
+def mc_voi(n_states: int, n_actions: int, preset: Preset) -> AgentSetup:
+    """MC-VOI: value of information against the cost of deliberation (Keramati et al. 2011)."""
+    mf, mb = _experts(n_states, n_actions, preset)
+    criterion = ValueOfInformation(mf, n_states, preset.voi)
+    return AgentSetup((Watched(mf, mb, criterion), mb), criterion)
+
+
+def mc_gate(n_states: int, n_actions: int, preset: Preset) -> AgentSetup:
+    """MC-Gate: MB while MF's current policy entropy is high, with hysteresis."""
+    mf, mb = _experts(n_states, n_actions, preset)
+    criterion = EntropyGate(mf, n_states, preset.gate, floor=preset.mc.entropy_floor)
+    return AgentSetup((mf, mb), criterion)
