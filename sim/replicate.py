@@ -277,7 +277,7 @@ def replicate(
     runs: int = 100,
     steps: int | None = None,
     seed: int = 0,
-    preset: str = "paper",
+    preset: str | Preset = "paper",
     cost: str = "wall",
     workers: int | None = None,
     scheduler: str | None = None,

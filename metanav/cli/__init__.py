@@ -27,6 +27,7 @@ _COMMAND_MODULES: tuple[str, ...] = (
     "synth",
     "synth_trials",
     "transitions",
+    "sweep",
 )
 
 for _name in _COMMAND_MODULES:

@@ -1,0 +1,98 @@
+"""`metanav sweep`: a grid over the criteria's parameters, each point set against MB only."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+# The registry's names alone: building the CLI imports neither numba nor torch (agents.registry).
+from agents.registry import AGENTS
+from metanav.cli._app import app, say
+
+
+@app.command("sweep")
+def sweep_command(  # noqa: PLR0917 - typer reads the parameters
+    table: Annotated[
+        Path,
+        typer.Argument(
+            help="The table: a directory holding transitions.parquet, a transitions.parquet, "
+            "or a world .json."
+        ),
+    ],
+    task: Annotated[Path, typer.Option("--task", help="The task .toml (see data/tasks/).")],
+    out: Annotated[
+        Path,
+        typer.Option(
+            "-o",
+            "--out",
+            help="Output folder: sweep.parquet, front.parquet, pareto.png, points/ (the "
+            "finished points: run again in the same folder to resume).",
+        ),
+    ],
+    agents: Annotated[
+        str,
+        typer.Option(help=f"Comma list of the criteria to sweep, among {', '.join(AGENTS)}."),
+    ],
+    params: Annotated[
+        list[str] | None,
+        typer.Option(
+            "--param",
+            help="One axis of the grid, RECORD.FIELD=V1,V2,... over the preset's records "
+            "(mc.eta=1,3,7  gate.on_bits=0.5,1,2  voi.price=0.5,2  reliability.mb_to_mf_a=...); "
+            "repeat for more axes. Without any, each agent's default alone.",
+        ),
+    ] = None,
+    runs: Annotated[int, typer.Option(help="Runs per point (and of MB only).")] = 20,
+    steps: Annotated[
+        int | None, typer.Option(help="Actions per run (overrides the task's `steps`).")
+    ] = None,
+    seed: Annotated[
+        int, typer.Option(help="Root seed; run r of agent a uses SeedSequence(seed, (r, a)).")
+    ] = 0,
+    preset: Annotated[
+        str, typer.Option(help="Parameters: `paper` (the paper's text) or `public-code`.")
+    ] = "paper",
+    cost: Annotated[
+        str,
+        typer.Option(
+            help="Cost objective: `ops` (counted backups, bit-for-bit repeatable; default) or "
+            "`wall` (measured inference time)."
+        ),
+    ] = "ops",
+    workers: Annotated[
+        int | None, typer.Option(help="Local worker processes (default: the machine's cores).")
+    ] = None,
+    scheduler: Annotated[
+        str | None,
+        typer.Option(help="Run on this Dask scheduler (e.g. tcp://host:8786) instead."),
+    ] = None,
+    keep_traces: Annotated[
+        bool, typer.Option("--keep-traces", help="Keep each point's traces.parquet.")
+    ] = False,
+) -> None:
+    """Sweep criteria's parameters on TABLE and TASK: every point RUNS seeded runs, its reward
+    and cost as ratios to MB only's, the Pareto front and its figure. Resumable."""
+    from sim.sweep import sweep  # numba and matplotlib: only when sweeping
+
+    result = sweep(
+        table,
+        task,
+        out,
+        agents=agents,
+        params=params or (),
+        runs=runs,
+        steps=steps,
+        seed=seed,
+        preset=preset,
+        cost=cost,
+        workers=workers,
+        scheduler=scheduler,
+        keep_traces=keep_traces,
+    )
+    say(
+        f"{result.points} points ({result.ran} run now, {result.points - result.ran} "
+        f"already done) -> {result.table}"
+    )
+    say(f"front -> {result.front}; figure -> {result.figure}")

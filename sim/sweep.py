@@ -1,0 +1,371 @@
+"""Parameter sweeps: which arbitration keeps MB-only's reward at a fraction of its cost.
+
+A sweep runs, for each agent (a criterion: ``MC-EC``, ``MC-Gate``, ...) and each point of a grid
+over the preset's parameters (``gate.on_bits=0.5,1,1.5``: a record of
+:class:`agents.params.Preset`, a field, the values), one seeded replication of ``runs`` runs
+(:func:`sim.replicate.replicate`, locally or on a Dask scheduler), and sets it against MB only,
+the reference, run once with the same runs. The objectives of a point are its reward ratio
+(mean total reward over MB-only's) and its cost ratio (mean total inference cost over MB-only's;
+``cost="ops"`` by default, counted backups, so that a sweep is bit-for-bit repeatable), each
+with a 95 % bootstrap interval. Each agent's default (the preset's own values of the swept
+fields) is run as a point too, so that the figure can mark it.
+
+Run seeds are those of a replication (:func:`sim.replicate.run_seed`: root seed, run, agent):
+every point of one agent runs on the same seeds (common random numbers across the grid).
+
+Resuming: each point's result is ``points/<key>/point.json``, written atomically once its
+replication is done, ``key`` a hash of everything that makes the point (agent, parameters,
+preset, table and task files, runs, steps, seed, cost). A sweep asked again in the same folder
+runs only the points whose result is missing, so a killed sweep loses at most the points in
+progress; adding values to a grid runs only the new points.
+
+Outputs (``out_dir``), each with its provenance: ``sweep.parquet``, one row per point of this
+sweep (parameters, per-run rewards and costs, the ratios and their intervals, whether it is on
+the Pareto front); ``front.parquet``, the front alone; ``pareto.png``, reward ratio against cost
+ratio with the front, the paper's claim (0.95 at 1/3) and each agent's default.
+
+Not built yet: a multi-objective search (Optuna's NSGA-II with its storage); the grid is the
+only search.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import itertools
+import json
+import shutil
+from collections.abc import Mapping, Sequence
+from dataclasses import fields, replace
+from pathlib import Path
+from typing import Any, NamedTuple
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.compute as pc
+
+from agents.params import Preset
+from metanav.core.atomic import write_json_atomic, write_parquet_atomic
+from metanav.core.progress import progress_bar
+from metanav.core.provenance import Provenance, describe_inputs
+from metanav.core.table import TABLE_FILE
+from metanav.core.traces import TRACES_DIR, read_traces
+from sim.errors import SimOptionError
+from sim.replicate import COSTS, replicate
+from sim.resolve import resolve_agents, resolve_preset
+from sim.sweep_figure import pareto_figure
+
+__all__ = [
+    "PAPER_CLAIM",
+    "REFERENCE",
+    "Axis",
+    "SweepResult",
+    "apply_point",
+    "grid",
+    "pareto_front",
+    "parse_axis",
+    "ratio_interval",
+    "sweep",
+]
+
+#: The paper's claim: MC-EC keeps 0.95 of MB-only's reward at a third of its cost.
+PAPER_CLAIM = (1.0 / 3.0, 0.95)
+#: The agent every point is set against.
+REFERENCE = "MB"
+SWEEP_SCHEMA, SWEEP_VERSION = "sweep", 1
+POINT_FILE = "point.json"
+_BOOTSTRAP = 2000
+
+Value = float | int | str | bool
+
+
+class Axis(NamedTuple):
+    """One swept parameter: ``record.field`` of the preset, its values, and the agent it is
+    swept for (None: every agent of the sweep)."""
+
+    path: str
+    values: tuple[Value, ...]
+    agent: str | None = None
+
+
+class SweepResult(NamedTuple):
+    """Where the sweep's outputs went, how many points it has and how many it ran now."""
+
+    table: Path
+    front: Path
+    figure: Path
+    points: int
+    ran: int
+
+
+def _value(text: str) -> Value:
+    lowered = text.strip().lower()
+    if lowered in ("true", "false"):
+        return lowered == "true"
+    for kind in (int, float):
+        try:
+            return kind(text)
+        except ValueError:
+            continue
+    return text.strip()
+
+
+def parse_axis(text: str, rules: Preset) -> Axis:
+    """``"gate.on_bits=0.5,1,2"`` as an :class:`Axis`, its record and field checked;
+    ``"MC-EC:mc.eta=1,7"`` sweeps it for that agent alone."""
+    path, sep, listed = text.partition("=")
+    agent, colon, path = path.rpartition(":") if ":" in path else ("", "", path)
+    path = path.strip()
+    record, _, name = path.partition(".")
+    parts = {f.name for f in fields(Preset)} - {"name"}
+    if not sep or not listed.strip() or record not in parts or not name:
+        msg = (
+            f"params={text!r} must read RECORD.FIELD=V1,V2,... with RECORD one of "
+            f"{', '.join(sorted(parts))} (e.g. gate.on_bits=0.5,1,2)"
+        )
+        raise SimOptionError("params", msg)
+    known = {f.name for f in fields(getattr(rules, record))}
+    if name not in known:
+        choices = ", ".join(sorted(known))
+        msg = f"params={text!r}: {record} has no field {name!r}; choose from {choices}"
+        raise SimOptionError("params", msg)
+    values = tuple(_value(v) for v in listed.split(",") if v.strip())
+    current = getattr(getattr(rules, record), name)
+    if isinstance(current, float) and not isinstance(current, bool):
+        # 1 on a float field is 1.0: the same point (and key) as the preset's own value
+        values = tuple(
+            float(v) if isinstance(v, int) and not isinstance(v, bool) else v for v in values
+        )
+    return Axis(path, values, agent.strip() if colon else None)
+
+
+def grid(axes: Sequence[Axis]) -> list[dict[str, Value]]:
+    """Every combination of the axes' values, the last axis varying fastest."""
+    paths = [a.path for a in axes]
+    return [
+        dict(zip(paths, combo, strict=True))
+        for combo in itertools.product(*(a.values for a in axes))
+    ]
+
+
+def apply_point(rules: Preset, point: Mapping[str, Value]) -> Preset:
+    """``rules`` with the point's fields replaced, named after them (the name goes into the
+    replication's provenance)."""
+    changed: dict[str, Any] = {}
+    for path, value in point.items():
+        record, _, name = path.partition(".")
+        base = changed.get(record, getattr(rules, record))
+        try:
+            changed[record] = replace(base, **{name: value})
+        except (TypeError, ValueError) as err:
+            raise SimOptionError("params", f"params {path}={value!r}: {err}") from err
+    label = ",".join(f"{k}={v}" for k, v in sorted(point.items()))
+    return replace(rules, name=f"{rules.name}+{label}" if label else rules.name, **changed)
+
+
+def _defaults(rules: Preset, paths: Sequence[str]) -> dict[str, Value]:
+    point = {}
+    for path in paths:
+        record, _, name = path.partition(".")
+        point[path] = getattr(getattr(rules, record), name)
+    return point
+
+
+def ratio_interval(
+    ours: Sequence[float], reference: Sequence[float], rng: np.random.Generator
+) -> tuple[float, float, float]:
+    """mean(ours) / mean(reference) and its 95 % percentile bootstrap interval (each sample
+    resampled on its own: the two agents' runs are not paired)."""
+    a, b = np.asarray(ours, dtype=float), np.asarray(reference, dtype=float)
+    ratio = float(a.mean() / b.mean()) if b.mean() != 0 else float("nan")
+    boot_a = a[rng.integers(0, len(a), (_BOOTSTRAP, len(a)))].mean(axis=1)
+    boot_b = b[rng.integers(0, len(b), (_BOOTSTRAP, len(b)))].mean(axis=1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        low, high = np.percentile(boot_a / boot_b, [2.5, 97.5])
+    return ratio, float(low), float(high)
+
+
+def pareto_front(reward: Sequence[float], cost: Sequence[float]) -> list[bool]:
+    """Which points no other point beats: at least the reward at most the cost, one strictly."""
+    r, c = np.asarray(reward, dtype=float), np.asarray(cost, dtype=float)
+    front = []
+    for i in range(len(r)):
+        beaten = (r >= r[i]) & (c <= c[i]) & ((r > r[i]) | (c < c[i]))
+        front.append(not bool(beaten.any()))
+    return front
+
+
+def _key(agent: str, point: Mapping[str, Value], context: Mapping[str, Any]) -> str:
+    made = json.dumps(
+        {"agent": agent, "point": dict(point), **context}, sort_keys=True, default=str
+    )
+    return hashlib.sha256(made.encode()).hexdigest()[:16]
+
+
+def _run_totals(traces: Path, runs: int) -> dict[str, list[float]]:
+    frame = read_traces(traces)
+    by_run = frame.groupby("run")
+    totals = {
+        "reward": by_run["reward"].sum(),
+        "cost_ops": by_run["cost_ops"].sum(),
+        # the measured columns are null under ops: their sums are then NaN, not 0
+        "cost_s": by_run["cost_ns"].sum(min_count=1) * 1e-9,
+        "mc_s": by_run["mc_ns"].sum(min_count=1) * 1e-9,
+    }
+    return {
+        name: [float(v) for v in column.reindex(range(runs))] for name, column in totals.items()
+    }
+
+
+def _run_point(
+    folder: Path, agent: str, rules: Preset, keep_traces: bool, **options: Any
+) -> dict[str, Any]:
+    if folder.exists():
+        shutil.rmtree(folder)  # an earlier attempt that did not finish
+    replicate(
+        options.pop("table"),
+        options.pop("task"),
+        folder,
+        agents=agent,
+        preset=rules,
+        progress=False,
+        **options,
+    )
+    totals = _run_totals(folder / TRACES_DIR, options["runs"])
+    if not keep_traces:
+        shutil.rmtree(folder / TRACES_DIR)
+    return totals
+
+
+def sweep(
+    table_dir: Path,
+    task_path: Path,
+    out_dir: Path,
+    *,
+    agents: str | Sequence[str],
+    params: Sequence[str] = (),
+    runs: int = 20,
+    steps: int | None = None,
+    seed: int = 0,
+    preset: str | Preset = "paper",
+    cost: str = "ops",
+    workers: int | None = None,
+    scheduler: str | None = None,
+    progress: bool | None = None,
+    keep_traces: bool = False,
+) -> SweepResult:
+    """Run the grid of ``params`` for each of ``agents``, and MB only; see the module docstring.
+
+    ``params`` holds one ``RECORD.FIELD=V1,V2,...`` per axis; with none, each agent's default
+    alone is run. ``keep_traces`` keeps each point's traces.parquet (large) beside its result.
+    """
+    names = resolve_agents(agents)
+    rules = resolve_preset(preset)
+    if cost not in COSTS:
+        msg = f"cost={cost!r} must be one of {', '.join(COSTS)} (the inference cost model)"
+        raise SimOptionError("cost", msg)
+    axes = [parse_axis(text, rules) for text in params]
+    for axis in axes:
+        if axis.agent is not None and axis.agent not in names:
+            msg = f"params names agent {axis.agent!r}, which agents={agents!r} does not sweep"
+            raise SimOptionError("params", msg)
+    paths = list(dict.fromkeys(a.path for a in axes))
+    table_file = Path(table_dir) / TABLE_FILE if Path(table_dir).is_dir() else Path(table_dir)
+    inputs = describe_inputs([table_file, Path(task_path)])
+    context = {
+        "inputs": [i.sha256 for i in inputs],
+        "preset": rules.name,
+        "runs": runs,
+        "steps": steps,
+        "seed": seed,
+        "cost": cost,
+    }
+    planned: list[tuple[str, dict[str, Value], bool]] = [(REFERENCE, {}, False)]
+    for agent in names:
+        if agent == REFERENCE:
+            continue
+        mine = [a for a in axes if a.agent in (None, agent)]
+        default = _defaults(rules, [a.path for a in mine])
+        points = grid(mine) if mine else []
+        planned.extend((agent, p, p == default) for p in points)
+        if default not in points:
+            planned.append((agent, default, True))
+    keyed = {_key(a, p, context): (a, p, d) for a, p, d in planned}
+    folder = Path(out_dir) / "points"
+    todo = [k for k in keyed if not (folder / k / POINT_FILE).is_file()]
+    options = {"table": Path(table_dir), "task": Path(task_path), "runs": runs, "steps": steps,
+               "seed": seed, "cost": cost, "workers": workers, "scheduler": scheduler}  # fmt: skip
+    with progress_bar(progress) as bar:
+        task = bar.add_task(f"{len(keyed)} points × {runs} runs", total=len(keyed) * runs)
+        bar.advance(task, (len(keyed) - len(todo)) * runs)
+        for key in todo:
+            agent, point, _ = keyed[key]
+            totals = _run_point(
+                folder / key, agent, apply_point(rules, point), keep_traces, **options
+            )
+            result = {"agent": agent, "parameters": point, **context, **totals}
+            write_json_atomic(result, folder / key / POINT_FILE)
+            bar.advance(task, runs)
+    results = {k: json.loads((folder / k / POINT_FILE).read_text()) for k in keyed}
+    parameters = {**context, "agents": list(names), "params": list(params), "reference": REFERENCE,
+                  "workers": workers, "scheduler": scheduler, "bootstrap": _BOOTSTRAP}  # fmt: skip
+    table = _table(keyed, results, paths, cost)
+    provenance = Provenance(SWEEP_SCHEMA, SWEEP_VERSION, inputs=inputs, parameters=parameters,
+                            summary={"points": len(keyed), "ran": len(todo)})  # fmt: skip
+    out = Path(out_dir)
+    write_parquet_atomic(table, out / "sweep.parquet", provenance)
+    front = table.filter(pc.equal(table["on_front"], True))
+    write_parquet_atomic(front, out / "front.parquet", provenance)
+    figure = pareto_figure(table, out / "pareto.png", cost=cost)
+    return SweepResult(out / "sweep.parquet", out / "front.parquet", figure, len(keyed), len(todo))
+
+
+def _table(
+    keyed: Mapping[str, tuple[str, dict[str, Value], bool]],
+    results: Mapping[str, dict[str, Any]],
+    paths: Sequence[str],
+    cost: str,
+) -> pa.Table:
+    rng = np.random.default_rng(0)  # the intervals are part of the result: repeatable too
+    cost_column = "cost_ops" if cost == "ops" else "cost_s"
+    (reference,) = [k for k, (a, p, _) in keyed.items() if a == REFERENCE and not p]
+    ref = results[reference]
+    rows: dict[str, list[Any]] = {name: [] for name in (
+        "agent", "key", "parameters", *paths, "is_default", "is_reference", "runs",
+        "rewards", "costs", "mc_seconds", "reward_mean", "cost_mean",
+        "reward_ratio", "reward_ratio_low", "reward_ratio_high",
+        "cost_ratio", "cost_ratio_low", "cost_ratio_high", "total_ratio")}  # fmt: skip
+    for key, (agent, point, is_default) in keyed.items():
+        got = results[key]
+        rewards, costs = got["reward"], got[cost_column]
+        reward = ratio_interval(rewards, ref["reward"], rng)
+        spent = ratio_interval(costs, ref[cost_column], rng)
+        total = float("nan")
+        if cost == "wall":  # inference plus the MC's own work, against MB-only's
+            ours = np.add(got["cost_s"], got["mc_s"]).mean()
+            total = float(ours / np.add(ref["cost_s"], ref["mc_s"]).mean())
+        for name, value in (
+            ("agent", agent), ("key", key), ("parameters", json.dumps(point, sort_keys=True)),
+            ("is_default", is_default), ("is_reference", key == reference),
+            ("runs", len(rewards)), ("rewards", rewards), ("costs", costs),
+            ("mc_seconds", got["mc_s"]), ("reward_mean", float(np.mean(rewards))),
+            ("cost_mean", float(np.mean(costs))), ("reward_ratio", reward[0]),
+            ("reward_ratio_low", reward[1]), ("reward_ratio_high", reward[2]),
+            ("cost_ratio", spent[0]), ("cost_ratio_low", spent[1]),
+            ("cost_ratio_high", spent[2]), ("total_ratio", total),
+        ):  # fmt: skip
+            rows[name].append(value)
+        for path in paths:
+            value = point.get(path)
+            rows[path].append(float(value) if isinstance(value, int | float) else None)
+    # the front among the criteria (MB only, the reference, sits at (1, 1) by definition)
+    rivals = [i for i, r in enumerate(rows["is_reference"]) if not r]
+    on_front = pareto_front(
+        [rows["reward_ratio"][i] for i in rivals], [rows["cost_ratio"][i] for i in rivals]
+    )
+    rows["on_front"] = [False] * len(rows["agent"])
+    for i, f in zip(rivals, on_front, strict=True):
+        rows["on_front"][i] = f
+    columns = {name: pa.array(values) for name, values in rows.items()}
+    for path in paths:
+        columns[path] = pa.array(rows[path], type=pa.float64())
+    return pa.table(columns)
