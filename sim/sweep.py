@@ -339,7 +339,7 @@ def _table(
         rewards, costs = got["reward"], got[cost_column]
         reward = ratio_interval(rewards, ref["reward"], rng)
         spent = ratio_interval(costs, ref[cost_column], rng)
-        total = float("nan")
+        total: float | None = None  # null, not NaN, where not measured: tables compare equal
         if cost == "wall":  # inference plus the MC's own work, against MB-only's
             ours = np.add(got["cost_s"], got["mc_s"]).mean()
             total = float(ours / np.add(ref["cost_s"], ref["mc_s"]).mean())
@@ -347,7 +347,8 @@ def _table(
             ("agent", agent), ("key", key), ("parameters", json.dumps(point, sort_keys=True)),
             ("is_default", is_default), ("is_reference", key == reference),
             ("runs", len(rewards)), ("rewards", rewards), ("costs", costs),
-            ("mc_seconds", got["mc_s"]), ("reward_mean", float(np.mean(rewards))),
+            ("mc_seconds", [None if np.isnan(v) else v for v in got["mc_s"]]),
+            ("reward_mean", float(np.mean(rewards))),
             ("cost_mean", float(np.mean(costs))), ("reward_ratio", reward[0]),
             ("reward_ratio_low", reward[1]), ("reward_ratio_high", reward[2]),
             ("cost_ratio", spent[0]), ("cost_ratio_low", spent[1]),
