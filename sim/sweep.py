@@ -63,6 +63,7 @@ __all__ = [
     "grid",
     "pareto_front",
     "parse_axis",
+    "pick",
     "ratio_interval",
     "sweep",
 ]
@@ -194,6 +195,21 @@ def pareto_front(reward: Sequence[float], cost: Sequence[float]) -> list[bool]:
     return front
 
 
+def pick(rows: Sequence[Mapping[str, Any]], agent: str, reward_floor: float = 0.95) -> Any:
+    """The rule, stated before the sweep's results were seen, that chooses an agent's point:
+    among its points whose reward ratio is at least ``reward_floor`` (the paper's 0.95), the
+    cheapest; if none gets there, the one with the highest reward ratio (the cheaper on a tie).
+    ``rows`` are :func:`sweep`'s table rows (``table.to_pylist()``)."""
+    mine = [r for r in rows if r["agent"] == agent and not r["is_reference"]]
+    if not mine:
+        msg = f"agent={agent!r} has no point in this sweep"
+        raise SimOptionError("agent", msg)
+    enough = [r for r in mine if r["reward_ratio"] >= reward_floor]
+    if enough:
+        return min(enough, key=lambda r: (r["cost_ratio"], -r["reward_ratio"]))
+    return max(mine, key=lambda r: (r["reward_ratio"], -r["cost_ratio"]))
+
+
 def _key(agent: str, point: Mapping[str, Value], context: Mapping[str, Any]) -> str:
     made = json.dumps(
         {"agent": agent, "point": dict(point), **context}, sort_keys=True, default=str
@@ -252,11 +268,14 @@ def sweep(
     scheduler: str | None = None,
     progress: bool | None = None,
     keep_traces: bool = False,
+    defaults: bool = True,
 ) -> SweepResult:
     """Run the grid of ``params`` for each of ``agents``, and MB only; see the module docstring.
 
     ``params`` holds one ``RECORD.FIELD=V1,V2,...`` per axis; with none, each agent's default
-    alone is run. ``keep_traces`` keeps each point's traces.parquet (large) beside its result.
+    alone is run (``defaults=False`` leaves the defaults out when a grid is given: a
+    validation of chosen points). ``keep_traces`` keeps each point's traces.parquet (large)
+    beside its result.
     """
     names = resolve_agents(agents)
     rules = resolve_preset(preset)
@@ -287,7 +306,7 @@ def sweep(
         default = _defaults(rules, [a.path for a in mine])
         points = grid(mine) if mine else []
         planned.extend((agent, p, p == default) for p in points)
-        if default not in points:
+        if default not in points and (defaults or not points):
             planned.append((agent, default, True))
     keyed = {_key(a, p, context): (a, p, d) for a, p, d in planned}
     folder = Path(out_dir) / "points"

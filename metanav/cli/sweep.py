@@ -71,6 +71,13 @@ def sweep_command(  # noqa: PLR0917 - typer reads the parameters
     keep_traces: Annotated[
         bool, typer.Option("--keep-traces", help="Keep each point's traces.parquet.")
     ] = False,
+    defaults: Annotated[
+        bool,
+        typer.Option(
+            "--defaults/--no-defaults",
+            help="Also run each agent's default point (the figure marks it).",
+        ),
+    ] = True,
 ) -> None:
     """Sweep criteria's parameters on TABLE and TASK: every point RUNS seeded runs, its reward
     and cost as ratios to MB only's, the Pareto front and its figure. Resumable."""
@@ -90,6 +97,7 @@ def sweep_command(  # noqa: PLR0917 - typer reads the parameters
         workers=workers,
         scheduler=scheduler,
         keep_traces=keep_traces,
+        defaults=defaults,
     )
     say(
         f"{result.points} points ({result.ran} run now, {result.points - result.ran} "

@@ -25,6 +25,7 @@ from sim.sweep import (
     grid,
     pareto_front,
     parse_axis,
+    pick,
     ratio_interval,
     sweep,
 )
@@ -181,3 +182,16 @@ def test_the_same_sweep_on_a_dask_cluster(arena: tuple[Path, Path], tmp_path: Pa
             **options,  # type: ignore[arg-type]
         )
     assert pq.read_table(local.table).equals(pq.read_table(remote.table))
+
+
+def test_the_pick_rule() -> None:
+    def row(agent: str, reward: float, cost: float) -> dict[str, object]:
+        return {"agent": agent, "is_reference": False, "reward_ratio": reward, "cost_ratio": cost}
+
+    rows = [row("A", 0.96, 0.5), row("A", 0.99, 0.4), row("A", 0.9, 0.1), row("B", 0.8, 0.3),
+            row("B", 0.85, 0.6), row("B", 0.85, 0.5)]  # fmt: skip
+    assert pick(rows, "A") == row("A", 0.99, 0.4)  # the cheapest of those at 0.95 or more
+    assert pick(rows, "B") == row("B", 0.85, 0.5)  # none there: the most reward, then cheaper
+    assert pick(rows, "A", reward_floor=0.9) == row("A", 0.9, 0.1)
+    with pytest.raises(SimOptionError, match=r"agent='C' has no point in this sweep"):
+        pick(rows, "C")
