@@ -24,8 +24,13 @@ sweep (parameters, per-run rewards and costs, the ratios and their intervals, wh
 the Pareto front); ``front.parquet``, the front alone; ``pareto.png``, reward ratio against cost
 ratio with the front, the paper's claim (0.95 at 1/3) and each agent's default.
 
-Not built yet: a multi-objective search (Optuna's NSGA-II with its storage); the grid is the
-only search.
+Search: the grid (every combination), or ``search="nsga2"``: Optuna's NSGA-II (the optional
+extra ``metanav[search]``) over the same axes' values, ``trials`` points per agent, two
+objectives (maximise the reward ratio, minimise the cost ratio), its study kept in
+``study.db`` (SQLite) so that a killed search resumes: finished trials stay, and a trial's point
+already on disk is not run again. The sampler is seeded, but a resumed search need not propose
+the same points as one run in one go (the sampler's state is rebuilt from the study, not
+saved); each point's result is still bit-for-bit repeatable under ``ops``.
 """
 
 from __future__ import annotations
@@ -53,6 +58,7 @@ from sim.errors import SimOptionError
 from sim.replicate import COSTS, replicate
 from sim.resolve import resolve_agents, resolve_preset
 from sim.sweep_figure import pareto_figure
+from sim.sweep_search import nsga2
 
 __all__ = [
     "PAPER_CLAIM",
@@ -74,6 +80,10 @@ PAPER_CLAIM = (1.0 / 3.0, 0.95)
 REFERENCE = "MB"
 SWEEP_SCHEMA, SWEEP_VERSION = "sweep", 1
 POINT_FILE = "point.json"
+#: The multi-objective search's Optuna storage (SQLite), beside the points.
+STUDY_FILE = "study.db"
+#: "grid": every combination of the axes' values; "nsga2": Optuna's NSGA-II over them.
+SEARCHES = ("grid", "nsga2")
 _BOOTSTRAP = 2000
 
 Value = float | int | str | bool
@@ -269,6 +279,8 @@ def sweep(
     progress: bool | None = None,
     keep_traces: bool = False,
     defaults: bool = True,
+    search: str = "grid",
+    trials: int = 40,
 ) -> SweepResult:
     """Run the grid of ``params`` for each of ``agents``, and MB only; see the module docstring.
 
@@ -279,6 +291,12 @@ def sweep(
     """
     names = resolve_agents(agents)
     rules = resolve_preset(preset)
+    if search not in SEARCHES:
+        msg = f"search={search!r} must be one of {', '.join(SEARCHES)}"
+        raise SimOptionError("search", msg)
+    if search == "nsga2" and (trials < 1 or not params):
+        msg = f"search='nsga2' needs params to search and trials >= 1 (trials={trials!r})"
+        raise SimOptionError("trials", msg)
     if cost not in COSTS:
         msg = f"cost={cost!r} must be one of {', '.join(COSTS)} (the inference cost model)"
         raise SimOptionError("cost", msg)
@@ -304,38 +322,76 @@ def sweep(
             continue
         mine = [a for a in axes if a.agent in (None, agent)]
         default = _defaults(rules, [a.path for a in mine])
-        points = grid(mine) if mine else []
+        points = grid(mine) if mine and search == "grid" else []  # a search proposes its own
         planned.extend((agent, p, p == default) for p in points)
         if default not in points and (defaults or not points):
             planned.append((agent, default, True))
     keyed = {_key(a, p, context): (a, p, d) for a, p, d in planned}
     folder = Path(out_dir) / "points"
-    todo = [k for k in keyed if not (folder / k / POINT_FILE).is_file()]
     options = {"table": Path(table_dir), "task": Path(task_path), "runs": runs, "steps": steps,
                "seed": seed, "cost": cost, "workers": workers, "scheduler": scheduler}  # fmt: skip
+    ran: list[str] = []
+    cost_column = "cost_ops" if cost == "ops" else "cost_s"
     with progress_bar(progress) as bar:
-        task = bar.add_task(f"{len(keyed)} points × {runs} runs", total=len(keyed) * runs)
-        bar.advance(task, (len(keyed) - len(todo)) * runs)
-        for key in todo:
-            agent, point, _ = keyed[key]
-            totals = _run_point(
-                folder / key, agent, apply_point(rules, point), keep_traces, **options
-            )
-            result = {"agent": agent, "parameters": point, **context, **totals}
-            write_json_atomic(result, folder / key / POINT_FILE)
+        searched = trials * len([a for a in names if a != REFERENCE]) if search == "nsga2" else 0
+        task = bar.add_task(f"{len(keyed) + searched} points × {runs} runs",
+                            total=(len(keyed) + searched) * runs)  # fmt: skip
+
+        def ensure(key: str) -> dict[str, Any]:
+            """The point's result, run first if it is not on disk yet."""
+            path = folder / key / POINT_FILE
+            if not path.is_file():
+                agent, point, _ = keyed[key]
+                totals = _run_point(
+                    folder / key, agent, apply_point(rules, point), keep_traces, **options
+                )
+                write_json_atomic({"agent": agent, "parameters": point, **context, **totals}, path)
+                ran.append(key)
             bar.advance(task, runs)
+            loaded: dict[str, Any] = json.loads(path.read_text())
+            return loaded
+
+        for key in list(keyed):
+            ensure(key)
+        if search == "nsga2":
+            (reference,) = [k for k, (a, p, _) in keyed.items() if a == REFERENCE and not p]
+            ref = ensure(reference)
+            for agent in names:
+                if agent == REFERENCE:
+                    continue
+                mine = [a for a in axes if a.agent in (None, agent)]
+                default = _defaults(rules, [a.path for a in mine])
+
+                def evaluate(
+                    point: dict[str, Value], agent: str = agent, default: dict[str, Value] = default
+                ) -> tuple[float, float]:
+                    key = _key(agent, point, context)
+                    keyed[key] = (agent, point, point == default)
+                    got = ensure(key)
+                    return (
+                        float(np.mean(got["reward"]) / np.mean(ref["reward"])),
+                        float(np.mean(got[cost_column]) / np.mean(ref[cost_column])),
+                    )
+
+                name = f"{agent}-{_key(agent, {}, {**context, 'axes': [list(a) for a in mine]})}"
+                found = nsga2(mine, evaluate, trials=trials, seed=seed,
+                              storage=Path(out_dir) / STUDY_FILE, study_name=name)  # fmt: skip
+                for point in found:  # earlier sessions' trials too: their points are on disk
+                    key = _key(agent, point, context)
+                    keyed.setdefault(key, (agent, point, point == default))
     results = {k: json.loads((folder / k / POINT_FILE).read_text()) for k in keyed}
     parameters = {**context, "agents": list(names), "params": list(params), "reference": REFERENCE,
+                  "search": search, "trials": trials if search == "nsga2" else None,
                   "workers": workers, "scheduler": scheduler, "bootstrap": _BOOTSTRAP}  # fmt: skip
     table = _table(keyed, results, paths, cost)
     provenance = Provenance(SWEEP_SCHEMA, SWEEP_VERSION, inputs=inputs, parameters=parameters,
-                            summary={"points": len(keyed), "ran": len(todo)})  # fmt: skip
+                            summary={"points": len(keyed), "ran": len(ran)})  # fmt: skip
     out = Path(out_dir)
     write_parquet_atomic(table, out / "sweep.parquet", provenance)
     front = table.filter(pc.equal(table["on_front"], True))
     write_parquet_atomic(front, out / "front.parquet", provenance)
     figure = pareto_figure(table, out / "pareto.png", cost=cost)
-    return SweepResult(out / "sweep.parquet", out / "front.parquet", figure, len(keyed), len(todo))
+    return SweepResult(out / "sweep.parquet", out / "front.parquet", figure, len(keyed), len(ran))
 
 
 def _table(

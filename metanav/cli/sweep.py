@@ -78,6 +78,14 @@ def sweep_command(  # noqa: PLR0917 - typer reads the parameters
             help="Also run each agent's default point (the figure marks it).",
         ),
     ] = True,
+    search: Annotated[
+        str,
+        typer.Option(
+            help="`grid` (every combination of the --param values) or `nsga2` (Optuna's "
+            "NSGA-II over them, resumable from OUT/study.db; needs metanav[search])."
+        ),
+    ] = "grid",
+    trials: Annotated[int, typer.Option(help="With --search nsga2: points per agent.")] = 40,
 ) -> None:
     """Sweep criteria's parameters on TABLE and TASK: every point RUNS seeded runs, its reward
     and cost as ratios to MB only's, the Pareto front and its figure. Resumable."""
@@ -98,6 +106,8 @@ def sweep_command(  # noqa: PLR0917 - typer reads the parameters
         scheduler=scheduler,
         keep_traces=keep_traces,
         defaults=defaults,
+        search=search,
+        trials=trials,
     )
     say(
         f"{result.points} points ({result.ran} run now, {result.points - result.ran} "

@@ -195,3 +195,22 @@ def test_the_pick_rule() -> None:
     assert pick(rows, "A", reward_floor=0.9) == row("A", 0.9, 0.1)
     with pytest.raises(SimOptionError, match=r"agent='C' has no point in this sweep"):
         pick(rows, "C")
+
+
+def test_nsga2_search_keeps_its_study_and_resumes(arena: tuple[Path, Path], tmp_path: Path) -> None:
+    pytest.importorskip("optuna")
+    table, task = arena
+    options = {**_options(arena), "agents": "MC-Gate", "runs": 2, "steps": 120,
+               "params": ["gate.on_bits=1.5,2,2.5,2.9", "gate.off_bits=0.25,0.5"]}  # fmt: skip
+    out = tmp_path / "search"
+    first = sweep(table, task, out, workers=1, search="nsga2", trials=3, **options)  # type: ignore[arg-type]
+    assert (out / "study.db").is_file()
+    rows = pq.read_table(first.table).to_pylist()
+    # MB, the default, and the trials' distinct points (a trial may revisit a point)
+    assert 3 <= len(rows) <= 5
+    assert first.ran == len(rows)
+    more = sweep(table, task, out, workers=1, search="nsga2", trials=5, **options)  # type: ignore[arg-type]
+    assert more.ran <= 2  # the three finished trials are not run again
+    assert more.points >= len(rows)
+    with pytest.raises(SimOptionError, match=r"search='nsga2' needs params to search"):
+        sweep(table, task, out, search="nsga2", **{**options, "params": []})  # type: ignore[arg-type]
