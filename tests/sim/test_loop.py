@@ -125,7 +125,8 @@ def test_wall_cost_is_measured() -> None:
 
 def test_registry() -> None:
     # The canonical order, which the seeds rest on: an agent's index never changes.
-    assert AGENTS == ("MF", "MB", "MC-EC", "MC-E", "MC-Rnd", "DQN", "DQN-Adam")
+    assert AGENTS == ("MF", "MB", "MC-EC", "MC-E", "MC-Rnd", "DQN", "DQN-Adam", "MC-Rel", "MC-VOI",
+                      "MC-Gate")  # fmt: skip
     assert agent_names()[: len(AGENTS)] == AGENTS
     with pytest.raises(SimError, match=r"^agent='XX' is not an agent; choose from MF, MB, MC-EC,"):
         run_agent(_corridor(), TASK, "XX", seed=np.random.SeedSequence(0))
