@@ -374,8 +374,9 @@ def sweep(
                     )
 
                 name = f"{agent}-{_key(agent, {}, {**context, 'axes': [list(a) for a in mine]})}"
-                found = nsga2(mine, evaluate, trials=trials, seed=seed,
-                              storage=Path(out_dir) / STUDY_FILE, study_name=name)  # fmt: skip
+                found = nsga2([(a.path, a.values) for a in mine], evaluate, trials=trials,
+                              seed=seed, storage=Path(out_dir) / STUDY_FILE,
+                              study_name=name)  # fmt: skip
                 for point in found:  # earlier sessions' trials too: their points are on disk
                     key = _key(agent, point, context)
                     keyed.setdefault(key, (agent, point, point == default))

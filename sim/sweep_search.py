@@ -9,12 +9,9 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 from sim.errors import SimError
-
-if TYPE_CHECKING:
-    from sim.sweep import Axis
 
 __all__ = ["nsga2"]
 
@@ -22,7 +19,7 @@ Evaluate = Callable[[dict[str, Any]], tuple[float, float]]
 
 
 def nsga2(
-    axes: Sequence[Axis],
+    axes: Sequence[tuple[str, Sequence[Any]]],
     evaluate: Evaluate,
     *,
     trials: int,
@@ -32,7 +29,8 @@ def nsga2(
     population: int = 10,
 ) -> list[dict[str, Any]]:
     """Run the study ``study_name`` in ``storage`` up to ``trials`` finished trials, each
-    ``evaluate(point)``; returns the points of all its finished trials (earlier runs' too)."""
+    ``evaluate(point)`` of a point drawn from ``axes`` (``(record.field, values)`` pairs);
+    returns the points of all its finished trials (earlier runs' too)."""
     try:
         import optuna
     except ImportError as err:
@@ -50,7 +48,7 @@ def nsga2(
     remaining = max(trials - finished, 0)
 
     def objective(trial: optuna.Trial) -> tuple[float, float]:
-        point = {a.path: trial.suggest_categorical(a.path, list(a.values)) for a in axes}
+        point = {path: trial.suggest_categorical(path, list(values)) for path, values in axes}
         return evaluate(point)
 
     if remaining:
