@@ -1,4 +1,5 @@
-"""Command-line options that several commands share (ingest, transitions): one declaration each."""
+"""Command-line options that several commands share (ingest and transitions; replicate and
+sweep): one declaration each."""
 
 from __future__ import annotations
 
@@ -11,9 +12,14 @@ __all__ = [
     "MAX_SPEED",
     "MSG_DIR",
     "POSE_TOPIC",
+    "PRESET",
+    "ROOT_SEED",
+    "RUN_STEPS",
     "SALVAGE",
+    "SCHEDULER",
     "STATE_TOPIC",
     "TYPESTORE",
+    "WORKERS",
 ]
 
 POSE_TOPIC = typer.Option(
@@ -39,3 +45,10 @@ MAX_SPEED = typer.Option(
     "counted; a bit flip in a coordinate shows as one).",
 )
 DROP_JUMPS = typer.Option("--drop-jumps", help="Drop the poses that jump, instead of keeping them.")
+
+# replicate and sweep
+RUN_STEPS = typer.Option(help="Actions per run (overrides the task's `steps`).")
+ROOT_SEED = typer.Option(help="Root seed; run r of agent a uses SeedSequence(seed, (r, a)).")
+PRESET = typer.Option(help="Parameters: `paper` (the paper's text) or `public-code`.")
+WORKERS = typer.Option(help="Local worker processes (default: the machine's cores).")
+SCHEDULER = typer.Option(help="Run on this Dask scheduler (e.g. tcp://host:8786) instead.")

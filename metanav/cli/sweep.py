@@ -10,6 +10,7 @@ import typer
 # The registry's names alone: building the CLI imports neither numba nor torch (agents.registry).
 from agents.registry import AGENTS
 from metanav.cli._app import app, say
+from metanav.cli._options import PRESET, ROOT_SEED, RUN_STEPS, SCHEDULER, WORKERS
 
 
 @app.command("sweep")
@@ -45,15 +46,9 @@ def sweep_command(  # noqa: PLR0917 - typer reads the parameters
         ),
     ] = None,
     runs: Annotated[int, typer.Option(help="Runs per point (and of MB only).")] = 20,
-    steps: Annotated[
-        int | None, typer.Option(help="Actions per run (overrides the task's `steps`).")
-    ] = None,
-    seed: Annotated[
-        int, typer.Option(help="Root seed; run r of agent a uses SeedSequence(seed, (r, a)).")
-    ] = 0,
-    preset: Annotated[
-        str, typer.Option(help="Parameters: `paper` (the paper's text) or `public-code`.")
-    ] = "paper",
+    steps: Annotated[int | None, RUN_STEPS] = None,
+    seed: Annotated[int, ROOT_SEED] = 0,
+    preset: Annotated[str, PRESET] = "paper",
     cost: Annotated[
         str,
         typer.Option(
@@ -61,13 +56,8 @@ def sweep_command(  # noqa: PLR0917 - typer reads the parameters
             "`wall` (measured inference time)."
         ),
     ] = "ops",
-    workers: Annotated[
-        int | None, typer.Option(help="Local worker processes (default: the machine's cores).")
-    ] = None,
-    scheduler: Annotated[
-        str | None,
-        typer.Option(help="Run on this Dask scheduler (e.g. tcp://host:8786) instead."),
-    ] = None,
+    workers: Annotated[int | None, WORKERS] = None,
+    scheduler: Annotated[str | None, SCHEDULER] = None,
     keep_traces: Annotated[
         bool, typer.Option("--keep-traces", help="Keep each point's traces.parquet.")
     ] = False,
