@@ -84,22 +84,9 @@ class TableRobot(TrialRobot):
             x, y = self.centres[next_state]
             self.place(float(x), float(y))
         self.idle(ACTION_SECONDS / 2)
-        outcome = Outcome(
-            action=action,
-            state=state,
-            next_state=self.state,
-            bumped=bumped,
-            bumper=BUMPER_CENTER if bumped else -1,
-            t_start=self._time_of(tick_start),
-            t_end=self.time,
-            tick_start=tick_start,
-            tick_end=self.tick,
-            distance=0.0,
-            backed_off=0.0,
-            timed_out=False,
+        return self.placed_outcome(
+            action, state, tick_start, bumper=BUMPER_CENTER if bumped else -1
         )
-        self._outcomes.append(outcome)
-        return outcome
 
 
 def trial_robot(

@@ -132,12 +132,20 @@ class TrialRobot(Robot):
         self.idle(1.0)  # the hand comes
         self.place(x, y)  # the wheels do not turn: no odometry, the SLAM estimate follows
         self.idle(1.0)  # and goes
+        return self.placed_outcome(int(action), state, tick_start)
+
+    def placed_outcome(
+        self, action: int, state: int, tick_start: int, *, bumper: int = -1
+    ) -> Outcome:
+        """Record the action begun at ``tick_start`` in ``state`` that ends now, the robot put
+        where it stands by hand (or by a table's draw: :mod:`standin.table_robot`), not driven:
+        no distance, no back-off; ``bumper`` the side it bumped on, -1 for none."""
         outcome = Outcome(
-            action=int(action),
+            action=action,
             state=state,
             next_state=self.state,
-            bumped=False,
-            bumper=-1,
+            bumped=bumper >= 0,
+            bumper=bumper,
             t_start=self._time_of(tick_start),
             t_end=self.time,
             tick_start=tick_start,

@@ -13,7 +13,9 @@ kept, so one bad pose costs one pose, not the stream after it.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -57,43 +59,30 @@ class JumpCheck:
     def _bag(
         self, code: int, t: NDArray[np.int64], x: NDArray[np.float64], y: NDArray[np.float64]
     ) -> NDArray[np.bool_]:
-        last = self._last.get(code)
-        tt = np.concatenate([[last[0]], t]) if last else t
-        xx = np.concatenate([[last[1]], x]) if last else x
-        yy = np.concatenate([[last[2]], y]) if last else y
-        fast = self._fast(np.diff(tt), np.diff(xx), np.diff(yy))
-        if not last:
-            fast = np.concatenate([[False], fast])
+        # a bag's first pose is its own reference
+        last = self._last.get(code, (int(t[0]), float(x[0]), float(y[0])))
+        tt = np.concatenate([[last[0]], t])
+        xx = np.concatenate([[last[1]], x])
+        yy = np.concatenate([[last[2]], y])
+        # pose i against the one before it (the previous batch's last for pose 0)
+        fast = np.hypot(np.diff(xx), np.diff(yy)) > self._reach(np.diff(tt))
         bad = np.zeros(len(t), dtype=bool)
-        if not fast.any():  # the usual case: nothing to resolve pose by pose
-            self._last[code] = (int(t[-1]), float(x[-1]), float(y[-1]))
-            return bad
-        if not self.drop:
+        if not self.drop or not fast.any():  # flagging, or the usual case: nothing to resolve
             self.flagged += int(fast.sum())
             self._last[code] = (int(t[-1]), float(x[-1]), float(y[-1]))
             return bad
-        # Dropping: each pose against the last one kept, from the first jump on.
+        # Dropping: each pose from the first jump on against the last one kept.
         first = int(np.argmax(fast))
-        kept = (int(tt[first]), float(xx[first]), float(yy[first])) if last else None
-        if not last:
-            kept = (int(t[first - 1]), float(x[first - 1]), float(y[first - 1]))
+        kept_t, kept_x, kept_y = int(tt[first]), float(xx[first]), float(yy[first])
         for i in range(first, len(t)):
-            assert kept is not None
-            jump = self._fast(
-                np.array([t[i] - kept[0]]), np.array([x[i] - kept[1]]), np.array([y[i] - kept[2]])
-            )[0]
-            if jump:
+            if math.hypot(x[i] - kept_x, y[i] - kept_y) > self._reach(int(t[i]) - kept_t):
                 bad[i] = True
             else:
-                kept = (int(t[i]), float(x[i]), float(y[i]))
+                kept_t, kept_x, kept_y = int(t[i]), float(x[i]), float(y[i])
         self.flagged += int(bad.sum())
-        assert kept is not None
-        self._last[code] = kept
+        self._last[code] = (kept_t, kept_x, kept_y)
         return bad
 
-    def _fast(
-        self, dt: NDArray[np.int64], dx: NDArray[np.float64], dy: NDArray[np.float64]
-    ) -> NDArray[np.bool_]:
-        reach = self.max_speed * np.maximum(dt, 0) * _NS + TOLERANCE
-        fast: NDArray[np.bool_] = np.hypot(dx, dy) > reach
-        return fast
+    def _reach(self, dt_ns: Any) -> Any:
+        """How far the robot can move in ``dt_ns`` (an array or a number of ns), noise included."""
+        return self.max_speed * np.maximum(dt_ns, 0) * _NS + TOLERANCE

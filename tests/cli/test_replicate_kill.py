@@ -19,14 +19,11 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
-import numpy as np
 import pyarrow.parquet as pq
 import pytest
 
 from metanav.core.errors import OutputError
 from metanav.core.outfolder import output_folder
-from metanav.core.provenance import Provenance
-from metanav.core.table import TransitionTable
 
 pytestmark = pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="needs /proc")
 
@@ -36,15 +33,8 @@ NEW = ("MF,MB", "2")
 
 
 @pytest.fixture(scope="module")
-def arena(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
-    root = tmp_path_factory.mktemp("arena")
-    rng = np.random.default_rng(3)
-    counts = rng.integers(0, 4, size=(6, 8, 6))
-    counts[np.arange(6), :, np.arange(6)] += 1
-    TransitionTable(counts).write(root / "table", Provenance("transitions", 1))
-    task = root / "task.toml"
-    task.write_text("steps = 300\ninitial_states = [0, 1]\n[reward]\nstate = 5\n")
-    return root / "table", task
+def arena(small_arena: Callable[[int], tuple[Path, Path]]) -> tuple[Path, Path]:
+    return small_arena(3)
 
 
 def _command(arena: tuple[Path, Path], out: Path, agents: str, seed: str) -> list[str]:

@@ -8,16 +8,13 @@ import importlib
 import socket
 import subprocess
 import sys
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import pytest
 
 from metanav.cli import main
-from metanav.core.provenance import Provenance
-from metanav.core.table import TransitionTable
 from sim.errors import SimError
 from sim.replicate import replicate
 
@@ -26,15 +23,8 @@ replicate_module = importlib.import_module("sim.replicate")
 
 
 @pytest.fixture(scope="module")
-def arena(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
-    root = tmp_path_factory.mktemp("arena")
-    rng = np.random.default_rng(11)
-    counts = rng.integers(0, 4, size=(6, 8, 6))
-    counts[np.arange(6), :, np.arange(6)] += 1
-    TransitionTable(counts).write(root / "table", Provenance("transitions", 1))
-    task = root / "task.toml"
-    task.write_text("steps = 300\ninitial_states = [0, 1]\n[reward]\nstate = 5\n")
-    return root / "table", task
+def arena(small_arena: Callable[[int], tuple[Path, Path]]) -> tuple[Path, Path]:
+    return small_arena(11)
 
 
 def _replicate(arena: tuple[Path, Path], out: Path, scheduler: str) -> None:

@@ -189,3 +189,22 @@ def test_a_bag_that_gives_no_pose_is_named(
         w.startswith(f"{str(tf_only)!r} gave no pose: it has no '/odom' (the pose source")
         for w in summary.warnings
     )
+
+
+def test_a_connection_header_without_its_type_is_one_line(
+    bags: BagFactory, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    # the issue's `KeyError: 'type'` in the ROS 1 connection catalogue: the field name damaged
+    ts = bags.store("ros1")
+    messages = [
+        ("/odom", ODOM, T0 + i * STEP, bags.odometry(ts, T0, 0.1 * i, 0, 0)) for i in range(5)
+    ]
+    bag = bags.write_bag(tmp_path / "a", "ros1", messages, ts)
+    data = bag.read_bytes()
+    assert data.count(b"type=") >= 1
+    bag.write_bytes(data.replace(b"type=", b"typx="))  # same length: only the name is lost
+    with pytest.raises(BagError, match=r"the header of connection 0 has no 'type'; pass salvage"):
+        ingest([bag], tmp_path / "out")
+    assert main(["ingest", str(bag), "-o", str(tmp_path / "cli")]) == 1
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "has no 'type'; pass --salvage" in err
