@@ -56,6 +56,13 @@ def _env(**extra: str) -> dict[str, str]:
     return {**os.environ, "PYTHONPATH": str(ROOT), **extra}
 
 
+def _compiled_agents() -> list[str]:
+    """The built-in agents the compiled engine runs (all but the DQNs)."""
+    from agents.registry import AGENTS
+
+    return [a for a in AGENTS if not a.startswith("DQN")]
+
+
 def _load() -> float:
     return round(os.getloadavg()[0], 2)
 
@@ -164,12 +171,12 @@ def _mb_only(table: Any, task: Any) -> dict[str, Any]:
 
 
 def _per_step(table: Any, task: Any) -> dict[str, Any]:
-    from sim.loop import AGENTS, run_agent
+    from sim.loop import run_agent
 
     figures: dict[str, Any] = {}
     for preset in ("paper", "public-code"):
         row = {}
-        for agent in AGENTS:
+        for agent in _compiled_agents():
             cpu = []
             for seed in range(REPEATS):
                 began = time.process_time()
@@ -221,7 +228,7 @@ def _start_up(table_dir: Path, tmp: Path, quick: bool) -> dict[str, Any]:
     short = tmp / "short.toml"
     short.write_text("steps = 10\ninitial_states = [0, 32]\n[reward]\nstate = 18\nvalue = 1.0\n")
     tiny = [*METANAV, "replicate", str(table_dir), "--task", str(short), "--workers", "1"]
-    tiny += ["--runs", "1", "--cost", "ops", "-o", str(tmp / "tiny")]
+    tiny += ["--runs", "1", "--cost", "ops", "--window", "5", "-o", str(tmp / "tiny")]
     figures: dict[str, Any] = {
         "help_s": _whole_process([*METANAV, "--help"]),
         "replicate_1x10_s": _whole_process(tiny),
@@ -267,9 +274,7 @@ def _compare(job: tuple[str, str, int, int]) -> tuple[str, str, int, bool]:
 
 
 def _identical(quick: bool) -> dict[str, Any]:
-    from agents.registry import AGENTS
-
-    tabular = [a for a in AGENTS if not a.startswith("DQN")]  # what the engine runs
+    tabular = _compiled_agents()
     seeds, steps = (3, 1600) if quick else (20, 6400)
     jobs = [
         (a, p, s, steps) for p in ("paper", "public-code") for a in tabular for s in range(seeds)
