@@ -30,6 +30,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from agents.arbiters import EntropyGate, Reliability, ValueOfInformation, Watched
 from agents.criteria import EntropyAndCost, EntropyOnly, Random, SingleExpert
 from agents.mb import ModelBased
 from agents.mf import ModelFree
@@ -67,11 +68,12 @@ def parameters(
 ) -> tuple[NDArray[np.float64], NDArray[np.int64]] | None:
     """The kernel's parameter vectors for this agent, or None if the kernel cannot run it."""
     experts, criterion = setup.experts, setup.criterion
-    if len(experts) != 2 or type(experts[0]) is not ModelFree:
+    if len(experts) != 2 or type(experts[1]) is not ModelBased:
         return None
-    if type(experts[1]) is not ModelBased:
+    mf_expert = _model_free(experts[0], experts[1], criterion)
+    if mf_expert is None:
         return None
-    mf, mb = experts[0].params, experts[1].params
+    mf, mb = mf_expert.params, experts[1].params
     mc, run = rules.mc, rules.run
     h_scale = 1.0
     if type(criterion) is EntropyAndCost:
@@ -84,6 +86,8 @@ def parameters(
         code, index, eta = k.RANDOM, 0, mc.eta
     elif type(criterion) is SingleExpert and criterion.index in (0, 1):
         code, index, eta = k.SINGLE, criterion.index, mc.eta
+    elif type(criterion) in (Reliability, ValueOfInformation, EntropyGate):
+        code, index, eta = _ARBITERS[type(criterion)], 0, mc.eta
     else:
         return None
     fp = np.zeros(k.N_FLOAT)
@@ -94,6 +98,7 @@ def parameters(
     fp[k.F_MC_ALPHA], fp[k.F_MC_ETA], fp[k.F_MC_TAU] = mc.alpha, eta, mc.tau
     fp[k.F_MC_FLOOR], fp[k.F_H_SCALE] = mc.entropy_floor, h_scale
     fp[k.F_REWARD_VALUE] = task.reward_value
+    _arbiter_parameters(criterion, fp)
     ip = np.zeros(k.N_INT, dtype=np.int64)
     ip[k.I_MF_SINGLE] = mf.goal_memory == "single"
     ip[k.I_MB_SINGLE] = mb.goal_memory == "single"
@@ -120,6 +125,54 @@ def parameters(
         ip[k.I_FAKE_TICK] = fake_clock_ns or 0
     ip[k.I_TICK] = mc.clock_ns
     return fp, ip
+
+
+_ARBITERS: dict[type, int] = {
+    Reliability: k.RELIABILITY,
+    ValueOfInformation: k.VOI,
+    EntropyGate: k.GATE,
+}
+
+
+def _model_free(first: object, mb: ModelBased, criterion: object) -> ModelFree | None:
+    """The MF expert the kernel models (expert 0), or None if the pair is not one it knows.
+
+    MC-Rel and MC-VOI see MF through :class:`agents.arbiters.Watched`, which must wrap this
+    run's MB and report to this criterion; a criterion that reads MF's table (MC-VOI, MC-Gate)
+    must read this MF's. Any other wrapping or pairing is left to the Python loop."""
+    if type(first) is Watched:
+        watched = type(criterion) in (Reliability, ValueOfInformation)
+        if not watched or first.mb is not mb or first.observer is not criterion:
+            return None
+        first = first.mf
+    elif type(criterion) in (Reliability, ValueOfInformation):
+        return None  # not watched: the criterion would observe nothing
+    if type(first) is not ModelFree:
+        return None
+    if type(criterion) in (ValueOfInformation, EntropyGate) and criterion.mf is not first:  # type: ignore[attr-defined]
+        return None
+    return first
+
+
+def _arbiter_parameters(criterion: object, fp: NDArray[np.float64]) -> None:
+    """The parameters of MC-Rel, MC-VOI or MC-Gate into the float vector (its own records:
+    the criterion's ``params``, and the tau or entropy floor it was built with)."""
+    if type(criterion) is Reliability:
+        rel = criterion.params
+        fp[k.F_REL_RPE_RATE], fp[k.F_REL_SPE_RATE] = rel.rpe_rate, rel.spe_rate
+        fp[k.F_REL_RPE_MAX], fp[k.F_REL_P_START] = rel.rpe_max, rel.p_mb_start
+        fp[k.F_REL_TO_MB_A], fp[k.F_REL_TO_MB_B] = rel.mf_to_mb_a, rel.mf_to_mb_b
+        fp[k.F_REL_TO_MF_A], fp[k.F_REL_TO_MF_B] = rel.mb_to_mf_a, rel.mb_to_mf_b
+        fp[k.F_REL_TAU] = criterion.tau
+    elif type(criterion) is ValueOfInformation:
+        voi = criterion.params
+        fp[k.F_VOI_PRIOR_VAR] = voi.prior_sd**2  # Python's power, as the reference's
+        fp[k.F_VOI_VARIANCE_RATE], fp[k.F_VOI_REWARD_RATE] = voi.variance_rate, voi.reward_rate
+        fp[k.F_VOI_PRICE] = voi.price
+    elif type(criterion) is EntropyGate:
+        gate = criterion.params
+        fp[k.F_GATE_ON], fp[k.F_GATE_OFF] = gate.on_bits, gate.off_bits
+        fp[k.F_GATE_FLOOR] = criterion.floor
 
 
 class _World:

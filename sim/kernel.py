@@ -29,6 +29,7 @@ import numpy as np
 from numba import njit
 from numpy.typing import NDArray
 
+from agents.arbiters import _INV_SQRT_2PI, _SQRT2
 from agents.mb import _sweeps
 from sim.native import monotonic_ns, ufunc_log
 
@@ -36,6 +37,8 @@ __all__ = ["run_kernel"]
 
 # Criterion codes (sim.engine maps the criteria objects to these).
 EC, ENTROPY, RANDOM, SINGLE = 0, 1, 2, 3
+# ... and those of agents.arbiters: MC-Rel, MC-VOI, MC-Gate.
+RELIABILITY, VOI, GATE = 4, 5, 6
 # Clocks: none (cost "ops"), the monotonic clock (cost "wall"), a fake one (tests).
 NO_CLOCK, MONOTONIC, FAKE = 0, 1, 2
 
@@ -48,6 +51,12 @@ NO_CLOCK, MONOTONIC, FAKE = 0, 1, 2
  I_CRIT_INDEX, I_START_STATE, I_START_VISITED, I_PHANTOM, I_RESET_PAID, I_DISCARD,
  I_REWARD_STATE, I_NEUMAIER, I_N_ACTIONS, I_CLOCK, I_FAKE_TICK, I_TICK,
  N_INT) = range(25)  # fmt: skip
+# The criteria of agents.arbiters, appended (the indices above keep their values): their
+# parameter records (ReliabilityParams, VOIParams, GateParams) and the criteria's own tau, floor.
+(F_REL_RPE_RATE, F_REL_SPE_RATE, F_REL_RPE_MAX, F_REL_TO_MB_A, F_REL_TO_MB_B, F_REL_TO_MF_A,
+ F_REL_TO_MF_B, F_REL_P_START, F_REL_TAU, F_VOI_PRIOR_VAR, F_VOI_VARIANCE_RATE,
+ F_VOI_REWARD_RATE, F_VOI_PRICE, F_GATE_ON, F_GATE_OFF, F_GATE_FLOOR,
+ N_FLOAT) = range(N_FLOAT, N_FLOAT + 17)  # fmt: skip
 
 
 # ------------------------------------------------------------------------------ arithmetic
@@ -232,6 +241,102 @@ def _observe(goals: NDArray[np.bool_], single: bool, s2: int, r: float) -> tuple
     return False, False
 
 
+# ------------------------------------------------------------------------------ the criteria of
+# agents.arbiters (MC-Rel, MC-VOI, MC-Gate): their per-run data and what they read of the experts
+
+
+@njit(cache=True)
+def _modelled(  # noqa: PLR0917 - a compiled helper takes positional arguments
+    binary: bool,
+    counts: NDArray[np.int64],
+    visits: NDArray[np.int64],
+    window: int,
+    hist_states: NDArray[np.int64],
+    hist_n: NDArray[np.int64],
+    prob: NDArray[np.float64],
+    pair: int,
+    s2: int,
+) -> float:  # pragma: no cover
+    """T(s, a, s') of MB's model (``agents.mb.ModelBased.t``), before it learns the transition."""
+    if not binary:
+        n = min(visits[pair], window)  # t[pair] = counts / n (0 before the first visit)
+        return counts[pair, s2] / n if n > 0 else 0.0
+    for h in range(hist_n[pair]):
+        if hist_states[pair, h] == s2:
+            return float(prob[pair, h])  # k / total, as the reference's probs
+    return 0.0
+
+
+@njit(cache=True)
+def _reliability_observe(  # noqa: PLR0917 - a compiled helper takes positional arguments
+    rel: NDArray[np.float64],
+    fp: NDArray[np.float64],
+    rpe: float,
+    has_rpe: bool,
+    spe: float,
+    has_spe: bool,
+) -> None:  # pragma: no cover
+    """:meth:`agents.arbiters.Reliability.observe` on rel = [filtered |RPE|, filtered SPE, P(MB)].
+
+    Python's ``min(x, 1.0)`` and ``max(x, 0.0)`` spelled out (the first argument on a tie)."""
+    if has_rpe:
+        rel[0] += fp[F_REL_RPE_RATE] * (abs(rpe) - rel[0])
+    if has_spe:
+        rel[1] += fp[F_REL_SPE_RATE] * (spe - rel[1])
+    ratio = rel[0] / fp[F_REL_RPE_MAX]
+    chi_mf = 1.0 - (1.0 if ratio > 1.0 else ratio)
+    chi_mb = 1.0 - rel[1]
+    to_mb = fp[F_REL_TO_MB_A] / (1.0 + math.exp(fp[F_REL_TO_MB_B] * chi_mf))
+    to_mf = fp[F_REL_TO_MF_A] / (1.0 + math.exp(fp[F_REL_TO_MF_B] * chi_mb))
+    p = rel[2]
+    moved = p + to_mb * (1.0 - p) - to_mf * p
+    moved = 0.0 if moved < 0.0 else moved
+    rel[2] = 1.0 if moved > 1.0 else moved
+
+
+@njit(cache=True)
+def _log_weight(p: float, tau: float) -> float:  # pragma: no cover
+    """``agents.arbiters._log_weight``: tau log p, -inf for p = 0."""
+    return tau * math.log(p) if p > 0.0 else -np.inf
+
+
+@njit(cache=True)
+def _information_gain(
+    mu: NDArray[np.float64], var: NDArray[np.float64]
+) -> float:  # pragma: no cover
+    """``information_value(mu, sqrt(var)).max()`` (:mod:`agents.arbiters`), in its order.
+
+    The best action is the first maximum (a stable argsort of -mu), the second best the first
+    maximum of the others; a NaN gain makes the maximum NaN, as numpy's ``max``."""
+    n = mu.shape[0]
+    first = 0
+    for i in range(1, n):
+        if mu[i] > mu[first]:
+            first = i
+    best = mu[first]
+    second = best
+    if n > 1:
+        runner = 1 if first == 0 else 0
+        for i in range(n):
+            if i != first and mu[i] > mu[runner]:
+                runner = i
+        second = mu[runner]
+    top = -np.inf
+    for a in range(n):
+        gap = best - second if a == first else best - mu[a]
+        sd = np.sqrt(var[a])
+        gain = 0.0
+        if not sd <= 0.0:
+            z = gap / sd
+            tail = 0.5 * math.erfc(z / _SQRT2)  # 1 - Phi(z)
+            gain = sd * (_INV_SQRT_2PI * math.exp(-0.5 * z * z) - z * tail)
+        if math.isnan(gain):
+            return gain
+        if a == 0 or gain > top:
+            top = gain
+    return float(top)
+
+
 # ------------------------------------------------------------------------------ the run
 
 
@@ -350,6 +455,24 @@ def run_kernel(  # noqa: PLR0917 - one run, in the reference's order
     discard = ip[I_DISCARD] != 0
     learn_resets = not reset_paid
 
+    # ---- the criteria of agents.arbiters: MC-Rel's [filtered |RPE|, filtered SPE, P(MB)],
+    # MC-VOI's per-pair variance of MF's Q and R-bar, MC-Gate's per-state hand-over
+    observes = criterion in (RELIABILITY, VOI)  # agents.arbiters.Watched
+    rel = np.array([0.0, 0.0, fp[F_REL_P_START]])
+    rel_tau = fp[F_REL_TAU]
+    voi_var = np.full((n_states, n_actions), fp[F_VOI_PRIOR_VAR])
+    voi_rbar = 0.0
+    voi_variance_rate, voi_reward_rate = fp[F_VOI_VARIANCE_RATE], fp[F_VOI_REWARD_RATE]
+    voi_price = fp[F_VOI_PRICE]
+    gate_mb_on = np.zeros(n_states, dtype=np.bool_)
+    gate_on, gate_off, gate_floor = fp[F_GATE_ON], fp[F_GATE_OFF], fp[F_GATE_FLOOR]
+    gate_policy = np.empty((1, n_actions))
+    gate_scratch = np.empty(n_actions)
+    gate_logs = np.empty(n_actions)
+    gate_h = np.empty(1)
+    rpe = spe = before = 0.0
+    has_rpe = has_spe = False
+
     # scratch
     scratch = np.empty(2 * n_actions)
     logs = np.empty(2 * n_actions)
@@ -419,6 +542,25 @@ def run_kernel(  # noqa: PLR0917 - one run, in the reference's order
             elif criterion == RANDOM:
                 values[0] = 0.0
                 values[1] = 0.0
+            elif criterion == RELIABILITY:  # arbiters.Reliability.values
+                values[0] = _log_weight(1.0 - rel[2], rel_tau)
+                values[1] = _log_weight(rel[2], rel_tau)
+            elif criterion == VOI:  # arbiters.ValueOfInformation.values
+                gain = _information_gain(mf_q[state], voi_var[state])
+                t0, t1 = mc_time[state, 0], mc_time[state, 1]
+                longest = t1 if t1 > t0 else t0
+                share = t1 / longest if longest > 0.0 else 0.0
+                values[0] = 0.0
+                values[1] = gain - voi_price * voi_rbar * share
+            elif criterion == GATE:  # arbiters.EntropyGate.locate, then its values
+                _softmax(mf_q[state], mf_tau, weights, gate_policy[0], neumaier)
+                _entropies(loop, gate_policy, gate_floor, gate_scratch, gate_logs, gate_h)
+                if gate_mb_on[state]:
+                    gate_mb_on[state] = gate_h[0] >= gate_off
+                else:
+                    gate_mb_on[state] = gate_h[0] > gate_on
+                values[0] = -np.inf if gate_mb_on[state] else 0.0
+                values[1] = 0.0 if gate_mb_on[state] else -np.inf
             else:
                 values[0] = -np.inf
                 values[1] = -np.inf
@@ -539,6 +681,13 @@ def run_kernel(  # noqa: PLR0917 - one run, in the reference's order
         # -------- learning: every expert, from the executed transition
         began = _clock(clock, fake, fake_tick) if step >= 0 else 0
         if learn:
+            if observes:  # arbiters.Watched.learn: MB's SPE before it learns, MF's Q before
+                has_spe = not mb_goals[s]
+                if has_spe:
+                    spe = 1.0 - _modelled(binary, counts, visits, window, hist_states, hist_n,
+                                          prob, s * n_actions + a, s2)  # fmt: skip
+                has_rpe = not mf_goals[s]
+                before = mf_q[s, a]
             # MF (ModelFree.learn)
             if not mf_goals[s]:
                 became, _ = _observe(mf_goals, mf_single, s2, r)
@@ -550,6 +699,13 @@ def run_kernel(  # noqa: PLR0917 - one run, in the reference's order
                     best = max(best, mf_q[s2, i])
                 target = mf_rscale * r + mf_gamma * best
                 mf_q[s, a] += mf_alpha * (target - mf_q[s, a])
+            if observes:  # ... and the criterion observes the prediction errors
+                rpe = (mf_q[s, a] - before) / mf_alpha if has_rpe else 0.0
+                if criterion == RELIABILITY:
+                    _reliability_observe(rel, fp, rpe, has_rpe, spe, has_spe)
+                elif has_rpe:  # ValueOfInformation.observe
+                    voi_var[s, a] += voi_variance_rate * (rpe * rpe - voi_var[s, a])
+                    voi_rbar += voi_reward_rate * (r - voi_rbar)
             # MB (ModelBased.learn)
             if not mb_goals[s]:
                 became, dropped = _observe(mb_goals, mb_single, s2, r)
