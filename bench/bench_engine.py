@@ -17,8 +17,11 @@ since on this shared 2-core machine a load above 2 slows every wall figure):
 - the compiled step's own cost per agent (CPU per action in a warm process), and under ``cost
   wall`` the MC's own time per step against MF's inference (both read in the kernel; the clock's
   own cost, ~20-30 ns a pair of readings, is inside both);
-- identical traces, reference Python loop against the engine, ``cost ops``: 20 seeds x the five
-  agents x both presets on the full task (6400 actions; ``quick``: 3 seeds, 1600 actions).
+- the criteria from the literature (MC-Rel, MC-VOI, MC-Gate): CPU per action compiled against
+  the Python loop, on the full task;
+- identical traces, reference Python loop against the engine, ``cost ops``: 20 seeds x every
+  agent the engine compiles (the paper's five, MC-Rel, MC-VOI, MC-Gate) x both presets on the
+  full task (6400 actions; ``quick``: 3 seeds, 1600 actions).
 
 Needs ../shared/data/realisticNavWorld.json; skipped with a reason without it.
 """
@@ -57,10 +60,22 @@ def _env(**extra: str) -> dict[str, str]:
 
 
 def _compiled_agents() -> list[str]:
-    """The built-in agents the compiled engine runs (all but the DQNs)."""
-    from agents.registry import AGENTS
+    """The built-in agents the compiled engine runs under both presets, asked of the engine
+    (:func:`sim.engine.parameters`): all but the DQNs, MC-Rel, MC-VOI and MC-Gate included."""
+    from agents.params import PRESETS
+    from agents.registry import AGENTS, build_agent
+    from sim.engine import parameters
+    from sim.task import Task
 
-    return [a for a in AGENTS if not a.startswith("DQN")]
+    task = Task(steps=1, initial_states=(0,), reward_state=1)
+
+    def compiled(agent: str) -> bool:
+        return all(
+            parameters(build_agent(agent, 2, 2, rules), rules, task, 2) is not None
+            for rules in PRESETS.values()
+        )
+
+    return [a for a in AGENTS if not a.startswith("DQN") and compiled(a)]  # no torch import
 
 
 def _load() -> float:
@@ -192,6 +207,47 @@ def _per_step(table: Any, task: Any) -> dict[str, Any]:
     return figures
 
 
+def _criteria_vs_python(table: Any, task: Any) -> dict[str, Any]:
+    """MC-Rel, MC-VOI and MC-Gate (agents.arbiters): CPU per action of a full-task run, cost ops,
+    compiled against the Python loop (``METANAV_ENGINE=python``), medians of 3 seeds."""
+    from sim.loop import run_agent
+
+    figures: dict[str, Any] = {}
+    for preset in ("paper", "public-code"):
+        row = {}
+        for agent in ("MC-Rel", "MC-VOI", "MC-Gate"):
+            cpu: dict[str, float] = {}
+            before = os.environ.get("METANAV_ENGINE")
+            for engine in ("compiled", "python"):
+                os.environ["METANAV_ENGINE"] = engine
+                times = []
+                for seed in range(REPEATS):
+                    began = time.process_time()
+                    out = run_agent(
+                        table,
+                        task,
+                        agent,
+                        preset=preset,
+                        cost="ops",
+                        seed=np.random.SeedSequence(seed),
+                    )
+                    times.append(time.process_time() - began)
+                cpu[engine] = statistics.median(times) / len(out["step"]) * 1e6
+            if before is None:
+                os.environ.pop("METANAV_ENGINE")
+            else:
+                os.environ["METANAV_ENGINE"] = before
+            row[agent] = {
+                "compiled_us_per_action": round(cpu["compiled"], 2),
+                "python_us_per_action": round(cpu["python"], 2),
+                "x": round(cpu["python"] / cpu["compiled"], 1),
+                "backups_per_action": round(float(out["cost_ops"].mean()), 1),
+            }
+            print(f"   {agent} {preset}: {row[agent]}", flush=True)
+        figures[preset] = row
+    return figures
+
+
 def _mc_overhead(table: Any, task: Any) -> dict[str, Any]:
     """Under cost "wall" in the engine: the MC's own time per step (``mc_ns``) against MF's
     inference (``cost_ns`` of the steps MF won), medians over the steps of 3 MC-EC runs."""
@@ -311,6 +367,7 @@ def run(quick: bool = False) -> dict[str, Any]:
         import_world(WORLD).write(table_dir, Provenance("transitions", 1))
         figures["mb_only_3200"] = _mb_only(table, task)
         figures["per_action"] = _per_step(table, task)
+        figures["criteria_vs_python_loop"] = _criteria_vs_python(table, task)
         figures["mc_overhead_wall"] = _mc_overhead(table, task)
         figures["protocol_local_2_workers"] = _protocol(table_dir, tmp, runs)
         figures["protocol_dask_2_workers"] = _dask_protocol(table_dir, tmp, runs)

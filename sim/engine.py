@@ -2,9 +2,11 @@
 
 :func:`sim.loop.run_agent` asks :func:`compiled_run` first; it returns None for a run the kernel
 does not do, and the Python loop runs it. The kernel does the paper's agents — MF only, MB only,
-MC-EC, MC-E and MC-Rnd, that is the experts :class:`agents.mf.ModelFree` and
-:class:`agents.mb.ModelBased` under any of the shipped criteria — with either preset (or any
-:class:`agents.params.Preset` built from their fields), under the ``ops`` cost model. Which agent
+MC-EC, MC-E and MC-Rnd — and MC-Rel, MC-VOI and MC-Gate (:mod:`agents.arbiters`), that is the
+experts :class:`agents.mf.ModelFree` (for MC-Rel and MC-VOI seen through
+:class:`agents.arbiters.Watched`) and :class:`agents.mb.ModelBased` under any of the shipped
+criteria, with either preset (or any :class:`agents.params.Preset` built from their fields,
+the criteria's records included), under both cost models. Which agent
 is which is read from what :func:`sim.loop.build_agent` builds (the experts' and the criterion's
 classes and parameters), not from its name, so a re-registered name cannot be run as something
 else.
@@ -15,7 +17,8 @@ times is the compiled inference (docs/engine.md: what that means against the pap
 
 Not compiled (the Python loop runs them, with the same results as before):
 
-- the DQN and any expert or criterion other than the shipped ones;
+- the DQN and any expert or criterion other than the shipped ones, and a Watched MF that wraps
+  another MB or reports to another criterion (or MC-Rel / MC-VOI without it);
 - :func:`sim.loop.run_agent_in` (a caller's own world: the stand-in's trials).
 
 ``METANAV_ENGINE=python`` in the environment turns the engine off (the reference loop for every

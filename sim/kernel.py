@@ -2,7 +2,7 @@
 
 This is the reference loop of :mod:`sim.loop` with the experts of :mod:`agents.mf` and
 :mod:`agents.mb`, the meta-controller of :mod:`agents.metacontroller` and the criteria of
-:mod:`agents.criteria`, written once more over flat arrays so that a run never leaves native
+:mod:`agents.criteria` and :mod:`agents.arbiters`, written once more over flat arrays so that a run never leaves native
 code. The Python modules stay the documentation of the algorithm; this one follows them
 operation for operation, in the same floating-point order, so that a run gives the same trace
 bit for bit (tests/sim/test_engine.py runs both on the same seeds):
@@ -12,7 +12,10 @@ bit for bit (tests/sim/test_engine.py runs both on the same seeds):
   used by one consumer: the world, the decisions, the MC);
 - sums follow the reference: Python's left-to-right ``sum`` and ``accumulate`` over floats,
   numpy's pairwise sum in the entropy, numpy's own ``log`` (:mod:`sim.native`);
-- ``math.exp`` is the C library's, as in CPython.
+- ``math.exp``, ``math.log`` and ``math.erfc`` are the C library's, as in CPython (3.11 on
+  Linux; tests/sim/test_engine_criteria.py checks it);
+- MC-Rel's and MC-VOI's prediction errors are taken where :class:`agents.arbiters.Watched`
+  takes them: MB's SPE before the experts learn, MF's RPE right after MF learns.
 
 The ``wall`` cost model reads the monotonic clock (:func:`sim.native.monotonic_ns`, that of
 ``time.perf_counter_ns``) where the Python loop reads it; a fake clock replaces it in tests, so
