@@ -2,10 +2,10 @@
 
 This is the reference loop of :mod:`sim.loop` with the experts of :mod:`agents.mf` and
 :mod:`agents.mb`, the meta-controller of :mod:`agents.metacontroller` and the criteria of
-:mod:`agents.criteria` and :mod:`agents.arbiters`, written once more over flat arrays so that a run never leaves native
-code. The Python modules stay the documentation of the algorithm; this one follows them
-operation for operation, in the same floating-point order, so that a run gives the same trace
-bit for bit (tests/sim/test_engine.py runs both on the same seeds):
+:mod:`agents.criteria` and :mod:`agents.arbiters`, written once more over flat arrays so that
+a run never leaves native code. The Python modules stay the documentation of the algorithm;
+this one follows them operation for operation, in the same floating-point order, so that a run
+gives the same trace bit for bit (tests/sim/test_engine.py runs both on the same seeds):
 
 - random draws are the run's own generators' doubles, drawn beforehand in Python
   (``Generator.random(n)`` gives the same doubles as n calls of ``random()``, and each stream is
