@@ -152,7 +152,7 @@ def _model_free(first: object, mb: ModelBased, criterion: object) -> ModelFree |
         return None  # not watched: the criterion would observe nothing
     if type(first) is not ModelFree:
         return None
-    if type(criterion) in (ValueOfInformation, EntropyGate) and criterion.mf is not first:  # type: ignore[attr-defined]
+    if isinstance(criterion, (ValueOfInformation, EntropyGate)) and criterion.mf is not first:
         return None
     return first
 
