@@ -2,27 +2,17 @@
 the agents they make by name (:mod:`agents.registry`: the canonical list and the paper's four).
 
 This package depends on nothing else in metanav: it sees integer states, actions and rewards.
-The model-based expert (and numba, which compiles its value iteration) is imported on first use;
-the DQN imports torch (an optional extra) only when one is built.
+Only the parameters and the registry are imported with the package; the rest on first use (numpy
+for every expert, numba for the model-based one's value iteration), so that reading the agents'
+names costs the command line nothing. The DQN imports torch (an optional extra) only when one is
+built.
 """
 
 from __future__ import annotations
 
+import importlib
 from typing import TYPE_CHECKING, Any
 
-from agents.base import (
-    AgentSetup,
-    Criterion,
-    Decision,
-    Expert,
-    Inference,
-    RewardedStates,
-    Transition,
-)
-from agents.criteria import EntropyAndCost, EntropyOnly, Random, SingleExpert, entropy_bits, kappa
-from agents.dqn import DQNExpert, DQNParams
-from agents.metacontroller import Arbitration, MetaController
-from agents.mf import ModelFree
 from agents.params import PRESETS, MBParams, MCParams, MFParams, Preset, RunRules, preset
 from agents.registry import (
     AGENTS,
@@ -34,7 +24,52 @@ from agents.registry import (
 )
 
 if TYPE_CHECKING:
+    from agents.base import (
+        AgentSetup,
+        Criterion,
+        Decision,
+        Expert,
+        Inference,
+        RewardedStates,
+        Transition,
+    )
+    from agents.criteria import (
+        EntropyAndCost,
+        EntropyOnly,
+        Random,
+        SingleExpert,
+        entropy_bits,
+        kappa,
+    )
+    from agents.dqn import DQNExpert, DQNParams
     from agents.mb import ModelBased, value_iteration
+    from agents.metacontroller import Arbitration, MetaController
+    from agents.mf import ModelFree
+
+# Imported on first use (numpy, and numba for MB): the command line reads the registry's names to
+# build its help, and importing this package must stay cheap for it.
+_LAZY = {
+    "AgentSetup": "base",
+    "Criterion": "base",
+    "Decision": "base",
+    "Expert": "base",
+    "Inference": "base",
+    "RewardedStates": "base",
+    "Transition": "base",
+    "EntropyAndCost": "criteria",
+    "EntropyOnly": "criteria",
+    "Random": "criteria",
+    "SingleExpert": "criteria",
+    "entropy_bits": "criteria",
+    "kappa": "criteria",
+    "DQNExpert": "dqn",
+    "DQNParams": "dqn",
+    "ModelBased": "mb",
+    "value_iteration": "mb",
+    "Arbitration": "metacontroller",
+    "MetaController": "metacontroller",
+    "ModelFree": "mf",
+}
 
 __all__ = [
     "AGENTS",
@@ -74,9 +109,8 @@ __all__ = [
 
 
 def __getattr__(name: str) -> Any:
-    if name in ("ModelBased", "value_iteration"):
-        from agents import mb
-
-        return getattr(mb, name)
-    msg = f"module 'agents' has no attribute {name!r}"
-    raise AttributeError(msg)
+    module = _LAZY.get(name)
+    if module is None:
+        msg = f"module 'agents' has no attribute {name!r}"
+        raise AttributeError(msg)
+    return getattr(importlib.import_module(f"agents.{module}"), name)

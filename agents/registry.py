@@ -19,9 +19,12 @@ from __future__ import annotations
 
 import importlib
 from collections.abc import Callable, Sequence
+from typing import TYPE_CHECKING
 
-from agents.base import AgentSetup
 from agents.params import Preset
+
+if TYPE_CHECKING:  # agents.base imports numpy, which reading the names need not
+    from agents.base import AgentSetup
 
 __all__ = [
     "AGENTS",
@@ -35,7 +38,7 @@ __all__ = [
 ]
 
 #: Builds an agent for a table of (n_states, n_actions) under a preset.
-AgentFactory = Callable[[int, int, Preset], AgentSetup]
+AgentFactory = Callable[[int, int, Preset], "AgentSetup"]
 
 # In the canonical order: a run's seed is its agent's index here (append, never reorder).
 _REGISTRY: dict[str, AgentFactory | str] = {

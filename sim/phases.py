@@ -30,9 +30,8 @@ from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.ndimage import uniform_filter1d
 
-from sim.errors import SimOptionError
+from sim.phase_options import HOLD, THRESHOLD, WINDOW, check_phase_options  # re-exported
 
 __all__ = [
     "HOLD",
@@ -46,36 +45,12 @@ __all__ = [
     "smoothed_share",
 ]
 
-#: Steps of the centred moving average of the MB share.
-WINDOW = 50
-#: The MB share above which MB leads, below which MF does.
-THRESHOLD = 0.5
-#: Steps a phase must last to count (or to the segment's end).
-HOLD = 100
-
 
 class Phases(NamedTuple):
     """The steps (absolute) where MB's lead and MF's takeover begin; ``None``: never."""
 
     mb_leads: int | None
     mf_takes_over: int | None
-
-
-def check_phase_options(
-    *, window: int | None = None, hold: int | None = None, steps: int | None = None
-) -> None:
-    """Refuse a ``window`` or ``hold`` the rule cannot use, before any work: at least 1, and a
-    ``window`` at most ``steps`` (a run's actions) when known. (A ``hold`` longer than the run is
-    the rule's own "or to the segment's end".)"""
-    for name, value in (("window", window), ("hold", hold)):
-        if value is None:
-            continue
-        if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < 1:
-            msg = f"{name}={value!r} must be a whole number of steps, at least 1"
-            raise SimOptionError(name, msg)
-        if name == "window" and steps is not None and value > steps:
-            msg = f"{name}={value!r} is longer than a run ({steps} steps); choose at most {steps}"
-            raise SimOptionError(name, msg)
 
 
 def mb_share(winner_mb: ArrayLike) -> NDArray[np.float64]:
@@ -94,6 +69,10 @@ def smoothed_share(winner_mb: ArrayLike, window: int = WINDOW) -> NDArray[np.flo
     share = mb_share(winner_mb)
     if share.size == 0:
         return share
+    # Imported here: of this module only the smoothing needs scipy.ndimage, half a second to
+    # import, which a module that only reads the rule need not pay.
+    from scipy.ndimage import uniform_filter1d
+
     return np.asarray(uniform_filter1d(share, size=max(1, window), mode="nearest"))
 
 

@@ -31,6 +31,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from standin.errors import StandinError
+from standin.options import DEFAULT_SPACING  # re-exported: was defined here
 
 __all__ = [
     "DEFAULT_SPACING",
@@ -41,8 +42,6 @@ __all__ = [
     "nearest_centre",
 ]
 
-#: The spacing d (m) that gives the default arena 38 centres, as the paper's arena has states.
-DEFAULT_SPACING = 0.75
 
 #: Grid step (m) of the free-space samples the centres are chosen from.
 _SAMPLE_STEP = 0.02

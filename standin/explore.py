@@ -30,10 +30,9 @@ and moved into place at the end.
 from __future__ import annotations
 
 import json
-import math
 import time
 from collections.abc import Callable
-from dataclasses import asdict, dataclass
+from dataclasses import asdict
 from pathlib import Path
 from typing import Any, NamedTuple
 
@@ -48,18 +47,10 @@ from metanav.core.progress import progress_bar
 from metanav.core.provenance import Provenance, json_safe
 from metanav.core.schemas import POSES, STATES, STEPS
 from metanav.core.states import write_states
-from standin.arena import DEFAULT_SPACING, Arena, default_arena, even_centres, nearest_centre
+from standin.arena import Arena, default_arena, even_centres, nearest_centre
 from standin.errors import StandinOptionError
-from standin.recorder import (
-    FORMATS,
-    STREAMS,
-    TOPICS,
-    OdometryModel,
-    check_format,
-    messages,
-    ros_version,
-    write_bag,
-)
+from standin.options import FORMATS, MAX_HOURS, ROBOT_MAPS, ExploreConfig  # were defined here
+from standin.recorder import STREAMS, TOPICS, OdometryModel, messages, ros_version, write_bag
 from standin.robot import EPOCH_NS, Robot, RobotParams, Timeline, explore
 
 __all__ = [
@@ -74,52 +65,6 @@ __all__ = [
 
 #: The schema name of ``truth.json``'s provenance (version 1: the first with provenance).
 TRUTH_RECORD = "truth"
-
-#: Longest recording accepted (h): a 13-hour ROS 1 bag is already about a gigabyte.
-MAX_HOURS = 48.0
-#: Odometry rates accepted (Hz): a TurtleBot 2 publishes at 20-50 Hz.
-RATE_RANGE = (20.0, 200.0)
-#: How the robot's own map is made: laid over the free space before the run, or grown during it.
-ROBOT_MAPS = ("even", "incremental")
-
-
-@dataclass(frozen=True)
-class ExploreConfig:
-    """What ``metanav synth explore`` records; the defaults are the paper's exploration."""
-
-    hours: float = 13.0
-    """Duration of the exploration (h): the paper's 13 hours."""
-    seed: int = 0
-    """Root seed of the physics, the policy and the odometry noise."""
-    spacing: float = DEFAULT_SPACING
-    """Spacing of the stand-in's centres (m): 38 states in the default arena."""
-    rate: float = 20.0
-    """Odometry and control rate (Hz)."""
-    fmt: str = "ros1"
-    """Bag format: ros1, ros2-sqlite3, ros2-mcap or mcap."""
-    compression: str = "none"
-    """Compression: none, bz2 or lz4 for ros1; none or zstd for the mcap formats."""
-    robot_map: str = "even"
-    """The robot's own map: "even" (laid before the run) or "incremental" (built as it goes)."""
-
-    def __post_init__(self) -> None:
-        if not (isinstance(self.hours, int | float) and 0 < self.hours <= MAX_HOURS):
-            msg = f"hours={self.hours!r} must be more than 0 and at most {MAX_HOURS:g}"
-            raise StandinOptionError("hours", msg)
-        if not (isinstance(self.seed, int) and self.seed >= 0):
-            msg = f"seed={self.seed!r} must be a non-negative integer"
-            raise StandinOptionError("seed", msg)
-        if not (math.isfinite(self.spacing) and 0.2 <= self.spacing <= 5.0):
-            msg = f"spacing={self.spacing!r} must be between 0.2 and 5 m"
-            raise StandinOptionError("spacing", msg)
-        lo, hi = RATE_RANGE
-        if not (math.isfinite(self.rate) and lo <= self.rate <= hi):
-            msg = f"rate={self.rate!r} must be between {lo:g} and {hi:g} Hz"
-            raise StandinOptionError("rate", msg)
-        check_format(self.fmt, self.compression)
-        if self.robot_map not in ROBOT_MAPS:
-            msg = f"robot_map={self.robot_map!r} must be one of {', '.join(ROBOT_MAPS)}"
-            raise StandinOptionError("robot_map", msg)
 
 
 class ExploreResult(NamedTuple):

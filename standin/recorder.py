@@ -40,7 +40,7 @@ from rosbags import rosbag1, rosbag2
 from metanav.core import topics
 from metanav.core.atomic import staged_output
 from metanav.core.errors import OutputError
-from standin.errors import StandinOptionError
+from standin.options import FORMATS, check_format  # re-exported: they were defined here
 from standin.robot import Timeline, wrap_angles
 from standin.rosmsgs import (
     BUMPER_MSG,
@@ -324,14 +324,6 @@ def messages(
 
 # -- bags ---------------------------------------------------------------------------------------
 
-#: The bag formats, and the compressions each takes (the first is the default).
-FORMATS: Mapping[str, tuple[str, ...]] = {
-    "ros1": ("none", "bz2", "lz4"),  # chunk compression
-    "ros2-sqlite3": ("none",),
-    "ros2-mcap": ("none", "zstd"),  # mcap chunk compression
-    "mcap": ("none", "zstd"),
-}
-
 #: The rosbag2 metadata version written: rosbags writes versions 8 and 9, and both store the
 #: message definitions (sqlite3 schema 4's message_definitions table; mcap schema records).
 ROSBAG2_VERSION: Literal[9] = 9
@@ -340,19 +332,6 @@ ROSBAG2_VERSION: Literal[9] = 9
 def ros_version(fmt: str) -> int:
     """1 for ROS 1 bags, 2 for the others."""
     return 1 if fmt == "ros1" else 2
-
-
-def check_format(fmt: str, compression: str) -> None:
-    """Refuse an unknown format, or a compression the format does not take."""
-    if fmt not in FORMATS:
-        msg = f"fmt={fmt!r} must be one of {', '.join(FORMATS)}"
-        raise StandinOptionError("fmt", msg)
-    if compression not in FORMATS[fmt]:
-        msg = (
-            f"compression={compression!r} does not go with fmt={fmt!r}; "
-            f"choose one of {', '.join(FORMATS[fmt])}"
-        )
-        raise StandinOptionError("compression", msg)
 
 
 class Extra(NamedTuple):

@@ -17,7 +17,6 @@ from typing import TextIO
 
 from metanav.cli._app import DEBUG, app
 from metanav.cli._flags import in_flags
-from metanav.core.atomic import StaleOutputWarning
 from metanav.core.errors import MetanavError
 
 __all__ = ["app", "console", "main"]
@@ -78,6 +77,9 @@ def _show_warning(  # noqa: PLR0917 - the signature of warnings.showwarning
     line: str | None = None,
 ) -> None:
     """Our warnings as one line, ``warning: ...``, like our errors; others as Python shows them."""
+    # Here, not at the top: metanav.core.atomic imports pyarrow, which `metanav --help` need not.
+    from metanav.core.atomic import StaleOutputWarning
+
     if issubclass(category, StaleOutputWarning):
         sys.stderr.write(f"warning: {message}\n")
         return

@@ -6,8 +6,6 @@ from typing import Annotated
 
 import typer
 
-from metanav import __version__
-
 app = typer.Typer(
     name="metanav",
     help=(
@@ -26,6 +24,8 @@ DEBUG = {"enabled": False}
 
 def _print_version(value: bool) -> None:
     if value:
+        from metanav import __version__  # importlib.metadata: only when asked
+
         typer.echo(f"metanav {__version__}")
         raise typer.Exit
 

@@ -139,7 +139,7 @@ def trial_traces_command(
 ) -> None:
     """Map real trials onto the exploration's states: OUT/trials.parquet, in the traces schema."""
     from pipeline.gap.trials import TrialsOptions, is_public_log, trials_from_bags, trials_from_logs
-    from pipeline.ingest.read import IngestOptions
+    from pipeline.ingest.options import IngestOptions
 
     if input_format not in ("auto", "bags", "logs"):
         msg = f"unknown --format {input_format!r}; choose 'auto', 'bags' or 'logs'"

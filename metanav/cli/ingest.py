@@ -19,7 +19,7 @@ from metanav.cli._options import (
     STATE_TOPIC,
     TYPESTORE,
 )
-from pipeline.ingest.read import IngestOptions, ingest
+from pipeline.ingest.options import IngestOptions
 
 _DEFAULTS = IngestOptions()
 
@@ -63,6 +63,9 @@ def ingest_command(  # noqa: PLR0917 - typer reads the parameters
     ] = _DEFAULTS.inference_topic,
 ) -> None:
     """Read recordings into OUT/poses.parquet and OUT/events.parquet."""
+    # Here, not at the top: the readers import pandas and pyarrow, which the help does not need.
+    from pipeline.ingest.read import ingest
+
     options = IngestOptions(
         pose_topic=pose_topic,
         typestore=typestore,

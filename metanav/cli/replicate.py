@@ -12,7 +12,7 @@ from agents.registry import AGENTS, PAPER_AGENTS
 from metanav.cli._app import app, say
 from metanav.cli._options import PRESET, ROOT_SEED, RUN_STEPS, SCHEDULER, WORKERS
 from metanav.core.outfolder import output_folder
-from sim.phases import HOLD, WINDOW, check_phase_options
+from sim.phase_options import HOLD, WINDOW, check_phase_options
 
 #: What a replication's folder holds; anything else in ``-o`` is refused rather than deleted.
 RESULT_CONTENTS = ("traces.parquet", "summary.json", "summary.md", "figures")

@@ -8,8 +8,7 @@ from typing import Annotated
 import typer
 
 from metanav.cli._app import app, say
-from standin.explore import ExploreConfig, synth_explore
-from standin.recorder import FORMATS
+from standin.options import FORMATS, ExploreConfig
 
 synth = typer.Typer(
     help="The robot stand-in: a continuous arena and a TurtleBot-like robot that record real bags.",
@@ -70,6 +69,10 @@ def explore_command(  # noqa: PLR0917 - typer reads the parameters
     ] = False,
 ) -> None:
     """Explore the arena with random actions and record it as a ROS bag, with ground truth."""
+    # Here, not at the top: the stand-in imports scipy, pyarrow and rosbags, which the help does
+    # not need.
+    from standin.explore import synth_explore
+
     config = ExploreConfig(
         hours=hours,
         seed=seed,

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 import typer
 
@@ -19,13 +19,14 @@ from metanav.cli._options import (
     STATE_TOPIC,
     TYPESTORE,
 )
-from metanav.core.provenance import Provenance, describe_inputs
-from metanav.core.schemas import STATES
-from pipeline.ingest.read import IngestOptions
-from pipeline.transitions.estimate import MapOptions, build_map, build_tables, transitions_from_bags
-from pipeline.transitions.fold import fold_trials
-from pipeline.transitions.steps import SegmentOptions
-from pipeline.transitions.topology import DEFAULT_SPACING
+from pipeline.ingest.options import IngestOptions
+from pipeline.transitions.options import DEFAULT_SPACING, SegmentOptions
+
+if TYPE_CHECKING:
+    from pipeline.transitions.estimate import MapOptions
+
+# The help's defaults come from light option modules above; each command imports its stages
+# (pandas, pyarrow, scipy) when it runs.
 
 _METHOD = typer.Option(
     "--method",
@@ -84,6 +85,8 @@ _INGEST = IngestOptions()
 def _options(
     method: str, spacing: float, states: int | None, seed: int, map_path: Path | None
 ) -> MapOptions:
+    from pipeline.transitions.estimate import MapOptions
+
     return MapOptions(method=method, spacing=spacing, states=states, seed=seed, map_path=map_path)
 
 
@@ -97,6 +100,10 @@ def map_command(  # noqa: PLR0917 - typer reads the parameters
     seed: Annotated[int, _SEED] = 0,
 ) -> None:
     """Build the topological map of a pose stream: OUT/states.parquet."""
+    from metanav.core.provenance import Provenance, describe_inputs
+    from metanav.core.schemas import STATES
+    from pipeline.transitions.estimate import build_map
+
     state_map = build_map(poses, _options(method, spacing, states, seed, None))
     provenance = Provenance(STATES.name, STATES.version, inputs=describe_inputs([poses]))
     path = state_map.write(out, provenance)
@@ -130,6 +137,8 @@ def estimate_command(  # noqa: PLR0917 - typer reads the parameters
     dwell_distance: Annotated[float, _DWELL_DISTANCE] = _SEG.dwell_distance,
 ) -> None:
     """Segment poses and events into actions and count the transition table."""
+    from pipeline.transitions.estimate import build_tables
+
     result = build_tables(
         poses,
         events,
@@ -196,6 +205,9 @@ def transitions_command(  # noqa: PLR0917 - typer reads the parameters
     ] = None,
 ) -> None:
     """Ingest recordings and make the map, the steps and the transition table in one go."""
+    from pipeline.transitions.estimate import transitions_from_bags
+    from pipeline.transitions.fold import fold_trials
+
     ingest_options = IngestOptions(
         pose_topic=pose_topic,
         typestore=typestore,

@@ -8,10 +8,6 @@ from typing import Annotated
 import typer
 
 from metanav.cli._app import app, say
-from metanav.core.provenance import Provenance, describe_inputs
-from metanav.core.schemas import TRANSITIONS
-from metanav.core.table import TransitionTable
-from sim.worldfile import export_world, import_world
 
 world = typer.Typer(
     help="Import and export the paper's public implementation's JSON world files.",
@@ -41,6 +37,11 @@ def import_command(
     ] = False,
 ) -> None:
     """Turn a world file into OUT/transitions.parquet (counts kept exactly)."""
+    # Imported here, as in every command: pyarrow and pandas are not needed to build the help.
+    from metanav.core.provenance import Provenance, describe_inputs
+    from metanav.core.schemas import TRANSITIONS
+    from sim.worldfile import import_world
+
     table = import_world(
         world_file,
         reset_rows=reset_row or None,
@@ -75,6 +76,9 @@ def export_command(
     out: Annotated[Path, typer.Option("-o", "--out", help="The world .json file to write.")],
 ) -> None:
     """Write a transition table as a world file of the public implementation's format."""
+    from metanav.core.table import TransitionTable
+    from sim.worldfile import export_world
+
     table = TransitionTable.read(table_dir)
     path = export_world(table, out)
     say(f"world: {path} ({table.n_states} states, {int(table.counts.sum())} transitions)")

@@ -8,9 +8,13 @@ from pathlib import Path
 
 from metanav.core import topics
 from pipeline.errors import IngestOptionError
-from pipeline.ingest.plausible import DEFAULT_MAX_SPEED
 
-__all__ = ["STAMPS", "IngestOptions"]
+__all__ = ["DEFAULT_MAX_SPEED", "STAMPS", "IngestOptions"]
+
+#: m/s: a pose reached faster is a jump (:mod:`pipeline.ingest.plausible`): faster than any
+#: ground robot this is meant for (a TurtleBot 2 drives at 0.7, a Jackal at 2, a Husky at 1).
+#: Defined here, where numpy is not imported, for the command line's help.
+DEFAULT_MAX_SPEED = 5.0
 
 #: How pose times are read (``IngestOptions.stamps``).
 STAMPS = ("auto", "header", "log")

@@ -20,11 +20,10 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from pipeline.ingest.options import DEFAULT_MAX_SPEED  # re-exported: was defined here
+
 __all__ = ["DEFAULT_MAX_SPEED", "TOLERANCE", "JumpCheck"]
 
-#: m/s: faster than any ground robot this is meant for (a TurtleBot 2 drives at 0.7, a Jackal
-#: at 2, a Husky at 1).
-DEFAULT_MAX_SPEED = 5.0
 #: m: a jump must exceed this on top of ``max_speed`` × dt.
 TOLERANCE = 0.1
 

@@ -47,7 +47,7 @@ from numpy.typing import NDArray
 from metanav.core.atomic import write_parquet_atomic
 from metanav.core.provenance import Provenance
 from metanav.core.schemas import STEPS
-from pipeline.errors import StepsOptionError
+from pipeline.transitions.options import INFER_BY, SegmentOptions  # re-exported: were defined here
 from pipeline.transitions.topology import StateMap
 
 __all__ = [
@@ -70,61 +70,8 @@ __all__ = [
 
 STEPS_FILE = "steps.parquet"
 NEVER = np.iinfo(np.int64).max
-#: What may delimit inferred actions (``SegmentOptions.infer_by``).
-INFER_BY = ("auto", "pauses", "state-changes")
 NS = 1_000_000_000
 _CHUNK = 1 << 17  # rows at a time in the large array steps
-
-
-@dataclass(frozen=True)
-class SegmentOptions:
-    """How the pose stream is cut into actions (see the module docstring)."""
-
-    infer: bool = False
-    """Ignore recorded action commands; infer every action from the displacement."""
-    smooth: float = 0.5
-    """Seconds of the centred moving average of positions on which state changes are found."""
-    settle: float = 3.0
-    """At most this many seconds before a command are averaged to read the state there."""
-    band: float = 0.003
-    """Metres: a stop without a bump this close to the boundary ahead has crossed it."""
-    dwell: float = 0.5
-    """Seconds: without an action topic, a shorter pause does not end an action (and, cut at
-    state changes, a shorter stay in a state is not one, unless ``dwell_distance`` says so)."""
-    dwell_distance: float = 0.2
-    """Metres: cut at state changes, a stay shorter than ``dwell`` is a state all the same if
-    the robot travels this far in it (a robot driving through states faster than one per
-    ``dwell``); jitter across a boundary travels a few centimetres. 0: ``dwell`` alone."""
-    rest_speed: float = 0.02
-    """Metres per second under which the base is not driving (inferred actions only)."""
-    rest_turn: float = 0.05
-    """Radians per second under which the base is not turning (inferred actions only)."""
-    infer_from: str = "heading"
-    """Inferred direction: "heading" (the base's yaw as it crosses) or "displacement"."""
-    infer_by: str = "auto"
-    """What delimits an inferred action: "pauses" (the decision layer's), "state-changes", or
-    "auto": state changes for a bag whose robot crosses states mostly without pausing."""
-
-    def __post_init__(self) -> None:
-        if self.infer_from not in ("heading", "displacement"):
-            msg = f"infer_from={self.infer_from!r} must be heading or displacement"
-            raise StepsOptionError("infer_from", msg)
-        if self.infer_by not in INFER_BY:
-            msg = f"infer_by={self.infer_by!r} must be one of {', '.join(INFER_BY)}"
-            raise StepsOptionError("infer_by", msg)
-        for name in (
-            "smooth",
-            "settle",
-            "band",
-            "dwell",
-            "dwell_distance",
-            "rest_speed",
-            "rest_turn",
-        ):
-            value = getattr(self, name)
-            if not (np.isfinite(value) and value >= 0):
-                msg = f"{name}={value!r} must be a number >= 0"
-                raise StepsOptionError(name, msg)
 
 
 def sector(dx: NDArray[np.float64], dy: NDArray[np.float64]) -> NDArray[np.int8]:

@@ -38,6 +38,7 @@ from metanav.core.poses import Poses
 from metanav.core.provenance import Provenance
 from metanav.core.states import STATES_FILE, read_states, write_states
 from pipeline.errors import MapError, MapOptionError
+from pipeline.transitions.options import DEFAULT_SPACING  # the choice: see the docstring
 
 __all__ = [
     "DEFAULT_SPACING",
@@ -51,8 +52,6 @@ __all__ = [
     "make_builder",
 ]
 
-#: Metres between centres by default (see the module docstring for the choice).
-DEFAULT_SPACING = 0.7
 _CHUNK = 1 << 17  # rows at a time in the large array steps
 METHODS = ("incremental", "even", "kmeans", "grid")
 _MAX_CELLS = 10_000_000  # cells of an even map's grid (~25 bytes each while it is made)
