@@ -20,8 +20,9 @@ The algorithm (Mnih et al. 2015, Algorithm 1), one executed transition at a time
 
 Choices where the paper is silent (each a field of :class:`DQNParams`):
 
-- Optimiser: plain SGD, learning rate 0.1. The paper's alpha = 0.1 is a learning rate; the public
-  implementation passed it to Adam, but Adam's steps are about lr per weight whatever the gradient,
+- Optimiser: plain SGD, learning rate 0.1 (SGD and Adam are torch.optim's arithmetic, written out
+  in :mod:`agents.dqn_optim` so that a run does not import torch's compiler). The paper's
+  alpha = 0.1 is a learning rate; the public implementation passed it to Adam, but Adam's steps are about lr per weight whatever the gradient,
   so 0.1 moves each weight by up to 0.1 per minibatch, two orders above Adam's usual 1e-3; for
   SGD on targets in [0, 1], 0.1 is an ordinary rate. Measured on the real arena (6400 actions,
   goal moved at 1600, 3 runs each, a quick harness): SGD at 0.1 earned 46 rewards, Adam at 0.1
@@ -82,6 +83,7 @@ import numpy as np
 
 from agents.base import AgentSetup, Decision, Inference, RewardedStates, Transition, draw, softmax
 from agents.criteria import SingleExpert
+from agents.dqn_optim import SGD, Adam
 
 if TYPE_CHECKING:
     from types import ModuleType
@@ -293,12 +295,11 @@ class DQNExpert:
         self.online = QNetwork(n_states, n_actions, p.hidden, self.generator)
         self.target = QNetwork(n_states, n_actions, p.hidden, self.generator)
         self.target.load(self.online)
+        # torch.optim's arithmetic, without torch.optim's import of the compiler (agents.dqn_optim)
         if p.optimizer == "sgd":
-            self.optimizer: torch.optim.Optimizer = th.optim.SGD(
-                self.online.parameters, lr=p.learning_rate
-            )
+            self.optimizer: SGD | Adam = SGD(self.online.parameters, lr=p.learning_rate)
         else:
-            self.optimizer = th.optim.Adam(self.online.parameters, lr=p.learning_rate)
+            self.optimizer = Adam(self.online.parameters, lr=p.learning_rate)
         self.replay = ReplayBuffer(p.replay_capacity)
         # The values of the latest inference in each state: what policy() reads.
         self._values = np.zeros((n_states, n_actions), dtype=np.float64)

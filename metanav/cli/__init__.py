@@ -5,6 +5,14 @@ Errors meant for the user (:class:`metanav.core.errors.MetanavError`) print as o
 ``error: ...``, with exit code 1, the library's argument names shown as the command's flags
 (:mod:`metanav.cli._flags`); anything else is a bug, printed as one line too unless ``--debug``
 (or ``METANAV_DEBUG=1``) asks for the traceback.
+
+Start-up (``metanav --help`` within half a second): a command module imports at its top only
+typer and light modules (option records and their defaults, the agents' names); the library work
+is imported inside each command. And the command modules do not postpone their annotations
+(``from __future__ import annotations``): typer reads every parameter's ``Annotated[...]``, and
+evaluating them from strings compiled some 370 expressions at every start, a third of the time
+``metanav --help`` took; evaluated once as the module is executed, they cost nothing extra.
+``tests/cli/test_startup.py`` checks that no help imports a heavy library.
 """
 
 from __future__ import annotations

@@ -1,7 +1,6 @@
 """The typer application every command module registers on."""
 
-from __future__ import annotations
-
+# No `from __future__ import annotations` here: see metanav.cli.
 from typing import Annotated
 
 import typer

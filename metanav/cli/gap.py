@@ -1,8 +1,7 @@
 """``metanav gap`` and ``metanav trials``: real-robot trials fed back, and the reality-gap
 report."""
 
-from __future__ import annotations
-
+# No `from __future__ import annotations` here: see metanav.cli.
 from pathlib import Path
 from typing import Annotated
 

@@ -1,7 +1,6 @@
 """``metanav ingest BAG... -o OUT_DIR``: recordings to poses.parquet and events.parquet."""
 
-from __future__ import annotations
-
+# No `from __future__ import annotations` here: see metanav.cli.
 from pathlib import Path
 from typing import Annotated
 

@@ -1,7 +1,6 @@
 """`metanav replicate` and `metanav figures`: the paper's protocol on a table, its figures."""
 
-from __future__ import annotations
-
+# No `from __future__ import annotations` here: see metanav.cli.
 from pathlib import Path
 from typing import Annotated
 
@@ -11,7 +10,6 @@ import typer
 from agents.registry import AGENTS, PAPER_AGENTS
 from metanav.cli._app import app, say
 from metanav.cli._options import PRESET, ROOT_SEED, RUN_STEPS, SCHEDULER, WORKERS
-from metanav.core.outfolder import output_folder
 from sim.phase_options import HOLD, WINDOW, check_phase_options
 
 #: What a replication's folder holds; anything else in ``-o`` is refused rather than deleted.
@@ -74,6 +72,7 @@ def replicate_command(  # noqa: PLR0917 - typer reads the parameters
     in at the end, so that a killed run leaves the old result whole; a folder another run is
     writing is refused.
     """
+    from metanav.core.outfolder import output_folder
     from sim.replicate import replicate
     from sim.summary import summary_from_traces  # scipy.stats: only when summarising
 

@@ -1,7 +1,6 @@
 """`metanav sweep`: a grid over the criteria's parameters, each point set against MB only."""
 
-from __future__ import annotations
-
+# No `from __future__ import annotations` here: see metanav.cli.
 from pathlib import Path
 from typing import Annotated
 

@@ -1,7 +1,6 @@
 """``metanav synth explore``: record the robot stand-in's exploration as a ROS bag."""
 
-from __future__ import annotations
-
+# No `from __future__ import annotations` here: see metanav.cli.
 from pathlib import Path
 from typing import Annotated
 

@@ -3,8 +3,7 @@
 Registered on the ``synth`` sub-typer of :mod:`metanav.cli.synth`.
 """
 
-from __future__ import annotations
-
+# No `from __future__ import annotations` here: see metanav.cli.
 from pathlib import Path
 from typing import Annotated
 

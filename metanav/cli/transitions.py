@@ -1,7 +1,6 @@
 """``metanav transitions|map|estimate``: recordings to the map, the steps and the table."""
 
-from __future__ import annotations
-
+# No `from __future__ import annotations` here: see metanav.cli.
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated
 
@@ -84,7 +83,7 @@ _INGEST = IngestOptions()
 
 def _options(
     method: str, spacing: float, states: int | None, seed: int, map_path: Path | None
-) -> MapOptions:
+) -> "MapOptions":
     from pipeline.transitions.estimate import MapOptions
 
     return MapOptions(method=method, spacing=spacing, states=states, seed=seed, map_path=map_path)

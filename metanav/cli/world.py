@@ -1,7 +1,6 @@
 """``metanav world import|export``: the public implementation's JSON world files."""
 
-from __future__ import annotations
-
+# No `from __future__ import annotations` here: see metanav.cli.
 from pathlib import Path
 from typing import Annotated
 
