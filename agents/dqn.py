@@ -22,9 +22,10 @@ Choices where the paper is silent (each a field of :class:`DQNParams`):
 
 - Optimiser: plain SGD, learning rate 0.1 (SGD and Adam are torch.optim's arithmetic, written out
   in :mod:`agents.dqn_optim` so that a run does not import torch's compiler). The paper's
-  alpha = 0.1 is a learning rate; the public implementation passed it to Adam, but Adam's steps are about lr per weight whatever the gradient,
-  so 0.1 moves each weight by up to 0.1 per minibatch, two orders above Adam's usual 1e-3; for
-  SGD on targets in [0, 1], 0.1 is an ordinary rate. Measured on the real arena (6400 actions,
+  alpha = 0.1 is a learning rate; the public implementation passed it to Adam, but Adam's steps
+  are about lr per weight whatever the gradient, so 0.1 moves each weight by up to 0.1 per
+  minibatch, two orders above Adam's usual 1e-3; for SGD on targets in [0, 1], 0.1 is an
+  ordinary rate. Measured on the real arena (6400 actions,
   goal moved at 1600, 3 runs each, a quick harness): SGD at 0.1 earned 46 rewards, Adam at 0.1
   30, Adam at 1e-3 144 — against 34 expected of a uniformly random policy and 212 of the softmax
   (tau = 0.05) over the exact optimal values (computed from the tables). The paper's rate leaves
