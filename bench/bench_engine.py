@@ -11,7 +11,8 @@ since on this shared 2-core machine a load above 2 slows every wall figure):
   the public implementation's 57.1 s / 56.8 s (the issue's figures; the public code is not part
   of the project) — target <= 0.057 s;
 - ``metanav replicate`` of 1 run x 10 steps, the whole process (with and without figures),
-  and ``metanav --help`` — targets 1.0 s and 0.5 s;
+  and ``metanav --help`` (and the ``--help`` of each of :data:`HELP_COMMANDS`) — targets 1.0 s
+  and 0.5 s; wall and CPU time, with the bytecode cached as in an installed metanav;
 - ``replicate --agents DQN``, 1 run x 6400, whole process against the run itself (1 vs 3 runs:
   start-up = t1 - (t3 - t1) / 2) — target start-up <= 3 s (needs torch);
 - the compiled step's own cost per agent (CPU per action in a warm process), and under ``cost
@@ -26,6 +27,7 @@ Needs ../shared/data/realisticNavWorld.json; skipped with a reason without it.
 from __future__ import annotations
 
 import os
+import resource
 import statistics
 import subprocess
 import sys
@@ -222,17 +224,51 @@ def _whole_process(args: list[str], **env: str) -> float:
     return round(statistics.median(times), 2)
 
 
+def _wall_and_cpu(args: list[str], **env: str) -> tuple[float, float]:
+    """Medians of the whole process's wall time and its CPU time (user + system, from the
+    children's rusage): on a loaded machine the CPU time is the steadier figure."""
+    walls, cpus = [], []
+    for _ in range(REPEATS):
+        before = resource.getrusage(resource.RUSAGE_CHILDREN)
+        began = time.perf_counter()
+        subprocess.run(args, env=_env(**env), check=True, capture_output=True)
+        walls.append(time.perf_counter() - began)
+        after = resource.getrusage(resource.RUSAGE_CHILDREN)
+        cpus.append(after.ru_utime + after.ru_stime - before.ru_utime - before.ru_stime)
+    return round(statistics.median(walls), 2), round(statistics.median(cpus), 2)
+
+
+#: The commands whose ``--help`` is timed, beside ``metanav --help`` (target 0.5 s each).
+HELP_COMMANDS = ("replicate", "sweep", "transitions", "ingest", "gap", "synth explore")
+
+
 def _start_up(table_dir: Path, tmp: Path, quick: bool) -> dict[str, Any]:
+    # As an installed metanav starts: with its bytecode cached (a shell that sets
+    # PYTHONDONTWRITEBYTECODE would have every process compile the project from source, ~0.1 s
+    # more per command); the first of each row's runs fills the cache, the median is of the rest.
+    cached = {"PYTHONDONTWRITEBYTECODE": "", "PYTHONPYCACHEPREFIX": str(tmp / "pycache")}
     replicate = [*METANAV, "replicate", str(table_dir), "--task", str(TASK), "--workers", "1"]
     # the paper's task without its change at 1600 (a 10-step run refuses a change past its end)
     short = tmp / "short.toml"
     short.write_text("steps = 10\ninitial_states = [0, 32]\n[reward]\nstate = 18\nvalue = 1.0\n")
     tiny = [*METANAV, "replicate", str(table_dir), "--task", str(short), "--workers", "1"]
     tiny += ["--runs", "1", "--cost", "ops", "--window", "5", "-o", str(tmp / "tiny")]
-    figures: dict[str, Any] = {
-        "help_s": _whole_process([*METANAV, "--help"]),
-        "replicate_1x10_s": _whole_process(tiny),
-        "replicate_1x10_no_figures_s": _whole_process([*tiny, "--no-figures"]),
+    figures: dict[str, Any] = {}
+    for key, args in (
+        ("help", [*METANAV, "--help"]),
+        ("replicate_1x10", tiny),
+        ("replicate_1x10_no_figures", [*tiny, "--no-figures"]),
+    ):
+        figures[f"{key}_s"], figures[f"{key}_cpu_s"] = _wall_and_cpu(args, **cached)
+    figures["help_of"] = {
+        command: dict(
+            zip(
+                ("wall_s", "cpu_s"),
+                _wall_and_cpu([*METANAV, *command.split(), "--help"], **cached),
+                strict=True,
+            )
+        )
+        for command in HELP_COMMANDS
     }
     try:
         import torch  # noqa: F401
@@ -243,13 +279,14 @@ def _start_up(table_dir: Path, tmp: Path, quick: bool) -> dict[str, Any]:
         figures["dqn"] = {"skipped": "quick run"}
         return figures
     dqn = [*replicate, "--agents", "DQN", "--no-figures", "-o", str(tmp / "dqn")]
-    one = _whole_process([*dqn, "--runs", "1"])
-    three = _whole_process([*dqn, "--runs", "3"])
+    one, one_cpu = _wall_and_cpu([*dqn, "--runs", "1"], **cached)
+    three, three_cpu = _wall_and_cpu([*dqn, "--runs", "3"], **cached)
     figures["dqn"] = {
         "one_run_s": one,
         "three_runs_s": three,
         "run_s": round((three - one) / 2, 2),
         "start_up_s": round(one - (three - one) / 2, 2),
+        "start_up_cpu_s": round(one_cpu - (three_cpu - one_cpu) / 2, 2),
     }
     return figures
 
