@@ -5,6 +5,14 @@ Errors meant for the user (:class:`metanav.core.errors.MetanavError`) print as o
 ``error: ...``, with exit code 1, the library's argument names shown as the command's flags
 (:mod:`metanav.cli._flags`); anything else is a bug, printed as one line too unless ``--debug``
 (or ``METANAV_DEBUG=1``) asks for the traceback.
+
+Start-up (``metanav --help`` within half a second): a command module imports at its top only
+typer and light modules (option records and their defaults, the agents' names); the library work
+is imported inside each command. And the command modules do not postpone their annotations
+(``from __future__ import annotations``): typer reads every parameter's ``Annotated[...]``, and
+evaluating them from strings compiled some 370 expressions at every start, a third of the time
+``metanav --help`` took; evaluated once as the module is executed, they cost nothing extra.
+``tests/cli/test_startup.py`` checks that no help imports a heavy library.
 """
 
 from __future__ import annotations
@@ -17,7 +25,6 @@ from typing import TextIO
 
 from metanav.cli._app import DEBUG, app
 from metanav.cli._flags import in_flags
-from metanav.core.atomic import StaleOutputWarning
 from metanav.core.errors import MetanavError
 
 __all__ = ["app", "console", "main"]
@@ -78,6 +85,9 @@ def _show_warning(  # noqa: PLR0917 - the signature of warnings.showwarning
     line: str | None = None,
 ) -> None:
     """Our warnings as one line, ``warning: ...``, like our errors; others as Python shows them."""
+    # Here, not at the top: metanav.core.atomic imports pyarrow, which `metanav --help` need not.
+    from metanav.core.atomic import StaleOutputWarning
+
     if issubclass(category, StaleOutputWarning):
         sys.stderr.write(f"warning: {message}\n")
         return

@@ -1,12 +1,9 @@
 """The typer application every command module registers on."""
 
-from __future__ import annotations
-
+# No `from __future__ import annotations` here: see metanav.cli.
 from typing import Annotated
 
 import typer
-
-from metanav import __version__
 
 app = typer.Typer(
     name="metanav",
@@ -26,6 +23,8 @@ DEBUG = {"enabled": False}
 
 def _print_version(value: bool) -> None:
     if value:
+        from metanav import __version__  # importlib.metadata: only when asked
+
         typer.echo(f"metanav {__version__}")
         raise typer.Exit
 

@@ -1,8 +1,7 @@
 """``metanav gap`` and ``metanav trials``: real-robot trials fed back, and the reality-gap
 report."""
 
-from __future__ import annotations
-
+# No `from __future__ import annotations` here: see metanav.cli.
 from pathlib import Path
 from typing import Annotated
 
@@ -139,7 +138,7 @@ def trial_traces_command(
 ) -> None:
     """Map real trials onto the exploration's states: OUT/trials.parquet, in the traces schema."""
     from pipeline.gap.trials import TrialsOptions, is_public_log, trials_from_bags, trials_from_logs
-    from pipeline.ingest.read import IngestOptions
+    from pipeline.ingest.options import IngestOptions
 
     if input_format not in ("auto", "bags", "logs"):
         msg = f"unknown --format {input_format!r}; choose 'auto', 'bags' or 'logs'"

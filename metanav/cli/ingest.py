@@ -1,7 +1,6 @@
 """``metanav ingest BAG... -o OUT_DIR``: recordings to poses.parquet and events.parquet."""
 
-from __future__ import annotations
-
+# No `from __future__ import annotations` here: see metanav.cli.
 from pathlib import Path
 from typing import Annotated
 
@@ -19,7 +18,7 @@ from metanav.cli._options import (
     STATE_TOPIC,
     TYPESTORE,
 )
-from pipeline.ingest.read import IngestOptions, ingest
+from pipeline.ingest.options import IngestOptions
 
 _DEFAULTS = IngestOptions()
 
@@ -63,6 +62,9 @@ def ingest_command(  # noqa: PLR0917 - typer reads the parameters
     ] = _DEFAULTS.inference_topic,
 ) -> None:
     """Read recordings into OUT/poses.parquet and OUT/events.parquet."""
+    # Here, not at the top: the readers import pandas and pyarrow, which the help does not need.
+    from pipeline.ingest.read import ingest
+
     options = IngestOptions(
         pose_topic=pose_topic,
         typestore=typestore,

@@ -1,15 +1,13 @@
 """``metanav synth explore``: record the robot stand-in's exploration as a ROS bag."""
 
-from __future__ import annotations
-
+# No `from __future__ import annotations` here: see metanav.cli.
 from pathlib import Path
 from typing import Annotated
 
 import typer
 
 from metanav.cli._app import app, say
-from standin.explore import ExploreConfig, synth_explore
-from standin.recorder import FORMATS
+from standin.options import FORMATS, ExploreConfig
 
 synth = typer.Typer(
     help="The robot stand-in: a continuous arena and a TurtleBot-like robot that record real bags.",
@@ -70,6 +68,10 @@ def explore_command(  # noqa: PLR0917 - typer reads the parameters
     ] = False,
 ) -> None:
     """Explore the arena with random actions and record it as a ROS bag, with ground truth."""
+    # Here, not at the top: the stand-in imports scipy, pyarrow and rosbags, which the help does
+    # not need.
+    from standin.explore import synth_explore
+
     config = ExploreConfig(
         hours=hours,
         seed=seed,

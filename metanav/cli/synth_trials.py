@@ -3,8 +3,7 @@
 Registered on the ``synth`` sub-typer of :mod:`metanav.cli.synth`.
 """
 
-from __future__ import annotations
-
+# No `from __future__ import annotations` here: see metanav.cli.
 from pathlib import Path
 from typing import Annotated
 
@@ -13,7 +12,6 @@ import typer
 from agents.registry import AGENTS
 from metanav.cli._app import say
 from metanav.cli.synth import synth
-from metanav.core.progress import progress_bar
 
 
 @synth.command("trials")
@@ -77,6 +75,7 @@ def record_trials_command(
 ) -> None:
     """Run an agent closed-loop on the stand-in robot and record each trial as a bag."""
     # Imported here: the agents and the robot are not needed by the other commands.
+    from metanav.core.progress import progress_bar
     from sim.task import load_task
     from standin.table_robot import trial_robot
     from standin.trials import TrialsConfig, parse_pair, read_centres, synth_trials
