@@ -24,6 +24,22 @@ directory name, not in the files; :func:`read_traces` (or
 provenance: the table and task files with their sha256, every parameter, the root seed and the
 seed scheme. The directory is written beside its final place and renamed into it at the end, so
 a failed replication leaves no partial traces.
+
+Where a run's trace goes, so that no process holds more than a few runs whatever their number:
+
+- local workers (``workers`` > 1) convert their run to Arrow and write it, as an Arrow IPC file,
+  into a scratch folder beside the staged traces (the same file system); back to this process
+  comes only its name, its row count and the run's CPU time. This process takes the runs up in
+  submission order, each memory-mapped, appends it to its agent's Parquet file as one row group
+  and deletes it: at most a window of ``4 × workers`` runs wait on disk, none in memory;
+- Dask workers may not share this file system: each returns its run's columns (compact numpy
+  arrays, ~0.6 MB for 6400 actions), which this process writes as they come back, in submission
+  order, with at most a window of 32 runs submitted and not yet written;
+- ``workers=1`` runs in this process and writes each run as it ends.
+
+The Parquet files are the same in every mode (same rows, row groups and metadata); the Parquet
+encoding itself is done here, by one writer per agent, since Parquet files cannot be spliced
+from parts written elsewhere without decoding them again.
 """
 
 from __future__ import annotations
@@ -54,7 +70,7 @@ from metanav.core.progress import progress_bar
 from metanav.core.provenance import Provenance, describe_inputs
 from metanav.core.schemas import TRACES
 from metanav.core.table import TABLE_FILE, TransitionTable
-from metanav.core.traces import FILE_SCHEMA, TRACES_DIR, replication_writer
+from metanav.core.traces import FILE_SCHEMA, TRACES_DIR, replication_staging
 from sim.errors import SimError, SimOptionError
 from sim.loop import NOT_MEASURED, run_agent
 from sim.phases import check_phase_options
@@ -130,10 +146,19 @@ def run_one(setup: _Setup, job: _Job) -> dict[str, np.ndarray]:
     )
 
 
-_Result = tuple[dict[str, np.ndarray], float]
+class _RunFile(NamedTuple):
+    """A run that a local worker wrote (an Arrow IPC file of :data:`FILE_SCHEMA` rows)."""
+
+    path: str
+    rows: int
 
 
-def _timed_run(setup: _Setup, job: _Job) -> _Result:
+#: What a job sends back: its run's columns (or the file a local worker wrote them to) and the
+#: run's CPU seconds.
+_Result = tuple[dict[str, np.ndarray] | _RunFile, float]
+
+
+def _timed_run(setup: _Setup, job: _Job) -> tuple[dict[str, np.ndarray], float]:
     """:func:`run_one` and the CPU seconds it took in its worker (a loaded machine's wall time
     says little about the runs' own cost)."""
     began = time.process_time()
@@ -218,8 +243,27 @@ def _init_worker(setup: _Setup) -> None:
     _warm_up(setup)
 
 
-def _run_in_worker(job: _Job) -> _Result:
-    return _timed_run(_WORKER_SETUP[0], job)
+def _run_to_file(job: _Job, folder: str) -> _Result:
+    """Run ``job`` in a local worker and write its trace into ``folder``; return the file."""
+    setup = _WORKER_SETUP[0]
+    columns, cpu = _timed_run(setup, job)
+    table = _to_arrow(columns, job.run, setup.root)
+    path = Path(folder) / f"run-{job.run}.agent-{setup.agents.index(job.agent)}.arrow"
+    with pa.OSFile(str(path), "wb") as sink, pa.ipc.new_file(sink, FILE_SCHEMA) as writer:
+        writer.write_table(table)
+    return _RunFile(str(path), table.num_rows), cpu
+
+
+def _take_up(payload: dict[str, np.ndarray] | _RunFile, run: int, root: int) -> pa.Table:
+    """A job's run as an Arrow table: converted here, or memory-mapped from a worker's file."""
+    if not isinstance(payload, _RunFile):
+        return _to_arrow(payload, run, root)
+    with pa.memory_map(payload.path) as source:
+        table = pa.ipc.open_file(source).read_all()
+    if table.num_rows != payload.rows:
+        msg = f"the run file {payload.path!r} holds {table.num_rows} rows, not {payload.rows}"
+        raise SimError(msg)
+    return table
 
 
 def _check(cost: str, runs: int, seed: int, workers: int | None) -> None:
@@ -270,7 +314,7 @@ _Submit = Callable[[_Job], _Pending]
 
 
 @contextmanager
-def _local(setup: _Setup, workers: int) -> Iterator[_Submit]:
+def _local(setup: _Setup, workers: int, scratch: Path) -> Iterator[_Submit]:
     if workers == 1:
         _warm_up(setup)
 
@@ -288,7 +332,7 @@ def _local(setup: _Setup, workers: int) -> Iterator[_Submit]:
         workers, mp_context=context, initializer=_init_worker, initargs=(setup,)
     )
     try:
-        yield lambda job: pool.submit(_run_in_worker, job)
+        yield lambda job: pool.submit(_run_to_file, job, str(scratch))
     except BaseException:
         pool.shutdown(wait=True, cancel_futures=True)
         raise
@@ -450,11 +494,16 @@ def replicate(
         inputs=describe_inputs([table_file, Path(task_path), *_change_tables(task)]),
         parameters=parameters,
     )
-    executor = _dask(setup, scheduler) if scheduler else _local(setup, min(workers, len(jobs)))
+
+    def executor(scratch: Path) -> contextlib.AbstractContextManager[_Submit]:
+        """Where the runs go: a Dask cluster, or local workers that leave runs in ``scratch``."""
+        return _dask(setup, scheduler) if scheduler else _local(setup, pool_size, scratch)
+
+    pool_size = min(workers, len(jobs))
     started = time.perf_counter()
     with (
-        replication_writer(Path(out_dir), names, provenance) as streams,
-        executor as submit,
+        replication_staging(Path(out_dir), names, provenance) as (streams, scratch),
+        executor(scratch) as submit,
         progress_bar(progress) as bar,
     ):
         progress_task = bar.add_task(f"{len(names)} agents × {runs} runs", total=len(jobs))
@@ -466,12 +515,14 @@ def replicate(
             # Consumed in submission order, so that each agent's file holds its runs in order
             # whichever worker finished first; the window bounds the results held in memory.
             job, future = pending.popleft()
-            columns, cpu = future.result()
+            payload, cpu = future.result()
             cpu_seconds += cpu
             upcoming = next(queue, None)
             if upcoming is not None:
                 pending.append((upcoming, submit(upcoming)))
-            streams[job.agent].write(_to_arrow(columns, job.run, seed))
+            streams[job.agent].write(_take_up(payload, job.run, seed))
+            if isinstance(payload, _RunFile):
+                Path(payload.path).unlink()
             bar.advance(progress_task)
         seconds = time.perf_counter() - started
         rows = sum(s.rows for s in streams.values())

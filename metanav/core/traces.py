@@ -31,6 +31,7 @@ __all__ = [
     "read_traces",
     "read_traces_provenance",
     "read_traces_table",
+    "replication_staging",
     "replication_writer",
     "traces_dataset",
     "traces_files",
@@ -125,6 +126,17 @@ def replication_writer(
     block is kept. The directory is built beside its place and swapped in whole at the end: a
     failed replication leaves the old traces as they were.
     """
+    with replication_staging(out_dir, agents, provenance) as (streams, _scratch):
+        yield streams
+
+
+@contextlib.contextmanager
+def replication_staging(
+    out_dir: Path, agents: Sequence[str], provenance: Provenance
+) -> Iterator[tuple[dict[str, ParquetStream], Path]]:
+    """:func:`replication_writer`, and a scratch folder beside the staged traces (on the same
+    file system, outside ``traces.parquet``), deleted with the staging whatever happens: where
+    workers leave their runs for the streams to take up."""
     provenance.schema, provenance.schema_version = TRACES.name, TRACES.version
     with staged_folder(Path(out_dir) / TRACES_DIR) as staging, contextlib.ExitStack() as files:
         streams: dict[str, ParquetStream] = {}
@@ -132,7 +144,9 @@ def replication_writer(
             path = staging / f"agent={agent}" / PART_FILE
             path.parent.mkdir()
             streams[agent] = files.enter_context(ParquetStream(path, FILE_SCHEMA, provenance))
-        yield streams
+        scratch = staging.parent / "runs"
+        scratch.mkdir()
+        yield streams, scratch
 
 
 def write_traces(table: pa.Table, path: Path, provenance: Provenance) -> Path:
