@@ -3,12 +3,14 @@
 ``traces.parquet`` (schema :data:`metanav.core.schemas.TRACES`) holds one row per step; for an
 agent, :class:`AgentCurves` holds each value column as an array of shape (runs, steps), NaN
 where a column was null or not recorded. :func:`load_curves` reads a replication's traces one
-agent at a time (each read touches that agent's partition only).
+agent at a time (each read touches that agent's partition only); :func:`curve_chunks` reads one
+agent a few runs at a time, so that a reduction over runs (the summary) holds a bounded number
+of them whatever their number.
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -16,18 +18,22 @@ import numpy as np
 import pandas as pd
 import pyarrow as pa
 import pyarrow.compute as pc
+import pyarrow.parquet as pq
 from numpy.typing import NDArray
 
 from agents.registry import canonical_order
-from metanav.core.traces import read_traces, read_traces_table
+from metanav.core.traces import PART_FILE, read_traces, read_traces_table
 from sim.errors import SimError
 
 __all__ = [
     "AgentCurves",
+    "CurveChunks",
     "RunGrid",
+    "curve_chunks",
     "curves_from_frame",
     "curves_from_table",
     "load_curves",
+    "traces_agents",
     "winner_mb",
 ]
 
@@ -156,21 +162,25 @@ def curves_from_table(agent: str, table: pa.Table) -> AgentCurves:
     )
 
 
+#: The columns that :class:`AgentCurves` are made of.
+_CURVE_COLUMNS = [
+    "run",
+    "step",
+    "reward",
+    "winner",
+    "p_mb",
+    "cost_ns",
+    "cost_ops",
+    "mc_ns",
+    "learn_ns",
+]
+
+
 def load_curves(traces: Path, agents: Sequence[str] | None = None) -> dict[str, AgentCurves]:
     """Read a replication's traces one agent at a time (each read touches its partition only)."""
 
     names = agents if agents is not None else _agents_in(traces)
-    columns = [
-        "run",
-        "step",
-        "reward",
-        "winner",
-        "p_mb",
-        "cost_ns",
-        "cost_ops",
-        "mc_ns",
-        "learn_ns",
-    ]
+    columns = _CURVE_COLUMNS
     curves: dict[str, AgentCurves] = {}
     for name in names:
         table = read_traces_table(traces, agents=[name], columns=columns)
@@ -179,6 +189,60 @@ def load_curves(traces: Path, agents: Sequence[str] | None = None) -> dict[str, 
             raise SimError(msg)
         curves[name] = curves_from_table(name, table)
     return curves
+
+
+class CurveChunks:
+    """One agent's runs in a replication's partition file, a few at a time, in run order.
+
+    Made by :func:`curve_chunks` only for a file of one row group per run (what
+    :func:`sim.replicate.replicate` writes), all runs of the same length, read from the file's
+    footer: ``n_runs`` and ``n_steps`` are known before any run is read.
+    """
+
+    def __init__(self, agent: str, path: Path, groups: list[int], n_steps: int, size: int) -> None:
+        self.agent, self.path, self.n_steps = agent, path, n_steps
+        self.n_runs = len(groups)
+        self._groups, self._size = groups, size
+
+    def __iter__(self) -> Iterator[AgentCurves]:
+        file = pq.ParquetFile(self.path)
+        columns = [c for c in _CURVE_COLUMNS if c in file.schema_arrow.names]
+        for first in range(0, len(self._groups), self._size):
+            chosen = self._groups[first : first + self._size]
+            yield curves_from_table(self.agent, file.read_row_groups(chosen, columns=columns))
+
+
+def curve_chunks(traces: Path, agent: str, runs_per_chunk: int = 10) -> CurveChunks | None:
+    """``agent``'s curves ``runs_per_chunk`` runs at a time, or None where the traces are not
+    laid out for it (a single traces file, a row group that is not one whole run, runs of
+    different lengths): :func:`load_curves` reads those whole."""
+    path = Path(traces) / f"agent={agent}" / PART_FILE
+    if not path.is_file():
+        return None
+    metadata = pq.ParquetFile(path).metadata
+    names = metadata.schema.names
+    if "run" not in names or metadata.num_row_groups == 0:
+        return None
+    column = names.index("run")
+    by_run: dict[int, int] = {}
+    lengths = set()
+    for i in range(metadata.num_row_groups):
+        group = metadata.row_group(i)
+        stats = group.column(column).statistics
+        if stats is None or not stats.has_min_max or stats.min != stats.max or stats.min in by_run:
+            return None
+        by_run[int(stats.min)] = i
+        lengths.add(group.num_rows)
+    if len(lengths) != 1:
+        return None
+    groups = [by_run[run] for run in sorted(by_run)]
+    return CurveChunks(agent, path, groups, lengths.pop(), max(1, runs_per_chunk))
+
+
+def traces_agents(traces: Path) -> list[str]:
+    """The agents of a replication's traces (or of a single traces file), in the canonical
+    order."""
+    return _agents_in(traces)
 
 
 def _agents_in(traces: Path) -> list[str]:

@@ -47,9 +47,9 @@ import dataclasses
 import itertools
 import json
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 from numpy.typing import NDArray
@@ -58,7 +58,7 @@ from scipy import stats
 from metanav.core.atomic import atomic_output, write_json_atomic
 from metanav.core.provenance import InputFile, Provenance, json_safe
 from metanav.core.traces import TRACES_DIR, read_traces_provenance
-from sim.curves import AgentCurves, load_curves
+from sim.curves import AgentCurves, curve_chunks, load_curves, traces_agents
 from sim.errors import SimError
 from sim.phases import HOLD, THRESHOLD, WINDOW, phase_timing, rule_text, smoothed_share
 
@@ -116,69 +116,175 @@ def _ratio(value: dict[str, Any] | None, reference: dict[str, Any] | None) -> fl
     return float(value["mean"] / reference["mean"])
 
 
-def _per_inference(curves: AgentCurves) -> dict[str, float | None]:
-    """Mean measured cost of one inference of each expert (s) and of one arbitration (s)."""
-    out: dict[str, float | None] = {}
-    for expert, mask in (
-        ("MB", curves.winner_mb == 1.0),
-        (curves.other_expert, curves.winner_mb == 0.0),
-    ):
-        cost = curves.cost_ns[mask]
-        cost = cost[~np.isnan(cost)]
-        out[f"{expert}_s"] = float(cost.mean() / 1e9) if len(cost) else None
-    mc = curves.mc_ns[~np.isnan(curves.mc_ns)]
-    out["MC_s"] = float(mc.mean() / 1e9) if len(mc) else None
-    return out
+class _AgentReduction:
+    """One agent's part of the summary, reduced a chunk of runs at a time.
+
+    What the summary needs of an agent's (runs, steps) curves is either per run (totals, first
+    rewards: one value per run), per step summed over runs (the MB share's counts), or a sum over
+    all steps (each expert's inference cost), so only one chunk's curves are held at once. The
+    figures are those of the whole curves at once, bit for bit: per-run values are the same rows
+    in the same (run) order; the summed "MB won" values are 0 or 1 and the summed costs whole
+    nanoseconds, whose float sums are exact (below 2**53) in any order.
+    """
+
+    def __init__(self, changes: Sequence[int], bounds: Sequence[int]) -> None:
+        self.changes, self.bounds = list(changes), list(bounds)
+        self.n_runs = self.n_steps = 0
+        self.per_run: dict[str, list[NDArray[np.float64]]] = {}
+        self.others: set[str] = set()
+        self.cost_sums: dict[str, list[float]] = {"MB": [0.0, 0], "other": [0.0, 0], "MC": [0.0, 0]}
+        segments = len(bounds) - 1
+        self.recorded: list[NDArray[np.int64] | None] = [None] * segments
+        self.mb_won: list[NDArray[np.float64] | None] = [None] * segments
+        self.firsts: list[list[NDArray[np.int64]]] = [[] for _ in range(segments)]
+        self.without = [0] * segments
+
+    def _per_run(self, key: str, values: NDArray[np.float64]) -> None:
+        self.per_run.setdefault(key, []).append(values)
+
+    def add(self, c: AgentCurves) -> None:
+        """Take in the runs of ``c`` (later chunks hold later runs)."""
+        self.n_runs += c.n_runs
+        self.n_steps = c.n_steps
+        self._per_run("reward", _total(c.reward))
+        for i, at in enumerate(self.changes):
+            self._per_run(f"reward@{i}", _total(c.reward, at))
+            self._per_run(f"cost_s@{i}", _total(c.cost_ns, at) / 1e9)
+            self._per_run(f"cost_ops@{i}", _total(c.cost_ops, at))
+        self._per_run("cost_s", _total(c.cost_ns) / 1e9)
+        self._per_run("cost_ops", _total(c.cost_ops))
+        self._per_run("mc_s", _total(c.mc_ns) / 1e9)
+        self._per_run("learn_s", _total(c.learn_ns) / 1e9)
+        if (c.winner_mb == 0.0).any():  # else other_expert is the default, not a winner seen
+            self.others.update(c.other_expert.split("/"))
+        for key, values in (
+            ("MB", c.cost_ns[c.winner_mb == 1.0]),
+            ("other", c.cost_ns[c.winner_mb == 0.0]),
+            ("MC", c.mc_ns),
+        ):
+            measured = values[~np.isnan(values)]
+            self.cost_sums[key][0] += float(measured.sum())
+            self.cost_sums[key][1] += len(measured)
+        for k, (start, end) in enumerate(itertools.pairwise(self.bounds)):
+            winner_mb = c.winner_mb[:, start:end]
+            recorded = (~np.isnan(winner_mb)).sum(axis=0)
+            won = np.nansum(winner_mb, axis=0)
+            seen, total = self.recorded[k], self.mb_won[k]
+            self.recorded[k] = recorded if seen is None else seen + recorded
+            self.mb_won[k] = won if total is None else total + won
+            paid = c.reward[:, start:end] > 0
+            found = paid.any(axis=1)
+            self.firsts[k].append(paid.argmax(axis=1)[found] + start)
+            self.without[k] += int((~found).sum())
+
+    def values(self, key: str) -> NDArray[np.float64]:
+        """A per-run value of every run taken in, in run order."""
+        return np.concatenate(self.per_run[key])
+
+    def entry(self) -> dict[str, Any]:
+        """The agent's entry of ``summary["agents"]`` (without ``ratio_to_MB``)."""
+        n = range(len(self.changes))
+        return {
+            "runs": self.n_runs,
+            "steps": self.n_steps,
+            "reward": {
+                "at_change": [_stat(self.values(f"reward@{i}")) for i in n],
+                "end": _stat(self.values("reward")),
+            },
+            "cost_s": {
+                "at_change": [_stat(self.values(f"cost_s@{i}")) for i in n],
+                "end": _stat(self.values("cost_s")),
+            },
+            "cost_ops": {
+                "at_change": [_stat(self.values(f"cost_ops@{i}")) for i in n],
+                "end": _stat(self.values("cost_ops")),
+            },
+            "mc_s": {"end": _stat(self.values("mc_s"))},
+            "learn_s": {"end": _stat(self.values("learn_s"))},
+            "per_inference": self._per_inference(),
+        }
+
+    def _per_inference(self) -> dict[str, float | None]:
+        """Mean measured cost of one inference of each expert (s) and of one arbitration (s)."""
+        other = "/".join(sorted(self.others)) or "MF"
+        out: dict[str, float | None] = {}
+        for name, key in (("MB", "MB"), (other, "other"), ("MC", "MC")):
+            total, count = self.cost_sums[key]
+            out[f"{name}_s"] = float(total / count / 1e9) if count else None
+        return out
+
+    def phases(self, window: int, threshold: float, hold: int) -> list[dict[str, Any]]:
+        """The phase timing of each segment (see the module docstring)."""
+        segments = []
+        for k, (start, end) in enumerate(itertools.pairwise(self.bounds)):
+            recorded, won = self.recorded[k], self.mb_won[k]
+            assert recorded is not None and won is not None, "no runs taken in"
+            # sim.phases.mb_share of all runs; a 1-D share is its own mb_share, so the phase
+            # functions get it as one "run"
+            mb_share = np.where(recorded > 0, won / np.maximum(recorded, 1), 0.0)
+            share = smoothed_share(mb_share, window)
+            firsts = np.concatenate(self.firsts[k])
+            median_first = float(np.median(firsts)) if len(firsts) else None
+            mb_leads, mf_takes = phase_timing(
+                mb_share, start, window=window, threshold=threshold, hold=hold
+            )
+            length = end - start
+            first_at = length if median_first is None else int(median_first) - start
+            segments.append(
+                {
+                    "start": start,
+                    "end": end,
+                    "first_reward": {
+                        "median": median_first,
+                        "mean": float(firsts.mean()) if len(firsts) else None,
+                        "runs_without": self.without[k],
+                        "since_start_median": None
+                        if median_first is None
+                        else median_first - start,
+                    },
+                    "mb_leads": mb_leads,
+                    "mb_leads_since_start": None if mb_leads is None else mb_leads - start,
+                    "mf_takes_over": mf_takes,
+                    "mf_takes_over_since_start": None if mf_takes is None else mf_takes - start,
+                    "mb_share": {
+                        "before_first_reward": _mean_between(share, 0, first_at),
+                        "mb_leading": None
+                        if mb_leads is None
+                        else _mean_between(
+                            share,
+                            mb_leads - start,
+                            length if mf_takes is None else mf_takes - start,
+                        ),
+                        "after_mf_takes_over": None
+                        if mf_takes is None
+                        else _mean_between(share, mf_takes - start, length),
+                    },
+                }
+            )
+        return segments
 
 
 def _mean_between(share: NDArray[np.float64], lo: int, hi: int) -> float | None:
     return float(np.mean(share[lo:hi])) if hi > lo else None
 
 
-def _phases(
-    curves: AgentCurves, bounds: Sequence[int], window: int, threshold: float, hold: int
-) -> list[dict[str, Any]]:
-    segments = []
-    for start, end in itertools.pairwise(bounds):
-        winner_mb = curves.winner_mb[:, start:end]
-        share = smoothed_share(winner_mb, window)
-        paid = curves.reward[:, start:end] > 0
-        found = paid.any(axis=1)
-        firsts = paid.argmax(axis=1)[found] + start
-        median_first = float(np.median(firsts)) if len(firsts) else None
-        mb_leads, mf_takes = phase_timing(
-            winner_mb, start, window=window, threshold=threshold, hold=hold
-        )
-        length = end - start
-        first_at = length if median_first is None else int(median_first) - start
-        segments.append(
-            {
-                "start": start,
-                "end": end,
-                "first_reward": {
-                    "median": median_first,
-                    "mean": float(firsts.mean()) if len(firsts) else None,
-                    "runs_without": int((~found).sum()),
-                    "since_start_median": None if median_first is None else median_first - start,
-                },
-                "mb_leads": mb_leads,
-                "mb_leads_since_start": None if mb_leads is None else mb_leads - start,
-                "mf_takes_over": mf_takes,
-                "mf_takes_over_since_start": None if mf_takes is None else mf_takes - start,
-                "mb_share": {
-                    "before_first_reward": _mean_between(share, 0, first_at),
-                    "mb_leading": None
-                    if mb_leads is None
-                    else _mean_between(
-                        share, mb_leads - start, length if mf_takes is None else mf_takes - start
-                    ),
-                    "after_mf_takes_over": None
-                    if mf_takes is None
-                    else _mean_between(share, mf_takes - start, length),
-                },
-            }
-        )
-    return segments
+class _Runs(Protocol):
+    """One agent's curves in chunks of runs, in run order, and their number of steps."""
+
+    @property
+    def n_steps(self) -> int: ...
+
+    def __iter__(self) -> Iterator[AgentCurves]: ...
+
+
+class _Whole:
+    """An agent's curves held whole: one chunk."""
+
+    def __init__(self, curves: AgentCurves) -> None:
+        self.curves, self.n_steps = curves, curves.n_steps
+
+    def __iter__(self) -> Iterator[AgentCurves]:
+        yield self.curves
 
 
 def summarize(
@@ -191,35 +297,39 @@ def summarize(
     parameters: Mapping[str, Any] | None = None,
 ) -> dict[str, Any]:
     """The summary of a replication (see the module docstring for every definition)."""
-    if not curves:
+    whole = {name: _Whole(c) for name, c in curves.items()}
+    return _summarize_runs(
+        whole, changes, window=window, threshold=threshold, hold=hold, parameters=parameters
+    )
+
+
+def _summarize_runs(
+    runs: Mapping[str, _Runs],
+    changes: Sequence[int],
+    *,
+    window: int,
+    threshold: float,
+    hold: int,
+    parameters: Mapping[str, Any] | None,
+) -> dict[str, Any]:
+    """:func:`summarize` of each agent's curves read a chunk of runs at a time."""
+    if not runs:
         msg = "no traces to summarise; run `metanav replicate` first"
         raise SimError(msg)
-    n_steps = max(c.n_steps for c in curves.values())
+    n_steps = max(r.n_steps for r in runs.values())
     changes = sorted({int(at) for at in changes if 0 < int(at) < n_steps})  # one per step
     bounds = [0, *changes, n_steps]
     agents: dict[str, dict[str, Any]] = {}
     finals: dict[str, NDArray[np.float64]] = {}
-    for name, c in curves.items():
-        finals[name] = _total(c.reward)
-        agents[name] = {
-            "runs": c.n_runs,
-            "steps": c.n_steps,
-            "reward": {
-                "at_change": [_stat(_total(c.reward, at)) for at in changes],
-                "end": _stat(finals[name]),
-            },
-            "cost_s": {
-                "at_change": [_stat(_total(c.cost_ns, at) / 1e9) for at in changes],
-                "end": _stat(_total(c.cost_ns) / 1e9),
-            },
-            "cost_ops": {
-                "at_change": [_stat(_total(c.cost_ops, at)) for at in changes],
-                "end": _stat(_total(c.cost_ops)),
-            },
-            "mc_s": {"end": _stat(_total(c.mc_ns) / 1e9)},
-            "learn_s": {"end": _stat(_total(c.learn_ns) / 1e9)},
-            "per_inference": _per_inference(c),
-        }
+    phases: dict[str, list[dict[str, Any]]] = {}
+    for name, chunks in runs.items():
+        reduction = _AgentReduction(changes, bounds)
+        for chunk in chunks:
+            reduction.add(chunk)
+        agents[name] = reduction.entry()
+        finals[name] = reduction.values("reward")
+        if name.startswith("MC") and name != "MC-Rnd":  # a coin flip has no phases
+            phases[name] = reduction.phases(window, threshold, hold)
     reference = agents.get(_REFERENCE)
     for entry in agents.values():
         entry["ratio_to_MB"] = {
@@ -244,11 +354,6 @@ def summarize(
                     "n_b": len(finals[b]),
                 }
             )
-    phases = {
-        name: _phases(c, bounds, window, threshold, hold)
-        for name, c in curves.items()
-        if name.startswith("MC") and name != "MC-Rnd"  # a coin flip has no phases
-    }
     return json_safe(
         {
             "steps": n_steps,
@@ -414,10 +519,17 @@ def summary_from_traces(out_dir: Path, *, window: int = WINDOW, hold: int = HOLD
     parameters = dict(provenance.parameters)
     parameters["wall_seconds"] = provenance.summary.get("wall_seconds")
     parameters["cpu_seconds_runs"] = provenance.summary.get("cpu_seconds_runs")
-    summary = summarize(
-        load_curves(traces),
+    # Each agent a few runs at a time (its partition's row groups), so memory does not grow with
+    # the number of runs; traces in another layout (a single file) are read whole, per agent.
+    runs: dict[str, _Runs] = {}
+    for name in traces_agents(traces):
+        chunks = curve_chunks(traces, name)
+        runs[name] = chunks if chunks is not None else _Whole(load_curves(traces, [name])[name])
+    summary = _summarize_runs(
+        runs,
         parameters.get("change_steps", []),
         window=window,
+        threshold=THRESHOLD,
         hold=hold,
         parameters=parameters,
     )
