@@ -85,6 +85,8 @@ PAPER_FIGURES: dict[str, Any] = {
 }
 
 _REFERENCE = "MB"
+#: Runs of one agent read at once by :func:`summary_from_traces` (~0.5 MB each at 6400 steps).
+RUNS_PER_CHUNK = 10
 _RANK_TESTS = (("MC-EC", "MB"), ("MC-EC", "MC-Rnd"), ("MF", "MB"))
 
 
@@ -523,7 +525,7 @@ def summary_from_traces(out_dir: Path, *, window: int = WINDOW, hold: int = HOLD
     # the number of runs; traces in another layout (a single file) are read whole, per agent.
     runs: dict[str, _Runs] = {}
     for name in traces_agents(traces):
-        chunks = curve_chunks(traces, name)
+        chunks = curve_chunks(traces, name, RUNS_PER_CHUNK)
         runs[name] = chunks if chunks is not None else _Whole(load_curves(traces, [name])[name])
     summary = _summarize_runs(
         runs,
