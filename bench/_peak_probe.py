@@ -2,10 +2,10 @@
 bench._peak_probe``).
 
 ``replicate TABLE TASK OUT RUNS WORKERS`` runs the paper's four agents (``cost ops``, seed 0)
-into ``OUT``; ``summary OUT`` summarises ``OUT``'s traces (``summary.json``). Prints one JSON
-line: the wall and CPU seconds, this process's peak resident memory (``parent_peak_mb``,
-VmHWM: a fresh process, so nothing measured before counts) and the largest peak of its worker
-processes (``worker_peak_mb``, ``RUSAGE_CHILDREN``: the waited-for children, i.e. the pool's
+into ``OUT``; ``summary OUT`` summarises ``OUT``'s traces (``summary.json``); ``figures OUT``
+draws its figures. Prints one JSON line: the wall and CPU seconds, this process's peak
+resident memory (``parent_peak_mb``, VmHWM: a fresh process, so nothing measured before
+counts) and the largest peak of its worker processes (``worker_peak_mb``, ``RUSAGE_CHILDREN``: the waited-for children, i.e. the pool's
 workers once it has shut down).
 """
 
@@ -45,8 +45,14 @@ def main(argv: list[str]) -> int:
         from sim.summary import summary_from_traces
 
         summary_from_traces(Path(argv[1]))
+    elif argv[0] == "figures":
+        from sim.figures import figures_from_traces
+
+        figures_from_traces(Path(argv[1]))
     else:
-        print(f"error: unknown step {argv[0]!r}; give replicate or summary", file=sys.stderr)
+        print(
+            f"error: unknown step {argv[0]!r}; give replicate, summary or figures", file=sys.stderr
+        )
         return 1
     children = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024
     figures.update(

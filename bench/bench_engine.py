@@ -7,6 +7,9 @@ since on this shared 2-core machine a load above 2 slows every wall figure):
   ops``, 2 local workers — wall and the workers' CPU, and the peak memory of the parent
   process; the same once on a 2-worker local Dask cluster, with its traces compared to the
   local ones (target <= 20 s wall);
+- the protocol's peak memory for 10, 50 and 100 runs (``quick``: 10 and 20) x the four paper
+  agents x 6400 actions, 2 local workers, each step in a fresh process (``bench._peak_probe``):
+  the replicating process and its workers, then the summary, then the figures;
 - one MB-only 3200-action run, marginal (in a warm process, one worker), both presets, against
   the public implementation's 57.1 s / 56.8 s (the issue's figures; the public code is not part
   of the project) — target <= 0.057 s;
@@ -25,7 +28,9 @@ Needs ../shared/data/realisticNavWorld.json; skipped with a reason without it.
 
 from __future__ import annotations
 
+import json
 import os
+import shutil
 import statistics
 import subprocess
 import sys
@@ -96,6 +101,38 @@ def _protocol(table_dir: Path, tmp: Path, runs: int) -> dict[str, Any]:
         "us_per_action_cpu": round(statistics.median(cpus) / (runs * 4 * 6400) * 1e6, 2),
         "parent_peak_mb": round(peak_mb(), 1),
     }
+
+
+def _protocol_memory(table_dir: Path, tmp: Path, quick: bool) -> dict[str, Any]:
+    """Peak resident memory (MB) of the protocol's steps, each in a fresh process, by runs.
+
+    One measurement per size: a peak varies by a few MB between repeats, and the 100-run
+    protocol is the longest row of this benchmark.
+    """
+    probe = [sys.executable, "-m", "bench._peak_probe"]
+    figures: dict[str, Any] = {}
+    for runs in (10, 20) if quick else (10, 50, 100):
+        out = tmp / f"memory{runs}"
+        row: dict[str, Any] = {}
+        steps = {
+            "replicate": [str(table_dir), str(TASK), str(out), str(runs), "2"],
+            "summary": [str(out)],
+            "figures": [str(out)],
+        }
+        for step, args in steps.items():
+            done = subprocess.run(
+                [*probe, step, *args], env=_env(), check=True, capture_output=True, text=True
+            )
+            row[step] = json.loads(done.stdout.strip().splitlines()[-1])
+        print(
+            f"   memory, {runs} runs: replicate {row['replicate']['parent_peak_mb']} MB "
+            f"(workers {row['replicate']['worker_peak_mb']} MB), summary "
+            f"{row['summary']['parent_peak_mb']} MB, figures {row['figures']['parent_peak_mb']} MB",
+            flush=True,
+        )
+        figures[str(runs)] = row
+        shutil.rmtree(out)
+    return figures
 
 
 def _dask_protocol(table_dir: Path, tmp: Path, runs: int) -> dict[str, Any]:
@@ -314,6 +351,7 @@ def run(quick: bool = False) -> dict[str, Any]:
         figures["mc_overhead_wall"] = _mc_overhead(table, task)
         figures["protocol_local_2_workers"] = _protocol(table_dir, tmp, runs)
         figures["protocol_dask_2_workers"] = _dask_protocol(table_dir, tmp, runs)
+        figures["protocol_peak_memory_mb"] = _protocol_memory(table_dir, tmp, quick)
         figures["start_up"] = _start_up(table_dir, tmp, quick)
     figures["identical_traces"] = _identical(quick)
     figures["load_end"] = _load()
