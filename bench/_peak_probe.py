@@ -5,8 +5,8 @@ bench._peak_probe``).
 into ``OUT``; ``summary OUT`` summarises ``OUT``'s traces (``summary.json``); ``figures OUT``
 draws its figures. Prints one JSON line: the wall and CPU seconds, this process's peak
 resident memory (``parent_peak_mb``, VmHWM: a fresh process, so nothing measured before
-counts) and the largest peak of its worker processes (``worker_peak_mb``, ``RUSAGE_CHILDREN``: the waited-for children, i.e. the pool's
-workers once it has shut down).
+counts) and the largest peak of its worker processes (``worker_peak_mb``,
+``RUSAGE_CHILDREN``: the waited-for children, i.e. the pool's workers once it has shut down).
 """
 
 from __future__ import annotations
