@@ -53,7 +53,6 @@ from typing import Any, Protocol
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy import stats
 
 from metanav.core.atomic import atomic_output, write_json_atomic
 from metanav.core.provenance import InputFile, Provenance, json_safe
@@ -100,9 +99,26 @@ def _stat(values: NDArray[np.float64]) -> dict[str, Any] | None:
     if n == 0:
         return None
     mean = float(values.mean())
-    sd = float(values.std(ddof=1)) if n > 1 else math.nan
-    half = float(stats.t.ppf(0.975, n - 1)) * sd / math.sqrt(n) if n > 1 else math.nan
+    if n < 2:
+        return {"mean": mean, "sd": math.nan, "ci95": [math.nan, math.nan], "n": n}
+    from scipy import stats  # here, not at the top: its import is ~1 s of a short run's start
+
+    sd = float(values.std(ddof=1))
+    half = float(stats.t.ppf(0.975, n - 1)) * sd / math.sqrt(n)
     return {"mean": mean, "sd": sd, "ci95": [mean - half, mean + half], "n": n}
+
+
+def _rank_test(
+    a: NDArray[np.float64], b: NDArray[np.float64]
+) -> tuple[float, float] | tuple[None, None]:
+    """Two-sided Mann-Whitney U and its p-value; (None, None) under 2 runs on either side, where
+    the test can say nothing (one run against one always gives p = 1)."""
+    if min(len(a), len(b)) < 2:
+        return None, None
+    from scipy import stats
+
+    test = stats.mannwhitneyu(a, b, alternative="two-sided")
+    return float(test.statistic), float(test.pvalue)
 
 
 def _total(values: NDArray[np.float64], upto: int | None = None) -> NDArray[np.float64]:
@@ -341,15 +357,15 @@ def _summarize_runs(
     tests = []
     for a, b in _RANK_TESTS:
         if a in finals and b in finals:
-            test = stats.mannwhitneyu(finals[a], finals[b], alternative="two-sided")
+            u, p = _rank_test(finals[a], finals[b])
             tests.append(
                 {
                     "a": a,
                     "b": b,
                     "on": "final cumulative reward",
                     "alternative": "two-sided",
-                    "U": float(test.statistic),
-                    "p": float(test.pvalue),
+                    "U": u,
+                    "p": p,
                     "median_a": float(np.median(finals[a])),
                     "median_b": float(np.median(finals[b])),
                     "n_a": len(finals[a]),
