@@ -78,3 +78,76 @@ def export_command(
     table = TransitionTable.read(table_dir)
     path = export_world(table, out)
     say(f"world: {path} ({table.n_states} states, {int(table.counts.sum())} transitions)")
+
+
+@world.command("tile")
+def tile_command(  # noqa: PLR0917 - typer reads the parameters
+    table_dir: Annotated[
+        Path,
+        typer.Argument(help="The table to tile: a folder, transitions.parquet or world .json."),
+    ],
+    task: Annotated[
+        Path,
+        typer.Option(
+            "--task", help="The task to lay on the copies (e.g. data/tasks/paper_real_arena.toml)."
+        ),
+    ],
+    copies: Annotated[
+        int, typer.Option("--copies", help="How many copies of the table, in a row west to east.")
+    ],
+    out: Annotated[
+        Path,
+        typer.Option(
+            "-o", "--out", help="Folder for transitions.parquet, task.toml and swapK/ tables."
+        ),
+    ],
+    goal_copy: Annotated[
+        int | None,
+        typer.Option(
+            "--goal-copy", help="The copy the task's changes go to [default: 1, or 0 alone]."
+        ),
+    ] = None,
+    east: Annotated[
+        int | None,
+        typer.Option("--east", help="Border state whose +x bumps lead east [default: picked]."),
+    ] = None,
+    west: Annotated[
+        int | None,
+        typer.Option("--west", help="Border state whose -x bumps lead west [default: picked]."),
+    ] = None,
+    corridor_count: Annotated[
+        int, typer.Option("--corridor-count", help="Counts moved from each bump to a corridor.")
+    ] = 4,
+) -> None:
+    """Lay N copies of a table in a row, joined by corridors, with its task (docs/scaling.md).
+
+    The initial states and the first reward are in copy 0; the task's changes (a moved reward, a
+    block) in the goal copy; tables the task swaps in are tiled the same way. Each corridor moves
+    a few of a border state's wall bumps to the neighbouring copy, so every state keeps the
+    table's statistics. A big world is big: 100 copies of 38 states hold ~1 GB of counts.
+    """
+    from sim.task import load_task, read_any_table  # here: keeps `metanav --help` fast
+    from sim.tiling import tile_world, write_tiled
+
+    table = read_any_table(table_dir)
+    task_spec = load_task(task)
+    tiled = tile_world(
+        table,
+        task_spec,
+        copies,
+        goal_copy=goal_copy,
+        east=east,
+        west=west,
+        corridor_count=corridor_count,
+    )
+    inputs = [table_dir, task, *(c.table for c in task_spec.changes if c.table is not None)]
+    path = write_tiled(tiled, out, inputs=inputs)
+    say(f"task: {path}")
+    corridor = tiled.corridor
+    say(
+        f"{tiled.copies} copies x {tiled.states_per_copy} states = {tiled.table.n_states} states; "
+        f"corridors {corridor.east} -> {corridor.west} ({corridor.count} counts each way); "
+        f"changes in copy {tiled.goal_copy}"
+    )
+    far = ", ".join(f"{s}: {d}" for s, d in tiled.distances.items())
+    say(f"fewest actions from the initial states to each goal: {far}")
