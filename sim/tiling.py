@@ -78,7 +78,7 @@ class Corridor(NamedTuple):
 
     east: int  #: the state whose +x bumps lead into the next copy's ``west``
     west: int  #: the state whose -x bumps lead back into the previous copy's ``east``
-    count: int  #: counts moved from each bump to the corridor
+    moved: int  #: counts moved from each bump to the corridor
 
 
 @dataclass(frozen=True)
@@ -159,7 +159,8 @@ def pick_corridor(
         avoid = resets if west is None else resets | {west}
         east = next(iter(_bump_order(first.counts, EAST, avoid)), None)
     if west is None:
-        west = next(iter(_bump_order(first.counts, WEST, resets | {east})), None)
+        avoid = resets if east is None else resets | {east}
+        west = next(iter(_bump_order(first.counts, WEST, avoid)), None)
     if east is None or west is None:
         msg = "no state of the table bumps moving +x and -x; give east= and west= border states"
         raise SimOptionError("east" if east is None else "west", msg)
@@ -176,7 +177,7 @@ def pick_corridor(
                     "corridor_count or choose another border state"
                 )
                 raise SimOptionError("corridor_count", msg)
-    return Corridor(east=east, west=west, count=corridor_count)
+    return Corridor(east=east, west=west, moved=corridor_count)
 
 
 def _stretches(task: Task, n_tables: int, offset: int, goal: int) -> list[set[int]]:
@@ -227,7 +228,7 @@ def _tile_counts(
                 raise TaskError(msg)
             else:
                 counts[state, :, block_of(c, n)] = donor.counts[row]
-    k = corridor.count
+    k = corridor.moved
     for c in range(copies - 1):
         e, w = c * n + corridor.east, (c + 1) * n + corridor.west
         counts[e, EAST, e] -= k

@@ -104,27 +104,28 @@ def tile_command(  # noqa: PLR0917 - typer reads the parameters
     goal_copy: Annotated[
         int | None,
         typer.Option(
-            "--goal-copy", help="The copy the task's changes go to [default: 1, or 0 alone]."
+            "--goal-copy", help="The copy the task's changes go to (default: 1; 0 with one copy)."
         ),
     ] = None,
     east: Annotated[
         int | None,
-        typer.Option("--east", help="Border state whose +x bumps lead east [default: picked]."),
+        typer.Option("--east", help="Border state whose +x bumps lead east (default: picked)."),
     ] = None,
     west: Annotated[
         int | None,
-        typer.Option("--west", help="Border state whose -x bumps lead west [default: picked]."),
+        typer.Option("--west", help="Border state whose -x bumps lead west (default: picked)."),
     ] = None,
     corridor_count: Annotated[
         int, typer.Option("--corridor-count", help="Counts moved from each bump to a corridor.")
     ] = 4,
 ) -> None:
-    """Lay N copies of a table in a row, joined by corridors, with its task (docs/scaling.md).
+    """Lay N copies of a table in a row, joined by corridors, with its task.
 
-    The initial states and the first reward are in copy 0; the task's changes (a moved reward, a
-    block) in the goal copy; tables the task swaps in are tiled the same way. Each corridor moves
-    a few of a border state's wall bumps to the neighbouring copy, so every state keeps the
-    table's statistics. A big world is big: 100 copies of 38 states hold ~1 GB of counts.
+    The start and the first reward are in copy 0, the task's changes (a moved
+    reward, a block) in the goal copy; tables the task swaps in are tiled alike.
+    A corridor moves a few of a border state's wall bumps to the next copy, so
+    each state keeps the table's statistics. Design: docs/scaling.md. A big
+    world is big: 100 copies of 38 states hold ~1 GB of counts.
     """
     from sim.task import load_task, read_any_table  # here: keeps `metanav --help` fast
     from sim.tiling import tile_world, write_tiled
@@ -146,7 +147,7 @@ def tile_command(  # noqa: PLR0917 - typer reads the parameters
     corridor = tiled.corridor
     say(
         f"{tiled.copies} copies x {tiled.states_per_copy} states = {tiled.table.n_states} states; "
-        f"corridors {corridor.east} -> {corridor.west} ({corridor.count} counts each way); "
+        f"corridors {corridor.east} -> {corridor.west} ({corridor.moved} counts each way); "
         f"changes in copy {tiled.goal_copy}"
     )
     far = ", ".join(f"{s}: {d}" for s, d in tiled.distances.items())

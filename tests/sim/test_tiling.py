@@ -60,7 +60,7 @@ def test_three_copies_of_a_tiny_table_by_hand(tiny: tuple[Path, Path], tmp_path:
     table_dir, task_file = tiny
     first, task = TransitionTable.read(table_dir), load_task(task_file)
     world = tile_world(first, task, 3, corridor_count=2)
-    assert world.corridor == Corridor(east=2, west=0, count=2)  # the walls that bump most
+    assert world.corridor == Corridor(east=2, west=0, moved=2)  # the walls that bump most
     assert (world.goal_copy, world.states_per_copy) == (1, 4)
     c = world.table.counts
     assert c.shape == (12, 8, 12)
@@ -100,7 +100,7 @@ def test_three_copies_of_a_tiny_table_by_hand(tiny: tuple[Path, Path], tmp_path:
     assert again_task.changes[1].table == (out / "swap1").resolve()
     provenance = read_provenance(out / "transitions.parquet", "transitions", 1)
     assert provenance.parameters["copies"] == 3
-    assert provenance.parameters["corridor"] == {"east": 2, "west": 0, "count": 2}
+    assert provenance.parameters["corridor"] == {"east": 2, "west": 0, "moved": 2}
     assert len(provenance.inputs) == 2
 
 
@@ -112,8 +112,8 @@ def test_the_goal_copy_and_given_borders(tiny: tuple[Path, Path]) -> None:
     assert world.distances[11] == 9  # two corridors: 0 1 2 | 4 5 6 | 8 9 10 11
     with pytest.raises(SimOptionError, match=r"east=1 is a reset-encoding row"):
         tile_world(first, task, 2, east=1)
-    with pytest.raises(SimOptionError, match=r"east=3 bumps 0 times moving action 0"):
-        tile_world(first, task, 2, east=3)
+    with pytest.raises(SimOptionError, match=r"east=0 bumps 0 times moving action 0"):
+        tile_world(first, task, 2, east=0)
     with pytest.raises(SimOptionError, match=r"goal_copy=3 must be a copy, 0\.\.2"):
         tile_world(first, task, 3, goal_copy=3)
     with pytest.raises(SimOptionError, match=r"copies=0 must be an integer >= 1"):
@@ -130,7 +130,7 @@ def test_one_copy_of_the_real_arena_is_the_real_arena() -> None:
     assert (world.table.reset_rows, world.swaps[0].reset_rows) == ((18,), (34,))
     assert [ch.move_reward for ch in world.task.changes] == [34, None]
     # on the real arena the corridor goes through 31's east wall and 0's west wall
-    assert world.corridor == Corridor(east=31, west=0, count=4)
+    assert world.corridor == Corridor(east=31, west=0, moved=4)
 
 
 def test_the_command_writes_the_world_and_its_errors_are_one_line(
