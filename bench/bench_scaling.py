@@ -192,6 +192,7 @@ def _summarise(rows: list[dict[str, Any]], steps: int) -> dict[str, Any]:
             "cost_per_mb_wall_inference": _ratio(inference, mb_ns),
             "cost_per_mb_wall_total": _ratio(total, mb_ns),
             "cost_per_mb_ops": _ratio(_mean(ops, "cost_ops"), _mean(mb_ops, "cost_ops")),
+            "backups_per_step": _ratio(_mean(ops, "cost_ops"), steps),
             "states_visited": _mean(ops or wall, "states_visited"),
             "cpu_s_per_run": _median(wall + ops, "cpu_s"),
         }
@@ -231,8 +232,9 @@ def _table(results: dict[str, Any]) -> str:
     lines = [
         "| states | agent | runs (wall/ops) | reward/MB (wall) | reward/MB (ops) | "
         "MB inference ns (median / mean) | MC ns/step (median / mean) | "
-        "cost/MB wall: inference | cost/MB wall: + arbitration | cost/MB ops |",
-        "|---:|---|---|---:|---:|---:|---:|---:|---:|---:|",
+        "cost/MB wall: inference | cost/MB wall: + arbitration | cost/MB ops | "
+        "backups/step | states visited |",
+        "|---:|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
     for world in results["worlds"]:
         for agent, a in world["agents"].items():
@@ -242,7 +244,8 @@ def _table(results: dict[str, Any]) -> str:
                 f"{_fmt(a['mb_inference_ns_median'], 0)} / {_fmt(a['mb_inference_ns_mean'], 0)} | "
                 f"{_fmt(a['mc_ns_per_step_median'], 0)} / {_fmt(a['mc_ns_per_step_mean'], 0)} | "
                 f"{_fmt(a['cost_per_mb_wall_inference'])} | {_fmt(a['cost_per_mb_wall_total'])} | "
-                f"{_fmt(a['cost_per_mb_ops'])} |"
+                f"{_fmt(a['cost_per_mb_ops'])} | {_fmt(a['backups_per_step'], 0)} | "
+                f"{_fmt(a['states_visited'], 0)} |"
             )
     return "\n".join(lines) + "\n"
 
@@ -255,17 +258,18 @@ def _figure(results: dict[str, Any], path: Path) -> None:
 
     fig, axes = plt.subplots(1, 2, figsize=(11, 4.2), sharey=False)
     panels = (
-        ("cost_per_mb_wall_total", "wall: inference + arbitration", "-"),
-        ("cost_per_mb_wall_inference", "wall: inference alone", ":"),
+        ("cost_per_mb_wall_total", "(inference + arbitration)", "-"),
+        ("cost_per_mb_wall_inference", "(inference alone)", ":"),
     )
-    for criterion in CRITERIA:
+    for n, criterion in enumerate(CRITERIA):
+        colour = f"C{n}"  # one colour per criterion in both panels
         for key, label, style in panels if criterion == "MC-EC" else panels[:1]:
             xs, ys = _series(results, criterion, key)
             if xs:
-                axes[0].plot(xs, ys, style, marker="o", label=f"{criterion} ({label})")
+                axes[0].plot(xs, ys, style, color=colour, marker="o", label=f"{criterion} {label}")
         xs, ys = _series(results, criterion, "cost_per_mb_ops")
         if xs:
-            axes[1].plot(xs, ys, "-", marker="o", label=criterion)
+            axes[1].plot(xs, ys, "-", color=colour, marker="o", label=criterion)
     for ax, title in zip(
         axes, ("cost / MB-only's, --cost wall", "--cost ops (backups)"), strict=True
     ):
