@@ -227,7 +227,7 @@ def _tile_counts(
                 )
                 raise TaskError(msg)
             else:
-                counts[state, :, block_of(c, n)] = donor.counts[row]
+                counts[state, :, _block_of(c, n)] = donor.counts[row]
     k = corridor.moved
     for c in range(copies - 1):
         e, w = c * n + corridor.east, (c + 1) * n + corridor.west
@@ -238,7 +238,7 @@ def _tile_counts(
     return TransitionTable(counts=counts, reset_rows=tuple(sorted(kept)), extra=dict(table.extra))
 
 
-def block_of(copy: int, n_states: int) -> slice:
+def _block_of(copy: int, n_states: int) -> slice:
     """The tiled states of copy ``copy`` of an ``n_states``-state table."""
     return slice(copy * n_states, (copy + 1) * n_states)
 
