@@ -71,7 +71,7 @@ def sweep_command(  # noqa: PLR0917 - typer reads the parameters
         str,
         typer.Option(
             help="`grid` (every combination of the --param values) or `nsga2` (Optuna's "
-            "NSGA-II over them, resumable from OUT/study.db; needs metanav[search])."
+            "NSGA-II over them, resumable from OUT/study.db; needs metanav\\[search])."
         ),
     ] = "grid",
     trials: Annotated[int, typer.Option(help="With --search nsga2: points per agent.")] = 40,
