@@ -60,6 +60,7 @@ def _sweeps(  # noqa: PLR0917 - a compiled kernel takes positional arguments
     q: NDArray[np.float64],
     succ: NDArray[np.int64],
     prob: NDArray[np.float64],
+    used: NDArray[np.int64],
     state_reward: NDArray[np.float64],
     pair_reward: NDArray[np.float64],
     pairs: NDArray[np.int64],
@@ -69,7 +70,7 @@ def _sweeps(  # noqa: PLR0917 - a compiled kernel takes positional arguments
     in_place: bool,
 ) -> int:
     n_states, n_actions = q.shape
-    n, width = pairs.shape[0], succ.shape[1]
+    n = pairs.shape[0]
     v = np.empty(n_states)
     for s in range(n_states):
         v[s] = _row_max(q, s, n_actions)
@@ -82,7 +83,7 @@ def _sweeps(  # noqa: PLR0917 - a compiled kernel takes positional arguments
         for i in range(n):
             p = pairs[i]
             acc = pair_reward[p]
-            for k in range(width):
+            for k in range(used[p]):  # the slots past used[p] have probability 0
                 j = succ[p, k]
                 acc += prob[p, k] * (state_reward[j] + gamma * v[j])
             if in_place:
@@ -145,6 +146,7 @@ def value_iteration(
             q,
             succ,
             prob,
+            (t != 0.0).sum(axis=1).astype(np.int64),
             np.zeros(n_states) if state_reward is None else np.asarray(state_reward, np.float64),
             np.zeros(n_states * n_actions)
             if pair_reward is None
@@ -180,6 +182,7 @@ class ModelBased:
         self._outcomes = np.zeros((pairs, p.window), dtype=np.int64)
         self._counts = np.zeros((pairs, n_states), dtype=np.int64)
         self.visits = np.zeros(pairs, dtype=np.int64)
+        self._used = np.zeros(pairs, dtype=np.int64)  # slots of each row in use (the rest are 0)
         # Binary histories (public code): one bit per execution, per observed next state.
         self._histories: list[dict[int, int]] = [{} for _ in range(pairs)]
         # Sweep order: states in the order first left, actions in the order first tried.
@@ -237,6 +240,7 @@ class ModelBased:
         visits += 1
         self.visits[pair] = visits
         n = min(visits, window)
+        self._used[pair] = n
         self.t[pair] = counts / n
         # The kernel reads the window itself: each outcome slot weighs 1/n (repeats add up).
         self._prob[pair, :n] = 1.0 / n
@@ -263,6 +267,7 @@ class ModelBased:
         self.t[pair, states] = probs
         self._succ[pair, :k] = states
         self._prob[pair, :k] = probs
+        self._used[pair] = k
 
     def _erase(self, state: int) -> None:
         rows = slice(state * self.n_actions, (state + 1) * self.n_actions)
@@ -271,6 +276,7 @@ class ModelBased:
         for pair in range(rows.start, rows.stop):
             self._histories[pair] = {}
         self.visits[rows] = 0
+        self._used[rows] = 0
         self.paid_goal[rows] = -1
         self._credited = None
         if self._action_order[state]:
@@ -321,6 +327,7 @@ class ModelBased:
             self.q,
             self._succ,
             self._prob,
+            self._used,
             state_reward,
             pair_reward,
             self.sweep_pairs(),

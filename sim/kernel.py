@@ -316,6 +316,7 @@ def run_kernel(  # noqa: PLR0917 - one run, in the reference's order
     outcomes = np.zeros((n_pairs, window), dtype=np.int64)
     counts = np.zeros((n_pairs, n_states), dtype=np.int64)
     visits = np.zeros(n_pairs, dtype=np.int64)
+    used = np.zeros(n_pairs, dtype=np.int64)  # the slots of each pair's row in use
     hist_states = np.zeros((n_pairs, n_states), dtype=np.int64)
     hist_bits = np.zeros((n_pairs, n_states), dtype=np.int64)
     hist_n = np.zeros(n_pairs, dtype=np.int64)
@@ -467,7 +468,7 @@ def run_kernel(  # noqa: PLR0917 - one run, in the reference's order
                                 n_sweep_pairs += 1
                         pairs_dirty = False
                     if not paid_pairs:
-                        ops = _sweeps(mb_q, succ, prob, arrival_reward, no_pair_reward,
+                        ops = _sweeps(mb_q, succ, prob, used, arrival_reward, no_pair_reward,
                                       pairs[:n_sweep_pairs], mb_gamma, mb_threshold,
                                       max_sweeps, in_place)  # fmt: skip
                     else:
@@ -480,7 +481,7 @@ def run_kernel(  # noqa: PLR0917 - one run, in the reference's order
                                     if hist_states[p, h] == g:
                                         tp = prob[p, h]
                                 pair_reward[p] = tp * arrival_reward[g]
-                        ops = _sweeps(mb_q, succ, prob, no_state_reward, pair_reward,
+                        ops = _sweeps(mb_q, succ, prob, used, no_state_reward, pair_reward,
                                       pairs[:n_sweep_pairs], mb_gamma, mb_threshold,
                                       max_sweeps, in_place)  # fmt: skip
                 elapsed = _clock(clock, fake, fake_tick) - started
@@ -563,6 +564,7 @@ def run_kernel(  # noqa: PLR0917 - one run, in the reference's order
                         prob[p, :] = 0.0
                         hist_n[p] = 0
                         visits[p] = 0
+                        used[p] = 0
                         paid_goal[p] = -1
                     if n_action_order[s2] > 0:
                         for oi in range(n_order):
@@ -595,6 +597,7 @@ def run_kernel(  # noqa: PLR0917 - one run, in the reference's order
                     v += 1
                     visits[pair] = v
                     n = min(v, window)
+                    used[pair] = n
                     for i in range(n):
                         prob[pair, i] = 1.0 / n
                 else:
@@ -621,6 +624,7 @@ def run_kernel(  # noqa: PLR0917 - one run, in the reference's order
                         grown_succ[:, : succ.shape[1]] = succ
                         grown_prob[:, : prob.shape[1]] = prob
                         succ, prob = grown_succ, grown_prob
+                    used[pair] = k
                     for h in range(k):
                         succ[pair, h] = hist_states[pair, h]
                         prob[pair, h] = _popcount(hist_bits[pair, h]) / total
