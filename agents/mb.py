@@ -64,16 +64,33 @@ def _sweeps(  # noqa: PLR0917 - a compiled kernel takes positional arguments
     state_reward: NDArray[np.float64],
     pair_reward: NDArray[np.float64],
     pairs: NDArray[np.int64],
+    pair_state: NDArray[np.int64],
     gamma: float,
     threshold: float,
     max_sweeps: int,
     in_place: bool,
 ) -> int:
+    """The sweeps of :func:`value_iteration`; returns the backups done.
+
+    Pair ``pairs[i]`` is the flat index s*A + a of state ``pair_state[i]``; its row holds
+    ``used[p]`` successors ``succ[p, :used]`` with probabilities ``prob[p, :used]``. What is
+    computed, and in which order, is the plain backup ``acc += prob * (r(s') + gamma * v(s'))``
+    over every slot of the row, with v = max_a Q recomputed for every state after a sweep (or
+    after each backup, in place); three shortcuts give the same doubles:
+
+    - the slots past ``used[p]`` have probability 0 and add ``0.0 * x``, which is +-0.0 as every
+      value is finite (Q starts finite, rewards are finite, gamma < 1), and ``acc + 0.0 == acc``
+      (acc is never -0.0: it starts from a reward >= +0.0 and -0.0 is only the sum of two -0.0);
+      so they are skipped;
+    - ``r(s') + gamma * v(s')`` is the same double for every pair that reaches s', so it is
+      computed once per state (``w``) when v(s') changes, not once per slot;
+    - v only changes for the states whose pairs were backed up, so only those are recomputed.
+    """
     n_states, n_actions = q.shape
     n = pairs.shape[0]
-    v = np.empty(n_states)
+    w = np.empty(n_states)  # r(s) + gamma * max_a Q(s, a)
     for s in range(n_states):
-        v[s] = _row_max(q, s, n_actions)
+        w[s] = state_reward[s] + gamma * _row_max(q, s, n_actions)
     new = np.empty(n)
     ops = 0
     sweeps = 0
@@ -83,23 +100,26 @@ def _sweeps(  # noqa: PLR0917 - a compiled kernel takes positional arguments
         for i in range(n):
             p = pairs[i]
             acc = pair_reward[p]
-            for k in range(used[p]):  # the slots past used[p] have probability 0
-                j = succ[p, k]
-                acc += prob[p, k] * (state_reward[j] + gamma * v[j])
+            for k in range(used[p]):
+                acc += prob[p, k] * w[succ[p, k]]
             if in_place:
-                s, a = p // n_actions, p % n_actions
+                s = pair_state[i]
+                a = p - s * n_actions
                 delta += abs(acc - q[s, a])
                 q[s, a] = acc
-                v[s] = _row_max(q, s, n_actions)
+                w[s] = state_reward[s] + gamma * _row_max(q, s, n_actions)
             else:
                 new[i] = acc
         if not in_place:
             for i in range(n):
-                s, a = pairs[i] // n_actions, pairs[i] % n_actions
+                s = pair_state[i]
+                a = pairs[i] - s * n_actions
                 delta += abs(new[i] - q[s, a])
                 q[s, a] = new[i]
-            for s in range(n_states):
-                v[s] = _row_max(q, s, n_actions)
+            for i in range(n):
+                s = pair_state[i]
+                if i == 0 or s != pair_state[i - 1]:  # a state's pairs are adjacent (or redone)
+                    w[s] = state_reward[s] + gamma * _row_max(q, s, n_actions)
         ops += n
         if delta < threshold or (max_sweeps > 0 and sweeps >= max_sweeps):
             return int(ops)
@@ -141,6 +161,7 @@ def value_iteration(
     """
     succ, prob = compress(t)
     n_states, n_actions = q.shape
+    pairs = np.ascontiguousarray(pairs, dtype=np.int64)
     return int(
         _sweeps(
             q,
@@ -151,7 +172,8 @@ def value_iteration(
             np.zeros(n_states * n_actions)
             if pair_reward is None
             else np.asarray(pair_reward, np.float64),
-            np.ascontiguousarray(pairs, dtype=np.int64),
+            pairs,
+            pairs // n_actions,
             float(gamma),
             float(threshold),
             0 if max_sweeps is None else int(max_sweeps),
@@ -189,6 +211,7 @@ class ModelBased:
         self._state_order: list[int] = []
         self._action_order: list[list[int]] = [[] for _ in range(n_states)]
         self._pairs: NDArray[np.int64] | None = None
+        self._pair_states: NDArray[np.int64] = np.zeros(0, dtype=np.int64)  # of _pairs
         # T's rows compressed for the kernel: successors and probabilities, padded with p = 0.
         # (the window of outcomes is already such a row: T(s,a,.) puts 1/n on each slot)
         self._succ = (
@@ -298,6 +321,7 @@ class ModelBased:
                 ],
                 dtype=np.int64,
             )
+            self._pair_states = self._pairs // a_count
         return self._pairs
 
     def expected_reward(self) -> NDArray[np.float64]:
@@ -323,6 +347,7 @@ class ModelBased:
             state_reward, pair_reward = self.arrival_reward, self._no_pair_reward
         else:
             state_reward, pair_reward = self._no_state_reward, self._paid_pair_reward()
+        pairs = self.sweep_pairs()
         ops = _sweeps(  # the arrays are already contiguous float64 / int64
             self.q,
             self._succ,
@@ -330,7 +355,8 @@ class ModelBased:
             self._used,
             state_reward,
             pair_reward,
-            self.sweep_pairs(),
+            pairs,
+            self._pair_states,
             p.gamma,
             p.threshold,
             0 if p.max_sweeps is None else p.max_sweeps,

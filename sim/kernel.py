@@ -325,6 +325,7 @@ def run_kernel(  # noqa: PLR0917 - one run, in the reference's order
     action_order = np.zeros((n_states, n_actions), dtype=np.int64)
     n_action_order = np.zeros(n_states, dtype=np.int64)
     pairs = np.zeros(n_pairs, dtype=np.int64)
+    pair_state = np.zeros(n_pairs, dtype=np.int64)  # the state of pairs[i]
     n_sweep_pairs = 0
     pairs_dirty = True
     succ = outcomes if not binary else np.zeros((n_pairs, window), dtype=np.int64)
@@ -465,11 +466,13 @@ def run_kernel(  # noqa: PLR0917 - one run, in the reference's order
                                 continue
                             for ai in range(n_action_order[s]):
                                 pairs[n_sweep_pairs] = s * n_actions + action_order[s, ai]
+                                pair_state[n_sweep_pairs] = s
                                 n_sweep_pairs += 1
                         pairs_dirty = False
                     if not paid_pairs:
                         ops = _sweeps(mb_q, succ, prob, used, arrival_reward, no_pair_reward,
-                                      pairs[:n_sweep_pairs], mb_gamma, mb_threshold,
+                                      pairs[:n_sweep_pairs], pair_state[:n_sweep_pairs],
+                                      mb_gamma, mb_threshold,
                                       max_sweeps, in_place)  # fmt: skip
                     else:
                         for p in range(n_pairs):
@@ -482,7 +485,8 @@ def run_kernel(  # noqa: PLR0917 - one run, in the reference's order
                                         tp = prob[p, h]
                                 pair_reward[p] = tp * arrival_reward[g]
                         ops = _sweeps(mb_q, succ, prob, used, no_state_reward, pair_reward,
-                                      pairs[:n_sweep_pairs], mb_gamma, mb_threshold,
+                                      pairs[:n_sweep_pairs], pair_state[:n_sweep_pairs],
+                                      mb_gamma, mb_threshold,
                                       max_sweeps, in_place)  # fmt: skip
                 elapsed = _clock(clock, fake, fake_tick) - started
                 cost_ns += elapsed
