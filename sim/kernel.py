@@ -313,12 +313,13 @@ def run_kernel(  # noqa: PLR0917 - one run, in the reference's order
     mb_goals = np.zeros(n_states, dtype=np.bool_)
     arrival_reward = np.zeros(n_states)
     paid_goal = np.full(n_pairs, -1, dtype=np.int64)
+    # Per-run memory is O(pairs x window): no (pairs, states) array. The window of outcomes is
+    # T's row itself (each slot weighs 1/n), so the reference's counts are not kept; a binary
+    # history lives in the slot of its next state in succ (hist_bits), as wide as succ.
     outcomes = np.zeros((n_pairs, window), dtype=np.int64)
-    counts = np.zeros((n_pairs, n_states), dtype=np.int64)
     visits = np.zeros(n_pairs, dtype=np.int64)
     used = np.zeros(n_pairs, dtype=np.int64)  # the slots of each pair's row in use
-    hist_states = np.zeros((n_pairs, n_states), dtype=np.int64)
-    hist_bits = np.zeros((n_pairs, n_states), dtype=np.int64)
+    hist_bits = np.zeros((n_pairs, window if binary else 0), dtype=np.int64)
     hist_n = np.zeros(n_pairs, dtype=np.int64)
     state_order = np.zeros(n_states, dtype=np.int64)
     n_order = 0
@@ -332,7 +333,9 @@ def run_kernel(  # noqa: PLR0917 - one run, in the reference's order
     prob = np.zeros((n_pairs, window))
     no_state_reward = np.zeros(n_states)
     no_pair_reward = np.zeros(n_pairs)
-    pair_reward = np.zeros(n_pairs)
+    pair_reward = np.zeros(n_pairs)  # 0 but for the credited pairs
+    credited = np.zeros(n_pairs, dtype=np.int64)  # the pairs with a paid goal, in any order
+    n_credited = 0
     mask = (1 << window) - 1
 
     # ---- the MC (agents.metacontroller.MetaController)
@@ -475,15 +478,14 @@ def run_kernel(  # noqa: PLR0917 - one run, in the reference's order
                                       mb_gamma, mb_threshold,
                                       max_sweeps, in_place)  # fmt: skip
                     else:
-                        for p in range(n_pairs):
-                            pair_reward[p] = 0.0
+                        for ci in range(n_credited):
+                            p = credited[ci]
                             g = paid_goal[p]
-                            if g >= 0:
-                                tp = 0.0
-                                for h in range(hist_n[p]):
-                                    if hist_states[p, h] == g:
-                                        tp = prob[p, h]
-                                pair_reward[p] = tp * arrival_reward[g]
+                            tp = 0.0
+                            for h in range(hist_n[p]):
+                                if succ[p, h] == g:
+                                    tp = prob[p, h]
+                            pair_reward[p] = tp * arrival_reward[g]
                         ops = _sweeps(mb_q, succ, prob, used, no_state_reward, pair_reward,
                                       pairs[:n_sweep_pairs], pair_state[:n_sweep_pairs],
                                       mb_gamma, mb_threshold,
@@ -563,13 +565,19 @@ def run_kernel(  # noqa: PLR0917 - one run, in the reference's order
                         mb_q[s2, i] = 0.0
                     # _erase(s2)
                     for p in range(s2 * n_actions, (s2 + 1) * n_actions):
-                        counts[p, :] = 0
                         outcomes[p, :] = 0
                         prob[p, :] = 0.0
                         hist_n[p] = 0
                         visits[p] = 0
                         used[p] = 0
                         paid_goal[p] = -1
+                        pair_reward[p] = 0.0
+                    kept = 0
+                    for ci in range(n_credited):
+                        if paid_goal[credited[ci]] >= 0:
+                            credited[kept] = credited[ci]
+                            kept += 1
+                    n_credited = kept
                     if n_action_order[s2] > 0:
                         for oi in range(n_order):
                             if state_order[oi] == s2:
@@ -583,6 +591,9 @@ def run_kernel(  # noqa: PLR0917 - one run, in the reference's order
                 pair = s * n_actions + a
                 arrival_reward[s2] = mb_rscale * r
                 if r > 0.0:
+                    if paid_goal[pair] < 0:
+                        credited[n_credited] = pair
+                        n_credited += 1
                     paid_goal[pair] = s2
                 if visits[pair] == 0:
                     if n_action_order[s] == 0:
@@ -594,10 +605,7 @@ def run_kernel(  # noqa: PLR0917 - one run, in the reference's order
                 if not binary:
                     v = visits[pair]
                     slot = v % window
-                    if v >= window:
-                        counts[pair, outcomes[pair, slot]] -= 1
                     outcomes[pair, slot] = s2
-                    counts[pair, s2] += 1
                     v += 1
                     visits[pair] = v
                     n = min(v, window)
@@ -605,32 +613,35 @@ def run_kernel(  # noqa: PLR0917 - one run, in the reference's order
                     for i in range(n):
                         prob[pair, i] = 1.0 / n
                 else:
+                    # succ[pair, :hist_n] are the observed next states, in first-seen order
                     found = -1
                     for h in range(hist_n[pair]):
-                        if hist_states[pair, h] == s2:
+                        if succ[pair, h] == s2:
                             found = h
                     if found < 0:
-                        hist_states[pair, hist_n[pair]] = s2
-                        hist_bits[pair, hist_n[pair]] = 1
-                        hist_n[pair] += 1
+                        k = hist_n[pair]
+                        if k == succ.shape[1]:  # more next states seen than the arrays' width
+                            grown_succ = np.zeros((n_pairs, k + 1), dtype=np.int64)
+                            grown_prob = np.zeros((n_pairs, k + 1))
+                            grown_bits = np.zeros((n_pairs, k + 1), dtype=np.int64)
+                            grown_succ[:, :k] = succ
+                            grown_prob[:, :k] = prob
+                            grown_bits[:, :k] = hist_bits
+                            succ, prob, hist_bits = grown_succ, grown_prob, grown_bits
+                        succ[pair, k] = s2
+                        hist_bits[pair, k] = 1
+                        hist_n[pair] = k + 1
                     else:
                         for h in range(hist_n[pair]):
-                            hit = 1 if hist_states[pair, h] == s2 else 0
+                            hit = 1 if succ[pair, h] == s2 else 0
                             hist_bits[pair, h] = ((hist_bits[pair, h] << 1) | hit) & mask
                     visits[pair] += 1
                     k = hist_n[pair]
                     total = 0
                     for h in range(k):
                         total += _popcount(hist_bits[pair, h])
-                    if k > succ.shape[1]:  # more next states seen than the arrays' width
-                        grown_succ = np.zeros((n_pairs, k), dtype=np.int64)
-                        grown_prob = np.zeros((n_pairs, k))
-                        grown_succ[:, : succ.shape[1]] = succ
-                        grown_prob[:, : prob.shape[1]] = prob
-                        succ, prob = grown_succ, grown_prob
                     used[pair] = k
                     for h in range(k):
-                        succ[pair, h] = hist_states[pair, h]
                         prob[pair, h] = _popcount(hist_bits[pair, h]) / total
 
         if step >= 0:
