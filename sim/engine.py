@@ -35,7 +35,7 @@ from agents.mb import ModelBased
 from agents.mf import ModelFree
 from sim import kernel as k
 from sim.native import log_loop
-from sim.task import block_counts, read_any_table
+from sim.task import read_any_table
 
 if TYPE_CHECKING:
     from numpy.typing import NDArray
@@ -123,10 +123,15 @@ def parameters(
 
 
 class _World:
-    """The world's dynamics for the kernel: one compact table per phase, and the changes."""
+    """The world's dynamics for the kernel: one compact table per phase, and the changes.
+
+    Built from the tables' nonzero counts, never from a dense (S, A, S) copy: at 4000 states x
+    8 actions a dense int64 copy is 1 GB, and the kernel's world is O(pairs x successors).
+    """
 
     def __init__(self, table: TransitionTable, task: Task) -> None:
-        phases = [_prepared(table.counts)]
+        n_states, n_actions = table.n_states, table.n_actions
+        phases = [_prepared(_entries(table.counts), n_states, n_actions)]
         at, move, which = [], [], []
         for change in task.changes:
             at.append(int(change.at))
@@ -135,39 +140,66 @@ class _World:
                 which.append(-1)
                 continue
             if change.block is not None:
-                phases.append(_prepared(block_counts(phases[-1], *change.block)))
+                blocked = _blocked(phases[-1], n_actions, change.block)
+                phases.append(_prepared(blocked, n_states, n_actions))
             else:
-                phases.append(_prepared(read_any_table(change.table).counts))  # type: ignore[arg-type]
+                counts = read_any_table(change.table).counts  # type: ignore[arg-type]
+                phases.append(_prepared(_entries(counts), n_states, n_actions))
             move.append(-1)
             which.append(len(phases) - 1)
-        n_states, n_actions = table.n_states, table.n_actions
         pairs = n_states * n_actions
-        width = max(int((c > 0).sum(axis=2).max()) for c in phases)
+        n_succ = [np.bincount(pair, minlength=pairs) for pair, _, _ in phases]
+        width = max(int(n.max()) for n in n_succ)
         self.succ = np.zeros((len(phases), pairs, width), dtype=np.int64)
         self.cum = np.zeros((len(phases), pairs, width))
         self.n_succ = np.zeros((len(phases), pairs), dtype=np.int64)
         self.total = np.zeros((len(phases), pairs))
-        for i, counts in enumerate(phases):
-            flat = counts.reshape(pairs, n_states)
-            cumulative = np.cumsum(flat, axis=1)
-            for p in range(pairs):
-                succ = np.nonzero(flat[p])[0]
-                self.succ[i, p, : len(succ)] = succ
-                self.cum[i, p, : len(succ)] = cumulative[p, succ]
-                self.n_succ[i, p] = len(succ)
-                self.total[i, p] = cumulative[p, -1]
+        for i, (pair, nxt, count) in enumerate(phases):
+            # entries come sorted by (pair, next state): a row's slots are its nonzero counts in
+            # order, and its running sum is the dense row's cumsum read at those next states
+            first = np.concatenate(([0], np.cumsum(n_succ[i])[:-1]))
+            slot = np.arange(len(pair)) - first[pair]
+            running = np.cumsum(count)
+            before = np.concatenate(([0], running))[first]  # the sum of the earlier rows
+            self.succ[i, pair, slot] = nxt
+            self.cum[i, pair, slot] = running - before[pair]
+            self.n_succ[i] = n_succ[i]
+            self.total[i] = np.bincount(pair, weights=count, minlength=pairs)
         self.at = np.asarray(at, dtype=np.int64)
         self.move = np.asarray(move, dtype=np.int64)
         self.which = np.asarray(which, dtype=np.int64)
         self.initial = np.asarray(task.initial_states, dtype=np.int64)
 
 
-def _prepared(counts: NDArray[np.int64]) -> NDArray[np.int64]:
+Entries = tuple["NDArray[np.int64]", "NDArray[np.int64]", "NDArray[np.int64]"]
+
+
+def _entries(counts: NDArray[np.int64]) -> Entries:
+    """A table's nonzero counts as (pair s*A + a, next state, count), sorted by pair then s'."""
+    s, a, nxt = np.nonzero(counts)
+    return s * counts.shape[1] + a, nxt, np.asarray(counts[s, a, nxt], dtype=np.int64)
+
+
+def _blocked(entries: Entries, n_actions: int, block: tuple[int, int]) -> Entries:
+    """:func:`sim.task.block_counts` on entries: a -> b and b -> a removed (any action)."""
+    pair, nxt, count = entries
+    a, b = block
+    state = pair // n_actions
+    keep = ~(((state == a) & (nxt == b)) | ((state == b) & (nxt == a)))
+    return pair[keep], nxt[keep], count[keep]
+
+
+def _prepared(entries: Entries, n_states: int, n_actions: int) -> Entries:
     """:meth:`sim.world.World._set_counts`: an untried pair leaves the agent in place."""
-    counts = np.array(counts, dtype=np.int64)
-    s_idx, a_idx = np.nonzero(counts.sum(axis=2) == 0)
-    counts[s_idx, a_idx, s_idx] = 1
-    return counts
+    pair, nxt, count = entries
+    tried = np.zeros(n_states * n_actions, dtype=np.bool_)
+    tried[pair] = True  # the counts are validated non-negative: nonzero is positive
+    untried = np.flatnonzero(~tried)
+    pair = np.concatenate((pair, untried))
+    nxt = np.concatenate((nxt, untried // n_actions))
+    count = np.concatenate((count, np.ones(len(untried), dtype=np.int64)))
+    order = np.lexsort((nxt, pair))
+    return pair[order], nxt[order], count[order]
 
 
 # The worlds already compiled, by (table object, task): a replication's runs share one.
