@@ -251,21 +251,30 @@ def _observe(goals: NDArray[np.bool_], single: bool, s2: int, r: float) -> tuple
 @njit(cache=True)
 def _modelled(  # noqa: PLR0917 - a compiled helper takes positional arguments
     binary: bool,
-    counts: NDArray[np.int64],
+    succ: NDArray[np.int64],
     visits: NDArray[np.int64],
     window: int,
-    hist_states: NDArray[np.int64],
     hist_n: NDArray[np.int64],
     prob: NDArray[np.float64],
     pair: int,
     s2: int,
 ) -> float:  # pragma: no cover
-    """T(s, a, s') of MB's model (``agents.mb.ModelBased.t``), before it learns the transition."""
+    """T(s, a, s') of MB's model (``agents.mb.ModelBased.t``), before it learns the transition.
+
+    Outcomes: the row's first n = min(visits, window) slots are the window's next states, so
+    the reference's count of s' is how many of them are s' (t = count / n, 0 before the first
+    visit). Binary history: the row's first ``hist_n`` slots are the next states seen."""
     if not binary:
-        n = min(visits[pair], window)  # t[pair] = counts / n (0 before the first visit)
-        return counts[pair, s2] / n if n > 0 else 0.0
+        n = min(visits[pair], window)
+        if n == 0:
+            return 0.0
+        count = 0
+        for i in range(n):
+            if succ[pair, i] == s2:
+                count += 1
+        return count / n
     for h in range(hist_n[pair]):
-        if hist_states[pair, h] == s2:
+        if succ[pair, h] == s2:
             return float(prob[pair, h])  # k / total, as the reference's probs
     return 0.0
 
@@ -694,8 +703,8 @@ def run_kernel(  # noqa: PLR0917 - one run, in the reference's order
             if observes:  # arbiters.Watched.learn: MB's SPE before it learns, MF's Q before
                 has_spe = not mb_goals[s]
                 if has_spe:
-                    spe = 1.0 - _modelled(binary, counts, visits, window, hist_states, hist_n,
-                                          prob, s * n_actions + a, s2)  # fmt: skip
+                    spe = 1.0 - _modelled(binary, succ, visits, window, hist_n, prob,
+                                          s * n_actions + a, s2)  # fmt: skip
                 has_rpe = not mf_goals[s]
                 before = mf_q[s, a]
             # MF (ModelFree.learn)
