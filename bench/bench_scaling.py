@@ -7,13 +7,12 @@ imported) with the paper's task (``data/tasks/paper_real_arena.toml``), 1, 11 an
 goal change one corridor away in copy 1, corridors of 4 counts each way).
 
 Runs (the library's :func:`sim.loop.run_agent`, seeds :func:`sim.replicate.run_seed`, root 0):
-the full task (6400 actions) under ``cost wall`` and ``cost ops``; the compiled agents (MF, MB,
-MC-EC, MC-E, MC-Rnd) 10 runs at 38 and 418 states, 5 at 3990; the agents that still take the
-Python loop (MC-Rel, MC-VOI, MC-Gate) 3 runs at 38 and 418 and none at 3990 (measured there:
-~9 s CPU per 1600 actions and ~4 GB a run, ~35 s a run of the task: beyond the bench's budget),
-each beside 3 runs of MB-only on the Python loop too (``METANAV_ENGINE=python``), so that a
-criterion's wall cost is compared with an MB timed the same way (the compiled MB is ~5x faster).
-``--quick``: 3 runs (2 at 3990), the Python-loop agents 1 run at 38 states only.
+the full task (6400 actions) under ``cost wall`` and ``cost ops``; every tabular agent (MF, MB,
+MC-EC, MC-E, MC-Rnd, MC-Rel, MC-VOI, MC-Gate), all in the compiled engine, 10 runs at 38 and
+418 states, 5 at 3990. ``--quick``: 3 runs (2 at 3990). ``PYTHON_LOOP`` (empty: every criterion
+is compiled) names agents to run on the Python loop instead, 3 runs at 38 and 418 states, beside
+3 runs of MB-only on the Python loop (``METANAV_ENGINE=python``), so that such a criterion's wall
+cost is compared with an MB timed the same way.
 
 Per world and agent: reward (mean), inference cost (``cost_ns``, ``cost_ops``), the MC's own
 time (``mc_ns``), MB's inference per step where it ran (ns, median and mean), and the ratios to
@@ -43,11 +42,14 @@ NEWGOAL = ROOT / "data" / "real-arena" / "newgoal"
 TASK = ROOT / "data" / "tasks" / "paper_real_arena.toml"
 DOCS = ROOT / "docs" / "scaling"
 COPIES = (1, 11, 105)
-COMPILED = ("MF", "MB", "MC-EC", "MC-E", "MC-Rnd")
-PYTHON_LOOP = ("MC-Rel", "MC-VOI", "MC-Gate")
+COMPILED = ("MF", "MB", "MC-EC", "MC-E", "MC-Rnd", "MC-Rel", "MC-VOI", "MC-Gate")
+PYTHON_LOOP: tuple[str, ...] = ()
 COSTS = ("wall", "ops")
 #: The arbitration criteria, as the results name them.
-CRITERIA = ("MC-EC", "MC-E", "MC-Rnd", *(f"{a} (Python loop)" for a in PYTHON_LOOP))
+CRITERIA = (
+    *(a for a in COMPILED if a.startswith("MC")),
+    *(f"{a} (Python loop)" for a in PYTHON_LOOP),
+)
 ROOT_SEED = 0
 WARM_UP_STEPS = 200
 BIG = 105  # copies from which a run is big enough (memory) to take one worker
@@ -63,7 +65,7 @@ _WORLD: dict[str, Any] = {}
 #: take it, so that their wall costs are compared with an MB-only timed the same way.
 _AGENTS = (
     *((a, "compiled") for a in COMPILED),
-    *((a, "python") for a in ("MB", *PYTHON_LOOP)),
+    *((a, "python") for a in (("MB", *PYTHON_LOOP) if PYTHON_LOOP else ())),
 )
 
 

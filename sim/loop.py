@@ -33,7 +33,6 @@ from agents.base import AgentSetup, Expert, Transition
 from agents.metacontroller import MetaController
 from agents.params import Preset
 from metanav.core.table import TransitionTable
-from sim.engine import compiled_run
 from sim.errors import SimError
 from sim.resolve import agent_setup, resolve_preset
 from sim.task import Task, validate
@@ -130,20 +129,25 @@ def run_agent(
     n_steps = task.steps if steps is None else int(steps)
     world_rng, decide_rng, mc_rng = (np.random.default_rng(s) for s in _streams(seed, 3))
     setup = agent_setup(agent, table.n_states, table.n_actions, rules)
-    # The paper's agents run in the compiled engine (under "ops", the same trace bit for bit).
-    compiled = compiled_run(
-        table,
-        task,
-        setup,
-        rules,
-        cost=cost,
-        n_steps=n_steps,
-        world_rng=world_rng,
-        decide_rng=decide_rng,
-        mc_rng=mc_rng,
-    )
-    if compiled is not None:
-        return compiled
+    # The paper's agents (two experts, MF and MB) run in the compiled engine (under "ops", the
+    # same trace bit for bit). Imported here, not at the top: a one-expert run (the DQN) never
+    # takes it, and then does not pay numba's import (~0.4 s of its start-up).
+    if len(setup.experts) == 2:
+        from sim.engine import compiled_run
+
+        compiled = compiled_run(
+            table,
+            task,
+            setup,
+            rules,
+            cost=cost,
+            n_steps=n_steps,
+            world_rng=world_rng,
+            decide_rng=decide_rng,
+            mc_rng=mc_rng,
+        )
+        if compiled is not None:
+            return compiled
     world = World(table, task, world_rng, rules.run)
     seed_experts(setup.experts, seed, first=3)
     return run_agent_in(
