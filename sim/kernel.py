@@ -272,7 +272,7 @@ def _modelled(  # noqa: PLR0917 - a compiled helper takes positional arguments
         for i in range(n):
             if succ[pair, i] == s2:
                 count += 1
-        return count / n
+        return float(count / n)
     for h in range(hist_n[pair]):
         if succ[pair, h] == s2:
             return float(prob[pair, h])  # k / total, as the reference's probs
