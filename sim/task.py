@@ -43,7 +43,15 @@ from metanav.core.table import TransitionTable
 from sim.errors import SimOptionError, TableError, TaskError
 from sim.worldfile import import_world
 
-__all__ = ["Change", "Task", "block_counts", "load_task", "read_any_table", "validate"]
+__all__ = [
+    "Change",
+    "Task",
+    "block_counts",
+    "load_task",
+    "read_any_table",
+    "task_toml",
+    "validate",
+]
 
 _TOP_KEYS = {"steps", "initial_states", "reward", "change"}
 _REWARD_KEYS = {"state", "value"}
@@ -283,3 +291,27 @@ def _check_resets(
                 f"swap in a table with state {state}'s real transitions at that step "
                 '([[change]] table = "...")',
             )
+
+
+def task_toml(task: Task, header: str = "") -> str:
+    """The text of a task file for ``task``, in the format :func:`load_task` reads, with ``header``
+    as comment lines (the stand-in's trials and ``metanav world tile`` write tasks with it)."""
+    lines = [f"# {line}" if line else "#" for line in header.splitlines()]
+    lines += [
+        f"steps = {task.steps}",
+        f"initial_states = [{', '.join(str(s) for s in task.initial_states)}]",
+        "",
+        "[reward]",
+        f"state = {task.reward_state}",
+        f"value = {task.reward_value!r}",
+    ]
+    for change in task.changes:
+        lines += ["", "[[change]]", f"at = {change.at}"]
+        if change.move_reward is not None:
+            lines.append(f"move_reward = {change.move_reward}")
+        elif change.block is not None:
+            lines.append(f"block = [{change.block[0]}, {change.block[1]}]")
+        else:
+            assert change.table is not None
+            lines.append(f'table = "{change.table.as_posix()}"')
+    return "\n".join(lines) + "\n"

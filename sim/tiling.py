@@ -54,7 +54,7 @@ from metanav.core.provenance import Provenance, describe_inputs
 from metanav.core.schemas import TRANSITIONS
 from metanav.core.table import TABLE_FILE, TransitionTable
 from sim.errors import SimOptionError, TaskError
-from sim.task import Change, Task, read_any_table, validate
+from sim.task import Change, Task, read_any_table, task_toml, validate
 
 __all__ = [
     "EAST",
@@ -326,29 +326,6 @@ def tile_world(
         corridor=corridor,
         distances=distances,
     )
-
-
-def task_toml(task: Task, header: str = "") -> str:
-    """The text of a task file for ``task`` (the format :func:`sim.task.load_task` reads)."""
-    lines = [f"# {line}" if line else "#" for line in header.splitlines()]
-    lines += [
-        f"steps = {task.steps}",
-        f"initial_states = [{', '.join(str(s) for s in task.initial_states)}]",
-        "",
-        "[reward]",
-        f"state = {task.reward_state}",
-        f"value = {task.reward_value!r}",
-    ]
-    for change in task.changes:
-        lines += ["", "[[change]]", f"at = {change.at}"]
-        if change.move_reward is not None:
-            lines.append(f"move_reward = {change.move_reward}")
-        elif change.block is not None:
-            lines.append(f"block = [{change.block[0]}, {change.block[1]}]")
-        else:
-            assert change.table is not None
-            lines.append(f'table = "{change.table.as_posix()}"')
-    return "\n".join(lines) + "\n"
 
 
 def write_tiled(

@@ -49,7 +49,7 @@ from metanav.core.provenance import Provenance, describe_inputs, json_safe
 from metanav.core.states import read_states
 from sim.loop import run_agent_in, seed_experts
 from sim.resolve import agent_setup, resolve_agent, resolve_preset
-from sim.task import Change, Task
+from sim.task import Change, Task, task_toml
 from sim.world import Step
 from standin.arena import Arena, Rect, default_arena, nearest_centre
 from standin.errors import StandinError, StandinOptionError
@@ -383,20 +383,6 @@ def _bag_name(trial: int, fmt: str) -> str:
     return f"trial_{trial:03d}" + {"ros1": ".bag", "mcap": ".mcap"}.get(fmt, "")
 
 
-def _task_toml(task: Task) -> str:
-    lines = [
-        f"steps = {task.steps}",
-        f"initial_states = [{', '.join(str(s) for s in task.initial_states)}]",
-        "",
-        "[reward]",
-        f"state = {task.reward_state}",
-        f"value = {task.reward_value!r}",
-    ]
-    for change in task.changes:
-        lines += ["", "[[change]]", f"at = {change.at}", f"move_reward = {change.move_reward}"]
-    return "\n".join(lines) + "\n"
-
-
 def synth_trials(
     out_dir: Path,
     centres: NDArray[np.float64],
@@ -471,7 +457,7 @@ def synth_trials(
         if on_trial is not None:
             on_trial(trial)
     with atomic_output(out_dir / "task.toml") as tmp:
-        tmp.write_text(_task_toml(task))
+        tmp.write_text(task_toml(task))
     record = {
         "command": "synth trials",
         "config": asdict(config),

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import sys
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -156,18 +157,6 @@ def test_the_engine_takes_ops_runs_of_the_paper_agents_and_nothing_else(
     assert parameters(AgentSetup((mf, mb), unscaled), eq7, task, 4) is not None
 
 
-class _FakeClock:
-    """The kernel's fake clock: the i-th reading advances by tick * (1 + i % 7) ns."""
-
-    def __init__(self, tick: int) -> None:
-        self.tick, self.calls, self.now = tick, 0, 0
-
-    def __call__(self) -> int:
-        self.now += self.tick * (1 + self.calls % 7)
-        self.calls += 1
-        return self.now
-
-
 @pytest.mark.parametrize("preset_name", ["paper", "public-code"])
 @pytest.mark.parametrize("agent", ["MC-EC", "MC-Rnd", "MB"])
 def test_wall_cost_decisions_equal_the_reference_under_a_fake_clock(
@@ -175,6 +164,7 @@ def test_wall_cost_decisions_equal_the_reference_under_a_fake_clock(
     agent: str,
     preset_name: str,
     monkeypatch: pytest.MonkeyPatch,
+    fake_clock: Callable[[int], Callable[[], int]],
 ) -> None:
     """Under cost "wall" the MC filters clock readings: with the same (fake) readings, the same
     decisions, and the same measured columns (the clock is read where the loop reads it)."""
@@ -183,7 +173,7 @@ def test_wall_cost_decisions_equal_the_reference_under_a_fake_clock(
     for seed in range(5):
         tick = 700 + 100 * seed  # the public code's 1 us resolution truncates some readings
         monkeypatch.setenv(ENGINE_ENV, "python")
-        monkeypatch.setattr(loop, "perf_counter_ns", _FakeClock(tick))
+        monkeypatch.setattr(loop, "perf_counter_ns", fake_clock(tick))
         reference = run_agent(
             table, task, agent, preset=preset_name, cost="wall", seed=np.random.SeedSequence(seed)
         )

@@ -11,6 +11,7 @@ from __future__ import annotations
 import ctypes
 import ctypes.util
 import math
+from collections.abc import Callable
 from dataclasses import fields
 from pathlib import Path
 
@@ -176,18 +177,6 @@ def test_moved_parameters_reach_the_kernel_and_give_the_reference_traces(
     assert changed
 
 
-class _FakeClock:
-    """The kernel's fake clock: the i-th reading advances by tick * (1 + i % 7) ns."""
-
-    def __init__(self, tick: int) -> None:
-        self.tick, self.calls, self.now = tick, 0, 0
-
-    def __call__(self) -> int:
-        self.now += self.tick * (1 + self.calls % 7)
-        self.calls += 1
-        return self.now
-
-
 @pytest.mark.parametrize("preset_name", ["paper", "public-code"])
 @pytest.mark.parametrize("agent", CRITERIA)
 def test_wall_cost_decisions_equal_the_reference_under_a_fake_clock(
@@ -195,6 +184,7 @@ def test_wall_cost_decisions_equal_the_reference_under_a_fake_clock(
     agent: str,
     preset_name: str,
     monkeypatch: pytest.MonkeyPatch,
+    fake_clock: Callable[[int], Callable[[], int]],
 ) -> None:
     """MC-VOI weighs the filtered times: with the same (fake) readings, the same decisions."""
     table, task = world
@@ -202,7 +192,7 @@ def test_wall_cost_decisions_equal_the_reference_under_a_fake_clock(
     for seed in range(3):
         tick = 700 + 100 * seed
         monkeypatch.setenv(ENGINE_ENV, "python")
-        monkeypatch.setattr(loop, "perf_counter_ns", _FakeClock(tick))
+        monkeypatch.setattr(loop, "perf_counter_ns", fake_clock(tick))
         reference = run_agent(
             table, task, agent, preset=preset_name, cost="wall", seed=np.random.SeedSequence(seed)
         )
