@@ -33,7 +33,7 @@ from agents.base import AgentSetup, Expert, Transition
 from agents.metacontroller import MetaController
 from agents.params import Preset
 from metanav.core.table import TransitionTable
-from sim.errors import SimError
+from sim.errors import SimError, SimOptionError
 from sim.resolve import agent_setup, resolve_preset
 from sim.task import Task, validate
 from sim.world import Step, World
@@ -98,6 +98,15 @@ def _streams(seed: np.random.SeedSequence, n: int) -> list[np.random.SeedSequenc
     return [np.random.SeedSequence(seed.entropy, spawn_key=(*seed.spawn_key, i)) for i in range(n)]
 
 
+def _check_start(rules: Preset, n_states: int) -> None:
+    """Refuse a preset whose fixed start state is not a state of the table (the compiled engine
+    would index out of its arrays)."""
+    start = rules.run.start_state
+    if start is not None and not 0 <= start < n_states:
+        msg = f"run.start_state={start!r} is not a state of the table (states 0..{n_states - 1})"
+        raise SimOptionError("run.start_state", msg)
+
+
 def run_agent(
     table: TransitionTable,
     task: Task,
@@ -126,6 +135,7 @@ def run_agent(
         msg = f"unknown cost model {cost!r}; choose 'wall' or 'ops'"
         raise SimError(msg)
     validate(task, table)
+    _check_start(rules, table.n_states)
     n_steps = task.steps if steps is None else int(steps)
     world_rng, decide_rng, mc_rng = (np.random.default_rng(s) for s in _streams(seed, 3))
     setup = agent_setup(agent, table.n_states, table.n_actions, rules)

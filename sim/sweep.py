@@ -50,6 +50,7 @@ import pyarrow.compute as pc
 
 from agents.params import Preset
 from metanav.core.atomic import write_json_atomic, write_parquet_atomic
+from metanav.core.outfolder import folder_lock
 from metanav.core.progress import progress_bar
 from metanav.core.provenance import Provenance, describe_inputs
 from metanav.core.table import TABLE_FILE
@@ -59,6 +60,7 @@ from sim.replicate import COSTS, replicate
 from sim.resolve import resolve_agents, resolve_preset
 from sim.sweep_figure import pareto_figure
 from sim.sweep_search import nsga2
+from sim.task import load_task, read_any_table, validate
 
 __all__ = [
     "PAPER_CLAIM",
@@ -306,8 +308,14 @@ def sweep(
             msg = f"params names agent {axis.agent!r}, which agents={agents!r} does not sweep"
             raise SimOptionError("params", msg)
     paths = list(dict.fromkeys(a.path for a in axes))
+    # Read both at once: a missing or malformed table or task is a one-line error before anything
+    # runs; the tables the task swaps in are inputs too (a point's key holds their digests).
+    task_read, table_read = load_task(Path(task_path)), read_any_table(Path(table_dir))
+    validate(task_read, table_read)
     table_file = Path(table_dir) / TABLE_FILE if Path(table_dir).is_dir() else Path(table_dir)
-    inputs = describe_inputs([table_file, Path(task_path)])
+    swapped = [c.table for c in task_read.changes if c.table is not None]
+    swapped_files = [t / TABLE_FILE if t.is_dir() else t for t in swapped]
+    inputs = describe_inputs([table_file, Path(task_path), *swapped_files])
     context = {
         "inputs": [i.sha256 for i in inputs],
         "preset": rules.name,
@@ -332,7 +340,8 @@ def sweep(
                "seed": seed, "cost": cost, "workers": workers, "scheduler": scheduler}  # fmt: skip
     ran: list[str] = []
     cost_column = "cost_ops" if cost == "ops" else "cost_s"
-    with progress_bar(progress) as bar:
+    # One sweep at a time in a folder: a second would delete the first's points in progress.
+    with folder_lock(Path(out_dir)), progress_bar(progress) as bar:
         searched = trials * len([a for a in names if a != REFERENCE]) if search == "nsga2" else 0
         task = bar.add_task(f"{len(keyed) + searched} points × {runs} runs",
                             total=(len(keyed) + searched) * runs)  # fmt: skip

@@ -35,7 +35,7 @@ from pathlib import Path
 
 from metanav.core.errors import OutputError
 
-__all__ = ["OutputFolder", "output_folder"]
+__all__ = ["OutputFolder", "folder_lock", "output_folder"]
 
 _AT_FDCWD = -100
 _RENAME_EXCHANGE = 2
@@ -55,7 +55,9 @@ def _lock_path(target: Path) -> Path:
 
 
 @contextlib.contextmanager
-def _locked(target: Path) -> Iterator[None]:
+def folder_lock(target: Path) -> Iterator[None]:
+    """Hold ``.NAME.lock`` beside ``target`` for the block, or fail at once (an OutputError
+    naming the holder's pid) if another process holds it; the kernel drops it with its holder."""
     lock = _lock_path(target)
     try:
         target.parent.mkdir(parents=True, exist_ok=True)
@@ -155,7 +157,7 @@ def output_folder(
     """
     target = Path(target).absolute()
     _check_replaceable(target, contents)
-    with _locked(target):
+    with folder_lock(target):
         _check_replaceable(target, contents)  # again, now that no other run can change it
         stale = sorted(target.parent.glob(f".{target.name}.*.staging"))
         for path in stale:

@@ -10,11 +10,12 @@ import pytest
 from agents.base import AgentSetup, Decision, Inference, Transition
 from agents.criteria import SingleExpert
 from agents.mf import ModelFree
-from agents.params import MCParams, Preset, preset
+from agents.params import MCParams, Preset, RunRules, preset
 from agents.registry import AGENTS, agent_names, register_agent
 from metanav.core.schemas import TRACES
 from metanav.core.table import TransitionTable
-from sim.errors import SimError
+from sim.engine import ENGINE_ENV
+from sim.errors import SimError, SimOptionError
 from sim.loop import COLUMNS, NOT_MEASURED, run_agent
 from sim.task import Change, Task
 
@@ -253,3 +254,21 @@ def test_seed_experts_gives_each_seeded_expert_its_own_stream() -> None:
     assert first.got is not None and third.got is not None
     assert (first.got.entropy, first.got.spawn_key) == (11, (4, 2, 2))
     assert third.got.spawn_key == (4, 2, 4)
+
+
+@pytest.mark.parametrize("start", [8, 999, -5])
+@pytest.mark.parametrize("engine", ["python", "compiled"])
+def test_a_fixed_start_state_outside_the_table_is_refused(
+    start: int, engine: str, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A preset's run.start_state (a sweep can set it) must be a state of the table: the compiled
+    engine would index out of its arrays (a segfault), the Python loop raise an IndexError."""
+    monkeypatch.setenv(ENGINE_ENV, engine)
+    table = _corridor()  # 8 states
+    task = Task(steps=20, initial_states=(0,), reward_state=7)
+    rules = preset("paper", run=RunRules(start_state=start))
+    with pytest.raises(SimOptionError, match=r"run\.start_state=.* is not a state .*0\.\.7"):
+        run_agent(table, task, "MC-EC", preset=rules, cost="ops", seed=np.random.SeedSequence(0))
+    ok = preset("paper", run=RunRules(start_state=7))
+    out = run_agent(table, task, "MC-EC", preset=ok, cost="ops", seed=np.random.SeedSequence(0))
+    assert out["state"][0] == 7

@@ -16,9 +16,11 @@ import pytest
 
 from agents.params import preset
 from metanav.cli import main
+from metanav.core.errors import OutputError
+from metanav.core.outfolder import folder_lock
 from metanav.core.provenance import Provenance
 from metanav.core.table import TransitionTable
-from sim.errors import SimOptionError
+from sim.errors import SimOptionError, TaskError
 from sim.sweep import (
     Axis,
     apply_point,
@@ -214,3 +216,42 @@ def test_nsga2_search_keeps_its_study_and_resumes(arena: tuple[Path, Path], tmp_
     assert more.points >= len(rows)
     with pytest.raises(SimOptionError, match=r"search='nsga2' needs params to search"):
         sweep(table, task, out, search="nsga2", **{**options, "params": []})  # type: ignore[arg-type]
+
+
+def test_a_swapped_table_is_an_input_and_a_busy_folder_is_refused(
+    arena: tuple[Path, Path], tmp_path: Path
+) -> None:
+    """A point's key holds the digests of the tables the task swaps in: a changed swap table
+    runs the points again (it gave stale results before). A second sweep into a folder that
+    another holds fails at once, naming the holder."""
+    table, _ = arena
+    swap = tmp_path / "swap"
+    counts = TransitionTable.read(table).counts.copy()
+    TransitionTable(counts).write(swap, Provenance("transitions", 1))
+    task = tmp_path / "task.toml"
+    task.write_text(
+        "steps = 200\ninitial_states = [0, 1]\n[reward]\nstate = 5\nvalue = 1.0\n"
+        '[[change]]\nat = 100\ntable = "swap"\n'
+    )
+    options = {"agents": "MC-EC", "runs": 2, "seed": 0, "cost": "ops", "progress": False}
+    first = sweep(table, task, tmp_path / "s", workers=1, **options)  # type: ignore[arg-type]
+    assert first.ran == 2  # MB and MC-EC's default
+    counts[0, :, :] = 0
+    counts[0, :, 2] = 5  # every action from state 0 now leads to 2
+    TransitionTable(counts).write(swap, Provenance("transitions", 1))
+    again = sweep(table, task, tmp_path / "s", workers=1, **options)  # type: ignore[arg-type]
+    assert again.ran == 2
+    with (
+        folder_lock(tmp_path / "s"),
+        pytest.raises(OutputError, match=r"in use by another run \(pid \d+\)"),
+    ):
+        sweep(table, task, tmp_path / "s", workers=1, **options)  # type: ignore[arg-type]
+
+
+def test_a_missing_table_is_refused_before_anything_runs(
+    arena: tuple[Path, Path], tmp_path: Path
+) -> None:
+    _, task = arena
+    with pytest.raises(TaskError, match="no table at"):
+        sweep(tmp_path / "nowhere", task, tmp_path / "s", agents="MC-EC", runs=1, progress=False)
+    assert not (tmp_path / "s").exists()
