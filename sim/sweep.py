@@ -148,7 +148,36 @@ def parse_axis(text: str, rules: Preset) -> Axis:
         values = tuple(
             float(v) if isinstance(v, int) and not isinstance(v, bool) else v for v in values
         )
+    for value in values:
+        _check_value(text, path, name, current, value)
     return Axis(path, values, agent.strip() if colon else None)
+
+
+# Fields that must be positive whatever their record (a temperature, a window, a clock tick).
+_POSITIVE = {"tau", "window", "clock_ns"}
+
+
+def _check_value(text: str, path: str, name: str, current: Value, value: Value) -> None:
+    """Refuse a value of the wrong kind for the field (the preset's own value says which), a
+    number that is not finite, and a non-positive temperature, window or clock tick."""
+
+    def kind(v: Value) -> str:
+        if isinstance(v, bool):
+            return "true or false"
+        if isinstance(v, int):
+            return "an integer"
+        return "a number" if isinstance(v, float) else "a word"
+
+    wanted = kind(current) if current is not None else "an integer"
+    if kind(value) != wanted:
+        msg = f"params={text!r}: {path} takes {wanted}, not {value!r}"
+        raise SimOptionError("params", msg)
+    if isinstance(value, float) and not np.isfinite(value):
+        msg = f"params={text!r}: {path}={value!r} is not a finite number"
+        raise SimOptionError("params", msg)
+    if name in _POSITIVE and isinstance(value, int | float) and value <= 0:
+        msg = f"params={text!r}: {path} must be positive, not {value!r}"
+        raise SimOptionError("params", msg)
 
 
 def grid(axes: Sequence[Axis]) -> list[dict[str, Value]]:

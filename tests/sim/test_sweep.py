@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -255,3 +256,22 @@ def test_a_missing_table_is_refused_before_anything_runs(
     with pytest.raises(TaskError, match="no table at"):
         sweep(tmp_path / "nowhere", task, tmp_path / "s", agents="MC-EC", runs=1, progress=False)
     assert not (tmp_path / "s").exists()
+
+
+@pytest.mark.parametrize(
+    ("text", "says"),
+    [
+        ("MC-EC:mc.tau=0", "mc.tau must be positive, not 0.0"),
+        ("mb.window=0", "mb.window must be positive, not 0"),
+        ("mb.window=2.5", "mb.window takes an integer, not 2.5"),
+        ("mf.alpha=abc", "mf.alpha takes a number, not 'abc'"),
+        ("run.phantom_transition=maybe", "takes true or false, not 'maybe'"),
+        ("gate.on_bits=1e400", "gate.on_bits=inf is not a finite number"),
+        ("mc.eta=true", "mc.eta takes a number, not True"),
+    ],
+)
+def test_a_value_of_the_wrong_kind_is_refused(text: str, says: str) -> None:
+    """Each of these ended in an internal error (a division by zero, a TypeError) or ran."""
+    with pytest.raises(SimOptionError, match=re.escape(says)):
+        parse_axis(text, preset("paper"))
+    assert parse_axis("run.start_state=3", preset("paper")).values == (3,)  # None: an integer
