@@ -34,7 +34,8 @@ def main(argv: list[str]) -> int:
             "machine": {"python": platform.python_version(), "cpus": __import__("os").cpu_count()},
             "figures": figures,
         }
-        out = results_dir / f"{name}.json"
+        # a quick run does not replace the full run's figures, which the docs cite
+        out = results_dir / (f"{name}.quick.json" if quick else f"{name}.json")
         out.write_text(json.dumps(record, indent=2, sort_keys=True, default=str) + "\n")
         print(f"   -> {out.relative_to(HERE.parent)}", flush=True)
     return 0
