@@ -238,6 +238,9 @@ def _compile_first(setup: _Setup) -> None:
 
 
 def _init_worker(setup: _Setup) -> None:
+    # Ctrl-C reaches the whole process group: the parent stops the pool and says so in one
+    # line; a worker that also took it would print its own traceback.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     _die_with_parent()
     _WORKER_SETUP[:] = [setup]
     _warm_up(setup)

@@ -39,6 +39,7 @@ With one copy the tiled world is the original table and task, unchanged.
 
 from __future__ import annotations
 
+import math
 from collections import deque
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
@@ -66,6 +67,10 @@ __all__ = [
     "tile_world",
     "write_tiled",
 ]
+
+#: The largest tiled table :func:`tile_world` makes (its dense counts; a run holds about as much
+#: again while the world is prepared): 105 copies of the real arena are 1 GB.
+MAX_TABLE_BYTES = 4 * 2**30
 
 #: The actions that cross a corridor: +x (east) and -x (west).
 EAST, WEST = 0, 4
@@ -276,6 +281,16 @@ def tile_world(
     """
     if isinstance(copies, bool) or not isinstance(copies, int) or copies < 1:
         msg = f"copies={copies!r} must be an integer >= 1 (the copies of the table to lay out)"
+        raise SimOptionError("copies", msg)
+    # the tiled counts are dense (S, A, S) int64, one array per table: refuse what cannot fit
+    size = (copies * table.n_states) ** 2 * table.n_actions * 8
+    if size > MAX_TABLE_BYTES:
+        most = math.isqrt(MAX_TABLE_BYTES // (table.n_actions * 8)) // table.n_states
+        msg = (
+            f"copies={copies!r} makes a table of {size / 2**30:.0f} GiB (dense counts of "
+            f"{copies * table.n_states} states); at most {most} copies of this table fit in "
+            f"{MAX_TABLE_BYTES / 2**30:.0f} GiB"
+        )
         raise SimOptionError("copies", msg)
     goal = (1 if copies > 1 else 0) if goal_copy is None else goal_copy
     if isinstance(goal, bool) or not isinstance(goal, int) or not 0 <= goal < copies:

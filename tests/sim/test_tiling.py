@@ -118,6 +118,11 @@ def test_the_goal_copy_and_given_borders(tiny: tuple[Path, Path]) -> None:
         tile_world(first, task, 3, goal_copy=3)
     with pytest.raises(SimOptionError, match=r"copies=0 must be an integer >= 1"):
         tile_world(first, task, 0)
+    # 4 states x 8 actions: (4c)^2 x 8 x 8 bytes <= 4 GiB for c <= 2048 copies
+    with pytest.raises(
+        SimOptionError, match=r"copies=2049 makes a table of 4 GiB .* at most 2048 copies"
+    ):
+        tile_world(first, task, 2049)
 
 
 def test_one_copy_of_the_real_arena_is_the_real_arena() -> None:
