@@ -308,15 +308,6 @@ def _mc_overhead(table: Any, task: Any) -> dict[str, Any]:
     return figures
 
 
-def _whole_process(args: list[str], **env: str) -> float:
-    times = []
-    for _ in range(REPEATS):
-        began = time.perf_counter()
-        subprocess.run(args, env=_env(**env), check=True, capture_output=True)
-        times.append(time.perf_counter() - began)
-    return round(statistics.median(times), 2)
-
-
 def _wall_and_cpu(args: list[str], **env: str) -> tuple[float, float]:
     """Medians of the whole process's wall time and its CPU time (user + system, from the
     children's rusage): on a loaded machine the CPU time is the steadier figure."""

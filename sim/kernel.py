@@ -220,6 +220,30 @@ def _clock(kind: int, fake: NDArray[np.int64], tick: int) -> int:  # pragma: no 
     return 0
 
 
+@njit(cache=True, inline="always")
+def _apply_due_changes(  # noqa: PLR0917 - a compiled helper takes positional arguments
+    change_at: NDArray[np.int64],
+    change_move: NDArray[np.int64],
+    change_table: NDArray[np.int64],
+    t: int,
+    next_change: int,
+    reward_state: int,
+    moved_now: bool,
+    table: int,
+) -> tuple[int, int, bool, int]:  # pragma: no cover
+    """:meth:`sim.world.World._apply_due_changes`: the changes due by step ``t``, applied in
+    order; returns (next change, rewarded state, whether the reward moved at ``t``, table)."""
+    while next_change < change_at.shape[0] and change_at[next_change] <= t:
+        c = next_change
+        next_change += 1
+        if change_move[c] >= 0:
+            reward_state = change_move[c]
+            moved_now = change_at[c] == t
+        else:
+            table = change_table[c]
+    return next_change, reward_state, moved_now, table
+
+
 # ------------------------------------------------------------------------------ rewarded states
 
 
@@ -392,7 +416,6 @@ def run_kernel(  # noqa: PLR0917 - one run, in the reference's order
     w_moved_now = False
     w_t = 0
     iw = 0
-    n_changes = change_at.shape[0]
     n_initial = initial.shape[0]
     start = ip[I_START_STATE]
     if start < 0:
@@ -400,15 +423,11 @@ def run_kernel(  # noqa: PLR0917 - one run, in the reference's order
         iw += 1
     else:
         state = start
-    # _apply_due_changes at t = 0
-    while w_next_change < n_changes and change_at[w_next_change] <= w_t:
-        c = w_next_change
-        w_next_change += 1
-        if change_move[c] >= 0:
-            w_reward_state = change_move[c]
-            w_moved_now = change_at[c] == w_t
-        else:
-            w_table = change_table[c]
+    # World._apply_due_changes at t = 0
+    w_next_change, w_reward_state, w_moved_now, w_table = _apply_due_changes(
+        change_at, change_move, change_table, w_t,
+        w_next_change, w_reward_state, w_moved_now, w_table,
+    )  # fmt: skip
 
     # ---- MF (agents.mf.ModelFree)
     mf_alpha, mf_gamma, mf_tau = fp[F_MF_ALPHA], fp[F_MF_GAMMA], fp[F_MF_TAU]
@@ -682,14 +701,10 @@ def run_kernel(  # noqa: PLR0917 - one run, in the reference's order
             w_paid = reward > 0.0
             w_t += 1
             w_moved_now = False
-            while w_next_change < n_changes and change_at[w_next_change] <= w_t:
-                c = w_next_change
-                w_next_change += 1
-                if change_move[c] >= 0:
-                    w_reward_state = change_move[c]
-                    w_moved_now = change_at[c] == w_t
-                else:
-                    w_table = change_table[c]
+            w_next_change, w_reward_state, w_moved_now, w_table = _apply_due_changes(
+                change_at, change_move, change_table, w_t,
+                w_next_change, w_reward_state, w_moved_now, w_table,
+            )  # fmt: skip
             learn = learn_resets or not resets
             s, a, s2, r = state, action, next_state, reward
         else:  # the public code's phantom transition (0, 0, 0, 0.0), learned before anything

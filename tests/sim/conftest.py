@@ -3,8 +3,18 @@
 from __future__ import annotations
 
 from collections.abc import Callable
+from typing import Any
 
+import numpy as np
 import pytest
+
+from agents.params import PRESETS
+from agents.registry import build_agent
+from metanav.core.table import TransitionTable
+from sim import loop
+from sim.engine import ENGINE_ENV, compiled_run
+from sim.loop import run_agent
+from sim.task import Task
 
 
 class FakeClock:
@@ -21,6 +31,35 @@ class FakeClock:
 
 
 @pytest.fixture
-def fake_clock() -> Callable[[int], Callable[[], int]]:
-    """``fake_clock(tick)``: a new fake clock, to monkeypatch over ``perf_counter_ns``."""
-    return FakeClock
+def wall_runs(monkeypatch: pytest.MonkeyPatch) -> Callable[..., tuple[Any, Any]]:
+    """``wall_runs(table, task, agent, preset_name, seed=, tick=)``: one run of ``agent`` under
+    cost "wall" in the Python loop with a fake clock over ``perf_counter_ns``, and the same run
+    in the compiled engine with the kernel's fake clock of the same tick: (reference, compiled)."""
+
+    def run(
+        table: TransitionTable, task: Task, agent: str, preset_name: str, *, seed: int, tick: int
+    ) -> tuple[Any, Any]:
+        rules = PRESETS[preset_name]
+        monkeypatch.setenv(ENGINE_ENV, "python")
+        monkeypatch.setattr(loop, "perf_counter_ns", FakeClock(tick))
+        sequence = np.random.SeedSequence(seed)
+        reference = run_agent(table, task, agent, preset=preset_name, cost="wall", seed=sequence)
+        monkeypatch.setenv(ENGINE_ENV, "compiled")
+        streams = loop._streams(np.random.SeedSequence(seed), 3)
+        world_rng, decide_rng, mc_rng = (np.random.default_rng(s) for s in streams)
+        compiled = compiled_run(
+            table,
+            task,
+            build_agent(agent, table.n_states, table.n_actions, rules),
+            rules,
+            cost="wall",
+            n_steps=task.steps,
+            world_rng=world_rng,
+            decide_rng=decide_rng,
+            mc_rng=mc_rng,
+            fake_clock_ns=tick,
+        )
+        assert compiled is not None
+        return reference, compiled
+
+    return run

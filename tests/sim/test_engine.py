@@ -5,6 +5,7 @@ from __future__ import annotations
 import sys
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -18,7 +19,7 @@ from agents.params import PRESETS, MCParams, preset
 from agents.registry import AGENTS, build_agent
 from metanav.core.provenance import Provenance
 from metanav.core.table import TransitionTable
-from sim import kernel, loop
+from sim import kernel
 from sim.engine import ENGINE_ENV, compiled_run, parameters
 from sim.loop import COLUMNS, NOT_MEASURED, run_agent
 from sim.native import log_loop, ufunc_log
@@ -163,37 +164,14 @@ def test_wall_cost_decisions_equal_the_reference_under_a_fake_clock(
     world: tuple[TransitionTable, Task],
     agent: str,
     preset_name: str,
-    monkeypatch: pytest.MonkeyPatch,
-    fake_clock: Callable[[int], Callable[[], int]],
+    wall_runs: Callable[..., tuple[Any, Any]],
 ) -> None:
     """Under cost "wall" the MC filters clock readings: with the same (fake) readings, the same
     decisions, and the same measured columns (the clock is read where the loop reads it)."""
     table, task = world
-    rules = PRESETS[preset_name]
     for seed in range(5):
         tick = 700 + 100 * seed  # the public code's 1 us resolution truncates some readings
-        monkeypatch.setenv(ENGINE_ENV, "python")
-        monkeypatch.setattr(loop, "perf_counter_ns", fake_clock(tick))
-        reference = run_agent(
-            table, task, agent, preset=preset_name, cost="wall", seed=np.random.SeedSequence(seed)
-        )
-        monkeypatch.setenv(ENGINE_ENV, "compiled")
-        streams = (np.random.default_rng(s) for s in loop._streams(np.random.SeedSequence(seed), 3))
-        world_rng, decide_rng, mc_rng = streams
-        setup = build_agent(agent, table.n_states, table.n_actions, rules)
-        compiled = compiled_run(
-            table,
-            task,
-            setup,
-            rules,
-            cost="wall",
-            n_steps=task.steps,
-            world_rng=world_rng,
-            decide_rng=decide_rng,
-            mc_rng=mc_rng,
-            fake_clock_ns=tick,
-        )
-        assert compiled is not None
+        reference, compiled = wall_runs(table, task, agent, preset_name, seed=seed, tick=tick)
         _assert_same(reference, compiled, f"{agent} {preset_name} seed {seed}")
         assert (compiled["cost_ns"] >= tick).all()
 

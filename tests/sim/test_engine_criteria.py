@@ -14,6 +14,7 @@ import math
 from collections.abc import Callable
 from dataclasses import fields
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -26,8 +27,8 @@ from agents.mf import ModelFree
 from agents.params import PRESETS, GateParams, Preset, ReliabilityParams, VOIParams, preset
 from agents.registry import build_agent
 from metanav.core.table import TransitionTable
-from sim import kernel, loop
-from sim.engine import ENGINE_ENV, compiled_run, parameters
+from sim import kernel
+from sim.engine import ENGINE_ENV, parameters
 from sim.loop import COLUMNS, run_agent
 from sim.task import Change, Task, load_task, read_any_table
 
@@ -183,35 +184,13 @@ def test_wall_cost_decisions_equal_the_reference_under_a_fake_clock(
     world: tuple[TransitionTable, Task],
     agent: str,
     preset_name: str,
-    monkeypatch: pytest.MonkeyPatch,
-    fake_clock: Callable[[int], Callable[[], int]],
+    wall_runs: Callable[..., tuple[Any, Any]],
 ) -> None:
     """MC-VOI weighs the filtered times: with the same (fake) readings, the same decisions."""
     table, task = world
-    rules = PRESETS[preset_name]
     for seed in range(3):
         tick = 700 + 100 * seed
-        monkeypatch.setenv(ENGINE_ENV, "python")
-        monkeypatch.setattr(loop, "perf_counter_ns", fake_clock(tick))
-        reference = run_agent(
-            table, task, agent, preset=preset_name, cost="wall", seed=np.random.SeedSequence(seed)
-        )
-        monkeypatch.setenv(ENGINE_ENV, "compiled")
-        streams = loop._streams(np.random.SeedSequence(seed), 3)
-        world_rng, decide_rng, mc_rng = (np.random.default_rng(s) for s in streams)
-        compiled = compiled_run(
-            table,
-            task,
-            build_agent(agent, table.n_states, table.n_actions, rules),
-            rules,
-            cost="wall",
-            n_steps=task.steps,
-            world_rng=world_rng,
-            decide_rng=decide_rng,
-            mc_rng=mc_rng,
-            fake_clock_ns=tick,
-        )
-        assert compiled is not None
+        reference, compiled = wall_runs(table, task, agent, preset_name, seed=seed, tick=tick)
         _assert_same(reference, compiled, f"{agent} {preset_name} seed {seed}")
 
 
