@@ -9,7 +9,10 @@ symbols; each carries a one-line doc.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, replace
+import math
+import sys
+import typing
+from dataclasses import dataclass, field, fields, replace
 from typing import Literal
 
 __all__ = [
@@ -22,6 +25,7 @@ __all__ = [
     "ReliabilityParams",
     "RunRules",
     "VOIParams",
+    "field_choices",
     "preset",
 ]
 
@@ -29,6 +33,54 @@ __all__ = [
 #: "latest": a state is rewarded while its latest arrival paid r > 0 (paper);
 #: "single": one rewarded state at a time, replaced only when a reward is paid elsewhere (public).
 GoalMemory = Literal["latest", "single"]
+
+#: The largest x whose exp(x) is a finite float (about 709.78): a larger exponent overflows,
+#: which CPython's math.exp raises and the compiled kernel turns into inf.
+EXP_LIMIT = math.log(sys.float_info.max)
+
+
+_CHOICES: dict[type, dict[str, tuple[object, ...]]] = {}
+
+
+def field_choices(record: type) -> dict[str, tuple[object, ...]]:
+    """The fields of the record class ``record`` typed ``Literal[...]``, and their choices."""
+    if record not in _CHOICES:  # the hints are resolved once per class
+        hints = typing.get_type_hints(record)
+        _CHOICES[record] = {
+            f.name: typing.get_args(hints[f.name])
+            for f in fields(record)
+            if typing.get_origin(hints[f.name]) is Literal
+        }
+    return _CHOICES[record]
+
+
+def _check_choices(record: object) -> None:
+    """Refuse a Literal field's value that is not one of its choices."""
+    for name, choices in field_choices(type(record)).items():
+        value = getattr(record, name)
+        if value not in choices:
+            listed = ", ".join(repr(c) for c in choices)
+            msg = f"{name}={value!r} must be one of {listed}"
+            raise ValueError(msg)
+
+
+def _require(ok: bool, name: str, value: object, domain: str) -> None:
+    """Refuse ``name=value`` outside ``domain`` (written out, with the formula that needs it)."""
+    if not ok:
+        msg = f"{name}={value!r} must be {domain}"
+        raise ValueError(msg)
+
+
+def _rate(name: str, value: float) -> None:
+    _require(0.0 <= value <= 1.0, name, value, "a filter rate between 0 and 1")
+
+
+def _finite(name: str, value: float) -> None:
+    _require(math.isfinite(value), name, value, "a finite number")
+
+
+def _positive(name: str, value: float, why: str) -> None:
+    _require(0.0 < value < math.inf, name, value, f"a positive finite number ({why})")
 
 
 @dataclass(frozen=True)
@@ -47,6 +99,15 @@ class MFParams:
     """Factor on the reward in the update (public code: 1.9, a robot fault it mimicked)."""
     goal_memory: GoalMemory = "latest"
     """How the rewarded state is remembered (see :data:`GoalMemory`)."""
+
+    def __post_init__(self) -> None:
+        _check_choices(self)
+        # MC-Rel and MC-VOI recover the RPE as the change of Q over alpha
+        _require(0.0 < self.alpha <= 1.0, "alpha", self.alpha, "a learning rate in (0, 1]")
+        _require(0.0 <= self.gamma <= 1.0, "gamma", self.gamma, "a discount in [0, 1]")
+        _positive("tau", self.tau, "the softmax divides by it")
+        _finite("q_init", self.q_init)
+        _finite("reward_scale", self.reward_scale)
 
 
 @dataclass(frozen=True)
@@ -79,6 +140,28 @@ class MBParams:
     goal_memory: GoalMemory = "latest"
     """How the rewarded state is remembered (see :data:`GoalMemory`)."""
 
+    def __post_init__(self) -> None:
+        _check_choices(self)
+        _require(0.0 <= self.gamma < 1.0, "gamma", self.gamma, "a discount in [0, 1)")
+        _positive("tau", self.tau, "the softmax divides by it")
+        _require(self.window >= 1, "window", self.window, "at least 1 outcome")
+        _require(
+            self.max_sweeps is None or self.max_sweeps >= 1,
+            "max_sweeps",
+            self.max_sweeps,
+            "None or at least 1",
+        )
+        # without a cap on the sweeps, only the threshold ends a value iteration
+        floor = 0.0 if self.max_sweeps is None else -math.inf
+        _require(
+            floor < self.threshold < math.inf,
+            "threshold",
+            self.threshold,
+            "a finite number, positive when max_sweeps is None",
+        )
+        _finite("q_init", self.q_init)
+        _finite("reward_scale", self.reward_scale)
+
 
 @dataclass(frozen=True)
 class MCParams:
@@ -107,6 +190,21 @@ class MCParams:
     """Resolution of the clock whose readings the MC filters, under the wall cost model (public
     code: 1 us; the cost_ns column keeps the nanoseconds)."""
 
+    def __post_init__(self) -> None:
+        _check_choices(self)
+        _rate("alpha", self.alpha)
+        # kappa = exp(-eta H), H >= 0: a weight in (0, 1] for eta >= 0; a negative eta makes it
+        # grow with MF's entropy (and overflow), an infinite one gives -inf * 0 at H = 0
+        _require(0.0 <= self.eta < math.inf, "eta", self.eta, "a finite number >= 0")
+        _positive("tau", self.tau, "the selection's softmax divides by it")
+        _require(
+            0.0 <= self.entropy_floor < 1.0,
+            "entropy_floor",
+            self.entropy_floor,
+            "a probability in [0, 1)",
+        )
+        _require(self.clock_ns >= 1, "clock_ns", self.clock_ns, "at least 1 ns")
+
 
 @dataclass(frozen=True)
 class RunRules:
@@ -124,6 +222,9 @@ class RunRules:
     alone decide whether to learn it (public code)."""
     discard_reward_at_move: bool = False
     """The reward of the first action after the reward moves is discarded (public code)."""
+
+    def __post_init__(self) -> None:
+        _check_choices(self)
 
 
 @dataclass(frozen=True)
@@ -152,6 +253,22 @@ class ReliabilityParams:
     p_mb_start: float = 0.5
     """P(MB) at the start of a run."""
 
+    def __post_init__(self) -> None:
+        _rate("rpe_rate", self.rpe_rate)
+        _rate("spe_rate", self.spe_rate)
+        _positive("rpe_max", self.rpe_max, "chi_MF divides the filtered |RPE| by it")
+        for name in ("mf_to_mb", "mb_to_mf"):
+            a, b = getattr(self, f"{name}_a"), getattr(self, f"{name}_b")
+            _require(0.0 <= a < math.inf, f"{name}_a", a, "a finite rate >= 0")
+            # exp(B chi) with chi in [0, 1]
+            _require(
+                abs(b) <= EXP_LIMIT,
+                f"{name}_b",
+                b,
+                f"between -{EXP_LIMIT:.2f} and {EXP_LIMIT:.2f} (exp(B chi) overflows past it)",
+            )
+        _require(0.0 <= self.p_mb_start <= 1.0, "p_mb_start", self.p_mb_start, "in [0, 1]")
+
 
 @dataclass(frozen=True)
 class VOIParams:
@@ -166,6 +283,20 @@ class VOIParams:
     price: float = 1.0
     """Steps of reward lost per unit of scaled deliberation time: cost = price R-bar T_MB."""
 
+    def __post_init__(self) -> None:
+        # its square is the prior variance, which must be a finite float
+        limit = math.sqrt(sys.float_info.max)
+        _require(
+            0.0 <= self.prior_sd <= limit,
+            "prior_sd",
+            self.prior_sd,
+            f"a standard deviation in [0, {limit:.3g}] (its square is the prior variance)",
+        )
+        _rate("variance_rate", self.variance_rate)
+        _rate("reward_rate", self.reward_rate)
+        # price * R-bar * T: an infinite price gives inf * 0 before the first reward
+        _require(0.0 <= self.price < math.inf, "price", self.price, "a finite number >= 0")
+
 
 @dataclass(frozen=True)
 class GateParams:
@@ -177,6 +308,7 @@ class GateParams:
     """MF takes it back when that entropy falls under this (bits; at most ``on_bits``)."""
 
     def __post_init__(self) -> None:
+        _require(0.0 <= self.on_bits < math.inf, "on_bits", self.on_bits, "a finite entropy >= 0")
         if not 0.0 <= self.off_bits <= self.on_bits:
             msg = (
                 f"off_bits={self.off_bits!r} must lie between 0 and on_bits={self.on_bits!r} "

@@ -49,6 +49,7 @@ import ctypes
 import itertools
 import multiprocessing
 import os
+import pickle
 import signal
 import threading
 import time
@@ -56,6 +57,7 @@ import warnings
 from collections import deque
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import CancelledError, Future, ProcessPoolExecutor
+from concurrent.futures.process import BrokenProcessPool
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
@@ -73,6 +75,7 @@ from metanav.core.table import TABLE_FILE, TransitionTable
 from metanav.core.traces import FILE_SCHEMA, TRACES_DIR, replication_staging
 from sim.errors import SimError, SimOptionError
 from sim.loop import NOT_MEASURED, run_agent
+from sim.main_guard import broken_pool_error, check_not_importing_main
 from sim.phases import check_phase_options
 from sim.reach import reach_warnings
 from sim.resolve import resolve_agents, resolve_preset
@@ -237,11 +240,13 @@ def _compile_first(setup: _Setup) -> None:
         )
 
 
-def _init_worker(setup: _Setup) -> None:
+def _init_worker(setup_file: str) -> None:
     # Ctrl-C reaches the whole process group: the parent stops the pool and says so in one
     # line; a worker that also took it would print its own traceback.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     _die_with_parent()
+    with Path(setup_file).open("rb") as stream:
+        setup: _Setup = pickle.load(stream)  # written by our parent just before
     _WORKER_SETUP[:] = [setup]
     _warm_up(setup)
 
@@ -331,11 +336,20 @@ def _local(setup: _Setup, workers: int, scratch: Path) -> Iterator[_Submit]:
     _compile_first(setup)
     # spawn, not fork: the parent may hold threads (the progress bar), which fork does not copy.
     context = multiprocessing.get_context("spawn")
+    # The setup (the table) goes by file, not with the spawned process: CPython's parent writes
+    # that to the new process's pipe while holding the pipe's other end, so a worker that ended
+    # before reading it all (an unguarded script: sim.main_guard) left the parent blocked.
+    setup_file = scratch / "setup.pickle"
+    with setup_file.open("wb") as stream:
+        pickle.dump(setup, stream, protocol=pickle.HIGHEST_PROTOCOL)
     pool = ProcessPoolExecutor(
-        workers, mp_context=context, initializer=_init_worker, initargs=(setup,)
+        workers, mp_context=context, initializer=_init_worker, initargs=(str(setup_file),)
     )
     try:
         yield lambda job: pool.submit(_run_to_file, job, str(scratch))
+    except BrokenProcessPool as err:
+        pool.shutdown(wait=True, cancel_futures=True)
+        raise broken_pool_error(err) from err
     except BaseException:
         pool.shutdown(wait=True, cancel_futures=True)
         raise
@@ -457,6 +471,7 @@ def replicate(
     (:func:`sim.reach.reach_warnings`) is run, after a warning to ``on_warning`` (default:
     :func:`warnings.warn`).
     """
+    check_not_importing_main("replicate()")
     names = resolve_agents(agents)
     rules = resolve_preset(preset)
     _check(cost, runs, seed, workers)

@@ -35,11 +35,12 @@ saved); each point's result is still bit-for-bit repeatable under ``ops``.
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import itertools
 import json
 import shutil
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import fields, replace
 from pathlib import Path
 from typing import Any, NamedTuple
@@ -48,7 +49,7 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.compute as pc
 
-from agents.params import Preset
+from agents.params import Preset, field_choices
 from metanav.core.atomic import write_json_atomic, write_parquet_atomic
 from metanav.core.outfolder import folder_lock
 from metanav.core.progress import progress_bar
@@ -56,10 +57,11 @@ from metanav.core.provenance import Provenance, describe_inputs
 from metanav.core.table import TABLE_FILE
 from metanav.core.traces import TRACES_DIR, read_traces
 from sim.errors import SimOptionError
+from sim.main_guard import check_not_importing_main
 from sim.replicate import COSTS, replicate
 from sim.resolve import resolve_agents, resolve_preset
 from sim.sweep_figure import pareto_figure
-from sim.sweep_search import nsga2
+from sim.sweep_search import nsga2, trials_to_run
 from sim.task import load_task, read_any_table, validate
 
 __all__ = [
@@ -142,6 +144,12 @@ def parse_axis(text: str, rules: Preset) -> Axis:
         msg = f"params={text!r}: {record} has no field {name!r}; choose from {choices}"
         raise SimOptionError("params", msg)
     values = tuple(_value(v) for v in listed.split(",") if v.strip())
+    allowed = field_choices(type(getattr(rules, record))).get(name, ())
+    for value in values:
+        if allowed and value not in allowed:
+            listed_choices = ", ".join(repr(c) for c in allowed)
+            msg = f"params={text!r}: {path} must be one of {listed_choices}, not {value!r}"
+            raise SimOptionError("params", msg)
     current = getattr(getattr(rules, record), name)
     if isinstance(current, float) and not isinstance(current, bool):
         # 1 on a float field is 1.0: the same point (and key) as the preset's own value
@@ -192,14 +200,17 @@ def grid(axes: Sequence[Axis]) -> list[dict[str, Value]]:
 def apply_point(rules: Preset, point: Mapping[str, Value]) -> Preset:
     """``rules`` with the point's fields replaced, named after them (the name goes into the
     replication's provenance)."""
-    changed: dict[str, Any] = {}
+    by_record: dict[str, dict[str, Value]] = {}
     for path, value in point.items():
         record, _, name = path.partition(".")
-        base = changed.get(record, getattr(rules, record))
-        try:
-            changed[record] = replace(base, **{name: value})
+        by_record.setdefault(record, {})[name] = value
+    changed: dict[str, Any] = {}
+    for record, values in by_record.items():
+        try:  # a record's fields at once: its checks may tie them (gate: off_bits <= on_bits)
+            changed[record] = replace(getattr(rules, record), **values)
         except (TypeError, ValueError) as err:
-            raise SimOptionError("params", f"params {path}={value!r}: {err}") from err
+            given = ", ".join(f"{record}.{name}={value!r}" for name, value in values.items())
+            raise SimOptionError("params", f"params {given}: {err}") from err
     label = ",".join(f"{k}={v}" for k, v in sorted(point.items()))
     return replace(rules, name=f"{rules.name}+{label}" if label else rules.name, **changed)
 
@@ -293,6 +304,38 @@ def _run_point(
     return totals
 
 
+#: What a replication's folder holds (``metanav replicate -o``): a sweep does not go there.
+_REPLICATION_OUTPUTS = (TRACES_DIR, "summary.json", "summary.md")
+
+
+def _check_not_a_replication(out_dir: Path) -> None:
+    """Refuse a replication's output folder as a sweep's: its files would mix with the
+    sweep's, and the next ``replicate`` there would refuse the sweep's own."""
+    found = [name for name in _REPLICATION_OUTPUTS if (out_dir / name).exists()]
+    if found:
+        msg = (
+            f"out_dir={str(out_dir)!r} holds a replication's {found[0]!r}; "
+            "give a sweep its own folder"
+        )
+        raise SimOptionError("out_dir", msg)
+
+
+@contextlib.contextmanager
+def _cleaned_up(made: Sequence[Path], points: Path) -> Iterator[None]:
+    """On failure, remove the point left unfinished, and the folders in ``made`` (this sweep's)
+    that are then empty: a failed sweep leaves its finished points (to resume), nothing else."""
+    try:
+        yield
+    except BaseException:
+        for folder in sorted(points.glob("*")) if points.is_dir() else ():
+            if folder.is_dir() and not (folder / POINT_FILE).exists():
+                shutil.rmtree(folder, ignore_errors=True)
+        for folder in reversed(made):  # the deepest first
+            with contextlib.suppress(OSError):  # not empty: it holds what must stay
+                folder.rmdir()
+        raise
+
+
 def sweep(
     table_dir: Path,
     task_path: Path,
@@ -320,6 +363,7 @@ def sweep(
     validation of chosen points). ``keep_traces`` keeps each point's traces.parquet (large)
     beside its result.
     """
+    check_not_importing_main("sweep()")
     names = resolve_agents(agents)
     rules = resolve_preset(preset)
     if search not in SEARCHES:
@@ -336,10 +380,18 @@ def sweep(
         if axis.agent is not None and axis.agent not in names:
             msg = f"params names agent {axis.agent!r}, which agents={agents!r} does not sweep"
             raise SimOptionError("params", msg)
+    for agent in names:  # every point a grid or a search can make, before anything runs
+        for point in grid([a for a in axes if a.agent in (None, agent)]):
+            apply_point(rules, point)
     paths = list(dict.fromkeys(a.path for a in axes))
+    _check_not_a_replication(Path(out_dir))
     # Read both at once: a missing or malformed table or task is a one-line error before anything
     # runs; the tables the task swaps in are inputs too (a point's key holds their digests).
     task_read, table_read = load_task(Path(task_path)), read_any_table(Path(table_dir))
+    if steps is not None:  # checked against the task's changes too
+        run_steps = int(load_task(Path(task_path), steps=steps).steps)
+    else:
+        run_steps = int(task_read.steps)
     validate(task_read, table_read)
     table_file = Path(table_dir) / TABLE_FILE if Path(table_dir).is_dir() else Path(table_dir)
     swapped = [c.table for c in task_read.changes if c.table is not None]
@@ -349,7 +401,10 @@ def sweep(
         "inputs": [i.sha256 for i in inputs],
         "preset": rules.name,
         "runs": runs,
-        "steps": steps,
+        # the task's own steps asked for are no steps asked for: the same run, the same key
+        # (None for both, which keeps the keys of sweeps run without steps; the task's digest
+        # is in the key, so the steps run are still determined by it)
+        "steps": None if run_steps == task_read.steps else run_steps,
         "seed": seed,
         "cost": cost,
     }
@@ -369,13 +424,26 @@ def sweep(
                "seed": seed, "cost": cost, "workers": workers, "scheduler": scheduler}  # fmt: skip
     ran: list[str] = []
     cost_column = "cost_ops" if cost == "ops" else "cost_s"
+    studies: dict[str, tuple[list[Axis], dict[str, Value], str]] = {}
+    for agent in names if search == "nsga2" else ():
+        if agent != REFERENCE:
+            mine = [a for a in axes if a.agent in (None, agent)]
+            study = f"{agent}-{_key(agent, {}, {**context, 'axes': [list(a) for a in mine]})}"
+            studies[agent] = (mine, _defaults(rules, [a.path for a in mine]), study)
+    # Made by this sweep: removed again if it fails before leaving anything in them.
+    made = [p for p in (Path(out_dir), folder) if not p.exists()]
     # One sweep at a time in a folder: a second would delete the first's points in progress.
-    with folder_lock(Path(out_dir)), progress_bar(progress) as bar:
-        searched = trials * len([a for a in names if a != REFERENCE]) if search == "nsga2" else 0
+    with folder_lock(Path(out_dir)), _cleaned_up(made, folder), progress_bar(progress) as bar:
+        # the trials this session runs (a resumed search runs only the rest); the reference,
+        # evaluated again for the search, is counted once
+        searched = sum(
+            trials_to_run(Path(out_dir) / STUDY_FILE, study, trials)
+            for _, _, study in studies.values()
+        )
         task = bar.add_task(f"{len(keyed) + searched} points × {runs} runs",
                             total=(len(keyed) + searched) * runs)  # fmt: skip
 
-        def ensure(key: str) -> dict[str, Any]:
+        def ensure(key: str, *, count: bool = True) -> dict[str, Any]:
             """The point's result, run first if it is not on disk yet."""
             path = folder / key / POINT_FILE
             if not path.is_file():
@@ -385,20 +453,17 @@ def sweep(
                 )
                 write_json_atomic({"agent": agent, "parameters": point, **context, **totals}, path)
                 ran.append(key)
-            bar.advance(task, runs)
+            if count:
+                bar.advance(task, runs)
             loaded: dict[str, Any] = json.loads(path.read_text())
             return loaded
 
         for key in list(keyed):
             ensure(key)
-        if search == "nsga2":
+        if studies:
             (reference,) = [k for k, (a, p, _) in keyed.items() if a == REFERENCE and not p]
-            ref = ensure(reference)
-            for agent in names:
-                if agent == REFERENCE:
-                    continue
-                mine = [a for a in axes if a.agent in (None, agent)]
-                default = _defaults(rules, [a.path for a in mine])
+            ref = ensure(reference, count=False)
+            for agent, (mine, default, study) in studies.items():
 
                 def evaluate(
                     point: dict[str, Value], agent: str = agent, default: dict[str, Value] = default
@@ -411,17 +476,17 @@ def sweep(
                         float(np.mean(got[cost_column]) / np.mean(ref[cost_column])),
                     )
 
-                name = f"{agent}-{_key(agent, {}, {**context, 'axes': [list(a) for a in mine]})}"
                 found = nsga2([(a.path, a.values) for a in mine], evaluate, trials=trials,
                               seed=seed, storage=Path(out_dir) / STUDY_FILE,
-                              study_name=name)  # fmt: skip
+                              study_name=study)  # fmt: skip
                 for point in found:  # earlier sessions' trials too: their points are on disk
                     key = _key(agent, point, context)
                     keyed.setdefault(key, (agent, point, point == default))
     results = {k: json.loads((folder / k / POINT_FILE).read_text()) for k in keyed}
     parameters = {**context, "agents": list(names), "params": list(params), "reference": REFERENCE,
                   "search": search, "trials": trials if search == "nsga2" else None,
-                  "workers": workers, "scheduler": scheduler, "bootstrap": _BOOTSTRAP}  # fmt: skip
+                  "workers": workers, "scheduler": scheduler, "bootstrap": _BOOTSTRAP,
+                  "defaults": defaults, "run_steps": run_steps}  # fmt: skip
     table = _table(keyed, results, paths, cost)
     provenance = Provenance(SWEEP_SCHEMA, SWEEP_VERSION, inputs=inputs, parameters=parameters,
                             summary={"points": len(keyed), "ran": len(ran)})  # fmt: skip

@@ -13,9 +13,45 @@ from typing import Any
 
 from sim.errors import SimError
 
-__all__ = ["nsga2"]
+__all__ = ["nsga2", "trials_to_run"]
 
 Evaluate = Callable[[dict[str, Any]], tuple[float, float]]
+
+
+def _optuna() -> Any:
+    try:
+        import optuna
+    except ImportError as err:
+        msg = "search='nsga2' needs Optuna, which is not installed; pip install 'metanav[search]'"
+        raise SimError(msg) from err
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    return optuna
+
+
+def trials_to_run(storage: Path, study_name: str, trials: int) -> int:
+    """How many trials :func:`nsga2` will run now to reach ``trials`` finished ones; first marks
+    FAIL the trials an earlier, killed session left RUNNING.
+
+    The caller must hold the sweep folder's lock: no other session can be running this study,
+    so a RUNNING trial is one whose process died (Optuna would keep it RUNNING for good).
+    """
+    optuna = _optuna()
+    if not storage.is_file():
+        return trials
+    try:
+        study = optuna.load_study(study_name=study_name, storage=f"sqlite:///{storage}")
+    except KeyError:  # no such study yet in the file
+        return trials
+    _fail_abandoned(optuna, study)
+    complete = study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.COMPLETE,))
+    return max(trials - len(complete), 0)
+
+
+def _fail_abandoned(optuna: Any, study: Any) -> None:
+    """Mark FAIL the trials left RUNNING (see :func:`trials_to_run`)."""
+    running = optuna.trial.TrialState.RUNNING
+    for trial in study.get_trials(deepcopy=False, states=(running,)):
+        study.tell(trial.number, state=optuna.trial.TrialState.FAIL)
 
 
 def nsga2(
@@ -30,13 +66,9 @@ def nsga2(
 ) -> list[dict[str, Any]]:
     """Run the study ``study_name`` in ``storage`` up to ``trials`` finished trials, each
     ``evaluate(point)`` of a point drawn from ``axes`` (``(record.field, values)`` pairs);
-    returns the points of all its finished trials (earlier runs' too)."""
-    try:
-        import optuna
-    except ImportError as err:
-        msg = "search='nsga2' needs Optuna, which is not installed; pip install 'metanav[search]'"
-        raise SimError(msg) from err
-    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    returns the points of all its finished trials (earlier runs' too). Trials an earlier,
+    killed session left RUNNING are marked FAIL first (the caller holds the folder's lock)."""
+    optuna = _optuna()
     study = optuna.create_study(
         study_name=study_name,
         storage=f"sqlite:///{storage}",
@@ -44,10 +76,11 @@ def nsga2(
         sampler=optuna.samplers.NSGAIISampler(population_size=population, seed=seed),
         load_if_exists=True,
     )
+    _fail_abandoned(optuna, study)
     finished = sum(t.state == optuna.trial.TrialState.COMPLETE for t in study.trials)
     remaining = max(trials - finished, 0)
 
-    def objective(trial: optuna.Trial) -> tuple[float, float]:
+    def objective(trial: Any) -> tuple[float, float]:
         point = {path: trial.suggest_categorical(path, list(values)) for path, values in axes}
         return evaluate(point)
 

@@ -1,0 +1,53 @@
+"""A replication started from a script's top level, re-run by each spawned worker: refused.
+
+Local workers are started with multiprocessing's ``spawn`` method (:mod:`sim.replicate`), which
+re-imports the parent's main script in every worker (as ``__mp_main__``) before the worker
+does anything else. A script that calls :func:`sim.replicate.replicate` (or
+:func:`sim.sweep.sweep`) with ``workers > 1`` outside ``if __name__ == "__main__":`` thus calls
+it again in every worker, during that import. Left alone, each worker started a pool of its own,
+multiprocessing refused that with its RuntimeError, the worker's pool shut down waiting on a
+process that never started, and the parent waited on the worker: a hang.
+
+The check is multiprocessing's own (``multiprocessing.spawn._check_not_importing_main``): the
+process is still *inheriting*, i.e. importing the parent's main module, which it only does while
+a spawned or forkserver worker starts. The worker then ends at once, having done nothing; the
+parent sees its pool broken and says why, in one line (:func:`broken_pool_error`).
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+import sys
+
+from sim.errors import SimError
+
+__all__ = ["MAIN_GUARD_HINT", "broken_pool_error", "check_not_importing_main"]
+
+MAIN_GUARD_HINT = (
+    "a script that runs replications with workers > 1 must call them under "
+    '`if __name__ == "__main__":` (each local worker is started by re-importing the script, '
+    "which then ran the call again)"
+)
+
+
+def importing_main() -> bool:
+    """Whether this process is a worker still importing its parent's main script."""
+    return bool(getattr(multiprocessing.current_process(), "_inheriting", False))
+
+
+def check_not_importing_main(call: str) -> None:
+    """Refuse ``call`` while this process, a spawned worker, re-imports its parent's script."""
+    if importing_main():
+        # runpy's module for the script being re-imported, under multiprocessing's name for it
+        main = getattr(sys.modules.get("__mp_main__"), "__file__", None) or "the main script"
+        msg = f"{call} was called while a worker re-imported {main!r}: {MAIN_GUARD_HINT}"
+        raise SimError(msg)
+
+
+def broken_pool_error(err: BaseException) -> SimError:
+    """The parent's one line when a local worker ended before its runs were done."""
+    msg = (
+        f"a local worker process ended before its runs were done ({err}) — if it was killed "
+        f"for memory, use fewer workers; {MAIN_GUARD_HINT} (nothing was written)"
+    )
+    return SimError(msg)
