@@ -26,6 +26,7 @@ __all__ = ["RENAMED", "Flag", "flags_of", "in_flags"]
 #: Per command (``synth explore``): library argument -> the command's flag, where they differ.
 RENAMED: Mapping[str, Mapping[str, str]] = {
     "synth explore": {"output": "--out"},  # synth_explore(output, ...): the bag
+    "sweep": {"out_dir": "--out"},  # sweep(table_dir, task_path, out_dir, ...)
 }
 
 
