@@ -63,6 +63,8 @@ from sim.phases import HOLD, THRESHOLD, WINDOW, phase_timing, rule_text, smoothe
 
 __all__ = [
     "PAPER_FIGURES",
+    "arbitrates",
+    "ops_unit",
     "summarize",
     "summary_from_traces",
     "summary_markdown",
@@ -84,6 +86,20 @@ PAPER_FIGURES: dict[str, Any] = {
 }
 
 _REFERENCE = "MB"
+
+
+def arbitrates(agent: str) -> bool:
+    """Whether ``agent``'s meta-controller chooses between experts (the MC-* agents), so that
+    its own time is an arbitration overhead. A single-expert agent (MF, MB, the DQNs) has none:
+    the compiled engine does not time its pass-through MC; the Python loop, which runs the
+    DQN, does, but that is the loop's bookkeeping, not an arbitration."""
+    return agent.startswith("MC")
+
+
+def ops_unit(agent: str) -> str:
+    """What ``agent``'s ``cost_ops`` counts: the DQN's multiply-accumulates of its forward pass
+    (agents.dqn), every other agent's Bellman backups (MF's table read counting one)."""
+    return "multiply-accumulates" if agent.startswith("DQN") else "backups"
 #: Runs of one agent read at once by :func:`summary_from_traces` (~0.5 MB each at 6400 steps).
 RUNS_PER_CHUNK = 10
 _RANK_TESTS = (("MC-EC", "MB"), ("MC-EC", "MC-Rnd"), ("MF", "MB"))
@@ -344,7 +360,11 @@ def _summarize_runs(
         reduction = _AgentReduction(changes, bounds)
         for chunk in chunks:
             reduction.add(chunk)
-        agents[name] = reduction.entry()
+        agents[name] = entry = reduction.entry()
+        entry["ops_unit"], entry["arbitrates"] = ops_unit(name), arbitrates(name)
+        if not entry["arbitrates"]:  # no arbitration: no overhead, whatever the loop timed
+            entry["mc_s"] = {"end": None}
+            entry["per_inference"]["MC_s"] = None
         finals[name] = reduction.values("reward")
         if name.startswith("MC") and name != "MC-Rnd":  # a coin flip has no phases
             phases[name] = reduction.phases(window, threshold, hold)
@@ -438,7 +458,7 @@ def summary_markdown(summary: Mapping[str, Any], title: str = "Replication summa
         "## Cumulative reward and inference cost",
         "",
         "| agent | runs | reward at change | reward at end | inference cost (s) | "
-        "backups | MC overhead (s) | learning (s) | reward / MB | cost (s) / MB | backups / MB |",
+        "counted ops | MC overhead (s) | learning (s) | reward / MB | cost (s) / MB | ops / MB |",
         "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for name, entry in summary["agents"].items():
@@ -451,12 +471,29 @@ def summary_markdown(summary: Mapping[str, Any], title: str = "Replication summa
             f"{_fmt_stat(entry.get('learn_s', {}).get('end'))} | {_fmt(ratio['reward'])} | "
             f"{_fmt(ratio['cost_s'])} | {_fmt(ratio['cost_ops'])} |"
         )
+    units: dict[str, list[str]] = {}
+    for name in summary["agents"]:
+        units.setdefault(ops_unit(name), []).append(name)
+    macs = units.get("multiply-accumulates")
     lines += [
+        "",
+        "Counted ops: Bellman backups (MF's table read counts one)"
+        + (
+            f"; for {', '.join(macs)}, multiply-accumulates of the forward pass, so that their "
+            "ops / MB sets those against MB's backups"
+            if macs
+            else ""
+        )
+        + ". MC overhead: the meta-controller's own time, for the agents that arbitrate.",
         "",
         "Mean cost of one inference (s): "
         + "; ".join(
             f"{name}: "
-            + ", ".join(f"{k.removesuffix('_s')} {_fmt(v)}" for k, v in e["per_inference"].items())
+            + ", ".join(
+                f"{k.removesuffix('_s')} {_fmt(v)}"
+                for k, v in e["per_inference"].items()
+                if k != "MC_s" or arbitrates(name)
+            )
             for name, e in summary["agents"].items()
         )
         + ".",

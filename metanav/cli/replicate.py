@@ -103,10 +103,12 @@ def replicate_command(  # noqa: PLR0917 - typer reads the parameters
         summary = summary_from_traces(staging, window=window, hold=hold)
         for name, entry in summary["agents"].items():
             reward, ratio = entry["reward"]["end"], entry["ratio_to_MB"]
+            # the DQN counts multiply-accumulates, MB backups (sim.summary.ops_unit)
+            ops = "backups/MB" if entry["ops_unit"] == "backups" else "MACs/MB's backups"
             say(
                 f"  {name:7s} reward {reward['mean']:.1f} ± {reward['sd']:.1f}"
                 f"   reward/MB {_ratio(ratio['reward'])}   cost/MB {_ratio(ratio['cost_s'])}"
-                f"   backups/MB {_ratio(ratio['cost_ops'])}"
+                f"   {ops} {_ratio(ratio['cost_ops'])}"
             )
         if draw:
             from sim.figures import figures_from_traces  # matplotlib: only when drawing
