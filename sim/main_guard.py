@@ -4,14 +4,23 @@ Local workers are started with multiprocessing's ``spawn`` method (:mod:`sim.rep
 re-imports the parent's main script in every worker (as ``__mp_main__``) before the worker
 does anything else. A script that calls :func:`sim.replicate.replicate` (or
 :func:`sim.sweep.sweep`) with ``workers > 1`` outside ``if __name__ == "__main__":`` thus calls
-it again in every worker, during that import. Left alone, each worker started a pool of its own,
-multiprocessing refused that with its RuntimeError, the worker's pool shut down waiting on a
-process that never started, and the parent waited on the worker: a hang.
+it again in every worker, during that import. That worker then failed (multiprocessing refuses
+a new process from a process still starting), before it had read the rest of what the parent
+sends a new process; the parent, which keeps the read end of that pipe open until it has
+written everything, blocked for good once the setup (the table, pickled) was larger than the
+pipe's buffer: a hang.
 
-The check is multiprocessing's own (``multiprocessing.spawn._check_not_importing_main``): the
-process is still *inheriting*, i.e. importing the parent's main module, which it only does while
-a spawned or forkserver worker starts. The worker then ends at once, having done nothing; the
-parent sees its pool broken and says why, in one line (:func:`broken_pool_error`).
+Two parts, each enough to end the hang alone:
+
+- :mod:`sim.replicate` sends the setup by file, so what goes through the pipe is small and the
+  parent sees the worker die: its pool is broken, which it reports in one line
+  (:func:`broken_pool_error`);
+- :func:`check_not_importing_main`, called first by ``replicate`` and ``sweep``, ends such a
+  worker before it does any work, with a message naming the script. The check is
+  multiprocessing's own (``multiprocessing.spawn._check_not_importing_main``): the process is
+  still *inheriting*, i.e. importing its parent's main module, which a spawned or forkserver
+  worker does only while it starts. The attribute is private; were it to go, the first part
+  still holds.
 """
 
 from __future__ import annotations

@@ -15,9 +15,17 @@ every point of one agent runs on the same seeds (common random numbers across th
 
 Resuming: each point's result is ``points/<key>/point.json``, written atomically once its
 replication is done, ``key`` a hash of everything that makes the point (agent, parameters,
-preset, table and task files, runs, steps, seed, cost). A sweep asked again in the same folder
-runs only the points whose result is missing, so a killed sweep loses at most the points in
-progress; adding values to a grid runs only the new points.
+preset, table and task files, runs, steps, seed, cost). ``steps`` equal to the task's own is
+keyed as no ``steps`` (the same runs); the steps run are in the provenance (``run_steps``). A
+sweep asked again in the same folder runs only the points whose result is missing, so a killed
+sweep loses at most the points in progress; adding values to a grid runs only the new points. A
+sweep that fails leaves its finished points and removes the rest of what it made (an unfinished
+point, and ``points/`` and ``out_dir`` if they are then empty and were not there before).
+
+Checked before anything runs: every point the grid (or the search) can make is built into the
+preset's records, which refuse a value outside its domain or choices
+(:mod:`agents.params`); a replication's folder (``metanav replicate -o``) is refused as
+``out_dir``.
 
 Outputs (``out_dir``), each with its provenance: ``sweep.parquet``, one row per point of this
 sweep (parameters, per-run rewards and costs, the ratios and their intervals, whether it is on
@@ -27,10 +35,12 @@ ratio with the front, the paper's claim (0.95 at 1/3) and each agent's default.
 Search: the grid (every combination), or ``search="nsga2"``: Optuna's NSGA-II (the optional
 extra ``metanav[search]``) over the same axes' values, ``trials`` points per agent, two
 objectives (maximise the reward ratio, minimise the cost ratio), its study kept in
-``study.db`` (SQLite) so that a killed search resumes: finished trials stay, and a trial's point
-already on disk is not run again. The sampler is seeded, but a resumed search need not propose
-the same points as one run in one go (the sampler's state is rebuilt from the study, not
-saved); each point's result is still bit-for-bit repeatable under ``ops``.
+``study.db`` (SQLite) so that a killed search resumes: finished trials stay, a trial's point
+already on disk is not run again, and the trial the kill interrupted, which Optuna would keep
+RUNNING, is marked FAIL (the folder's lock rules out another session running it). The sampler
+is seeded, but a resumed search need not propose the same points as one run in one go (the
+sampler's state is rebuilt from the study, not saved); each point's result is still bit-for-bit
+repeatable under ``ops``.
 """
 
 from __future__ import annotations
