@@ -86,6 +86,9 @@ PAPER_FIGURES: dict[str, Any] = {
 }
 
 _REFERENCE = "MB"
+#: Runs of one agent read at once by :func:`summary_from_traces` (~0.5 MB each at 6400 steps).
+RUNS_PER_CHUNK = 10
+_RANK_TESTS = (("MC-EC", "MB"), ("MC-EC", "MC-Rnd"), ("MF", "MB"))
 
 
 def arbitrates(agent: str) -> bool:
@@ -100,9 +103,6 @@ def ops_unit(agent: str) -> str:
     """What ``agent``'s ``cost_ops`` counts: the DQN's multiply-accumulates of its forward pass
     (agents.dqn), every other agent's Bellman backups (MF's table read counting one)."""
     return "multiply-accumulates" if agent.startswith("DQN") else "backups"
-#: Runs of one agent read at once by :func:`summary_from_traces` (~0.5 MB each at 6400 steps).
-RUNS_PER_CHUNK = 10
-_RANK_TESTS = (("MC-EC", "MB"), ("MC-EC", "MC-Rnd"), ("MF", "MB"))
 
 
 # ------------------------------------------------------------------------------ statistics
