@@ -10,6 +10,7 @@ import textwrap
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from metanav.core.provenance import Provenance
 from metanav.core.table import TransitionTable
@@ -66,6 +67,7 @@ def test_an_unguarded_script_with_workers_is_refused_not_hung(tmp_path: Path) ->
     assert not (tmp_path / "out" / "traces.parquet").exists()
 
 
+@pytest.mark.slow  # ~12 s: the same script, guarded, as a user writes it (not in the unit run)
 def test_the_guarded_script_runs(tmp_path: Path) -> None:
     done = _run(_script(tmp_path, guarded=True))
     assert done.returncode == 0, done.stderr
