@@ -220,7 +220,7 @@ def apply_point(rules: Preset, point: Mapping[str, Value]) -> Preset:
             changed[record] = replace(getattr(rules, record), **values)
         except (TypeError, ValueError) as err:
             given = ", ".join(f"{record}.{name}={value!r}" for name, value in values.items())
-            raise SimOptionError("params", f"params {given}: {err}") from err
+            raise SimOptionError("params", f"params={given!r}: {err}") from err
     label = ",".join(f"{k}={v}" for k, v in sorted(point.items()))
     return replace(rules, name=f"{rules.name}+{label}" if label else rules.name, **changed)
 

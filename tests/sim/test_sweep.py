@@ -74,7 +74,7 @@ def test_a_point_replaces_fields_and_names_the_preset() -> None:
     rules = apply_point(preset("paper"), {"gate.on_bits": 2.0, "mc.eta": 3.0})
     assert (rules.gate.on_bits, rules.gate.off_bits, rules.mc.eta) == (2.0, 0.5, 3.0)
     assert rules.name == "paper+gate.on_bits=2.0,mc.eta=3.0"
-    with pytest.raises(SimOptionError, match=r"params gate.off_bits=2.0: off_bits=2.0 must lie"):
+    with pytest.raises(SimOptionError, match=r"params='gate.off_bits=2.0': off_bits=2.0 must lie"):
         apply_point(preset("paper"), {"gate.off_bits": 2.0})
 
 

@@ -58,9 +58,9 @@ def test_the_cli_refuses_it_in_one_line_before_anything(
 @pytest.mark.parametrize(
     ("param", "says"),
     [
-        ("reliability.rpe_max=0", "params reliability.rpe_max=0.0: rpe_max=0.0 must be a positive"),
+        ("reliability.rpe_max=0", "params='reliability.rpe_max=0.0': rpe_max=0.0 must be a positive"),
         ("reliability.mf_to_mb_b=5,800", "mf_to_mb_b=800.0 must be between -709.78 and 709.78"),
-        ("MC-EC:mc.eta=-2", "params mc.eta=-2.0: eta=-2.0 must be a finite number >= 0"),
+        ("MC-EC:mc.eta=-2", "params='mc.eta=-2.0': eta=-2.0 must be a finite number >= 0"),
         ("voi.prior_sd=1e200", "prior_sd=1e+200 must be a standard deviation in [0, 1.34e+154]"),
     ],
 )
@@ -82,7 +82,7 @@ def test_a_point_checks_a_records_fields_together() -> None:
 
 def test_a_grid_with_a_refused_combination_runs_nothing(small_arena: Arena, tmp_path: Path) -> None:
     table, task = small_arena(0)
-    with pytest.raises(SimOptionError, match=r"params gate.on_bits=1.0, gate.off_bits=1.5: off"):
+    with pytest.raises(SimOptionError, match=r"params='gate.on_bits=1.0, gate.off_bits=1.5': off"):
         sweep(table, task, tmp_path / "s", agents="MC-Gate",
               params=["gate.on_bits=2,1", "gate.off_bits=1.5"], **_quick())  # fmt: skip
     assert not (tmp_path / "s").exists()
