@@ -58,7 +58,10 @@ def test_the_cli_refuses_it_in_one_line_before_anything(
 @pytest.mark.parametrize(
     ("param", "says"),
     [
-        ("reliability.rpe_max=0", "params='reliability.rpe_max=0.0': rpe_max=0.0 must be a positive"),
+        (
+            "reliability.rpe_max=0",
+            "params='reliability.rpe_max=0.0': rpe_max=0.0 must be a positive finite number",
+        ),
         ("reliability.mf_to_mb_b=5,800", "mf_to_mb_b=800.0 must be between -709.78 and 709.78"),
         ("MC-EC:mc.eta=-2", "params='mc.eta=-2.0': eta=-2.0 must be a finite number >= 0"),
         ("voi.prior_sd=1e200", "prior_sd=1e+200 must be a standard deviation in [0, 1.34e+154]"),
