@@ -38,8 +38,10 @@ sweeps as dense numpy products in bench/bench_agents.py.
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from typing import Literal
+
 import numpy as np
-from numba import njit
 from numpy.typing import NDArray
 
 from agents.base import (
@@ -52,10 +54,15 @@ from agents.base import (
 )
 from agents.params import MBParams
 
-__all__ = ["ModelBased", "value_iteration"]
+__all__ = ["ModelBased", "Planner", "compiled_sweeps", "value_iteration"]
+
+#: How MB's sweeps run: ``compiled`` (numba, the default) or ``interpreted`` (the same function
+#: as plain Python: the same doubles, ~1000 times slower, and no numba to import).
+Planner = Literal["compiled", "interpreted"]
+
+_SweepsFn = Callable[..., int]
 
 
-@njit(cache=True)
 def _sweeps(  # noqa: PLR0917 - a compiled kernel takes positional arguments
     q: NDArray[np.float64],
     succ: NDArray[np.int64],
@@ -85,12 +92,18 @@ def _sweeps(  # noqa: PLR0917 - a compiled kernel takes positional arguments
     - ``r(s') + gamma * v(s')`` is the same double for every pair that reaches s', so it is
       computed once per state (``w``) when v(s') changes, not once per slot;
     - v only changes for the states whose pairs were backed up, so only those are recomputed.
+
+    Plain Python, compiled on demand (:func:`compiled_sweeps`): the row maxima are written out,
+    not a helper, so that the interpreted function needs nothing of numba.
     """
     n_states, n_actions = q.shape
     n = pairs.shape[0]
     w = np.empty(n_states)  # r(s) + gamma * max_a Q(s, a)
     for s in range(n_states):
-        w[s] = state_reward[s] + gamma * _row_max(q, s, n_actions)
+        best = q[s, 0]
+        for a in range(1, n_actions):
+            best = max(best, q[s, a])
+        w[s] = state_reward[s] + gamma * best
     new = np.empty(n)
     ops = 0
     sweeps = 0
@@ -107,7 +120,10 @@ def _sweeps(  # noqa: PLR0917 - a compiled kernel takes positional arguments
                 a = p - s * n_actions
                 delta += abs(acc - q[s, a])
                 q[s, a] = acc
-                w[s] = state_reward[s] + gamma * _row_max(q, s, n_actions)
+                best = q[s, 0]
+                for b in range(1, n_actions):
+                    best = max(best, q[s, b])
+                w[s] = state_reward[s] + gamma * best
             else:
                 new[i] = acc
         if not in_place:
@@ -119,18 +135,26 @@ def _sweeps(  # noqa: PLR0917 - a compiled kernel takes positional arguments
             for i in range(n):
                 s = pair_state[i]
                 if i == 0 or s != pair_state[i - 1]:  # a state's pairs are adjacent (or redone)
-                    w[s] = state_reward[s] + gamma * _row_max(q, s, n_actions)
+                    best = q[s, 0]
+                    for a in range(1, n_actions):
+                        best = max(best, q[s, a])
+                    w[s] = state_reward[s] + gamma * best
         ops += n
         if delta < threshold or (max_sweeps > 0 and sweeps >= max_sweeps):
             return int(ops)
 
 
-@njit(cache=True, inline="always")
-def _row_max(q: NDArray[np.float64], s: int, n_actions: int) -> float:  # pragma: no cover
-    best = q[s, 0]
-    for a in range(1, n_actions):
-        best = max(best, q[s, a])
-    return float(best)
+_compiled: _SweepsFn | None = None
+
+
+def compiled_sweeps() -> _SweepsFn:
+    """:func:`_sweeps` compiled by numba (``cache=True``), imported and loaded on first use."""
+    global _compiled  # noqa: PLW0603 - one dispatcher per process, made when first asked for
+    if _compiled is None:
+        from numba import njit  # ~0.4 s to import, ~1 s more to load the cached code
+
+        _compiled = njit(cache=True)(_sweeps)
+    return _compiled
 
 
 def compress(t: NDArray[np.float64]) -> tuple[NDArray[np.int64], NDArray[np.float64]]:
@@ -163,7 +187,7 @@ def value_iteration(
     n_states, n_actions = q.shape
     pairs = np.ascontiguousarray(pairs, dtype=np.int64)
     return int(
-        _sweeps(
+        compiled_sweeps()(
             q,
             succ,
             prob,
@@ -183,12 +207,24 @@ def value_iteration(
 
 
 class ModelBased:
-    """Sliding-window model and value iteration (paper, eqs. 1-3)."""
+    """Sliding-window model and value iteration (paper, eqs. 1-3).
+
+    ``planner`` says how the sweeps run (:data:`Planner`); either gives the same Q and ops. The
+    run loop sets ``interpreted`` for a run too short to repay loading numba (:mod:`sim.loop`).
+    """
 
     name = "MB"
 
-    def __init__(self, n_states: int, n_actions: int, params: MBParams | None = None) -> None:
+    def __init__(
+        self,
+        n_states: int,
+        n_actions: int,
+        params: MBParams | None = None,
+        *,
+        planner: Planner = "compiled",
+    ) -> None:
         self.params = params or MBParams()
+        self.planner: Planner = planner
         p = self.params
         if p.window_kind == "binary-history" and p.window > 16:
             msg = f"a binary-history window holds at most 16 executions, not {p.window!r}"
@@ -348,7 +384,8 @@ class ModelBased:
         else:
             state_reward, pair_reward = self._no_state_reward, self._paid_pair_reward()
         pairs = self.sweep_pairs()
-        ops = _sweeps(  # the arrays are already contiguous float64 / int64
+        sweeps = _sweeps if self.planner == "interpreted" else compiled_sweeps()
+        ops = sweeps(  # the arrays are already contiguous float64 / int64
             self.q,
             self._succ,
             self._prob,

@@ -13,17 +13,21 @@ from __future__ import annotations
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
-import pandas as pd
 import pyarrow as pa
 import pyarrow.compute as pc
 import pyarrow.parquet as pq
 from numpy.typing import NDArray
 
 from agents.registry import canonical_order
+from metanav.core.arrow_numpy import from_numpy, to_numpy
 from metanav.core.traces import PART_FILE, read_traces, read_traces_table
 from sim.errors import SimError
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 __all__ = [
     "AgentCurves",
@@ -110,21 +114,25 @@ class RunGrid:
         return out
 
 
+#: "MB" as an Arrow scalar (from Python, pyarrow's conversion would import pandas).
+_MB = from_numpy(np.array(["MB"]), pa.string())[0]
+
+
 def winner_mb(winner: pa.ChunkedArray | pa.Array) -> tuple[NDArray[np.float64], list[str]]:
     """Per step, 1.0 where MB won, 0.0 where another expert did, NaN without a winner; and the
     other experts that won, sorted."""
     winner = winner.cast(pa.string())
     others = sorted({w for w in pc.unique(winner).to_pylist() if w is not None} - {"MB"})
-    is_mb = pc.fill_null(pc.equal(winner, "MB"), False).to_numpy(zero_copy_only=False)
-    missing = pc.is_null(winner).to_numpy(zero_copy_only=False)
-    return np.where(missing, np.nan, is_mb.astype(np.float64)), others
+    # true / false, or 1.0 / 0.0 / NaN at the nulls (metanav.core.arrow_numpy.to_numpy)
+    is_mb = to_numpy(pc.equal(winner, _MB))
+    return np.asarray(is_mb, dtype=np.float64), others
 
 
 def curves_from_table(agent: str, table: pa.Table) -> AgentCurves:
     """One agent's traces (an Arrow table: run, step and the value columns) as arrays, in any
     row order; every run must have the steps ``0 .. T - 1`` once each."""
-    run = table.column("run").to_numpy().astype(np.int64)
-    step = table.column("step").to_numpy().astype(np.int64)
+    run = to_numpy(table.column("run")).astype(np.int64)
+    step = to_numpy(table.column("step")).astype(np.int64)
     runs = np.unique(run)
     if len(runs) == 0 or len(run) % len(runs):
         msg = f"agent {agent!r}: runs of different lengths; give complete traces"
@@ -140,7 +148,7 @@ def curves_from_table(agent: str, table: pa.Table) -> AgentCurves:
     def column(name: str) -> NDArray[np.float64]:
         if name not in table.column_names:
             return np.full(grid.shape, np.nan)
-        values = table.column(name).cast(pa.float64()).to_numpy(zero_copy_only=False)
+        values = to_numpy(table.column(name).cast(pa.float64()))
         return grid.arrange(np.asarray(values, dtype=np.float64))
 
     others: list[str] = []

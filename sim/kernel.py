@@ -33,10 +33,12 @@ from numba import njit
 from numpy.typing import NDArray
 
 from agents.arbiters import _INV_SQRT_2PI, _SQRT2
-from agents.mb import _sweeps
+from agents.mb import compiled_sweeps
 from sim.native import monotonic_ns, ufunc_log
 
 __all__ = ["run_kernel"]
+
+_sweeps = compiled_sweeps()  # MB's value iteration, called from the kernel
 
 # Criterion codes (sim.engine maps the criteria objects to these).
 EC, ENTROPY, RANDOM, SINGLE = 0, 1, 2, 3

@@ -30,6 +30,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from agents.base import AgentSetup, Expert, Transition
+from agents.mb import ModelBased, Planner
 from agents.metacontroller import MetaController
 from agents.params import Preset
 from metanav.core.table import TransitionTable
@@ -116,6 +117,7 @@ def run_agent(
     cost: str = "wall",
     seed: np.random.SeedSequence,
     steps: int | None = None,
+    planner: Planner = "compiled",
 ) -> dict[str, NDArray[np.generic]]:
     """Run ``agent`` on ``table`` with ``task`` for ``steps`` actions (default: the task's).
 
@@ -129,6 +131,11 @@ def run_agent(
     and ``h_mb`` the MC's filtered entropies in bits at the decision (NaN for an absent expert);
     ``cost_ns`` / ``cost_ops`` the inference cost of the step (both experts' on a public-code
     first visit, when both run).
+
+    ``planner="interpreted"`` runs the Python loop with MB's sweeps as plain Python: no numba
+    is imported or loaded (~1.4 s), which a run of a few hundred actions never repays. Under
+    ``cost="ops"`` the trace is the compiled engine's, bit for bit; under ``"wall"`` the costs
+    measured are the interpreter's (milliseconds per inference, not microseconds).
     """
     rules = resolve_preset(preset)
     if cost not in ("wall", "ops"):
@@ -142,7 +149,11 @@ def run_agent(
     # The paper's agents (two experts, MF and MB) run in the compiled engine (under "ops", the
     # same trace bit for bit). Imported here, not at the top: a one-expert run (the DQN) never
     # takes it, and then does not pay numba's import (~0.4 s of its start-up).
-    if len(setup.experts) == 2:
+    if planner == "interpreted":
+        for expert in setup.experts:
+            if isinstance(expert, ModelBased):
+                expert.planner = "interpreted"
+    elif len(setup.experts) == 2:
         from sim.engine import compiled_run
 
         compiled = compiled_run(

@@ -2,7 +2,7 @@
 
 They live here, in a module of the standard library only, because the command line shows them
 in its help (``--window``, ``--hold``) and checks them before a run: :mod:`sim.phases` imports
-numpy and, to smooth, scipy. :mod:`sim.phases` re-exports all of it.
+numpy. :mod:`sim.phases` re-exports all of it.
 """
 
 from __future__ import annotations

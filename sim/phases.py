@@ -40,6 +40,7 @@ __all__ = [
     "Phases",
     "check_phase_options",
     "mb_share",
+    "moving_average",
     "phase_timing",
     "rule_text",
     "smoothed_share",
@@ -69,11 +70,25 @@ def smoothed_share(winner_mb: ArrayLike, window: int = WINDOW) -> NDArray[np.flo
     share = mb_share(winner_mb)
     if share.size == 0:
         return share
-    # Imported here: of this module only the smoothing needs scipy.ndimage, half a second to
-    # import, which a module that only reads the rule need not pay.
-    from scipy.ndimage import uniform_filter1d
+    return moving_average(share, max(1, window))
 
-    return np.asarray(uniform_filter1d(share, size=max(1, window), mode="nearest"))
+
+def moving_average(values: NDArray[np.float64], size: int) -> NDArray[np.float64]:
+    """Centred moving average of ``size`` points of a 1-D array, the edges extended with the
+    nearest value: ``scipy.ndimage.uniform_filter1d(values, size, mode="nearest")``, bit for bit.
+
+    Written out because importing ``scipy.ndimage`` costs ~0.3 s, as much as a short run. The
+    same doubles as scipy's C loop (a test compares them on thousands of random inputs): the
+    first window's sum taken in order, then a running sum that adds the point entering and
+    subtracts the one leaving, each total divided by ``size``. ``np.cumsum`` accumulates in
+    order, so it is that loop.
+    """
+    n, left = len(values), size // 2
+    extended = np.concatenate(
+        [np.full(left, values[0]), values, np.full(size - left - 1, values[-1])]
+    )
+    steps = np.concatenate([extended[:size], extended[size : size + n - 1] - extended[: n - 1]])
+    return np.asarray(np.cumsum(steps)[size - 1 :] / size)
 
 
 def _first_sustained(condition: NDArray[np.bool_], hold: int) -> int | None:

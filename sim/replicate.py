@@ -64,8 +64,10 @@ from typing import Any, NamedTuple, Protocol
 import numpy as np
 import pyarrow as pa
 
+from agents.mb import Planner
 from agents.params import Preset
 from agents.registry import PAPER_AGENTS, agent_names
+from metanav.core.arrow_numpy import from_numpy
 from metanav.core.progress import progress_bar
 from metanav.core.provenance import Provenance, describe_inputs
 from metanav.core.schemas import TRACES
@@ -122,6 +124,24 @@ class _Setup:
     cost: str
     steps: int
     agents: tuple[str, ...] = ()
+    planner: Planner = "compiled"
+
+
+#: A replication of at most this many actions in all, none of its runs longer than
+#: :data:`INTERPRET_STEPS`, runs here with MB's sweeps interpreted (under ``cost="ops"``, which
+#: gives the same traces): loading numba and the compiled engine costs ~1.4 s, and
+#: interpreted backups ~6 us each, so a 200-action MB run costs ~0.3 s and a 500-action one
+#: ~1.4 s (measured on the real arena; MB's backups per action grow with what it has learned).
+INTERPRET_ACTIONS = 1000
+INTERPRET_STEPS = 200
+
+
+def choose_planner(cost: str, runs: int, agents: int, steps: int) -> Planner:
+    """How a replication's runs plan: ``interpreted`` for a short one under ``ops`` (see
+    :data:`INTERPRET_ACTIONS`), else ``compiled``. Under ``wall`` always compiled: the costs
+    measured must be the compiled inference's."""
+    short = steps <= INTERPRET_STEPS and runs * agents * steps <= INTERPRET_ACTIONS
+    return "interpreted" if cost == "ops" and short else "compiled"
 
 
 #: Actions of the warm-up run of each agent in a fresh worker (see :func:`_warm_up`).
@@ -143,6 +163,7 @@ def run_one(setup: _Setup, job: _Job) -> dict[str, np.ndarray]:
         cost=setup.cost,
         seed=run_seed(setup.root, job.run, job.agent),
         steps=setup.steps,
+        planner=setup.planner,
     )
 
 
@@ -291,16 +312,14 @@ def _to_arrow(columns: dict[str, np.ndarray], run: int, root: int) -> pa.Table:
         raise SimError(msg)
     n = len(columns["step"])
     arrays = {
-        "run": pa.array(np.full(n, run, dtype=np.int32)),
-        "seed": pa.array(np.full(n, root, dtype=np.int64)),
+        "run": from_numpy(np.full(n, run, dtype=np.int32), pa.int32()),
+        "seed": from_numpy(np.full(n, root, dtype=np.int64), pa.int64()),
     }
     for name in _LOOP_COLUMNS:
         values = np.asarray(columns[name])
         # The loop marks a clock it did not read (cost "ops") with NOT_MEASURED: null on disk.
         unmeasured = values == NOT_MEASURED if name in _MEASURED else None
-        arrays[name] = pa.array(
-            values, type=FILE_SCHEMA.field(name).type, mask=unmeasured, from_pandas=True
-        )
+        arrays[name] = from_numpy(values, FILE_SCHEMA.field(name).type, unmeasured)
     return pa.table(arrays, schema=FILE_SCHEMA)
 
 
@@ -448,6 +467,7 @@ def replicate(
     window: int | None = None,
     hold: int | None = None,
     on_warning: Callable[[str], None] | None = None,
+    planner: Planner | None = None,
 ) -> ReplicationResult:
     """Run ``runs`` × ``agents`` and write ``out_dir/traces.parquet``; see the module docstring.
 
@@ -456,6 +476,10 @@ def replicate(
     against the run's steps before any run. A task whose reward cannot be reached
     (:func:`sim.reach.reach_warnings`) is run, after a warning to ``on_warning`` (default:
     :func:`warnings.warn`).
+
+    ``planner`` (:data:`agents.mb.Planner`): how MB's sweeps run; None chooses
+    (:func:`choose_planner`), and a short replication it runs interpreted also runs in this
+    process, whatever ``workers`` says.
     """
     names = resolve_agents(agents)
     rules = resolve_preset(preset)
@@ -471,7 +495,14 @@ def replicate(
             warnings.warn(message, stacklevel=2)
         else:
             on_warning(message)
-    setup = _Setup(table, task, seed, rules, cost, n_steps, names)
+    if planner is None:
+        planner = choose_planner(cost, runs, len(names), n_steps)
+        if planner == "interpreted" and not scheduler:
+            workers = 1  # a short replication: starting workers costs more than its runs
+    elif planner not in ("compiled", "interpreted"):
+        msg = f"unknown planner {planner!r}; choose 'compiled' or 'interpreted'"
+        raise SimOptionError("planner", msg)
+    setup = _Setup(table, task, seed, rules, cost, n_steps, names, planner)
     workers = workers or os.cpu_count() or 1
     jobs = [_Job(run, agent) for run in range(runs) for agent in names]
     parameters: dict[str, Any] = {
@@ -490,6 +521,7 @@ def replicate(
         "workers": None if scheduler else min(workers, len(jobs)),
         "scheduler": scheduler,
         "warm_up_steps": WARM_UP_STEPS if cost == "wall" else 0,
+        "planner": planner,
     }
     provenance = Provenance(
         TRACES.name,

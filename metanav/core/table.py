@@ -17,10 +17,9 @@ from __future__ import annotations
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
 from numpy.typing import NDArray
@@ -29,7 +28,10 @@ from metanav.core.atomic import write_parquet_atomic
 from metanav.core.errors import TableError
 from metanav.core.provenance import Provenance, read_provenance
 from metanav.core.schemas import TRANSITIONS
-from metanav.core.table_check import check_table_frame
+from metanav.core.table_check import TableRows, check_table_rows
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 __all__ = ["TABLE_FILE", "TransitionTable"]
 
@@ -88,6 +90,8 @@ class TransitionTable:
 
     def to_frame(self) -> pd.DataFrame:
         """The tried triples as rows of (state, action, next_state, count, probability)."""
+        import pandas as pd  # here: reading a table, the simulator's start, does without it
+
         s, a, s2 = np.nonzero(self.counts)
         probs = self.probabilities()
         return pd.DataFrame(
@@ -133,7 +137,20 @@ class TransitionTable:
             found = int(a.min()) if a.min() < 0 else int(a.max())
             msg = f"actions must lie in 0..{n_actions - 1}, found {found!r}"
             raise TableError(msg)
-        counts = np.zeros((size, n_actions, size), dtype=np.int64)
+        return cls._from_rows((s, a, s2, n), size, n_actions, reset_rows, extra)
+
+    @classmethod
+    def _from_rows(
+        cls,
+        rows: TableRows,
+        n_states: int,
+        n_actions: int,
+        reset_rows: tuple[int, ...],
+        extra: Mapping[str, Any] | None,
+    ) -> TransitionTable:
+        """Counts from rows of ids in range; repeated triples add up."""
+        s, a, s2, n = rows
+        counts = np.zeros((n_states, n_actions, n_states), dtype=np.int64)
         np.add.at(counts, (s, a, s2), n)
         return cls(counts=counts, reset_rows=tuple(reset_rows), extra=dict(extra or {}))
 
@@ -171,7 +188,8 @@ class TransitionTable:
             )
             raise TableError(msg)
         provenance = read_provenance(path, TRANSITIONS.name, TRANSITIONS.version)
-        frame = pq.read_table(path).to_pandas()
+        with pq.ParquetFile(path) as file:  # not pq.read_table, which imports pyarrow.dataset
+            rows = file.read()
         summary = provenance.summary
         sizes = {}
         for key in ("n_states", "n_actions"):
@@ -180,11 +198,11 @@ class TransitionTable:
                 msg = f"{str(path)!r}: its metadata gives {key} {value!r}; expected an integer >= 1"
                 raise TableError(msg)
             sizes[key] = value
-        check_table_frame(frame, repr(str(path)), sizes["n_states"], sizes["n_actions"])
-        return cls.from_frame(
-            frame,
-            n_states=sizes["n_states"],
-            n_actions=sizes["n_actions"],
-            reset_rows=tuple(int(s) for s in summary.get("reset_rows", [])),
-            extra=dict(provenance.parameters.get("table_extra", {})),
+        n_states, n_actions = sizes["n_states"], sizes["n_actions"]
+        return cls._from_rows(
+            check_table_rows(rows, repr(str(path)), n_states, n_actions),
+            n_states,
+            n_actions,
+            tuple(int(s) for s in summary.get("reset_rows", [])),
+            provenance.parameters.get("table_extra", {}),
         )

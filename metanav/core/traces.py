@@ -13,19 +13,26 @@ from __future__ import annotations
 import contextlib
 from collections.abc import Iterator, Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-import pandas as pd
 import pyarrow as pa
-import pyarrow.dataset as ds
 
 from metanav.core.atomic import ParquetStream, staged_folder, write_parquet_atomic
 from metanav.core.errors import TracesError
 from metanav.core.provenance import Provenance, read_provenance
 from metanav.core.schemas import TRACES
 
+if TYPE_CHECKING:
+    import pandas as pd
+    import pyarrow.dataset as ds
+
+# pyarrow.dataset (which imports pandas) and pandas are imported by the readers that need them:
+# writing a replication and summarising it (sim.curves reads the partition files directly) do
+# without both, ~0.5 s of a short run's start.
+
 __all__ = [
     "FILE_SCHEMA",
-    "PARTITIONING",
+    "PARTITION_SCHEMA",
     "PART_FILE",
     "TRACES_DIR",
     "read_traces",
@@ -43,17 +50,21 @@ TRACES_DIR = "traces.parquet"
 PART_FILE = "part-0.parquet"
 #: The columns of one partition's file: all but ``agent``, which the partition's name holds.
 FILE_SCHEMA = pa.schema([f for f in TRACES.arrow if f.name != "agent"])
-PARTITIONING = ds.partitioning(pa.schema([("agent", pa.string())]), flavor="hive")
+#: The partition key of a replication's directory, ``agent=NAME`` (hive flavour).
+PARTITION_SCHEMA = pa.schema([("agent", pa.string())])
 
 
 def traces_dataset(path: Path) -> ds.Dataset:
     """The traces at ``path`` (a replication's directory or a single file) as a dataset."""
+    import pyarrow.dataset as ds
+
     path = Path(path)
     if not path.exists():
         msg = f"no traces at {str(path)!r}; run `metanav replicate` first"
         raise TracesError(msg)
     if path.is_dir():
-        return ds.dataset(path, format="parquet", partitioning=PARTITIONING)
+        partitioning = ds.partitioning(PARTITION_SCHEMA, flavor="hive")
+        return ds.dataset(path, format="parquet", partitioning=partitioning)
     return ds.dataset(path, format="parquet")
 
 
@@ -70,6 +81,8 @@ def read_traces_table(
     ``path`` is a replication's ``traces.parquet`` directory (or a single traces file, as real
     trials write).
     """
+    import pyarrow.dataset as ds
+
     dataset = traces_dataset(path)
     wanted = [c for c in TRACES.arrow.names if columns is None or c in columns]
     condition = None

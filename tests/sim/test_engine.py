@@ -111,6 +111,60 @@ def test_compiled_traces_equal_the_reference_over_20_seeds(
     assert rewards > 0  # the runs reach the goal: the rewarded paths are compared too
 
 
+@pytest.mark.parametrize("preset_name", ["paper", "public-code"])
+@pytest.mark.parametrize("agent", TABULAR)
+def test_interpreted_planner_gives_the_compiled_traces(
+    world: tuple[TransitionTable, Task], agent: str, preset_name: str
+) -> None:
+    """A short run's Python loop with MB's sweeps as plain Python: the same doubles."""
+    table, task = world
+    for seed in range(5):
+        runs = [
+            run_agent(
+                table,
+                task,
+                agent,
+                preset=preset_name,
+                cost="ops",
+                seed=np.random.SeedSequence(seed),
+                planner=planner,
+            )
+            for planner in ("interpreted", "compiled")
+        ]
+        _assert_same(*runs, f"{agent} {preset_name} seed {seed}")
+
+
+def test_interpreted_sweeps_equal_the_compiled_ones() -> None:
+    """Value iteration on random rows, both sweep orders: the same Q and backups."""
+    from agents.mb import _sweeps, compiled_sweeps
+
+    rng = np.random.default_rng(11)
+    for trial in range(40):
+        n_states, n_actions, width = 9, 4, 3
+        succ = rng.integers(0, n_states, (n_states * n_actions, width))
+        prob = rng.dirichlet(np.ones(width), n_states * n_actions)
+        used = rng.integers(1, width + 1, n_states * n_actions)
+        for p, u in enumerate(used):
+            prob[p, u:] = 0.0
+        pairs = np.sort(rng.choice(n_states * n_actions, 20, replace=False)).astype(np.int64)
+        args = (
+            succ.astype(np.int64),
+            prob,
+            used.astype(np.int64),
+            rng.random(n_states),
+            rng.random(n_states * n_actions) * (trial % 2),
+            pairs,
+            pairs // n_actions,
+            0.9,
+            1e-6,
+            0 if trial % 3 else 50,
+            trial % 4 < 2,
+        )
+        q_plain, q_fast = (np.ones((n_states, n_actions)) for _ in range(2))
+        assert _sweeps(q_plain, *args) == compiled_sweeps()(q_fast, *args) > 20
+        assert np.array_equal(q_plain, q_fast)
+
+
 def test_compiled_traces_equal_the_reference_on_the_real_arena(
     shared_data: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:

@@ -5,7 +5,16 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from sim.phases import HOLD, THRESHOLD, WINDOW, mb_share, phase_timing, rule_text, smoothed_share
+from sim.phases import (
+    HOLD,
+    THRESHOLD,
+    WINDOW,
+    mb_share,
+    moving_average,
+    phase_timing,
+    rule_text,
+    smoothed_share,
+)
 
 
 def _one_run(*parts: tuple[float, int]) -> np.ndarray:
@@ -46,3 +55,28 @@ def test_the_defaults_and_the_rule_in_words() -> None:
     text = rule_text()
     assert "moving average of 50 steps within each segment" in text
     assert "stays > 0.5 for 100 steps" in text and "stays < 0.5 as long" in text
+
+
+def test_moving_average_is_scipys_uniform_filter_bit_for_bit() -> None:
+    from scipy.ndimage import uniform_filter1d
+
+    rng = np.random.default_rng(7)
+    for trial in range(2000):
+        n, size = int(rng.integers(1, 300)), int(rng.integers(1, 90))
+        # shares are ratios of small counts (exact ties) or arbitrary doubles
+        values = rng.integers(0, 7, n) / rng.integers(1, 9) if trial % 2 else rng.random(n)
+        expected = uniform_filter1d(values, size=size, mode="nearest")
+        assert np.array_equal(moving_average(values, size), expected), (n, size)
+
+
+def test_moving_average_by_hand() -> None:
+    # size 3 over [0, 0, 3, 3] with the edges repeated: (0+0+0)/3, (0+0+3)/3, (0+3+3)/3, (3+3+3)/3
+    assert moving_average(np.array([0.0, 0.0, 3.0, 3.0]), 3).tolist() == [0.0, 1.0, 2.0, 3.0]
+    # an even size leans right of centre as scipy's does: window [i-2, i+1]
+    assert moving_average(np.array([4.0, 0.0, 0.0, 0.0, 0.0]), 4).tolist() == [
+        3.0,
+        2.0,
+        1.0,
+        0.0,
+        0.0,
+    ]

@@ -67,8 +67,9 @@ def _run(arena: tuple[Path, Path], out: Path, **options: object) -> pd.DataFrame
 def test_same_seed_same_traces_whatever_the_workers(
     arena: tuple[Path, Path], tmp_path: Path
 ) -> None:
+    # short enough to run here with MB's sweeps interpreted; the other in two workers, compiled
     one = _run(arena, tmp_path / "one", workers=1)
-    two = _run(arena, tmp_path / "two", workers=2)
+    two = _run(arena, tmp_path / "two", workers=2, planner="compiled")
     assert len(one) == 3 * 2 * STEPS
     pd.testing.assert_frame_equal(one, two)
     assert one["cost_ns"].isna().all()  # not measured under the ops model
@@ -141,6 +142,41 @@ def test_provenance_names_inputs_parameters_and_seed_scheme(
     assert "spawn_key=(run, agent_names().index(agent))" in p["seed_scheme"]
     assert provenance.summary["rows"] == 3 * 2 * STEPS
     assert provenance.summary["cpu_seconds_runs"] > 0
+    # 900 actions of at most 200 each, under "ops": interpreted, in this process
+    assert (p["planner"], p["workers"]) == ("interpreted", 1)
+
+
+def test_a_short_replication_imports_no_numba(arena: tuple[Path, Path], tmp_path: Path) -> None:
+    table, task = arena
+    code = (
+        "import sys; from pathlib import Path; from sim.replicate import replicate\n"
+        f"replicate(Path({str(table)!r}), Path({str(task)!r}), Path({str(tmp_path)!r}),"
+        " agents='MF,MB,MC-EC', runs=1, steps=100, cost='ops', progress=False)\n"
+        "print('numba' in sys.modules)"
+    )
+    root = Path(__file__).resolve().parents[2]
+    done = subprocess.run(
+        [sys.executable, "-c", code], cwd=root, capture_output=True, text=True, check=False
+    )
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.strip() == "False"
+    assert read_traces_provenance(tmp_path / "traces.parquet").parameters["planner"] == (
+        "interpreted"
+    )
+
+
+@pytest.mark.parametrize(
+    ("cost", "runs", "steps", "expected"),
+    [
+        ("ops", 1, 200, "interpreted"),
+        ("ops", 1, 201, "compiled"),  # too long a run: MB's backups grow with what it knows
+        ("ops", 5, 200, "interpreted"),  # 1000 actions in all
+        ("ops", 6, 200, "compiled"),
+        ("wall", 1, 10, "compiled"),  # the costs measured are the compiled inference's
+    ],
+)
+def test_choose_planner(cost: str, runs: int, steps: int, expected: str) -> None:
+    assert replicate_module.choose_planner(cost, runs, 1, steps) == expected
 
 
 def test_a_failed_replication_leaves_the_old_traces(

@@ -63,7 +63,7 @@ def test_local_workers_hand_over_files_that_are_gone_after(
     for workers, out in ((2, tmp_path / "two"), (1, tmp_path / "one")):
         replicate(
             table, task, out, agents="MF,MB", runs=3, steps=150, seed=9, cost="ops",
-            workers=workers, progress=False,
+            workers=workers, progress=False, planner="compiled",  # short: it would run here
         )  # fmt: skip
     files, here = taken[:6], taken[6:]  # the two-worker run's, the one-worker run's
     assert [type(p).__name__ for p in files] == ["_RunFile"] * 6
