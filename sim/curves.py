@@ -17,12 +17,11 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 import pyarrow as pa
-import pyarrow.compute as pc
 import pyarrow.parquet as pq
 from numpy.typing import NDArray
 
 from agents.registry import canonical_order
-from metanav.core.arrow_numpy import from_numpy, to_numpy
+from metanav.core.arrow_numpy import to_numpy
 from metanav.core.traces import PART_FILE, read_traces, read_traces_table
 from sim.errors import SimError
 
@@ -114,18 +113,35 @@ class RunGrid:
         return out
 
 
-#: "MB" as an Arrow scalar (from Python, pyarrow's conversion would import pandas).
-_MB = from_numpy(np.array(["MB"]), pa.string())[0]
-
-
 def winner_mb(winner: pa.ChunkedArray | pa.Array) -> tuple[NDArray[np.float64], list[str]]:
     """Per step, 1.0 where MB won, 0.0 where another expert did, NaN without a winner; and the
-    other experts that won, sorted."""
-    winner = winner.cast(pa.string())
-    others = sorted({w for w in pc.unique(winner).to_pylist() if w is not None} - {"MB"})
-    # true / false, or 1.0 / 0.0 / NaN at the nulls (metanav.core.arrow_numpy.to_numpy)
-    is_mb = to_numpy(pc.equal(winner, _MB))
-    return np.asarray(is_mb, dtype=np.float64), others
+    other experts that won, sorted.
+
+    A dictionary-encoded column (what :class:`CurveChunks` reads) is decoded through its
+    dictionary; plain strings one by one. Neither loads ``pyarrow.compute`` (~0.1 s).
+    """
+    chunks = winner.chunks if isinstance(winner, pa.ChunkedArray) else [winner]
+    parts: list[NDArray[np.float64]] = []
+    seen: set[str] = set()
+    for chunk in chunks:
+        if pa.types.is_dictionary(chunk.type):
+            names = [str(n) for n in chunk.dictionary.to_pylist()]
+            index = to_numpy(chunk.indices)  # NaN at a null
+            known = ~np.isnan(index) if index.dtype.kind == "f" else np.ones(len(index), bool)
+            used = np.unique(index[known].astype(np.int64))
+            seen.update(names[i] for i in used)
+            is_mb = np.asarray([n == "MB" for n in names], dtype=np.float64)
+            part = np.full(len(index), np.nan)
+            part[known] = is_mb[index[known].astype(np.int64)]
+        else:
+            values = chunk.to_pylist()
+            seen.update(str(v) for v in values if v is not None)
+            part = np.asarray(
+                [np.nan if v is None else float(str(v) == "MB") for v in values], dtype=np.float64
+            )
+        parts.append(part)
+    flat = np.concatenate(parts) if parts else np.zeros(0)
+    return flat, sorted(seen - {"MB"})
 
 
 def curves_from_table(agent: str, table: pa.Table) -> AgentCurves:
@@ -148,8 +164,7 @@ def curves_from_table(agent: str, table: pa.Table) -> AgentCurves:
     def column(name: str) -> NDArray[np.float64]:
         if name not in table.column_names:
             return np.full(grid.shape, np.nan)
-        values = to_numpy(table.column(name).cast(pa.float64()))
-        return grid.arrange(np.asarray(values, dtype=np.float64))
+        return grid.arrange(to_numpy(table.column(name)).astype(np.float64))
 
     others: list[str] = []
     mb = np.full(grid.shape, np.nan)
@@ -213,8 +228,10 @@ class CurveChunks:
         self._groups, self._size = groups, size
 
     def __iter__(self) -> Iterator[AgentCurves]:
-        file = pq.ParquetFile(self.path)
-        columns = [c for c in _CURVE_COLUMNS if c in file.schema_arrow.names]
+        names = pq.ParquetFile(self.path).schema_arrow.names
+        # the winner as a dictionary: a few names, decoded once (winner_mb)
+        file = pq.ParquetFile(self.path, read_dictionary=[c for c in ("winner",) if c in names])
+        columns = [c for c in _CURVE_COLUMNS if c in names]
         for first in range(0, len(self._groups), self._size):
             chosen = self._groups[first : first + self._size]
             yield curves_from_table(self.agent, file.read_row_groups(chosen, columns=columns))

@@ -259,7 +259,9 @@ class ParquetStream:
             return
         if isinstance(batch, pa.RecordBatch):
             batch = pa.Table.from_batches([batch])
-        self._writer.write_table(batch.cast(self.schema))
+        if not batch.schema.equals(self.schema):  # a cast loads pyarrow.compute (~0.1 s)
+            batch = batch.cast(self.schema)
+        self._writer.write_table(batch)
         self.rows += batch.num_rows
 
     def __exit__(self, exc_type: Any, exc: Any, tb: Any) -> None:

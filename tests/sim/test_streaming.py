@@ -111,3 +111,17 @@ def test_the_summary_in_chunks_is_the_summary_of_all_runs(
     assert chunked["phases"]["by_agent"]["MC-EC"][1]["start"] == 120
     for key in ("steps", "changes", "agents", "rank_tests", "phases"):
         assert chunked[key] == whole[key], key
+
+
+def test_winner_mb_from_strings_and_from_a_dictionary() -> None:
+    from sim.curves import winner_mb
+
+    names = pa.array(["MB", "MF", None, "MB", "DQN"])
+    expected = [1.0, 0.0, np.nan, 1.0, 0.0]
+    for column in (names, names.dictionary_encode(), pa.chunked_array([names[:2], names[2:]])):
+        flat, others = winner_mb(column)
+        np.testing.assert_array_equal(flat, expected)
+        assert others == ["DQN", "MF"]
+    # a dictionary entry no step uses is not an expert that won
+    unused = pa.DictionaryArray.from_arrays(pa.array([0, 0]), pa.array(["MB", "MF"]))
+    assert winner_mb(unused)[1] == []
