@@ -63,7 +63,7 @@ def test_local_workers_hand_over_files_that_are_gone_after(
     for workers, out in ((2, tmp_path / "two"), (1, tmp_path / "one")):
         replicate(
             table, task, out, agents="MF,MB", runs=3, steps=150, seed=9, cost="ops",
-            workers=workers, progress=False,
+            workers=workers, progress=False, planner="compiled",  # short: it would run here
         )  # fmt: skip
     files, here = taken[:6], taken[6:]  # the two-worker run's, the one-worker run's
     assert [type(p).__name__ for p in files] == ["_RunFile"] * 6
@@ -111,3 +111,17 @@ def test_the_summary_in_chunks_is_the_summary_of_all_runs(
     assert chunked["phases"]["by_agent"]["MC-EC"][1]["start"] == 120
     for key in ("steps", "changes", "agents", "rank_tests", "phases"):
         assert chunked[key] == whole[key], key
+
+
+def test_winner_mb_from_strings_and_from_a_dictionary() -> None:
+    from sim.curves import winner_mb
+
+    names = pa.array(["MB", "MF", None, "MB", "DQN"])
+    expected = [1.0, 0.0, np.nan, 1.0, 0.0]
+    for column in (names, names.dictionary_encode(), pa.chunked_array([names[:2], names[2:]])):
+        flat, others = winner_mb(column)
+        np.testing.assert_array_equal(flat, expected)
+        assert others == ["DQN", "MF"]
+    # a dictionary entry no step uses is not an expert that won
+    unused = pa.DictionaryArray.from_arrays(pa.array([0, 0]), pa.array(["MB", "MF"]))
+    assert winner_mb(unused)[1] == []
