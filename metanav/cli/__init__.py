@@ -23,7 +23,11 @@ import sys
 import warnings
 from typing import TextIO
 
+from typer._click.exceptions import ClickException, NoArgsIsHelpError, UsageError
+from typer.exceptions import Abort
+
 from metanav.cli._app import DEBUG, app
+from metanav.cli._conduct import Interrupted, usage_line
 from metanav.cli._flags import in_flags
 from metanav.core.errors import MetanavError
 
@@ -51,16 +55,31 @@ def main(argv: list[str] | None = None) -> int:
     try:
         with warnings.catch_warnings():
             warnings.showwarning = _show_warning
-            app(args=argv, prog_name="metanav")  # standalone: typer reports usage errors itself
+            # not standalone: click's errors and Ctrl-C come here, to be said on one line
+            code = app(args=argv, prog_name="metanav", standalone_mode=False)
     except SystemExit as done:
         return done.code if isinstance(done.code, int) else (0 if done.code is None else 1)
+    except NoArgsIsHelpError as asked:
+        sys.stdout.write(f"{asked.format_message()}\n")  # `metanav synth`: the group's help
+        return asked.exit_code
+    except UsageError as err:
+        sys.stderr.write(f"error: {usage_line(err)}\n")
+        return err.exit_code
+    except ClickException as err:
+        sys.stderr.write(f"error: {' '.join(err.format_message().split())}\n")
+        return err.exit_code
+    except Abort:
+        sys.stderr.write("error: aborted\n")
+        return 1
     except MetanavError as err:
         if debug or DEBUG["enabled"]:
             raise
         sys.stderr.write(f"error: {in_flags(_one_line(err), args)}\n")
         return 1
-    except KeyboardInterrupt:
-        sys.stderr.write("error: interrupted\n")
+    except (Interrupted, KeyboardInterrupt) as stop:
+        if debug or DEBUG["enabled"]:
+            raise stop.__cause__ or stop from None
+        sys.stderr.write(f"error: {stop if isinstance(stop, Interrupted) else 'interrupted'}\n")
         return 130
     except Exception as err:
         if debug or DEBUG["enabled"]:
@@ -70,7 +89,7 @@ def main(argv: list[str] | None = None) -> int:
             "(a bug in metanav; run with --debug for the traceback)\n"
         )
         return 2
-    return 0
+    return code if isinstance(code, int) else 0  # a --help or typer.Exit's code; else None
 
 
 _SHOW_WARNING = warnings.showwarning

@@ -5,7 +5,11 @@ from typing import Annotated
 
 import typer
 
+from metanav.cli._conduct import MetanavGroup
+
 app = typer.Typer(
+    cls=MetanavGroup,
+    rich_markup_mode=None,  # click's plain help: see metanav.cli._conduct
     name="metanav",
     help=(
         "ROS exploration logs to a learned tabular simulator, and the MF/MB meta-controller of "

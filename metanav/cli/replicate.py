@@ -9,6 +9,7 @@ import typer
 # The registry's names alone: building the CLI imports neither numba nor torch (agents.registry).
 from agents.registry import AGENTS, PAPER_AGENTS
 from metanav.cli._app import app, say
+from metanav.cli._conduct import on_interrupt
 from metanav.cli._options import PRESET, ROOT_SEED, RUN_STEPS, SCHEDULER, WORKERS
 from sim.phase_options import HOLD, WINDOW, check_phase_options
 
@@ -76,7 +77,9 @@ def replicate_command(  # noqa: PLR0917 - typer reads the parameters
     from sim.replicate import replicate
     from sim.summary import summary_from_traces  # scipy.stats: only when summarising
 
-    with output_folder(out, contents=RESULT_CONTENTS) as folder:
+    # Interrupted before the swap (the block's end), the folder keeps what it held.
+    untouched = f"{str(out)!r} is as it was before the run"
+    with output_folder(out, contents=RESULT_CONTENTS) as folder, on_interrupt(untouched):
         for path in folder.stale:
             say(f"warning: removed {str(path)!r}, left by a run that was killed")
         staging = folder.staging

@@ -9,6 +9,7 @@ import typer
 # The registry's names alone: building the CLI imports neither numba nor torch (agents.registry).
 from agents.registry import AGENTS
 from metanav.cli._app import app, say
+from metanav.cli._conduct import on_interrupt
 from metanav.cli._options import PRESET, ROOT_SEED, RUN_STEPS, SCHEDULER, WORKERS
 
 
@@ -71,7 +72,7 @@ def sweep_command(  # noqa: PLR0917 - typer reads the parameters
         str,
         typer.Option(
             help="`grid` (every combination of the --param values) or `nsga2` (Optuna's "
-            "NSGA-II over them, resumable from OUT/study.db; needs metanav\\[search])."
+            "NSGA-II over them, resumable from OUT/study.db; needs metanav[search])."
         ),
     ] = "grid",
     trials: Annotated[int, typer.Option(help="With --search nsga2: points per agent.")] = 40,
@@ -80,24 +81,26 @@ def sweep_command(  # noqa: PLR0917 - typer reads the parameters
     and cost as ratios to MB only's, the Pareto front and its figure. Resumable."""
     from sim.sweep import sweep  # numba and matplotlib: only when sweeping
 
-    result = sweep(
-        table,
-        task,
-        out,
-        agents=agents,
-        params=params or (),
-        runs=runs,
-        steps=steps,
-        seed=seed,
-        preset=preset,
-        cost=cost,
-        workers=workers,
-        scheduler=scheduler,
-        keep_traces=keep_traces,
-        defaults=defaults,
-        search=search,
-        trials=trials,
-    )
+    kept = f"the finished points are kept in {str(out / 'points')!r}: run it again to resume"
+    with on_interrupt(kept):
+        result = sweep(
+            table,
+            task,
+            out,
+            agents=agents,
+            params=params or (),
+            runs=runs,
+            steps=steps,
+            seed=seed,
+            preset=preset,
+            cost=cost,
+            workers=workers,
+            scheduler=scheduler,
+            keep_traces=keep_traces,
+            defaults=defaults,
+            search=search,
+            trials=trials,
+        )
     say(
         f"{result.points} points ({result.ran} run now, {result.points - result.ran} "
         f"already done) -> {result.table}"

@@ -7,9 +7,11 @@ from typing import Annotated
 import typer
 
 from metanav.cli._app import app, say
+from metanav.cli._conduct import MetanavGroup
 from standin.options import FORMATS, ExploreConfig
 
 synth = typer.Typer(
+    cls=MetanavGroup,
     help="The robot stand-in: a continuous arena and a TurtleBot-like robot that record real bags.",
     no_args_is_help=True,
 )

@@ -7,8 +7,10 @@ from typing import Annotated
 import typer
 
 from metanav.cli._app import app, say
+from metanav.cli._conduct import MetanavGroup
 
 world = typer.Typer(
+    cls=MetanavGroup,
     help="Import and export the paper's public implementation's JSON world files.",
     no_args_is_help=True,
 )
