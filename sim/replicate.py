@@ -241,6 +241,8 @@ def _init_worker(setup: _Setup) -> None:
     # Ctrl-C reaches the whole process group: the parent stops the pool and says so in one
     # line; a worker that also took it would print its own traceback.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    if hasattr(signal, "pthread_sigmask"):  # blocked while it started (_local): now ignored
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
     _die_with_parent()
     _WORKER_SETUP[:] = [setup]
     _warm_up(setup)
@@ -334,12 +336,33 @@ def _local(setup: _Setup, workers: int, scratch: Path) -> Iterator[_Submit]:
     pool = ProcessPoolExecutor(
         workers, mp_context=context, initializer=_init_worker, initargs=(setup,)
     )
+
+    def submit(job: _Job) -> Future[_Result]:
+        # A submit may start a worker, and a Ctrl-C in its start-up (before _init_worker) was a
+        # "Fatal Python error" and a traceback. Blocked here, SIGINT stays blocked in the new
+        # interpreter (the mask survives exec) until its initializer ignores it; here it is
+        # delivered as the block ends.
+        with _sigint_blocked():
+            return pool.submit(_run_to_file, job, str(scratch))
+
     try:
-        yield lambda job: pool.submit(_run_to_file, job, str(scratch))
+        yield submit
     except BaseException:
         pool.shutdown(wait=True, cancel_futures=True)
         raise
     pool.shutdown(wait=True)
+
+
+@contextmanager
+def _sigint_blocked() -> Iterator[None]:
+    if not hasattr(signal, "pthread_sigmask"):  # not on Windows
+        yield
+        return
+    previous = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, previous)
 
 
 _NO_WORKERS_WAIT = "10s"

@@ -1,0 +1,161 @@
+"""Ctrl-C: one line ``error: interrupted`` (and what was kept, where the command says so), exit
+130, and the output as a kill leaves it.
+
+typer turned a KeyboardInterrupt into a silent exit 130. The in-process tests raise one inside
+the library call of a command; the last sends SIGINT to the process group of a real
+``metanav replicate`` (as a terminal's Ctrl-C does: the workers get it too, and ignore it)
+while its workers run, over an earlier result that must come out whole.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import NoReturn
+
+import pytest
+
+from metanav.cli import main
+
+ROOT = Path(__file__).parents[3]
+TABLE = ROOT / "data" / "real-arena" / "realistic"
+TASK = ROOT / "data" / "tasks" / "paper_real_arena.toml"
+
+
+def _ctrl_c(*args: object, **kwargs: object) -> NoReturn:
+    raise KeyboardInterrupt
+
+
+def _replicate(out: Path, *more: str) -> list[str]:
+    return ["replicate", str(TABLE), "--task", str(TASK), "-o", str(out), "--cost", "ops",
+            "--no-figures", *more]  # fmt: skip
+
+
+def _staging(out: Path) -> list[Path]:
+    return sorted(out.parent.glob(f".{out.name}.*.staging"))
+
+
+def test_replicate_interrupted_says_its_folder_is_as_it_was(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    import sim.replicate
+
+    monkeypatch.setattr(sim.replicate, "replicate", _ctrl_c)
+    out = tmp_path / "out"
+    assert main(_replicate(out, "--runs", "1", "--workers", "1")) == 130
+    assert capsys.readouterr().err == (
+        f"error: interrupted; {str(out.absolute())!r} is as it was before the run\n"
+    )
+    assert not out.exists()
+    assert _staging(out) == []
+
+
+def test_sweep_interrupted_says_its_finished_points_are_kept(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    import sim.sweep
+
+    monkeypatch.setattr(sim.sweep, "sweep", _ctrl_c)
+    out = tmp_path / "sweep"
+    argv = ["sweep", str(TABLE), "--task", str(TASK), "-o", str(out), "--agents", "MC-EC"]
+    assert main(argv) == 130
+    assert capsys.readouterr().err == (
+        f"error: interrupted; the finished points are kept in {str(out / 'points')!r}: "
+        "run it again to resume\n"
+    )
+
+
+def test_a_command_that_keeps_nothing_says_interrupted_alone(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    import sim.figures
+
+    monkeypatch.setattr(sim.figures, "figures_from_traces", _ctrl_c)
+    assert main(["figures", str(tmp_path)]) == 130
+    assert capsys.readouterr() == ("", "error: interrupted\n")
+    # asked for, the traceback is the interrupt's own
+    with pytest.raises(KeyboardInterrupt):
+        main(["--debug", "figures", str(tmp_path)])
+
+
+def _children(pid: int) -> set[int]:
+    """Every live descendant of ``pid`` (from /proc)."""
+    parents: dict[int, int] = {}
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        parents[int(stat.parent.name)] = int(fields[1])
+    found, frontier = set(), {pid}
+    while frontier:
+        frontier = {p for p, parent in parents.items() if parent in frontier} - found
+        found |= frontier
+    return found
+
+
+def _alive(pid: int) -> bool:
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except OSError:
+        return False
+    return state != "Z"
+
+
+def _contents(folder: Path) -> dict[str, str]:
+    """Every file under ``folder``, hidden ones too, by its sha256."""
+    return {
+        str(p.relative_to(folder)): hashlib.sha256(p.read_bytes()).hexdigest()
+        for p in sorted(folder.rglob("*"))
+        if p.is_file()
+    }
+
+
+@pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="needs /proc")
+def test_ctrl_c_during_a_replication_on_the_real_arena(tmp_path: Path) -> None:
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    cli = [sys.executable, "-c", "from metanav.cli import console; console()"]
+    out = tmp_path / "out"
+    earlier = subprocess.run(
+        [*cli, *_replicate(out, "--runs", "1", "--steps", "1700", "--workers", "1")],
+        env=env, capture_output=True, text=True, check=False,
+    )  # fmt: skip
+    assert earlier.returncode == 0, earlier.stderr
+    before = _contents(out)
+    assert "summary.json" in before
+
+    # 100 runs of 6400 actions on 2 workers: far longer than the wait for the workers
+    run = subprocess.Popen(
+        [*cli, *_replicate(out, "--runs", "100", "--seed", "7", "--workers", "2")],
+        env=env,
+        stderr=subprocess.PIPE,
+        text=True,
+        start_new_session=True,
+    )
+    deadline = time.monotonic() + 120
+    children: set[int] = set()
+    while (not _staging(out) or len(children) < 2) and time.monotonic() < deadline:
+        assert run.poll() is None, "the run ended before it could be interrupted"
+        children |= _children(run.pid)
+        time.sleep(0.01)
+    time.sleep(0.5)  # the workers are running their first runs
+    children |= _children(run.pid)
+    assert run.poll() is None, "the run ended before it could be interrupted"
+    os.killpg(run.pid, signal.SIGINT)  # as Ctrl-C in a terminal: the whole process group
+    _, err = run.communicate(timeout=60)
+
+    assert run.returncode == 130
+    assert err.splitlines() == [
+        f"error: interrupted; {str(out.absolute())!r} is as it was before the run"
+    ]
+    assert _contents(out) == before
+    assert _staging(out) == []
+    deadline = time.monotonic() + 5
+    while any(_alive(p) for p in children) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert not [p for p in children if _alive(p)], "processes of the interrupted run live on"
