@@ -308,11 +308,11 @@ def _mc_overhead(table: Any, task: Any) -> dict[str, Any]:
     return figures
 
 
-def _wall_and_cpu(args: list[str], **env: str) -> tuple[float, float]:
+def _wall_and_cpu(args: list[str], repeats: int = REPEATS, **env: str) -> tuple[float, float]:
     """Medians of the whole process's wall time and its CPU time (user + system, from the
     children's rusage): on a loaded machine the CPU time is the steadier figure."""
     walls, cpus = [], []
-    for _ in range(REPEATS):
+    for _ in range(repeats):
         before = resource.getrusage(resource.RUSAGE_CHILDREN)
         began = time.perf_counter()
         subprocess.run(args, env=_env(**env), check=True, capture_output=True)
@@ -322,8 +322,14 @@ def _wall_and_cpu(args: list[str], **env: str) -> tuple[float, float]:
     return round(statistics.median(walls), 2), round(statistics.median(cpus), 2)
 
 
-#: The commands whose ``--help`` is timed, beside ``metanav --help`` (target 0.5 s each).
-HELP_COMMANDS = ("replicate", "sweep", "transitions", "ingest", "gap", "synth explore")
+#: The commands whose ``--help`` is timed, beside ``metanav --help`` (target 0.5 s each): all.
+HELP_COMMANDS = (
+    "replicate", "sweep", "transitions", "ingest", "gap", "synth explore", "figures", "map",
+    "estimate", "trials", "world", "world import", "world export", "world tile", "synth",
+    "synth trials",
+)  # fmt: skip
+#: Runs of each ``--help`` (a quarter of a second each): medians of 5.
+HELP_REPEATS = 5
 
 
 def _start_up(table_dir: Path, tmp: Path, quick: bool) -> dict[str, Any]:
@@ -338,17 +344,17 @@ def _start_up(table_dir: Path, tmp: Path, quick: bool) -> dict[str, Any]:
     tiny = [*METANAV, "replicate", str(table_dir), "--task", str(short), "--workers", "1"]
     tiny += ["--runs", "1", "--cost", "ops", "--window", "5", "-o", str(tmp / "tiny")]
     figures: dict[str, Any] = {}
-    for key, args in (
-        ("help", [*METANAV, "--help"]),
-        ("replicate_1x10", tiny),
-        ("replicate_1x10_no_figures", [*tiny, "--no-figures"]),
+    for key, args, repeats in (
+        ("help", [*METANAV, "--help"], HELP_REPEATS),
+        ("replicate_1x10", tiny, REPEATS),
+        ("replicate_1x10_no_figures", [*tiny, "--no-figures"], REPEATS),
     ):
-        figures[f"{key}_s"], figures[f"{key}_cpu_s"] = _wall_and_cpu(args, **cached)
+        figures[f"{key}_s"], figures[f"{key}_cpu_s"] = _wall_and_cpu(args, repeats, **cached)
     figures["help_of"] = {
         command: dict(
             zip(
                 ("wall_s", "cpu_s"),
-                _wall_and_cpu([*METANAV, *command.split(), "--help"], **cached),
+                _wall_and_cpu([*METANAV, *command.split(), "--help"], HELP_REPEATS, **cached),
                 strict=True,
             )
         )

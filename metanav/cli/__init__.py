@@ -4,7 +4,9 @@ Each module in ``_COMMAND_MODULES`` registers its commands on :data:`metanav.cli
 Errors meant for the user (:class:`metanav.core.errors.MetanavError`) print as one line,
 ``error: ...``, with exit code 1, the library's argument names shown as the command's flags
 (:mod:`metanav.cli._flags`); anything else is a bug, printed as one line too unless ``--debug``
-(or ``METANAV_DEBUG=1``) asks for the traceback.
+(or ``METANAV_DEBUG=1``) asks for the traceback. click's usage errors print as one line with the
+command's ``--help`` hint, exit code 2; Ctrl-C as ``error: interrupted`` (and what was kept),
+exit code 130 (:mod:`metanav.cli._conduct`).
 
 Start-up (``metanav --help`` within half a second): a command module imports at its top only
 typer and light modules (option records and their defaults, the agents' names); the library work
@@ -12,7 +14,8 @@ is imported inside each command. And the command modules do not postpone their a
 (``from __future__ import annotations``): typer reads every parameter's ``Annotated[...]``, and
 evaluating them from strings compiled some 370 expressions at every start, a third of the time
 ``metanav --help`` took; evaluated once as the module is executed, they cost nothing extra.
-``tests/cli/test_startup.py`` checks that no help imports a heavy library.
+``tests/cli/test_startup.py`` checks that no help imports a heavy library, and
+``tests/metanav/cli/test_conduct.py`` that none imports rich's help or pydantic (typer's).
 """
 
 from __future__ import annotations
