@@ -31,7 +31,7 @@ from typer.exceptions import Abort
 
 from metanav.cli._app import DEBUG, app
 from metanav.cli._conduct import Interrupted, usage_line
-from metanav.cli._flags import in_flags
+from metanav.cli._flags import command_path, in_flags
 from metanav.core.errors import MetanavError
 
 __all__ = ["app", "console", "main"]
@@ -66,7 +66,7 @@ def main(argv: list[str] | None = None) -> int:
         sys.stdout.write(f"{asked.format_message()}\n")  # `metanav synth`: the group's help
         return asked.exit_code
     except UsageError as err:
-        sys.stderr.write(f"error: {usage_line(err)}\n")
+        sys.stderr.write(f"error: {usage_line(err, command_path(args))}\n")
         return err.exit_code
     except ClickException as err:
         sys.stderr.write(f"error: {' '.join(err.format_message().split())}\n")

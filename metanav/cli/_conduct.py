@@ -136,10 +136,14 @@ class MetanavGroup(TyperGroup):
             raise Interrupted from err
 
 
-def usage_line(err: UsageError) -> str:
-    """A usage error (``UsageError``) as one line, with the hint of its command's ``--help``."""
+def usage_line(err: UsageError, command_path: str) -> str:
+    """A usage error as one line, with the hint of its command's ``--help``; ``command_path``
+    (``metanav replicate``) stands in for an error raised without its command (a missing
+    option value)."""
     message = " ".join(err.format_message().split()).removesuffix(".")
     ctx = err.ctx
-    if ctx is None or ctx.command.get_help_option(ctx) is None:
+    if ctx is None:
+        return f"{message}; try '{command_path} --help'"
+    if ctx.command.get_help_option(ctx) is None:
         return message
     return f"{message}; try '{ctx.command_path} {max(ctx.help_option_names, key=len)}'"

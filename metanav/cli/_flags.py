@@ -17,11 +17,12 @@ from collections.abc import Mapping, Sequence
 from typing import NamedTuple
 
 import typer.main
+from typer import _click as click
 from typer.core import TyperGroup, TyperOption
 
 from metanav.cli._app import app
 
-__all__ = ["RENAMED", "Flag", "flags_of", "in_flags"]
+__all__ = ["RENAMED", "Flag", "command_path", "flags_of", "in_flags"]
 
 #: Per command (``synth explore``): library argument -> the command's flag, where they differ.
 RENAMED: Mapping[str, Mapping[str, str]] = {
@@ -37,13 +38,9 @@ class Flag(NamedTuple):
     off: str | None = None  #: the switch's "off" flag, where it has one (--no-summary)
 
 
-def flags_of(argv: Sequence[str]) -> dict[str, Flag]:
-    """The flags of the command that ``argv`` runs, by the Python name of what each feeds.
-
-    Before a command's name (``transitions``, ``synth explore``) only the groups' options may
-    come (``--debug``), and none of them takes a value.
-    """
-    command = typer.main.get_command(app)
+def _command_of(argv: Sequence[str]) -> tuple[click.Command, list[str]]:
+    """The command that ``argv`` runs, and its names after ``metanav`` (``synth explore``)."""
+    command: click.Command = typer.main.get_command(app)
     names: list[str] = []
     for token in argv:
         if not isinstance(command, TyperGroup):
@@ -54,6 +51,21 @@ def flags_of(argv: Sequence[str]) -> dict[str, Flag]:
         if sub is None:
             break
         command, names = sub, [*names, token]
+    return command, names
+
+
+def command_path(argv: Sequence[str]) -> str:
+    """``metanav synth explore``: how the command that ``argv`` runs is called."""
+    return " ".join(["metanav", *_command_of(argv)[1]])
+
+
+def flags_of(argv: Sequence[str]) -> dict[str, Flag]:
+    """The flags of the command that ``argv`` runs, by the Python name of what each feeds.
+
+    Before a command's name (``transitions``, ``synth explore``) only the groups' options may
+    come (``--debug``), and none of them takes a value.
+    """
+    command, names = _command_of(argv)
     flags: dict[str, Flag] = {}
     for param in command.params:
         if isinstance(param, TyperOption) and param.name is not None:
