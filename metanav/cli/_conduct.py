@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import contextlib
 import inspect
+import re
 import textwrap
 from collections.abc import Iterator, Sequence
 from typing import Any
@@ -65,8 +66,14 @@ def _wrap(text: str, width: int, indent: str = "") -> list[str]:
     return lines
 
 
+#: typer's name of a repeatable option's or a variadic argument's type: Python's, ``<list[Path]>``.
+_LIST_TYPE = re.compile(r"<list\[(\w+)\]>")
+
+
 class HelpFormatter(_ClickFormatter):
-    """click's help layout, without breaking words at hyphens (``MC-EC``, ``public-code``)."""
+    """click's help layout, without breaking words at hyphens (``MC-EC``, ``public-code``), and
+    a list's values named like the other values (``--fold-trials <path>``, not ``<list[Path]>``;
+    each help says the option repeats, and a variadic argument's name ends in ``...``)."""
 
     def write_text(self, text: str) -> None:
         self.write("\n".join(_wrap(text, self.width, " " * self.current_indent)) + "\n")
@@ -74,7 +81,7 @@ class HelpFormatter(_ClickFormatter):
     def write_dl(
         self, rows: Sequence[tuple[str, str]], col_max: int = 30, col_spacing: int = 2
     ) -> None:
-        rows = list(rows)
+        rows = [(_LIST_TYPE.sub(lambda m: f"<{m[1].lower()}>", term), text) for term, text in rows]
         first_col = min(max((len(first) for first, _ in rows), default=0), col_max) + col_spacing
         indent = " " * self.current_indent
         for first, second in rows:

@@ -146,6 +146,7 @@ def test_every_help_is_rewrapped_to_the_terminal(
     assert max(len(line) for line in lines) <= width
     # no word broken at its hyphen (MC-\nEC, public-\ncode), no summary cut short with "..."
     assert not [line for line in lines if re.search(r"[A-Za-z]-$", line)]
+    assert "<list[" not in text  # typer's Python name of a list's type
     listed = text.partition("Commands:\n")[2].splitlines()
     assert not [line for line in listed if line.endswith("...")]
     # each paragraph of the description is filled: no line could have taken the next word (the
@@ -176,6 +177,10 @@ def test_a_help_keeps_agent_names_and_presets_whole(monkeypatch: pytest.MonkeyPa
     text = _help("replicate", 80, monkeypatch)
     assert "`public-code`" in text
     assert "[default:\n                            MF,MB,MC-EC,MC-Rnd]" in text
+    # a repeatable option and a variadic argument name their values' type as the others do
+    text = _help("transitions", 80, monkeypatch)
+    assert "\n  bags... <path>  Recordings:" in text
+    assert "\n  --fold-trials <path>      trials.parquet of" in text
 
 
 # Which of the libraries a --help need not import are imported after every help, in a fresh
