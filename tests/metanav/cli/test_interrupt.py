@@ -11,10 +11,12 @@ from __future__ import annotations
 
 import hashlib
 import os
+import shutil
 import signal
 import subprocess
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import NoReturn
 
@@ -116,34 +118,70 @@ def _contents(folder: Path) -> dict[str, str]:
     }
 
 
-@pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="needs /proc")
-def test_ctrl_c_during_a_replication_on_the_real_arena(tmp_path: Path) -> None:
-    env = {**os.environ, "PYTHONPATH": str(ROOT)}
-    cli = [sys.executable, "-c", "from metanav.cli import console; console()"]
-    out = tmp_path / "out"
-    earlier = subprocess.run(
-        [*cli, *_replicate(out, "--runs", "1", "--steps", "1700", "--workers", "1")],
-        env=env, capture_output=True, text=True, check=False,
+_CLI = [sys.executable, "-c", "from metanav.cli import console; console()"]
+
+
+def _env() -> dict[str, str]:
+    return {**os.environ, "PYTHONPATH": str(ROOT)}
+
+
+@pytest.fixture(scope="module")
+def earlier(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """An earlier result (1 run, seed 0) that the interrupted run would have replaced."""
+    out = tmp_path_factory.mktemp("earlier") / "out"
+    done = subprocess.run(
+        [*_CLI, *_replicate(out, "--runs", "1", "--steps", "1700", "--workers", "1")],
+        env=_env(), capture_output=True, text=True, check=False,
     )  # fmt: skip
-    assert earlier.returncode == 0, earlier.stderr
+    assert done.returncode == 0, done.stderr
+    return out
+
+
+def _workers_starting(out: Path, children: set[int]) -> bool:
+    # A spawned worker's interpreter takes a second to start, and a Ctrl-C in it printed a
+    # "Fatal Python error" and a traceback before the worker could ignore SIGINT: 0.1-0.4 s
+    # after the workers appear hit it 6 times in 8, at once none.
+    if not (_staging(out) and len(children) >= 2):
+        return False
+    time.sleep(0.2)
+    return True
+
+
+def _runs_under_way(out: Path, children: set[int]) -> bool:
+    return any(p.suffix == ".arrow" for s in _staging(out) for p in s.rglob("*"))
+
+
+@pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="needs /proc")
+@pytest.mark.parametrize(
+    "moment",
+    [
+        pytest.param(_workers_starting, id="workers-starting"),
+        # the workers' start (numba's cached kernels) takes 5-10 s on this shared machine
+        pytest.param(_runs_under_way, id="runs-under-way", marks=pytest.mark.slow),
+    ],
+)
+def test_ctrl_c_during_a_replication_on_the_real_arena(
+    earlier: Path, tmp_path: Path, moment: Callable[[Path, set[int]], bool]
+) -> None:
+    out = tmp_path / "out"
+    shutil.copytree(earlier, out)
     before = _contents(out)
     assert "summary.json" in before
 
-    # 100 runs of 6400 actions on 2 workers: far longer than the wait for the workers
+    # 100 runs of 6400 actions on 2 workers: far longer than the wait for the moment
     run = subprocess.Popen(
-        [*cli, *_replicate(out, "--runs", "100", "--seed", "7", "--workers", "2")],
-        env=env,
+        [*_CLI, *_replicate(out, "--runs", "100", "--seed", "7", "--workers", "2")],
+        env=_env(),
         stderr=subprocess.PIPE,
         text=True,
         start_new_session=True,
     )
     deadline = time.monotonic() + 120
     children: set[int] = set()
-    while (not _staging(out) or len(children) < 2) and time.monotonic() < deadline:
+    while not moment(out, children) and time.monotonic() < deadline:
         assert run.poll() is None, "the run ended before it could be interrupted"
         children |= _children(run.pid)
-        time.sleep(0.01)
-    time.sleep(0.5)  # the workers are running their first runs
+        time.sleep(0.005)
     children |= _children(run.pid)
     assert run.poll() is None, "the run ended before it could be interrupted"
     os.killpg(run.pid, signal.SIGINT)  # as Ctrl-C in a terminal: the whole process group
