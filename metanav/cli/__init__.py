@@ -4,7 +4,9 @@ Each module in ``_COMMAND_MODULES`` registers its commands on :data:`metanav.cli
 Errors meant for the user (:class:`metanav.core.errors.MetanavError`) print as one line,
 ``error: ...``, with exit code 1, the library's argument names shown as the command's flags
 (:mod:`metanav.cli._flags`); anything else is a bug, printed as one line too unless ``--debug``
-(or ``METANAV_DEBUG=1``) asks for the traceback.
+(or ``METANAV_DEBUG=1``) asks for the traceback. click's usage errors print as one line with the
+command's ``--help`` hint, exit code 2; Ctrl-C as ``error: interrupted`` (and what was kept),
+exit code 130 (:mod:`metanav.cli._conduct`).
 
 Start-up (``metanav --help`` within half a second): a command module imports at its top only
 typer and light modules (option records and their defaults, the agents' names); the library work
@@ -12,7 +14,8 @@ is imported inside each command. And the command modules do not postpone their a
 (``from __future__ import annotations``): typer reads every parameter's ``Annotated[...]``, and
 evaluating them from strings compiled some 370 expressions at every start, a third of the time
 ``metanav --help`` took; evaluated once as the module is executed, they cost nothing extra.
-``tests/cli/test_startup.py`` checks that no help imports a heavy library.
+``tests/cli/test_startup.py`` checks that no help imports a heavy library, and
+``tests/cli/test_conduct.py`` that none imports rich's help or pydantic (typer's).
 """
 
 from __future__ import annotations
@@ -23,8 +26,12 @@ import sys
 import warnings
 from typing import TextIO
 
+from typer._click.exceptions import ClickException, NoArgsIsHelpError, UsageError
+from typer.exceptions import Abort
+
 from metanav.cli._app import DEBUG, app
-from metanav.cli._flags import in_flags
+from metanav.cli._conduct import Interrupted, usage_line
+from metanav.cli._flags import command_path, in_flags
 from metanav.core.errors import MetanavError
 
 __all__ = ["app", "console", "main"]
@@ -51,16 +58,31 @@ def main(argv: list[str] | None = None) -> int:
     try:
         with warnings.catch_warnings():
             warnings.showwarning = _show_warning
-            app(args=argv, prog_name="metanav")  # standalone: typer reports usage errors itself
+            # not standalone: click's errors and Ctrl-C come here, to be said on one line
+            code = app(args=argv, prog_name="metanav", standalone_mode=False)
     except SystemExit as done:
         return done.code if isinstance(done.code, int) else (0 if done.code is None else 1)
+    except NoArgsIsHelpError as asked:
+        sys.stdout.write(f"{asked.format_message()}\n")  # `metanav synth`: the group's help
+        return asked.exit_code
+    except UsageError as err:
+        sys.stderr.write(f"error: {usage_line(err, command_path(args))}\n")
+        return err.exit_code
+    except ClickException as err:
+        sys.stderr.write(f"error: {' '.join(err.format_message().split())}\n")
+        return err.exit_code
+    except Abort:
+        sys.stderr.write("error: aborted\n")
+        return 1
     except MetanavError as err:
         if debug or DEBUG["enabled"]:
             raise
         sys.stderr.write(f"error: {in_flags(_one_line(err), args)}\n")
         return 1
-    except KeyboardInterrupt:
-        sys.stderr.write("error: interrupted\n")
+    except (Interrupted, KeyboardInterrupt) as stop:
+        if debug or DEBUG["enabled"]:
+            raise stop.__cause__ or stop from None
+        sys.stderr.write(f"error: {stop if isinstance(stop, Interrupted) else 'interrupted'}\n")
         return 130
     except Exception as err:
         if debug or DEBUG["enabled"]:
@@ -70,7 +92,7 @@ def main(argv: list[str] | None = None) -> int:
             "(a bug in metanav; run with --debug for the traceback)\n"
         )
         return 2
-    return 0
+    return code if isinstance(code, int) else 0  # a --help or typer.Exit's code; else None
 
 
 _SHOW_WARNING = warnings.showwarning
