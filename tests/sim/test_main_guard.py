@@ -28,8 +28,9 @@ def _script(tmp_path: Path, guarded: bool) -> Path:
     (tmp_path / "task.toml").write_text("steps = 40\ninitial_states = [0]\n[reward]\nstate = 5\n")
     call = (
         "replicate(HERE / 'table', HERE / 'task.toml', HERE / 'out', agents='MF', runs=2,"
-        " workers=2, cost='ops', progress=False, window=5, hold=2)\nprint('replicated')"
-    )
+        " workers=2, cost='ops', progress=False, window=5, hold=2, planner='compiled')\n"
+        "print('replicated')"
+    )  # planner: a replication this short would otherwise run in its own process
     if guarded:
         call = 'if __name__ == "__main__":\n' + textwrap.indent(call, "    ")
     script = tmp_path / "study.py"
