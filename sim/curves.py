@@ -13,6 +13,7 @@ from __future__ import annotations
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Protocol
 
 import numpy as np
 import pandas as pd
@@ -28,7 +29,10 @@ from sim.errors import SimError
 __all__ = [
     "AgentCurves",
     "CurveChunks",
+    "RunChunks",
     "RunGrid",
+    "WholeCurves",
+    "agent_chunks",
     "curve_chunks",
     "curves_from_frame",
     "curves_from_table",
@@ -205,11 +209,42 @@ class CurveChunks:
         self._groups, self._size = groups, size
 
     def __iter__(self) -> Iterator[AgentCurves]:
+        for table in self.tables(_CURVE_COLUMNS):
+            yield curves_from_table(self.agent, table)
+
+    def tables(self, columns: Sequence[str]) -> Iterator[pa.Table]:
+        """The same chunks of runs as Arrow tables of ``columns`` (those the file has)."""
         file = pq.ParquetFile(self.path)
-        columns = [c for c in _CURVE_COLUMNS if c in file.schema_arrow.names]
+        present = [c for c in columns if c in file.schema_arrow.names]
         for first in range(0, len(self._groups), self._size):
             chosen = self._groups[first : first + self._size]
-            yield curves_from_table(self.agent, file.read_row_groups(chosen, columns=columns))
+            yield file.read_row_groups(chosen, columns=present)
+
+
+class RunChunks(Protocol):
+    """One agent's curves in chunks of runs, in run order, and their number of steps."""
+
+    @property
+    def n_steps(self) -> int: ...
+
+    def __iter__(self) -> Iterator[AgentCurves]: ...
+
+
+class WholeCurves:
+    """An agent's curves held whole: one chunk."""
+
+    def __init__(self, curves: AgentCurves) -> None:
+        self.curves, self.n_steps = curves, curves.n_steps
+
+    def __iter__(self) -> Iterator[AgentCurves]:
+        yield self.curves
+
+
+def agent_chunks(traces: Path, agent: str, runs_per_chunk: int = 10) -> CurveChunks | WholeCurves:
+    """``agent``'s curves ``runs_per_chunk`` runs at a time (:func:`curve_chunks`), or whole
+    (:func:`load_curves`) where the traces are not laid out for it."""
+    chunks = curve_chunks(traces, agent, runs_per_chunk)
+    return chunks if chunks is not None else WholeCurves(load_curves(traces, [agent])[agent])
 
 
 def curve_chunks(traces: Path, agent: str, runs_per_chunk: int = 10) -> CurveChunks | None:

@@ -36,8 +36,9 @@ from scipy.ndimage import uniform_filter1d
 from metanav.core.atomic import atomic_output
 from metanav.core.states import STATES_FILE, read_states
 from metanav.core.table import TransitionTable
-from metanav.core.traces import TRACES_DIR, read_traces, read_traces_provenance
-from sim.curves import AgentCurves, load_curves
+from metanav.core.traces import TRACES_DIR, read_traces_provenance, read_traces_table
+from sim.curves import AgentCurves, agent_chunks, curve_chunks, traces_agents
+from sim.figure_curves import FigureCurves, StateVisits, figure_curves
 from sim.task import read_any_table
 
 __all__ = [
@@ -68,6 +69,13 @@ _LABELS = {
     "DQN": "DQN",
 }
 _ARBITER = "MC-EC"
+#: What the panels take of an agent: its runs whole, or as reduced chunk by chunk.
+Curves = AgentCurves | FigureCurves
+_VISIT_COLUMNS = ["step", "state", "winner"]
+
+
+def _reduced(c: Curves) -> FigureCurves:
+    return c if isinstance(c, FigureCurves) else FigureCurves.of(c)
 
 
 def _mark_changes(ax: Axes, changes: Sequence[int], label: bool = True) -> None:
@@ -86,12 +94,12 @@ def _steps(n: int) -> NDArray[np.int64]:
     return np.arange(1, n + 1)  # cumulative values after the n-th action
 
 
-def plot_reward(ax: Axes, curves: Mapping[str, AgentCurves], changes: Sequence[int]) -> None:
+def plot_reward(ax: Axes, curves: Mapping[str, Curves], changes: Sequence[int]) -> None:
     """Panel A: mean cumulative reward ± sd per agent."""
     for name, c in curves.items():
-        cumulative = np.cumsum(np.nan_to_num(c.reward), axis=1)
-        mean, sd = cumulative.mean(axis=0), cumulative.std(axis=0, ddof=1 if c.n_runs > 1 else 0)
-        x = _steps(c.n_steps)
+        f = _reduced(c)
+        mean, sd = f.reward.mean(), f.reward.sd(ddof=1 if f.n_runs > 1 else 0)
+        x = _steps(f.n_steps)
         colour = COLOURS.get(name)
         ax.plot(x, mean, color=colour, label=f"{_LABELS.get(name, name)}", linewidth=1.6)
         ax.fill_between(x, mean - sd, mean + sd, color=colour, alpha=0.15, linewidth=0)
@@ -104,32 +112,33 @@ def plot_reward(ax: Axes, curves: Mapping[str, AgentCurves], changes: Sequence[i
     ax.grid(alpha=0.3)
 
 
-def _cost_unit(curves: Mapping[str, AgentCurves]) -> str:
-    measured = any(not np.isnan(c.cost_ns).all() for c in curves.values())
+def _cost_unit(curves: Mapping[str, Curves]) -> str:
+    measured = any(_reduced(c).cost_measured for c in curves.values())
     return "s" if measured else "backups"
 
 
 def plot_cost(
-    ax: Axes, curves: Mapping[str, AgentCurves], changes: Sequence[int], unit: str | None = None
+    ax: Axes, curves: Mapping[str, Curves], changes: Sequence[int], unit: str | None = None
 ) -> None:
     """Panel B: mean cumulative inference cost per agent, and the MC's own overhead (dotted).
 
     ``unit``: "s" (measured time) or "backups" (counted); by default seconds where measured.
     """
-    unit = unit or _cost_unit(curves)
-    for name, c in curves.items():
-        cost = c.cost_ns / 1e9 if unit == "s" else c.cost_ops
+    reduced = {name: _reduced(c) for name, c in curves.items()}
+    unit = unit or _cost_unit(reduced)
+    for name, f in reduced.items():
+        cost = f.cost_s if unit == "s" else f.cost_ops
         colour = COLOURS.get(name)
-        x = _steps(c.n_steps)
+        x = _steps(f.n_steps)
         ax.plot(
             x,
-            np.cumsum(np.nan_to_num(cost), axis=1).mean(axis=0),
+            cost.mean(),
             color=colour,
             label=_LABELS.get(name, name),
             linewidth=1.6,
         )
-        if unit == "s" and name.startswith("MC") and not np.isnan(c.mc_ns).all():
-            overhead = np.cumsum(np.nan_to_num(c.mc_ns) / 1e9, axis=1).mean(axis=0)
+        if unit == "s" and name.startswith("MC") and f.mc_measured:
+            overhead = f.mc_s.mean()
             ax.plot(
                 x,
                 overhead,
@@ -147,13 +156,6 @@ def plot_cost(
     ax.grid(alpha=0.3)
 
 
-def _selection(c: AgentCurves) -> tuple[NDArray[np.float64], str]:
-    """Per-step P(select MB) of every run: the criterion's probability, else the winner."""
-    if not np.isnan(c.p_mb).all():
-        return np.nan_to_num(c.p_mb, nan=0.5), "criterion's probability"
-    return np.nan_to_num(c.winner_mb, nan=0.5), "share of steps won"
-
-
 def _smooth(values: NDArray[np.float64], window: int, bounds: Sequence[int]) -> Any:
     """Centred moving average, within each segment between changes (none crosses a change)."""
     out = np.empty_like(values, dtype=np.float64)
@@ -164,16 +166,17 @@ def _smooth(values: NDArray[np.float64], window: int, bounds: Sequence[int]) -> 
 
 def plot_selection(
     ax: Axes,
-    c: AgentCurves,
+    c: Curves,
     changes: Sequence[int],
     window: int = 50,
     phases: Sequence[Mapping[str, Any]] = (),
 ) -> None:
     """Panel C: mean probability of selecting each expert under the arbiter, with the phases."""
-    p_mb, what = _selection(c)
-    bounds = [0, *changes, c.n_steps]
-    mean = _smooth(p_mb.mean(axis=0), window, bounds)
-    x = _steps(c.n_steps)
+    f = _reduced(c)
+    p_mb, what = f.selection()
+    bounds = [0, *changes, f.n_steps]
+    mean = _smooth(p_mb, window, bounds)
+    x = _steps(f.n_steps)
     ax.plot(x, mean, color=COLOURS["MB"], label="MB expert", linewidth=1.6)
     ax.plot(x, 1 - mean, color=COLOURS["MF"], label="MF expert", linewidth=1.6)
     _mark_changes(ax, changes)
@@ -195,7 +198,7 @@ def plot_selection(
                 )
     ax.axhline(0.5, color="0.8", linewidth=0.8, zorder=0)
     ax.set_ylim(0, 1)
-    ax.set_title(f"C. {c.agent}: P(select expert), mean of {c.n_runs} runs")
+    ax.set_title(f"C. {f.agent}: P(select expert), mean of {f.n_runs} runs")
     ax.set_xlabel("action")
     ax.set_ylabel(f"P(select expert) ({what},\n{window}-action moving average)")
     ax.legend(loc="center right", fontsize=8)
@@ -203,35 +206,40 @@ def plot_selection(
 
 
 def plot_single_runs(
-    axes: Sequence[Axes], c: AgentCurves, changes: Sequence[int], window: int = 50
+    axes: Sequence[Axes], c: Curves, changes: Sequence[int], window: int = 50
 ) -> None:
-    """Panel D: P(select MB) in two single runs, with the actions that were rewarded."""
-    p_mb, what = _selection(c)
-    bounds = [0, *changes, c.n_steps]
-    x = _steps(c.n_steps)
+    """Panel D: P(select MB) in the first two runs, with the actions that were rewarded."""
+    f = _reduced(c)
+    _, what = f.selection()
+    p_mb, first = f.first_runs_selection(), f.first_runs
+    bounds = [0, *changes, f.n_steps]
+    x = _steps(f.n_steps)
     for i, ax in enumerate(axes):
-        if i >= c.n_runs:
+        if i >= first.n_runs:
             ax.set_axis_off()
             continue
         run = _smooth(p_mb[i], window, bounds)
         ax.plot(x, run, color=COLOURS["MB"], linewidth=1.2, label="MB expert")
         ax.plot(x, 1 - run, color=COLOURS["MF"], linewidth=1.2, label="MF expert")
-        rewarded = np.flatnonzero(np.nan_to_num(c.reward[i]) > 0) + 1
-        ax.plot(
-            rewarded,
-            np.full(len(rewarded), 1.04),
-            "|",
-            color="0.2",
-            markersize=5,
-            clip_on=False,
-            label="rewarded action",
-        )
+        rewarded = np.flatnonzero(np.nan_to_num(first.reward[i]) > 0) + 1
+        # Only where there are some: matplotlib gives an empty line the extent of the figure's
+        # corner (0, 0), which the layout then tries to fit ("axes sizes collapsed to zero").
+        if len(rewarded):
+            ax.plot(
+                rewarded,
+                np.full(len(rewarded), 1.04),
+                "|",
+                color="0.2",
+                markersize=5,
+                clip_on=False,
+                label="rewarded action",
+            )
         _mark_changes(ax, changes, label=False)
         ax.set_ylim(0, 1)
-        ax.set_ylabel(f"run {int(c.runs[i])}\nP(select)", fontsize=9)
+        ax.set_ylabel(f"run {int(first.runs[i])}\nP(select)", fontsize=9)
         ax.grid(alpha=0.3)
         if i == 0:
-            ax.set_title(f"D. {c.agent}: two single runs ({what}, {window}-action average)", pad=12)
+            ax.set_title(f"D. {f.agent}: two single runs ({what}, {window}-action average)", pad=12)
             ax.legend(loc="center right", fontsize=7)
     axes[-1].set_xlabel("action")
 
@@ -240,19 +248,27 @@ def plot_map(
     axes: Sequence[Axes],
     states: pd.DataFrame,
     *,
-    visits: pd.DataFrame,
+    visits: pd.DataFrame | StateVisits,
     changes: Sequence[int],
     n_steps: int,
     marks: Mapping[int, str],
     unit: str = "m",
 ) -> Any:
-    """Per state, the share of the arbiter's decisions taken by MB, one panel per segment."""
+    """Per state, the share of the arbiter's decisions taken by MB, one panel per segment.
+
+    ``visits``: the decisions counted per segment and state, or a frame of them (columns step,
+    state, mb: 1.0 where MB took the decision).
+    """
     bounds = [0, *changes, n_steps]
+    if not isinstance(visits, StateVisits):
+        visits = _count_visits(visits, bounds, states)
     image = None
-    for ax, (lo, hi) in zip(axes, itertools.pairwise(bounds), strict=True):
-        part = visits[(visits["step"] >= lo) & (visits["step"] < hi)]
-        share = part.groupby("state")["mb"].agg(["mean", "size"])
-        joined = states.set_index("state").join(share, how="left")
+    ids = states["state"].to_numpy().astype(np.int64)
+    for k, (ax, (lo, hi)) in enumerate(zip(axes, itertools.pairwise(bounds), strict=True)):
+        decisions, share = visits.share(k, ids)
+        joined = states.set_index("state").assign(
+            size=np.where(decisions > 0, decisions, np.nan), mean=share
+        )
         seen = joined["size"].notna()
         ax.scatter(
             joined.loc[~seen, "x"],
@@ -320,7 +336,15 @@ def layout_from_directions(table: TransitionTable) -> pd.DataFrame:
     return pd.DataFrame({"state": np.arange(n), "x": solution[:, 0], "y": solution[:, 1]})
 
 
-def _runs_text(curves: Mapping[str, AgentCurves]) -> str:
+def _count_visits(visits: pd.DataFrame, bounds: Sequence[int], states: pd.DataFrame) -> StateVisits:
+    counted = StateVisits(bounds, int(states["state"].max()) + 1 if len(states) else 0)
+    counted.add(
+        visits["step"].to_numpy(), visits["state"].to_numpy(), visits["mb"].to_numpy(np.float64)
+    )
+    return counted
+
+
+def _runs_text(curves: Mapping[str, Curves]) -> str:
     counts = sorted({c.n_runs for c in curves.values()})
     return f"n = {counts[0]} runs per agent" if len(counts) == 1 else f"n = {counts} runs"
 
@@ -333,13 +357,13 @@ def _save(fig: Figure, path: Path) -> Path:
 
 
 def draw_figures(
-    curves: Mapping[str, AgentCurves],
+    curves: Mapping[str, Curves],
     out_dir: Path,
     *,
     changes: Sequence[int] = (),
     summary: Mapping[str, Any] | None = None,
     states: pd.DataFrame | None = None,
-    visits: pd.DataFrame | None = None,
+    visits: pd.DataFrame | StateVisits | None = None,
     marks: Mapping[int, str] | None = None,
     title: str = "",
     window: int = 50,
@@ -347,12 +371,14 @@ def draw_figures(
 ) -> list[Path]:
     """Write the figures into ``out_dir``; returns their paths.
 
-    ``visits`` (columns step, state, mb: 1.0 when MB won) and ``states`` (state, x, y, in
-    ``map_unit``) make the map; ``summary`` (from :func:`sim.summary.summarize`) adds the phase
-    marks to panel C.
+    ``curves``: each agent's runs, whole or reduced (:func:`sim.figure_curves.figure_curves`).
+    ``visits`` (a :class:`sim.figure_curves.StateVisits` with the same changes, or a frame with
+    columns step, state, mb: 1.0 when MB won) and ``states`` (state, x, y, in ``map_unit``) make
+    the map; ``summary`` (from :func:`sim.summary.summarize`) adds the phase marks to panel C.
     """
     out_dir = Path(out_dir)
     changes = list(changes)
+    curves = {name: _reduced(c) for name, c in curves.items()}
     arbiter = curves.get(_ARBITER) or next(
         (c for n, c in curves.items() if n.startswith("MC")), None
     )
@@ -443,7 +469,8 @@ def figures_from_traces(out_dir: Path, *, window: int = 50) -> list[Path]:
     out_dir = Path(out_dir)
     traces = out_dir / TRACES_DIR
     parameters = read_traces_provenance(traces).parameters
-    curves = load_curves(traces)
+    # Each agent a chunk of runs at a time, so that memory does not grow with the number of runs.
+    curves = {name: figure_curves(agent_chunks(traces, name)) for name in traces_agents(traces)}
     changes = sorted({int(at) for at in parameters.get("change_steps", [])})
     summary = None
     if (out_dir / "summary.json").exists():
@@ -460,14 +487,14 @@ def figures_from_traces(out_dir: Path, *, window: int = 50) -> list[Path]:
         states = layout_from_directions(read_any_table(table))
         map_unit = "state spacings"
     if arbiter and states is not None:
-        frame = read_traces(traces, agents=[arbiter], columns=["step", "state", "winner"])
-        visits = pd.DataFrame(
-            {
-                "step": frame["step"].to_numpy(),
-                "state": frame["state"].to_numpy(),
-                "mb": (frame["winner"] == "MB").to_numpy(np.float64),
-            }
-        )
+        visits = StateVisits([0, *changes, curves[arbiter].n_steps], int(states["state"].max()) + 1)
+        chunks = curve_chunks(traces, arbiter)
+        for table in (
+            chunks.tables(_VISIT_COLUMNS)
+            if chunks is not None
+            else [read_traces_table(traces, agents=[arbiter], columns=_VISIT_COLUMNS)]
+        ):
+            visits.add_table(table)
     task = parameters.get("task_contents", {})
     marks = {int(s): f"start {s}" for s in task.get("initial_states", [])}
     if "reward_state" in task:

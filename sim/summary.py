@@ -47,9 +47,9 @@ import dataclasses
 import itertools
 import json
 import math
-from collections.abc import Iterator, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Any, Protocol
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -57,8 +57,9 @@ from numpy.typing import NDArray
 from metanav.core.atomic import atomic_output, write_json_atomic
 from metanav.core.provenance import InputFile, Provenance, json_safe
 from metanav.core.traces import TRACES_DIR, read_traces_provenance
-from sim.curves import AgentCurves, curve_chunks, load_curves, traces_agents
+from sim.curves import AgentCurves, RunChunks, WholeCurves, agent_chunks, traces_agents
 from sim.errors import SimError
+from sim.moments import StepMoments
 from sim.phases import HOLD, THRESHOLD, WINDOW, phase_timing, rule_text, smoothed_share
 
 __all__ = [
@@ -138,8 +139,9 @@ class _AgentReduction:
     """One agent's part of the summary, reduced a chunk of runs at a time.
 
     What the summary needs of an agent's (runs, steps) curves is either per run (totals, first
-    rewards: one value per run), per step summed over runs (the MB share's counts), or a sum over
-    all steps (each expert's inference cost), so only one chunk's curves are held at once. The
+    rewards: one value per run), per step over runs (the MB share, a
+    :class:`sim.moments.StepMoments`), or a sum over all steps (each expert's inference cost), so
+    only one chunk's curves are held at once. The
     figures are those of the whole curves at once, bit for bit: per-run values are the same rows
     in the same (run) order; the summed "MB won" values are 0 or 1 and the summed costs whole
     nanoseconds, whose float sums are exact (below 2**53) in any order.
@@ -152,8 +154,7 @@ class _AgentReduction:
         self.others: set[str] = set()
         self.cost_sums: dict[str, list[float]] = {"MB": [0.0, 0], "other": [0.0, 0], "MC": [0.0, 0]}
         segments = len(bounds) - 1
-        self.recorded: list[NDArray[np.int64] | None] = [None] * segments
-        self.mb_won: list[NDArray[np.float64] | None] = [None] * segments
+        self.mb_won = StepMoments()  # per step over runs: how many recorded a winner, MB's wins
         self.firsts: list[list[NDArray[np.int64]]] = [[] for _ in range(segments)]
         self.without = [0] * segments
 
@@ -183,13 +184,8 @@ class _AgentReduction:
             measured = values[~np.isnan(values)]
             self.cost_sums[key][0] += float(measured.sum())
             self.cost_sums[key][1] += len(measured)
+        self.mb_won.add(c.winner_mb)
         for k, (start, end) in enumerate(itertools.pairwise(self.bounds)):
-            winner_mb = c.winner_mb[:, start:end]
-            recorded = (~np.isnan(winner_mb)).sum(axis=0)
-            won = np.nansum(winner_mb, axis=0)
-            seen, total = self.recorded[k], self.mb_won[k]
-            self.recorded[k] = recorded if seen is None else seen + recorded
-            self.mb_won[k] = won if total is None else total + won
             paid = c.reward[:, start:end] > 0
             found = paid.any(axis=1)
             self.firsts[k].append(paid.argmax(axis=1)[found] + start)
@@ -234,12 +230,11 @@ class _AgentReduction:
     def phases(self, window: int, threshold: float, hold: int) -> list[dict[str, Any]]:
         """The phase timing of each segment (see the module docstring)."""
         segments = []
+        # sim.phases.mb_share of all runs (0 where no run recorded a winner); a 1-D share is its
+        # own mb_share, so the phase functions get it as one "run"
+        share_of_runs = np.nan_to_num(self.mb_won.mean(), nan=0.0)
         for k, (start, end) in enumerate(itertools.pairwise(self.bounds)):
-            recorded, won = self.recorded[k], self.mb_won[k]
-            assert recorded is not None and won is not None, "no runs taken in"
-            # sim.phases.mb_share of all runs; a 1-D share is its own mb_share, so the phase
-            # functions get it as one "run"
-            mb_share = np.where(recorded > 0, won / np.maximum(recorded, 1), 0.0)
+            mb_share = share_of_runs[start:end]
             share = smoothed_share(mb_share, window)
             firsts = np.concatenate(self.firsts[k])
             median_first = float(np.median(firsts)) if len(firsts) else None
@@ -286,25 +281,6 @@ def _mean_between(share: NDArray[np.float64], lo: int, hi: int) -> float | None:
     return float(np.mean(share[lo:hi])) if hi > lo else None
 
 
-class _Runs(Protocol):
-    """One agent's curves in chunks of runs, in run order, and their number of steps."""
-
-    @property
-    def n_steps(self) -> int: ...
-
-    def __iter__(self) -> Iterator[AgentCurves]: ...
-
-
-class _Whole:
-    """An agent's curves held whole: one chunk."""
-
-    def __init__(self, curves: AgentCurves) -> None:
-        self.curves, self.n_steps = curves, curves.n_steps
-
-    def __iter__(self) -> Iterator[AgentCurves]:
-        yield self.curves
-
-
 def summarize(
     curves: Mapping[str, AgentCurves],
     changes: Sequence[int] = (),
@@ -315,14 +291,14 @@ def summarize(
     parameters: Mapping[str, Any] | None = None,
 ) -> dict[str, Any]:
     """The summary of a replication (see the module docstring for every definition)."""
-    whole = {name: _Whole(c) for name, c in curves.items()}
+    whole = {name: WholeCurves(c) for name, c in curves.items()}
     return _summarize_runs(
         whole, changes, window=window, threshold=threshold, hold=hold, parameters=parameters
     )
 
 
 def _summarize_runs(
-    runs: Mapping[str, _Runs],
+    runs: Mapping[str, RunChunks],
     changes: Sequence[int],
     *,
     window: int,
@@ -539,10 +515,9 @@ def summary_from_traces(out_dir: Path, *, window: int = WINDOW, hold: int = HOLD
     parameters["cpu_seconds_runs"] = provenance.summary.get("cpu_seconds_runs")
     # Each agent a few runs at a time (its partition's row groups), so memory does not grow with
     # the number of runs; traces in another layout (a single file) are read whole, per agent.
-    runs: dict[str, _Runs] = {}
-    for name in traces_agents(traces):
-        chunks = curve_chunks(traces, name, RUNS_PER_CHUNK)
-        runs[name] = chunks if chunks is not None else _Whole(load_curves(traces, [name])[name])
+    runs: dict[str, RunChunks] = {
+        name: agent_chunks(traces, name, RUNS_PER_CHUNK) for name in traces_agents(traces)
+    }
     summary = _summarize_runs(
         runs,
         parameters.get("change_steps", []),
