@@ -72,6 +72,8 @@ _ARBITER = "MC-EC"
 #: What the panels take of an agent: its runs whole, or as reduced chunk by chunk.
 Curves = AgentCurves | FigureCurves
 _VISIT_COLUMNS = ["step", "state", "winner"]
+#: Runs of one agent read at once by :func:`figures_from_traces` (~0.5 MB each at 6400 steps).
+RUNS_PER_CHUNK = 10
 
 
 def _reduced(c: Curves) -> FigureCurves:
@@ -470,7 +472,10 @@ def figures_from_traces(out_dir: Path, *, window: int = 50) -> list[Path]:
     traces = out_dir / TRACES_DIR
     parameters = read_traces_provenance(traces).parameters
     # Each agent a chunk of runs at a time, so that memory does not grow with the number of runs.
-    curves = {name: figure_curves(agent_chunks(traces, name)) for name in traces_agents(traces)}
+    curves = {
+        name: figure_curves(agent_chunks(traces, name, RUNS_PER_CHUNK))
+        for name in traces_agents(traces)
+    }
     changes = sorted({int(at) for at in parameters.get("change_steps", [])})
     summary = None
     if (out_dir / "summary.json").exists():
@@ -488,7 +493,7 @@ def figures_from_traces(out_dir: Path, *, window: int = 50) -> list[Path]:
         map_unit = "state spacings"
     if arbiter and states is not None:
         visits = StateVisits([0, *changes, curves[arbiter].n_steps], int(states["state"].max()) + 1)
-        chunks = curve_chunks(traces, arbiter)
+        chunks = curve_chunks(traces, arbiter, RUNS_PER_CHUNK)
         for table in (
             chunks.tables(_VISIT_COLUMNS)
             if chunks is not None

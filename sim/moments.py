@@ -18,9 +18,12 @@ How it relates to the whole-array numpy result, ``values.mean(axis=0)`` and
 * the sum of squared deviations per step is merged chunk by chunk with Chan, Golub and LeVeque's
   parallel formula (1979): within a chunk, two passes around the chunk's own mean; between the
   running total (count ``n_a``, mean ``m_a``) and a chunk (``n_b``, ``m_b``),
-  ``M2 = M2_a + M2_b + (m_b - m_a)**2 * n_a * n_b / (n_a + n_b)``. Numpy's two passes around the
-  global mean and this agree to rounding (relative differences ~1e-15 on the figures' curves;
-  the tests require 1e-12); neither cancels catastrophically as the one-pass sum of squares does.
+  ``M2 = M2_a + M2_b + (m_b - m_a)**2 * n_a * n_b / (n_a + n_b)``, on the values less the first
+  chunk's mean (a shift leaves the deviations as they are, and keeps the means that the formula
+  subtracts small where the values are large against their spread: a cumulative cost of 1e6
+  varying by 1). Numpy's two passes around the global mean and this agree to rounding
+  (relative differences ~1e-15 on the figures' curves; the tests require 1e-12); neither
+  cancels catastrophically as the one-pass sum of squares does.
 """
 
 from __future__ import annotations
@@ -44,6 +47,8 @@ class StepMoments:
         self.total: NDArray[np.float64] | None = None
         """Per step, the sum of the values, added one run after the other."""
         self._m2: NDArray[np.float64] | None = None
+        self._shift: NDArray[np.float64] | None = None  # the first chunk's mean
+        self._shifted_total: NDArray[np.float64] | None = None  # the sum of the shifted values
 
     @property
     def n_steps(self) -> int:
@@ -64,18 +69,23 @@ class StepMoments:
         present = ~np.isnan(values)
         filled = np.where(present, values, 0.0)
         n_b = present.sum(axis=0)
-        s_b = filled.sum(axis=0)
+        if self._shift is None:
+            self._shift = filled.sum(axis=0) / np.maximum(n_b, 1)
+        shifted = np.where(present, filled - self._shift, 0.0)
+        s_b = shifted.sum(axis=0)
         m_b = s_b / np.maximum(n_b, 1)
-        m2_b = np.where(present, (filled - m_b) ** 2, 0.0).sum(axis=0)
-        if self.count is None or self.total is None or self._m2 is None:
-            self.count, self.total, self._m2 = n_b, np.zeros(values.shape[1]), m2_b
+        m2_b = np.where(present, (shifted - m_b) ** 2, 0.0).sum(axis=0)
+        if self.count is None or self._m2 is None or self._shifted_total is None:
+            self.count, self._m2, self._shifted_total = n_b, m2_b, s_b
+            self.total = np.zeros(values.shape[1])
         else:
             n_a = self.count
-            m_a = self.total / np.maximum(n_a, 1)
+            m_a = self._shifted_total / np.maximum(n_a, 1)
             n = n_a + n_b
             weight = np.where(n > 0, n_a * n_b / np.maximum(n, 1), 0.0)
             self._m2 = self._m2 + m2_b + (m_b - m_a) ** 2 * weight
-            self.count = n
+            self.count, self._shifted_total = n, self._shifted_total + s_b
+        assert self.total is not None
         for row in filled:  # run after run: numpy's own order of additions over axis 0
             self.total += row
 
