@@ -243,7 +243,10 @@ def plot_single_runs(
         if i == 0:
             ax.set_title(f"D. {f.agent}: two single runs ({what}, {window}-action average)", pad=12)
             ax.legend(loc="center right", fontsize=7)
-    axes[-1].set_xlabel("action")
+    # the lowest panel drawn carries the x axis (a single run leaves the other one off)
+    lowest = axes[max(0, min(len(axes), first.n_runs) - 1)]
+    lowest.tick_params(labelbottom=True)
+    lowest.set_xlabel("action")
 
 
 def plot_map(
@@ -352,8 +355,11 @@ def _runs_text(curves: Mapping[str, Curves]) -> str:
 
 
 def _save(fig: Figure, path: Path) -> Path:
+    # The constrained layout already keeps every artist inside the figure: no tight bounding box
+    # (a second pass over every text of the figure). The fastest zlib level: lossless, ~15 %
+    # larger files, a third of the encoding's time.
     with atomic_output(path) as tmp:
-        fig.savefig(tmp, format="png", dpi=110, bbox_inches="tight")
+        fig.savefig(tmp, format="png", dpi=110, pil_kwargs={"compress_level": 1})
     plt.close(fig)
     return path
 

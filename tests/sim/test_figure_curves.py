@@ -184,6 +184,25 @@ def test_figures_in_chunks_plot_what_all_runs_at_once_do(
         np.testing.assert_array_equal(chunked["map.png"][key], whole["map.png"][key])
 
 
+def test_every_figure_fits_its_canvas(replicated: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    # saved without a tight bounding box: the constrained layout must keep every artist inside
+    outside: dict[str, tuple[float, ...]] = {}
+    original = figures_module._save
+
+    def spy(fig: Figure, path: Path) -> Path:
+        written: Path = original(fig, path)
+        box = fig.get_tightbbox()  # inches, after the draw that laid the figure out
+        width, height = fig.get_size_inches()
+        if box.x0 < 0 or box.y0 < 0 or box.x1 > width or box.y1 > height:
+            outside[Path(path).name] = tuple(box.bounds)
+        return written
+
+    monkeypatch.setattr(figures_module, "_save", spy)
+    written = figures_module.figures_from_traces(replicated, window=9)
+    assert len(written) == 6
+    assert outside == {}
+
+
 def test_a_run_without_reward_draws_without_a_library_warning(
     small_arena: Callable[[int], tuple[Path, Path]], tmp_path: Path
 ) -> None:
@@ -201,4 +220,15 @@ def test_a_run_without_reward_draws_without_a_library_warning(
         written = figures_module.figures_from_traces(tmp_path, window=5)
     assert [str(w.message) for w in caught] == []
     assert "figure3.png" in [p.name for p in written]
+
+
+def test_a_single_run_has_its_x_axis_on_the_panel_drawn() -> None:
+    one = _synthetic(runs=1)
+    fig, axes = plt.subplots(2, 1, sharex=True)
+    axes[0].tick_params(labelbottom=False)  # as panel D sits in figure 3
+    figures_module.plot_single_runs(list(axes), one, [], window=3)
+    assert not axes[1].axison
+    assert axes[0].get_xlabel() == "action"
+    assert axes[0].xaxis.get_tick_params()["labelbottom"]
+    plt.close(fig)
     plt.close("all")
