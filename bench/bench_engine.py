@@ -9,7 +9,8 @@ since on this shared 2-core machine a load above 2 slows every wall figure):
   local ones (target <= 20 s wall);
 - the protocol's peak memory for 10, 50 and 100 runs (``quick``: 10 and 20) x the four paper
   agents x 6400 actions, 2 local workers, each step in a fresh process (``bench._peak_probe``):
-  the replicating process and its workers, then the summary, then the figures;
+  the replicating process and its workers, then the summary, then the figures (each of the
+  last two reads the traces a chunk of runs at a time: flat in the number of runs);
 - one MB-only 3200-action run, marginal (in a warm process, one worker), both presets, against
   the public implementation's 57.1 s / 56.8 s (the issue's figures; the public code is not part
   of the project) — target <= 0.057 s;
@@ -141,10 +142,12 @@ def _protocol_memory(table_dir: Path, tmp: Path, quick: bool) -> dict[str, Any]:
                 [*probe, step, *args], env=_env(), check=True, capture_output=True, text=True
             )
             row[step] = json.loads(done.stdout.strip().splitlines()[-1])
+        drawn = row["figures"]
         print(
             f"   memory, {runs} runs: replicate {row['replicate']['parent_peak_mb']} MB "
             f"(workers {row['replicate']['worker_peak_mb']} MB), summary "
-            f"{row['summary']['parent_peak_mb']} MB, figures {row['figures']['parent_peak_mb']} MB",
+            f"{row['summary']['parent_peak_mb']} MB, figures {drawn['parent_peak_mb']} MB "
+            f"({drawn['wall_s']} s wall, {drawn['parent_cpu_s']} s CPU)",
             flush=True,
         )
         figures[str(runs)] = row

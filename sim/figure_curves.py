@@ -104,8 +104,9 @@ def figure_curves(chunks: Iterable[AgentCurves]) -> FigureCurves:
         cost_measured |= not np.isnan(c.cost_ns).all()
         mc_measured |= not np.isnan(c.mc_ns).all()
         p_recorded |= not np.isnan(c.p_mb).all()
-        if sum(k.n_runs for k in kept) < SINGLE_RUNS:
-            kept.append(c)
+        wanted = SINGLE_RUNS - sum(k.n_runs for k in kept)
+        if wanted > 0:
+            kept.append(_runs_of(c, wanted))  # copies: not the whole chunk kept alive
     if not kept:
         msg = "no runs to draw; give at least one chunk of runs"
         raise ValueError(msg)
@@ -126,23 +127,18 @@ def figure_curves(chunks: Iterable[AgentCurves]) -> FigureCurves:
     )
 
 
-def _first_runs(kept: Sequence[AgentCurves]) -> AgentCurves:
-    def rows(name: str) -> NDArray[np.float64]:
-        return np.concatenate([getattr(c, name) for c in kept])[:SINGLE_RUNS].copy()
+_RUN_ARRAYS = ("runs", "reward", "winner_mb", "p_mb", "cost_ns", "cost_ops", "mc_ns", "learn_ns")
 
-    first = kept[0]
-    return AgentCurves(
-        agent=first.agent,
-        runs=np.concatenate([c.runs for c in kept])[:SINGLE_RUNS].copy(),
-        reward=rows("reward"),
-        winner_mb=rows("winner_mb"),
-        p_mb=rows("p_mb"),
-        cost_ns=rows("cost_ns"),
-        cost_ops=rows("cost_ops"),
-        mc_ns=rows("mc_ns"),
-        learn_ns=rows("learn_ns"),
-        other_expert=first.other_expert,
-    )
+
+def _runs_of(c: AgentCurves, n: int) -> AgentCurves:
+    """The first ``n`` runs of ``c``, copied."""
+    rows = {name: getattr(c, name)[:n].copy() for name in _RUN_ARRAYS}
+    return AgentCurves(agent=c.agent, other_expert=c.other_expert, **rows)
+
+
+def _first_runs(kept: Sequence[AgentCurves]) -> AgentCurves:
+    rows = {name: np.concatenate([getattr(c, name) for c in kept]) for name in _RUN_ARRAYS}
+    return AgentCurves(agent=kept[0].agent, other_expert=kept[0].other_expert, **rows)
 
 
 class StateVisits:
