@@ -31,7 +31,6 @@ import pandas as pd
 from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 from numpy.typing import NDArray
-from scipy.ndimage import uniform_filter1d
 
 from metanav.core.atomic import atomic_output
 from metanav.core.states import STATES_FILE, read_states
@@ -39,6 +38,7 @@ from metanav.core.table import TransitionTable
 from metanav.core.traces import TRACES_DIR, read_traces_provenance, read_traces_table
 from sim.curves import AgentCurves, agent_chunks, curve_chunks, traces_agents
 from sim.figure_curves import FigureCurves, StateVisits, figure_curves
+from sim.phases import moving_average
 from sim.task import read_any_table
 
 __all__ = [
@@ -162,7 +162,7 @@ def _smooth(values: NDArray[np.float64], window: int, bounds: Sequence[int]) -> 
     """Centred moving average, within each segment between changes (none crosses a change)."""
     out = np.empty_like(values, dtype=np.float64)
     for lo, hi in itertools.pairwise(bounds):
-        out[..., lo:hi] = uniform_filter1d(values[..., lo:hi], size=window, axis=-1, mode="nearest")
+        out[..., lo:hi] = moving_average(values[..., lo:hi], window)
     return out
 
 

@@ -74,21 +74,30 @@ def smoothed_share(winner_mb: ArrayLike, window: int = WINDOW) -> NDArray[np.flo
 
 
 def moving_average(values: NDArray[np.float64], size: int) -> NDArray[np.float64]:
-    """Centred moving average of ``size`` points of a 1-D array, the edges extended with the
-    nearest value: ``scipy.ndimage.uniform_filter1d(values, size, mode="nearest")``, bit for bit.
+    """Centred moving average of ``size`` points along the last axis, the edges extended with
+    the nearest value: ``scipy.ndimage.uniform_filter1d(values, size, axis=-1, mode="nearest")``,
+    bit for bit.
 
     Written out because importing ``scipy.ndimage`` costs ~0.3 s, as much as a short run. The
     same doubles as scipy's C loop (a test compares them on thousands of random inputs): the
     first window's sum taken in order, then a running sum that adds the point entering and
     subtracts the one leaving, each total divided by ``size``. ``np.cumsum`` accumulates in
-    order, so it is that loop.
+    order along its axis, so it is that loop.
     """
-    n, left = len(values), size // 2
+    values = np.asarray(values, dtype=np.float64)
+    n, left = values.shape[-1], size // 2
+    if n == 0:
+        return values.copy()
+    first, last = values[..., :1], values[..., -1:]
     extended = np.concatenate(
-        [np.full(left, values[0]), values, np.full(size - left - 1, values[-1])]
+        [np.repeat(first, left, axis=-1), values, np.repeat(last, size - left - 1, axis=-1)],
+        axis=-1,
     )
-    steps = np.concatenate([extended[:size], extended[size : size + n - 1] - extended[: n - 1]])
-    return np.asarray(np.cumsum(steps)[size - 1 :] / size)
+    steps = np.concatenate(
+        [extended[..., :size], extended[..., size : size + n - 1] - extended[..., : n - 1]],
+        axis=-1,
+    )
+    return np.asarray(np.cumsum(steps, axis=-1)[..., size - 1 :] / size)
 
 
 def _first_sustained(condition: NDArray[np.bool_], hold: int) -> int | None:

@@ -67,6 +67,10 @@ def test_moving_average_is_scipys_uniform_filter_bit_for_bit() -> None:
         values = rng.integers(0, 7, n) / rng.integers(1, 9) if trial % 2 else rng.random(n)
         expected = uniform_filter1d(values, size=size, mode="nearest")
         assert np.array_equal(moving_average(values, size), expected), (n, size)
+    # along the last axis of (runs, steps), as the figures smooth
+    rows = rng.random((5, 40))
+    expected = uniform_filter1d(rows, size=7, axis=-1, mode="nearest")
+    assert np.array_equal(moving_average(rows, 7), expected)
 
 
 def test_moving_average_by_hand() -> None:
