@@ -14,11 +14,14 @@ since on this shared 2-core machine a load above 2 slows every wall figure):
 - one MB-only 3200-action run, marginal (in a warm process, one worker), both presets, against
   the public implementation's 57.1 s / 56.8 s (the issue's figures; the public code is not part
   of the project) — target <= 0.057 s;
-- ``metanav replicate`` of 1 run x 10 steps, the whole process (with and without figures),
+- ``metanav replicate`` of 1 run x 10 steps, ``cost ops``, the whole process (with and without
+  figures; so short a replication runs without the compiled engine, docs/engine.md),
   and ``metanav --help`` (and the ``--help`` of each of :data:`HELP_COMMANDS`) — targets 1.0 s
   and 0.5 s; wall and CPU time, with the bytecode cached as in an installed metanav;
 - ``replicate --agents DQN``, 1 run x 6400, whole process against the run itself (1 vs 3 runs:
-  start-up = t1 - (t3 - t1) / 2) — target start-up <= 3 s (needs torch);
+  start-up = t1 - (t3 - t1) / 2, which counts torch's first-call costs in the first run) and
+  the whole process of 1 run x 10 actions (an upper bound of the start-up) — target start-up
+  <= 3 s (needs torch);
 - the compiled step's own cost per agent (CPU per action in a warm process), and under ``cost
   wall`` the MC's own time per step against MF's inference (both read in the kernel; the clock's
   own cost, ~20-30 ns a pair of readings, is inside both);
@@ -381,6 +384,13 @@ def _start_up(table_dir: Path, tmp: Path, quick: bool) -> dict[str, Any]:
         "start_up_s": round(one - (three - one) / 2, 2),
         "start_up_cpu_s": round(one_cpu - (three_cpu - one_cpu) / 2, 2),
     }
+    # The estimate above counts torch's first-call costs inside the first run as start-up, and
+    # takes the difference of two ~10 s measurements; the whole process of a 10-action DQN run
+    # bounds the start-up from above directly.
+    short_dqn = [*tiny, "--agents", "DQN", "--no-figures"]
+    figures["dqn"]["whole_1x10_s"], figures["dqn"]["whole_1x10_cpu_s"] = _wall_and_cpu(
+        short_dqn, **cached
+    )
     return figures
 
 
