@@ -18,7 +18,7 @@ import sys
 import time
 from collections.abc import Callable
 from pathlib import Path
-from typing import NoReturn
+from typing import Any, NoReturn
 
 import pytest
 
@@ -85,30 +85,6 @@ def test_a_command_that_keeps_nothing_says_interrupted_alone(
         main(["--debug", "figures", str(tmp_path)])
 
 
-def _children(pid: int) -> set[int]:
-    """Every live descendant of ``pid`` (from /proc)."""
-    parents: dict[int, int] = {}
-    for stat in Path("/proc").glob("[0-9]*/stat"):
-        try:
-            fields = stat.read_text().rsplit(")", 1)[1].split()
-        except OSError:
-            continue
-        parents[int(stat.parent.name)] = int(fields[1])
-    found, frontier = set(), {pid}
-    while frontier:
-        frontier = {p for p, parent in parents.items() if parent in frontier} - found
-        found |= frontier
-    return found
-
-
-def _alive(pid: int) -> bool:
-    try:
-        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
-    except OSError:
-        return False
-    return state != "Z"
-
-
 def _contents(folder: Path) -> dict[str, str]:
     """Every file under ``folder``, hidden ones too, by its sha256."""
     return {
@@ -161,7 +137,10 @@ def _runs_under_way(out: Path, children: set[int]) -> bool:
     ],
 )
 def test_ctrl_c_during_a_replication_on_the_real_arena(
-    earlier: Path, tmp_path: Path, moment: Callable[[Path, set[int]], bool]
+    earlier: Path,
+    tmp_path: Path,
+    moment: Callable[[Path, set[int]], bool],
+    processes: Any,  # conftest.ProcessTree
 ) -> None:
     out = tmp_path / "out"
     shutil.copytree(earlier, out)
@@ -180,9 +159,9 @@ def test_ctrl_c_during_a_replication_on_the_real_arena(
     children: set[int] = set()
     while not moment(out, children) and time.monotonic() < deadline:
         assert run.poll() is None, "the run ended before it could be interrupted"
-        children |= _children(run.pid)
+        children |= processes.children(run.pid)
         time.sleep(0.005)
-    children |= _children(run.pid)
+    children |= processes.children(run.pid)
     assert run.poll() is None, "the run ended before it could be interrupted"
     os.killpg(run.pid, signal.SIGINT)  # as Ctrl-C in a terminal: the whole process group
     _, err = run.communicate(timeout=60)
@@ -193,7 +172,4 @@ def test_ctrl_c_during_a_replication_on_the_real_arena(
     ]
     assert _contents(out) == before
     assert _staging(out) == []
-    deadline = time.monotonic() + 5
-    while any(_alive(p) for p in children) and time.monotonic() < deadline:
-        time.sleep(0.05)
-    assert not [p for p in children if _alive(p)], "processes of the interrupted run live on"
+    assert not processes.survivors(children), "processes of the interrupted run live on"

@@ -18,6 +18,7 @@ import sys
 import time
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import pyarrow.parquet as pq
 import pytest
@@ -48,30 +49,6 @@ def _command(arena: tuple[Path, Path], out: Path, agents: str, seed: str) -> lis
 
 def _env() -> dict[str, str]:
     return {**os.environ, "PYTHONPATH": str(Path(__file__).parents[2])}
-
-
-def _children(pid: int) -> set[int]:
-    """Every live descendant of ``pid`` (from /proc)."""
-    parents: dict[int, int] = {}
-    for stat in Path("/proc").glob("[0-9]*/stat"):
-        try:
-            fields = stat.read_text().rsplit(")", 1)[1].split()
-        except OSError:
-            continue
-        parents[int(stat.parent.name)] = int(fields[1])
-    found, frontier = set(), {pid}
-    while frontier:
-        frontier = {p for p, parent in parents.items() if parent in frontier} - found
-        found |= frontier
-    return found
-
-
-def _alive(pid: int) -> bool:
-    try:
-        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
-    except OSError:
-        return False
-    return state != "Z"
 
 
 def _which_run(out: Path) -> str:
@@ -140,7 +117,11 @@ def old_result(arena: tuple[Path, Path], tmp_path_factory: pytest.TempPathFactor
     ids=["staging", "traces-complete", "drawing-figures"],
 )
 def test_a_killed_rerun_leaves_the_old_result_or_the_new_whole(
-    arena: tuple[Path, Path], old_result: Path, tmp_path: Path, moment: Callable[[Path], bool]
+    arena: tuple[Path, Path],
+    old_result: Path,
+    tmp_path: Path,
+    moment: Callable[[Path], bool],
+    processes: Any,  # conftest.ProcessTree
 ) -> None:
     out = tmp_path / "out"
     shutil.copytree(old_result, out)
@@ -149,9 +130,9 @@ def test_a_killed_rerun_leaves_the_old_result_or_the_new_whole(
     deadline = time.monotonic() + 120
     children: set[int] = set()
     while not moment(out) and run.poll() is None and time.monotonic() < deadline:
-        children |= _children(run.pid)
+        children |= processes.children(run.pid)
         time.sleep(0.002)
-    children |= _children(run.pid)
+    children |= processes.children(run.pid)
     assert run.poll() is None, "the run ended before the moment to kill it"
     run.send_signal(signal.SIGKILL)
     run.wait()
@@ -161,10 +142,7 @@ def test_a_killed_rerun_leaves_the_old_result_or_the_new_whole(
         assert len(children) >= 2, "the workers were not seen"
 
     assert _which_run(out) in ("old", "new")
-    deadline = time.monotonic() + 5
-    while any(_alive(p) for p in children) and time.monotonic() < deadline:
-        time.sleep(0.05)
-    assert not [p for p in children if _alive(p)], "processes of the killed run live on"
+    assert not processes.survivors(children), "processes of the killed run live on"
 
     left = _staging(out)
     again = subprocess.run(
