@@ -137,6 +137,11 @@ class _Setup:
 #: ~1.4 s (measured on the real arena; MB's backups per action grow with what it has learned).
 INTERPRET_ACTIONS = 1000
 INTERPRET_STEPS = 200
+#: A replication of at most this many actions in all runs in this process, whatever the cost
+#: model, unless its workers are given: starting spawned workers, each of
+#: which imports the simulator and loads the compiled engine, costs ~1.5-2 s, the time of
+#: ~100 000 compiled actions.
+IN_PROCESS_ACTIONS = 20_000
 
 
 def choose_planner(cost: str, runs: int, agents: int, steps: int) -> Planner:
@@ -515,8 +520,8 @@ def replicate(
     :func:`warnings.warn`).
 
     ``planner`` (:data:`agents.mb.Planner`): how MB's sweeps run; None chooses
-    (:func:`choose_planner`), and a short replication it runs interpreted also runs in this
-    process, whatever ``workers`` says.
+    (:func:`choose_planner`). ``workers=None``: the machine's cores, or this process alone for a
+    replication of at most :data:`IN_PROCESS_ACTIONS` actions.
     """
     check_not_importing_main("replicate()")
     names = resolve_agents(agents)
@@ -535,11 +540,11 @@ def replicate(
             on_warning(message)
     if planner is None:
         planner = choose_planner(cost, runs, len(names), n_steps)
-        if planner == "interpreted" and not scheduler:
-            workers = 1  # a short replication: starting workers costs more than its runs
     elif planner not in ("compiled", "interpreted"):
         msg = f"unknown planner {planner!r}; choose 'compiled' or 'interpreted'"
         raise SimOptionError("planner", msg)
+    if workers is None and not scheduler and runs * len(names) * n_steps <= IN_PROCESS_ACTIONS:
+        workers = 1  # a short replication: starting workers costs more than its runs
     setup = _Setup(table, task, seed, rules, cost, n_steps, names, planner)
     workers = workers or os.cpu_count() or 1
     jobs = [_Job(run, agent) for run in range(runs) for agent in names]

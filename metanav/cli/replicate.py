@@ -53,8 +53,13 @@ def replicate_command(  # noqa: PLR0917 - typer reads the parameters
     workers: Annotated[int | None, WORKERS] = None,
     scheduler: Annotated[str | None, SCHEDULER] = None,
     window: Annotated[
-        int, typer.Option(help="Moving-average window (actions) of the selection phases.")
-    ] = WINDOW,
+        int | None,
+        typer.Option(
+            help=f"Moving-average window (actions) of the selection phases [default: {WINDOW}, "
+            "or the run's length if shorter].",
+            show_default=False,
+        ),
+    ] = None,
     hold: Annotated[
         int, typer.Option(help="Steps a phase must last to count (selection phase timing).")
     ] = HOLD,
@@ -103,6 +108,8 @@ def replicate_command(  # noqa: PLR0917 - typer reads the parameters
             f"{result.rows} steps of {runs} runs in {result.seconds:.1f} s wall "
             f"({result.cpu_seconds:.1f} s CPU in the workers)"
         )
+        if window is None:  # the default, shortened to a run shorter than it
+            window = min(WINDOW, int(result.parameters["steps"]))
         summary = summary_from_traces(staging, window=window, hold=hold)
         for name, entry in summary["agents"].items():
             reward, ratio = entry["reward"]["end"], entry["ratio_to_MB"]

@@ -4,6 +4,7 @@ atomic traces with their provenance, and the CLI (its one-line errors included).
 from __future__ import annotations
 
 import importlib
+import json
 import inspect
 import re
 import subprocess
@@ -338,3 +339,37 @@ def test_cli_default_agents_are_the_papers_four() -> None:
     )
     assert done.returncode == 0, done.stderr
     assert done.stdout.strip() == "[]"
+
+
+def test_cli_default_window_shortens_to_a_short_run(
+    arena: tuple[Path, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    table, task = arena
+    argv = ["replicate", str(table), "--task", str(task), "--steps", "10", "--runs", "1"]
+    argv += ["--agents", "MF,MB", "--cost", "ops", "--no-figures", "-o", str(tmp_path / "out")]
+    assert main(argv) == 1  # the task's change at 80 lies past a 10-step run
+    capsys.readouterr()
+    short = tmp_path / "short.toml"
+    short.write_text("steps = 10\ninitial_states = [0, 1]\n[reward]\nstate = 5\nvalue = 1.0\n")
+    argv[3] = str(short)
+    assert main(argv) == 0, capsys.readouterr().err
+    capsys.readouterr()
+    summary = json.loads((tmp_path / "out" / "summary.json").read_text())
+    assert summary["phases"]["window"] == 10  # the default 50, shortened to the run
+    # asked for, a window longer than the run is refused before any run
+    assert main([*argv, "-o", str(tmp_path / "other"), "--window", "11"]) == 1
+    assert capsys.readouterr().err == (
+        "error: --window 11 is longer than a run (10 steps); choose at most 10\n"
+    )
+
+
+def test_a_short_replication_runs_here_unless_workers_are_given(
+    arena: tuple[Path, Path], tmp_path: Path
+) -> None:
+    # 3 agents x 2 runs x 150 steps (900 actions): the cores' workers would cost more
+    _run(arena, tmp_path / "auto", workers=None, cost="wall")
+    auto = read_traces_provenance(tmp_path / "auto" / "traces.parquet").parameters
+    assert (auto["workers"], auto["planner"]) == (1, "compiled")  # wall: always compiled
+    _run(arena, tmp_path / "asked", workers=2, cost="wall")
+    asked = read_traces_provenance(tmp_path / "asked" / "traces.parquet").parameters
+    assert asked["workers"] == 2
