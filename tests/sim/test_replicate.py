@@ -4,8 +4,8 @@ atomic traces with their provenance, and the CLI (its one-line errors included).
 from __future__ import annotations
 
 import importlib
-import json
 import inspect
+import json
 import re
 import subprocess
 import sys
