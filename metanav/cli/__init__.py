@@ -6,7 +6,8 @@ Errors meant for the user (:class:`metanav.core.errors.MetanavError`) print as o
 (:mod:`metanav.cli._flags`); anything else is a bug, printed as one line too unless ``--debug``
 (or ``METANAV_DEBUG=1``) asks for the traceback. click's usage errors print as one line with the
 command's ``--help`` hint, exit code 2; Ctrl-C as ``error: interrupted`` (and what was kept),
-exit code 130 (:mod:`metanav.cli._conduct`).
+exit code 130, and SIGTERM (``kill``) the same way as ``error: terminated``, exit code 143
+(:mod:`metanav.cli._conduct`).
 
 Start-up (``metanav --help`` within half a second): a command module imports at its top only
 typer and light modules (option records and their defaults, the agents' names); the library work
@@ -30,7 +31,7 @@ from typer._click.exceptions import ClickException, NoArgsIsHelpError, UsageErro
 from typer.exceptions import Abort
 
 from metanav.cli._app import DEBUG, app
-from metanav.cli._conduct import Interrupted, usage_line
+from metanav.cli._conduct import Interrupted, Terminated, terminate_as_interrupt, usage_line
 from metanav.cli._flags import command_path, in_flags
 from metanav.core.errors import MetanavError
 
@@ -56,7 +57,7 @@ def main(argv: list[str] | None = None) -> int:
     args = argv if argv is not None else sys.argv[1:]
     debug = os.environ.get("METANAV_DEBUG", "") not in ("", "0") or "--debug" in args
     try:
-        with warnings.catch_warnings():
+        with warnings.catch_warnings(), terminate_as_interrupt():
             warnings.showwarning = _show_warning
             # not standalone: click's errors and Ctrl-C come here, to be said on one line
             code = app(args=argv, prog_name="metanav", standalone_mode=False)
@@ -82,7 +83,11 @@ def main(argv: list[str] | None = None) -> int:
     except (Interrupted, KeyboardInterrupt) as stop:
         if debug or DEBUG["enabled"]:
             raise stop.__cause__ or stop from None
-        sys.stderr.write(f"error: {stop if isinstance(stop, Interrupted) else 'interrupted'}\n")
+        said = str(stop) if isinstance(stop, Interrupted) else "interrupted"
+        if isinstance(stop, Terminated) or isinstance(stop.__cause__, Terminated):
+            sys.stderr.write(f"error: {said.replace('interrupted', 'terminated', 1)}\n")
+            return 143  # 128 + SIGTERM, as the shell reports a process that SIGTERM ended
+        sys.stderr.write(f"error: {said}\n")
         return 130
     except Exception as err:
         if debug or DEBUG["enabled"]:

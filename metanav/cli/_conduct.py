@@ -19,7 +19,9 @@ from __future__ import annotations
 import contextlib
 import inspect
 import re
+import signal
 import textwrap
+import threading
 from collections.abc import Iterator, Sequence
 from typing import Any
 
@@ -38,6 +40,29 @@ class Interrupted(Exception):  # noqa: N818 - the user's word, printed as "error
     def __init__(self, kept: str | None = None) -> None:
         super().__init__("interrupted" if kept is None else f"interrupted; {kept}")
         self.kept = kept
+
+
+class Terminated(KeyboardInterrupt):
+    """SIGTERM (``kill``), raised in the main thread as an interrupt: the command unwinds as on
+    Ctrl-C (staging removed, workers stopped) and says ``error: terminated``, exit 143."""
+
+
+@contextlib.contextmanager
+def terminate_as_interrupt() -> Iterator[None]:
+    """Within the block, SIGTERM raises :class:`Terminated` (in the main thread only: elsewhere
+    Python cannot set a handler, and the default, an immediate end, stays)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def stop(signum: int, frame: object) -> None:
+        raise Terminated
+
+    previous = signal.signal(signal.SIGTERM, stop)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
 
 
 @contextlib.contextmanager

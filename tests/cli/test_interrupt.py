@@ -136,11 +136,21 @@ def _runs_under_way(out: Path, children: set[int]) -> bool:
         pytest.param(_runs_under_way, id="runs-under-way", marks=pytest.mark.slow),
     ],
 )
-def test_ctrl_c_during_a_replication_on_the_real_arena(
+@pytest.mark.parametrize(
+    ("stop", "code", "word"),
+    [
+        pytest.param("ctrl-c", 130, "interrupted", id="ctrl-c"),
+        pytest.param("kill", 143, "terminated", id="sigterm"),  # to the parent alone, as `kill`
+    ],
+)
+def test_ctrl_c_during_a_replication_on_the_real_arena(  # noqa: PLR0917 - fixtures, cases
     earlier: Path,
     tmp_path: Path,
     moment: Callable[[Path, set[int]], bool],
     processes: Any,  # conftest.ProcessTree
+    stop: str,
+    code: int,
+    word: str,
 ) -> None:
     out = tmp_path / "out"
     shutil.copytree(earlier, out)
@@ -163,12 +173,16 @@ def test_ctrl_c_during_a_replication_on_the_real_arena(
         time.sleep(0.005)
     children |= processes.children(run.pid)
     assert run.poll() is None, "the run ended before it could be interrupted"
-    os.killpg(run.pid, signal.SIGINT)  # as Ctrl-C in a terminal: the whole process group
+    if stop == "ctrl-c":
+        os.killpg(run.pid, signal.SIGINT)  # as Ctrl-C in a terminal: the whole process group
+    else:
+        run.send_signal(signal.SIGTERM)
     _, err = run.communicate(timeout=60)
 
-    assert run.returncode == 130
+    assert run.returncode == code
+    # one line: no worker's traceback, no resource tracker's warning of leaked semaphores
     assert err.splitlines() == [
-        f"error: interrupted; {str(out.absolute())!r} is as it was before the run"
+        f"error: {word}; {str(out.absolute())!r} is as it was before the run"
     ]
     assert _contents(out) == before
     assert _staging(out) == []
