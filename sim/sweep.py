@@ -51,7 +51,7 @@ import itertools
 import json
 import shutil
 from collections.abc import Iterator, Mapping, Sequence
-from dataclasses import fields, replace
+from dataclasses import fields, is_dataclass, replace
 from pathlib import Path
 from typing import Any, NamedTuple
 
@@ -69,7 +69,7 @@ from metanav.core.traces import TRACES_DIR, read_traces
 from sim.errors import SimOptionError
 from sim.main_guard import check_not_importing_main
 from sim.replicate import COSTS, replicate
-from sim.resolve import resolve_agents, resolve_preset
+from sim.resolve import agent_setup, resolve_agents, resolve_preset
 from sim.sweep_figure import pareto_figure
 from sim.sweep_search import nsga2, trials_to_run
 from sim.task import load_task, read_any_table, validate
@@ -196,6 +196,51 @@ def _check_value(text: str, path: str, name: str, current: Value, value: Value) 
     if name in _POSITIVE and isinstance(value, int | float) and value <= 0:
         msg = f"params={text!r}: {path} must be positive, not {value!r}"
         raise SimOptionError("params", msg)
+
+
+def _reads(thing: object, depth: int = 2) -> list[str]:
+    """The parameters ``thing`` (an expert or a criterion) was built with: its records and
+    scalars, and those of the agents' objects it holds (a Watched MF's MF), ``depth`` deep."""
+    found: list[str] = []
+    for name, value in sorted(vars(thing).items()):
+        if is_dataclass(value) and not isinstance(value, type):
+            found.append(f"{name}={value!r}")
+        elif isinstance(value, bool | int | float | str):
+            found.append(f"{name}={value!r}")
+        elif depth and type(value).__module__.startswith("agents.") and hasattr(value, "__dict__"):
+            found += [f"{name}.{inner}" for inner in _reads(value, depth - 1)]
+    return found
+
+
+def _what_runs_read(agent: str, rules: Preset) -> str:
+    """What of ``rules`` a run of ``agent`` reads: what its experts and criterion were built
+    with, the meta-controller's record where it arbitrates (its eta reaches the run only
+    through the criterion), and the run's rules."""
+    setup = agent_setup(agent, 2, 8, rules)  # the sizes do not change what is read
+    parts = [_reads(e) for e in setup.experts] + [_reads(setup.criterion)]
+    if len(setup.experts) > 1:
+        parts.append([repr(replace(rules.mc, eta=0.0))])
+    parts.append([repr(rules.run)])
+    return repr(parts)
+
+
+def _check_read(
+    axes: Sequence[Axis], agents: Sequence[str], rules: Preset, texts: Sequence[str]
+) -> None:
+    """Refuse an axis that an agent it is swept for does not read: its points would repeat one
+    run under several names."""
+    for axis, text in zip(axes, texts, strict=True):
+        for agent in agents:
+            if axis.agent not in (None, agent):
+                continue
+            seen = {_what_runs_read(agent, apply_point(rules, {axis.path: v})) for v in axis.values}
+            if len(axis.values) > 1 and len(seen) == 1:
+                msg = (
+                    f"params={text!r}: {agent} does not read {axis.path} (its runs would be the "
+                    f"same at every value); sweep it for the agents that do, as "
+                    f"'AGENT:{axis.path}=...'"
+                )
+                raise SimOptionError("params", msg)
 
 
 def grid(axes: Sequence[Axis]) -> list[dict[str, Value]]:
@@ -393,6 +438,7 @@ def sweep(
     for agent in names:  # every point a grid or a search can make, before anything runs
         for point in grid([a for a in axes if a.agent in (None, agent)]):
             apply_point(rules, point)
+    _check_read(axes, names, rules, params)
     paths = list(dict.fromkeys(a.path for a in axes))
     _check_not_a_replication(Path(out_dir))
     # Read both at once: a missing or malformed table or task is a one-line error before anything

@@ -214,3 +214,36 @@ def test_the_nsga2_bar_ends_at_its_total_and_a_killed_trial_is_failed_on_resume(
     assert states[killed.number] == optuna.trial.TrialState.FAIL
     assert states.count(optuna.trial.TrialState.COMPLETE) == 5
     assert optuna.trial.TrialState.RUNNING not in states
+
+
+@pytest.mark.parametrize(
+    ("agent", "param", "reads"),
+    [
+        ("MC-Gate", "voi.price=1,2", False),  # another criterion's record
+        ("MC-EC", "gate.on_bits=1,2", False),
+        ("MC-Rnd", "mc.eta=1,3", False),  # eta weighs the cost in MC-EC's criterion only
+        ("MF", "mc.eta=1,3", False),
+        ("MC-EC", "mc.eta=1,3", True),
+        ("MC-Rnd", "mc.alpha=0.5,0.6", True),  # the meta-controller's filter: every MC reads it
+        ("MC-Gate", "gate.on_bits=1,2", True),
+        ("MC-Rel", "reliability.rpe_max=1,2", True),
+        ("MB", "mb.gamma=0.9,0.95", True),
+    ],
+)
+def test_a_param_the_agent_does_not_read_is_refused(
+    small_arena: Arena, tmp_path: Path, agent: str, param: str, reads: bool
+) -> None:
+    table, task = small_arena(0)
+    out = tmp_path / "s"
+    if reads:
+        sweep(table, task, out, agents=agent, params=[param], steps=20, defaults=False, **_quick())
+        assert (out / "sweep.parquet").exists()
+        return
+    path = param.partition("=")[0]
+    says = (
+        f"params={param!r}: {agent} does not read {path} (its runs would be the same at every "
+        f"value); sweep it for the agents that do, as 'AGENT:{path}=...'"
+    )
+    with pytest.raises(SimOptionError, match=f"^{re.escape(says)}$"):
+        sweep(table, task, out, agents=agent, params=[param], steps=20, defaults=False, **_quick())
+    assert not out.exists()
