@@ -203,7 +203,8 @@ def _reads(thing: object, depth: int = 2) -> list[str]:
     scalars, and those of the agents' objects it holds (a Watched MF's MF), ``depth`` deep."""
     found: list[str] = []
     for name, value in sorted(vars(thing).items()):
-        if (is_dataclass(value) and not isinstance(value, type)) or isinstance(value, bool | int | float | str):
+        record = is_dataclass(value) and not isinstance(value, type)
+        if record or isinstance(value, bool | int | float | str):
             found.append(f"{name}={value!r}")
         elif depth and type(value).__module__.startswith("agents.") and hasattr(value, "__dict__"):
             found += [f"{name}.{inner}" for inner in _reads(value, depth - 1)]
