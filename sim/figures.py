@@ -76,6 +76,10 @@ _VISIT_COLUMNS = ["step", "state", "winner"]
 RUNS_PER_CHUNK = 10
 
 
+def _runs(n: int) -> str:
+    return "1 run" if n == 1 else f"{n} runs"
+
+
 def _reduced(c: Curves) -> FigureCurves:
     return c if isinstance(c, FigureCurves) else FigureCurves.of(c)
 
@@ -200,7 +204,7 @@ def plot_selection(
                 )
     ax.axhline(0.5, color="0.8", linewidth=0.8, zorder=0)
     ax.set_ylim(0, 1)
-    ax.set_title(f"C. {f.agent}: P(select expert), mean of {f.n_runs} runs")
+    ax.set_title(f"C. {f.agent}: P(select expert), mean of {_runs(f.n_runs)}")
     ax.set_xlabel("action")
     ax.set_ylabel(f"P(select expert) ({what},\n{window}-action moving average)")
     ax.legend(loc="center right", fontsize=8)
@@ -351,7 +355,7 @@ def _count_visits(visits: pd.DataFrame, bounds: Sequence[int], states: pd.DataFr
 
 def _runs_text(curves: Mapping[str, Curves]) -> str:
     counts = sorted({c.n_runs for c in curves.values()})
-    return f"n = {counts[0]} runs per agent" if len(counts) == 1 else f"n = {counts} runs"
+    return f"n = {_runs(counts[0])} per agent" if len(counts) == 1 else f"n = {counts} runs"
 
 
 def _save(fig: Figure, path: Path) -> Path:
@@ -461,7 +465,7 @@ def draw_figures(
         )
         fig.suptitle(
             f"{arbiter.agent}: which expert leads in each state "
-            f"(size: visits, {arbiter.n_runs} runs){inferred}"
+            f"(size: visits, {_runs(arbiter.n_runs)}){inferred}"
         )
         written.append(_save(fig, out_dir / "map.png"))
     return written

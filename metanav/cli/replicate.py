@@ -1,6 +1,7 @@
 """`metanav replicate` and `metanav figures`: the paper's protocol on a table, its figures."""
 
 # No `from __future__ import annotations` here: see metanav.cli.
+import math
 from pathlib import Path
 from typing import Annotated
 
@@ -105,7 +106,8 @@ def replicate_command(  # noqa: PLR0917 - typer reads the parameters
             on_warning=lambda message: say(f"warning: {message}"),
         )
         say(
-            f"{result.rows} steps of {runs} runs in {result.seconds:.1f} s wall "
+            f"{result.rows} steps of {runs} run{'' if runs == 1 else 's'} in "
+            f"{result.seconds:.1f} s wall "
             f"({result.cpu_seconds:.1f} s CPU in the workers)"
         )
         if window is None:  # the default, shortened to a run shorter than it
@@ -116,7 +118,7 @@ def replicate_command(  # noqa: PLR0917 - typer reads the parameters
             # the DQN counts multiply-accumulates, MB backups (sim.summary.ops_unit)
             ops = "backups/MB" if entry["ops_unit"] == "backups" else "MACs/MB's backups"
             say(
-                f"  {name:7s} reward {reward['mean']:.1f} ± {reward['sd']:.1f}"
+                f"  {name:7s} reward {reward['mean']:.1f} ± {_sd(reward['sd'])}"
                 f"   reward/MB {_ratio(ratio['reward'])}   cost/MB {_ratio(ratio['cost_s'])}"
                 f"   {ops} {_ratio(ratio['cost_ops'])}"
             )
@@ -160,6 +162,11 @@ def figures_command(
         summary_from_traces(out, window=window, hold=hold)
     written = figures_from_traces(out, window=window)
     say(f"{len(written)} figures -> {out / 'figures'}")
+
+
+def _sd(value: float | None) -> str:
+    """A standard deviation, or – where one run gives none."""
+    return "–" if value is None or math.isnan(value) else f"{value:.1f}"
 
 
 def _ratio(value: float | None) -> str:
