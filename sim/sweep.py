@@ -226,12 +226,19 @@ def _what_runs_read(agent: str, rules: Preset) -> str:
 def _check_read(
     axes: Sequence[Axis], agents: Sequence[str], rules: Preset, texts: Sequence[str]
 ) -> None:
-    """Refuse an axis that an agent it is swept for does not read: its points would repeat one
-    run under several names."""
+    """Refuse an axis that an agent it is swept for does not read (its points would repeat one
+    run under several names), or that would apply to the reference, MB, which is not swept."""
     for axis, text in zip(axes, texts, strict=True):
         for agent in agents:
             if axis.agent not in (None, agent):
                 continue
+            if agent == REFERENCE:
+                msg = (
+                    f"params={text!r}: {REFERENCE} is the reference every point is measured "
+                    "against, run once at the preset's values, so no axis is swept for it; name "
+                    f"the agents to sweep, as 'AGENT:{axis.path}=...'"
+                )
+                raise SimOptionError("params", msg)
             seen = {_what_runs_read(agent, apply_point(rules, {axis.path: v})) for v in axis.values}
             if len(axis.values) > 1 and len(seen) == 1:
                 msg = (

@@ -51,7 +51,7 @@ RUN_STEPS = typer.Option(help="Actions per run (overrides the task's `steps`).")
 ROOT_SEED = typer.Option(help="Root seed; run r of agent a uses SeedSequence(seed, (r, a)).")
 PRESET = typer.Option(help="Parameters: `paper` (the paper's text) or `public-code`.")
 WORKERS = typer.Option(
-    help="Local worker processes (default: the machine's cores; a short replication, of at "
-    "most 20 000 actions, runs in this process)."
+    help="Local worker processes (default: the machine's cores, or none, in this process, for "
+    "a short replication of at most 20 000 actions in all; a number given is used as given)."
 )
 SCHEDULER = typer.Option(help="Run on this Dask scheduler (e.g. tcp://host:8786) instead.")

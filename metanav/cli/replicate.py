@@ -108,7 +108,7 @@ def replicate_command(  # noqa: PLR0917 - typer reads the parameters
         say(
             f"{result.rows} steps of {runs} run{'' if runs == 1 else 's'} in "
             f"{result.seconds:.1f} s wall "
-            f"({result.cpu_seconds:.1f} s CPU in the workers)"
+            f"({result.cpu_seconds:.1f} s CPU in the runs)"
         )
         if window is None:  # the default, shortened to a run shorter than it
             window = min(WINDOW, int(result.parameters["steps"]))

@@ -227,7 +227,7 @@ def test_the_nsga2_bar_ends_at_its_total_and_a_killed_trial_is_failed_on_resume(
         ("MC-Rnd", "mc.alpha=0.5,0.6", True),  # the meta-controller's filter: every MC reads it
         ("MC-Gate", "gate.on_bits=1,2", True),
         ("MC-Rel", "reliability.rpe_max=1,2", True),
-        ("MB", "mb.gamma=0.9,0.95", True),
+        ("MC-EC", "mb.gamma=0.9,0.95", True),  # MB, its expert (MB itself is the reference)
     ],
 )
 def test_a_param_the_agent_does_not_read_is_refused(
@@ -247,3 +247,22 @@ def test_a_param_the_agent_does_not_read_is_refused(
     with pytest.raises(SimOptionError, match=f"^{re.escape(says)}$"):
         sweep(table, task, out, agents=agent, params=[param], steps=20, defaults=False, **_quick())
     assert not out.exists()
+
+
+def test_an_axis_for_the_reference_is_refused_not_dropped(
+    small_arena: Arena, tmp_path: Path
+) -> None:
+    table, task = small_arena(0)
+    says = (
+        "params='mb.gamma=0.5,0.95': MB is the reference every point is measured against, run "
+        "once at the preset's values, so no axis is swept for it; name the agents to sweep, as "
+        "'AGENT:mb.gamma=...'"
+    )
+    for agents in ("MB", "MC-EC,MB"):
+        with pytest.raises(SimOptionError, match=f"^{re.escape(says)}$"):
+            sweep(table, task, tmp_path / "s", agents=agents, params=["mb.gamma=0.5,0.95"],
+                  steps=20, defaults=False, **_quick())  # fmt: skip
+    # named for the agent that is swept, MB's record is a parameter like another
+    sweep(table, task, tmp_path / "s", agents="MC-EC,MB", params=["MC-EC:mb.gamma=0.5,0.95"],
+          steps=20, defaults=False, **_quick())  # fmt: skip
+    assert (tmp_path / "s" / "sweep.parquet").exists()
