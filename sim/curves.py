@@ -222,13 +222,23 @@ class CurveChunks:
 
     Made by :func:`curve_chunks` only for a file of one row group per run (what
     :func:`sim.replicate.replicate` writes), all runs of the same length, read from the file's
-    footer: ``n_runs`` and ``n_steps`` are known before any run is read.
+    footer: ``n_runs`` and ``n_steps`` are known before any run is read, and the columns it has
+    (``names``).
     """
 
-    def __init__(self, agent: str, path: Path, groups: list[int], n_steps: int, size: int) -> None:
+    def __init__(
+        self,
+        agent: str,
+        path: Path,
+        groups: list[int],
+        n_steps: int,
+        size: int,
+        *,
+        names: list[str],
+    ) -> None:
         self.agent, self.path, self.n_steps = agent, path, n_steps
         self.n_runs = len(groups)
-        self._groups, self._size = groups, size
+        self._groups, self._size, self._names = groups, size, names
 
     def __iter__(self) -> Iterator[AgentCurves]:
         for table in self.tables(_CURVE_COLUMNS):
@@ -237,8 +247,7 @@ class CurveChunks:
     def tables(self, columns: Sequence[str]) -> Iterator[pa.Table]:
         """The same chunks of runs as Arrow tables of ``columns`` (those the file has); the
         winner as a dictionary: a few names, decoded once (:func:`winner_mb`)."""
-        names = pq.ParquetFile(self.path).schema_arrow.names
-        present = [c for c in columns if c in names]
+        present = [c for c in columns if c in self._names]
         dictionary = [c for c in ("winner",) if c in present]
         file = pq.ParquetFile(self.path, read_dictionary=dictionary)
         for first in range(0, len(self._groups), self._size):
@@ -296,7 +305,9 @@ def curve_chunks(traces: Path, agent: str, runs_per_chunk: int = 10) -> CurveChu
     if len(lengths) != 1:
         return None
     groups = [by_run[run] for run in sorted(by_run)]
-    return CurveChunks(agent, path, groups, lengths.pop(), max(1, runs_per_chunk))
+    return CurveChunks(
+        agent, path, groups, lengths.pop(), max(1, runs_per_chunk), names=list(names)
+    )
 
 
 def traces_agents(traces: Path) -> list[str]:

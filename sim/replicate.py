@@ -214,6 +214,7 @@ def _warm_up(setup: _Setup) -> None:
             cost=setup.cost,
             seed=np.random.SeedSequence(0),
             steps=min(setup.steps, WARM_UP_STEPS),
+            planner=setup.planner,
         )
 
 
@@ -254,7 +255,7 @@ def _compile_first(setup: _Setup) -> None:
     signature does not depend on the agent.
     """
     tabular = [a for a in setup.agents if not a.startswith("DQN")]  # the DQN is not compiled
-    if tabular:
+    if tabular and setup.planner == "compiled":  # interpreted runs never load the engine
         run_agent(
             setup.table,
             setup.task,

@@ -97,8 +97,7 @@ def from_numpy(
         if dtype.kind == "f" and mask is None:
             nulls = np.isnan(values.astype(np.float64))
         cast = np.ascontiguousarray(values.astype(dtype))
-        fits = np.array_equal(cast, values, equal_nan=True) if n else True
-        if not fits and dtype.kind != "f":
+        if dtype.kind != "f" and not np.array_equal(cast, values):
             bad = values[cast != values][0].item()
             msg = f"the value {bad!r} does not fit an Arrow {kind} column"
             raise ValueError(msg)

@@ -17,6 +17,26 @@ from sim.loop import run_agent
 from sim.task import Task
 
 
+def random_table(seed: int, n_states: int = 12, n_actions: int = 4) -> TransitionTable:
+    """Each pair leads to 1-3 states, with counts 1-5; some pairs untried (the world leaves the
+    agent in place)."""
+    rng = np.random.default_rng(seed)
+    counts = np.zeros((n_states, n_actions, n_states), dtype=np.int64)
+    for s in range(n_states):
+        for a in range(n_actions):
+            if rng.random() < 0.1:
+                continue
+            succ = rng.choice(n_states, size=int(rng.integers(1, 4)), replace=False)
+            counts[s, a, succ] = rng.integers(1, 6, size=len(succ))
+    return TransitionTable(counts=counts)
+
+
+@pytest.fixture(scope="session")
+def random_tables() -> Callable[..., TransitionTable]:
+    """:func:`random_table`: ``random_tables(seed)``, the engine tests' small random worlds."""
+    return random_table
+
+
 class FakeClock:
     """The kernel's fake clock (``sim.kernel``, ``FAKE``) for the Python loop: the i-th reading
     advances by tick * (1 + i % 7) ns, so that both engines see the same readings."""

@@ -29,24 +29,13 @@ from sim.task import Change, Task, load_task, read_any_table
 TABULAR = tuple(a for a in AGENTS if not a.startswith("DQN"))
 
 
-def _random_table(seed: int, n_states: int = 12, n_actions: int = 4) -> TransitionTable:
-    """Each pair leads to 1-3 states, with counts 1-5; some pairs untried."""
-    rng = np.random.default_rng(seed)
-    counts = np.zeros((n_states, n_actions, n_states), dtype=np.int64)
-    for s in range(n_states):
-        for a in range(n_actions):
-            if rng.random() < 0.1:
-                continue  # untried: the world leaves the agent in place
-            succ = rng.choice(n_states, size=int(rng.integers(1, 4)), replace=False)
-            counts[s, a, succ] = rng.integers(1, 6, size=len(succ))
-    return TransitionTable(counts=counts)
-
-
 @pytest.fixture(scope="module")
-def world(tmp_path_factory: pytest.TempPathFactory) -> tuple[TransitionTable, Task]:
+def world(
+    tmp_path_factory: pytest.TempPathFactory, random_tables: Callable[..., TransitionTable]
+) -> tuple[TransitionTable, Task]:
     """A table and a task with every kind of change: the reward moves, a block, a table swap."""
     swap = tmp_path_factory.mktemp("swap")
-    _random_table(7).write(swap, Provenance("transitions", 1))
+    random_tables(7).write(swap, Provenance("transitions", 1))
     task = Task(
         steps=250,
         initial_states=(0, 1),
@@ -57,7 +46,7 @@ def world(tmp_path_factory: pytest.TempPathFactory) -> tuple[TransitionTable, Ta
             Change(180, table=swap),
         ),
     )
-    return _random_table(3), task
+    return random_tables(3), task
 
 
 def _assert_same(a: dict[str, np.ndarray], b: dict[str, np.ndarray], what: str) -> None:

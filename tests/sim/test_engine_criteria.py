@@ -69,21 +69,8 @@ INDEX = {
 RECORD = {"MC-Rel": "reliability", "MC-VOI": "voi", "MC-Gate": "gate"}
 
 
-def _random_table(seed: int, n_states: int = 12, n_actions: int = 4) -> TransitionTable:
-    """Each pair leads to 1-3 states, with counts 1-5; some pairs untried."""
-    rng = np.random.default_rng(seed)
-    counts = np.zeros((n_states, n_actions, n_states), dtype=np.int64)
-    for s in range(n_states):
-        for a in range(n_actions):
-            if rng.random() < 0.1:
-                continue
-            succ = rng.choice(n_states, size=int(rng.integers(1, 4)), replace=False)
-            counts[s, a, succ] = rng.integers(1, 6, size=len(succ))
-    return TransitionTable(counts=counts)
-
-
 @pytest.fixture(scope="module")
-def world() -> tuple[TransitionTable, Task]:
+def world(random_tables: Callable[..., TransitionTable]) -> tuple[TransitionTable, Task]:
     """A short task in which the reward moves and a pair is blocked (MF's RPEs and MB's SPEs
     rise again after the change)."""
     task = Task(
@@ -92,7 +79,7 @@ def world() -> tuple[TransitionTable, Task]:
         reward_state=5,
         changes=(Change(90, move_reward=9), Change(90, block=(3, 4))),
     )
-    return _random_table(3), task
+    return random_tables(3), task
 
 
 def _moved(preset_name: str) -> Preset:
