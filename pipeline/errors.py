@@ -16,6 +16,8 @@ __all__ = [
     "IngestOptionError",
     "MapError",
     "MapOptionError",
+    "ModelOptionError",
+    "ModelsError",
     "NoPoseSourceError",
     "PipelineError",
     "StepsError",
@@ -80,3 +82,11 @@ class StepsError(PipelineError):
 
 class StepsOptionError(OptionError, StepsError):
     """A segmentation option that cannot be used (``SegmentOptions``)."""
+
+
+class ModelsError(PipelineError):
+    """Recordings that cannot fit or score a transition model, or a model that cannot be used."""
+
+
+class ModelOptionError(OptionError, ModelsError):
+    """A model option that cannot be used (folds, blocks, a model name)."""

@@ -46,6 +46,7 @@ if TYPE_CHECKING:
 
     from agents.base import AgentSetup
     from agents.params import Preset
+    from metanav.core.model import LatentModel
     from metanav.core.table import TransitionTable
     from sim.task import Task
 
@@ -185,9 +186,14 @@ class _World:
     8 actions a dense int64 copy is 1 GB, and the kernel's world is O(pairs x successors).
     """
 
-    def __init__(self, table: TransitionTable, task: Task) -> None:
-        n_states, n_actions = table.n_states, table.n_actions
-        phases = [_prepared(_entries(table.counts), n_states, n_actions)]
+    def __init__(
+        self, table: TransitionTable, task: Task, model: LatentModel | None = None
+    ) -> None:
+        # With a model the world's states are its hidden states (sim.world.World)
+        dynamics = table if model is None else model.hidden
+        n_states, n_actions = dynamics.n_states, dynamics.n_actions
+        observe = np.arange(n_states, dtype=np.int64) if model is None else model.observe
+        phases = [_prepared(_entries(dynamics.counts), n_states, n_actions)]
         at, move, which = [], [], []
         for change in task.changes:
             at.append(int(change.at))
@@ -196,7 +202,7 @@ class _World:
                 which.append(-1)
                 continue
             if change.block is not None:
-                blocked = _blocked(phases[-1], n_actions, change.block)
+                blocked = _blocked(phases[-1], n_actions, change.block, observe)
                 phases.append(_prepared(blocked, n_states, n_actions))
             else:
                 counts = read_any_table(change.table).counts  # type: ignore[arg-type]
@@ -224,7 +230,9 @@ class _World:
         self.at = np.asarray(at, dtype=np.int64)
         self.move = np.asarray(move, dtype=np.int64)
         self.which = np.asarray(which, dtype=np.int64)
+        # a map state's hidden state with no context has the same index
         self.initial = np.asarray(task.initial_states, dtype=np.int64)
+        self.observe = np.asarray(observe, dtype=np.int64)
 
 
 Entries = tuple["NDArray[np.int64]", "NDArray[np.int64]", "NDArray[np.int64]"]
@@ -236,12 +244,15 @@ def _entries(counts: NDArray[np.int64]) -> Entries:
     return s * counts.shape[1] + a, nxt, np.asarray(counts[s, a, nxt], dtype=np.int64)
 
 
-def _blocked(entries: Entries, n_actions: int, block: tuple[int, int]) -> Entries:
-    """:func:`sim.task.block_counts` on entries: a -> b and b -> a removed (any action)."""
+def _blocked(
+    entries: Entries, n_actions: int, block: tuple[int, int], observe: NDArray[np.int64]
+) -> Entries:
+    """:func:`sim.task.block_counts` on entries (:func:`sim.world.block_hidden` for a model's
+    hidden states): a -> b and b -> a removed (any action)."""
     pair, nxt, count = entries
     a, b = block
-    state = pair // n_actions
-    keep = ~(((state == a) & (nxt == b)) | ((state == b) & (nxt == a)))
+    state, reached = observe[pair // n_actions], observe[nxt]
+    keep = ~(((state == a) & (reached == b)) | ((state == b) & (reached == a)))
     return pair[keep], nxt[keep], count[keep]
 
 
@@ -258,17 +269,18 @@ def _prepared(entries: Entries, n_states: int, n_actions: int) -> Entries:
     return pair[order], nxt[order], count[order]
 
 
-# The worlds already compiled, by (table object, task): a replication's runs share one.
-_WORLDS: dict[tuple[int, Task], tuple[TransitionTable, _World]] = {}
+# The worlds already compiled, by (table or model object, task): a replication's runs share one.
+_WORLDS: dict[tuple[int, Task], tuple[object, _World]] = {}
 
 
-def _world(table: TransitionTable, task: Task) -> _World:
-    key = (id(table), task)
+def _world(table: TransitionTable, task: Task, model: LatentModel | None = None) -> _World:
+    dynamics: object = table if model is None else model
+    key = (id(dynamics), task)
     cached = _WORLDS.get(key)
-    if cached is None or cached[0] is not table:
+    if cached is None or cached[0] is not dynamics:
         if len(_WORLDS) >= 8:
             _WORLDS.clear()
-        cached = (table, _World(table, task))
+        cached = (dynamics, _World(table, task, model))
         _WORLDS[key] = cached
     return cached[1]
 
@@ -285,6 +297,7 @@ def compiled_run(
     decide_rng: np.random.Generator,
     mc_rng: np.random.Generator,
     fake_clock_ns: int | None = None,
+    model: LatentModel | None = None,
 ) -> dict[str, NDArray[np.generic]] | None:
     """The run in the compiled kernel, with the columns of :func:`sim.loop.run_agent`, or None
     when the kernel does not do this run (see the module docstring).
@@ -292,6 +305,8 @@ def compiled_run(
     The generators are the run's own three streams, unused so far: the kernel takes their
     doubles in the order the Python loop would. ``fake_clock_ns`` (tests, ``cost="wall"``):
     instead of the clock, the i-th reading advances by ``fake_clock_ns * (1 + i % 7)``.
+    ``model``: the world steps on the model's hidden states (checked by the caller against the
+    table, :func:`sim.world.check_model`); the agents see the table's states.
     """
     if cost not in ("ops", "wall") or not enabled():
         return None
@@ -299,7 +314,8 @@ def compiled_run(
     if params is None:
         return None
     fp, ip = params
-    world = _world(table, task)
+    ip[k.I_N_STATES] = table.n_states
+    world = _world(table, task, model)
     columns = k.run_kernel(
         fp,
         ip,
@@ -311,6 +327,7 @@ def compiled_run(
         world.move,
         world.which,
         world.initial,
+        world.observe,
         world_rng.random(n_steps + 1),
         decide_rng.random(n_steps),
         mc_rng.random(n_steps),

@@ -56,6 +56,8 @@ NO_CLOCK, MONOTONIC, FAKE = 0, 1, 2
  I_CRIT_INDEX, I_START_STATE, I_START_VISITED, I_PHANTOM, I_RESET_PAID, I_DISCARD,
  I_REWARD_STATE, I_NEUMAIER, I_N_ACTIONS, I_CLOCK, I_FAKE_TICK, I_TICK,
  N_INT) = range(25)  # fmt: skip
+# The map's states the agents see (the world may step on more: a model's hidden states).
+I_N_STATES, N_INT = N_INT, N_INT + 1
 # The criteria of agents.arbiters, appended (the indices above keep their values): their
 # parameter records (ReliabilityParams, VOIParams, GateParams) and the criteria's own tau, floor.
 (F_REL_RPE_RATE, F_REL_SPE_RATE, F_REL_RPE_MAX, F_REL_TO_MB_A, F_REL_TO_MB_B, F_REL_TO_MF_A,
@@ -390,6 +392,7 @@ def run_kernel(  # noqa: PLR0917 - one run, in the reference's order
     change_move: NDArray[np.int64],
     change_table: NDArray[np.int64],
     initial: NDArray[np.int64],
+    observe: NDArray[np.int64],
     u_world: NDArray[np.float64],
     u_decide: NDArray[np.float64],
     u_mc: NDArray[np.float64],
@@ -403,11 +406,15 @@ def run_kernel(  # noqa: PLR0917 - one run, in the reference's order
     """One run; returns (state, action, next_state, reward, winner, p_mb, h_mf, h_mb,
     cost_ops, cost_ns, mc_ns, learn_ns), one entry per step. Experts: 0 = MF, 1 = MB.
 
+    The world steps on its own states (``succ_w``'s rows are hidden state x action) and the
+    agents see ``observe[hidden]``: the identity for the paper's table, a model's map states
+    otherwise (:class:`metanav.core.model.LatentModel`); ``initial`` and the start are hidden.
+
     The clock is read where the Python loop reads it, as often: around the MC's work, around
     each inference alone, around the learning."""
-    n_pairs = succ_w.shape[1]
     n_actions = ip[I_N_ACTIONS]
-    n_states = n_pairs // n_actions
+    n_states = ip[I_N_STATES]
+    n_pairs = n_states * n_actions
     neumaier = ip[I_NEUMAIER] != 0
 
     # ---- the world (sim.world.World)
@@ -421,10 +428,12 @@ def run_kernel(  # noqa: PLR0917 - one run, in the reference's order
     n_initial = initial.shape[0]
     start = ip[I_START_STATE]
     if start < 0:
-        state = initial[int(u_world[iw] * n_initial)]
+        hidden = initial[int(u_world[iw] * n_initial)]
         iw += 1
     else:
-        state = start
+        hidden = start
+    state = observe[hidden]
+    next_hidden = hidden
     # World._apply_due_changes at t = 0
     w_next_change, w_reward_state, w_moved_now, w_table = _apply_due_changes(
         change_at, change_move, change_table, w_t,
@@ -688,15 +697,17 @@ def run_kernel(  # noqa: PLR0917 - one run, in the reference's order
             # -------- the world's step (World.step)
             resets = w_paid if reset_paid else state == w_reward_state
             if resets:
-                next_state = initial[int(u_world[iw] * n_initial)]
+                next_hidden = initial[int(u_world[iw] * n_initial)]
                 iw += 1
                 reward = 0.0
             else:
-                pair = state * n_actions + action
+                pair = hidden * n_actions + action
                 ns = n_succ_w[w_table, pair]
                 kk = _bisect_right(cum_w[w_table, pair], ns, u_world[iw] * total_w[w_table, pair])
                 iw += 1
-                next_state = succ_w[w_table, pair, min(kk, ns - 1)]
+                next_hidden = succ_w[w_table, pair, min(kk, ns - 1)]
+            next_state = observe[next_hidden]
+            if not resets:
                 reward = reward_value if next_state == w_reward_state else 0.0
                 if w_moved_now and discard:
                     reward = 0.0
@@ -843,6 +854,7 @@ def run_kernel(  # noqa: PLR0917 - one run, in the reference's order
             out_cost_ns[step] = cost_ns
             out_mc_ns[step] = mc_ns
             state = next_state
+            hidden = next_hidden
     return (out_state, out_action, out_next, out_reward, out_winner, out_p_mb, out_h_mf,
             out_h_mb, out_ops, out_cost_ns, out_mc_ns, out_learn_ns)  # fmt: skip
 

@@ -24,7 +24,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from time import perf_counter_ns
-from typing import Literal, Protocol
+from typing import TYPE_CHECKING, Literal, Protocol
 
 import numpy as np
 from numpy.typing import NDArray
@@ -37,7 +37,10 @@ from metanav.core.table import TransitionTable
 from sim.errors import SimError, SimOptionError
 from sim.resolve import agent_setup, resolve_preset
 from sim.task import Task, validate
-from sim.world import Step, World
+from sim.world import Step, World, check_model
+
+if TYPE_CHECKING:
+    from metanav.core.model import LatentModel
 
 __all__ = [
     "COLUMNS",
@@ -118,8 +121,12 @@ def run_agent(
     seed: np.random.SeedSequence,
     steps: int | None = None,
     planner: Planner = "compiled",
+    model: LatentModel | None = None,
 ) -> dict[str, NDArray[np.generic]]:
     """Run ``agent`` on ``table`` with ``task`` for ``steps`` actions (default: the task's).
+
+    ``model`` (a :class:`metanav.core.model.LatentModel` of the table's map): the world steps
+    on its hidden states instead of the table's, and the agent still sees the table's states.
 
     ``preset`` names a preset (``paper``, ``public-code``) or is a :class:`agents.params.Preset`
     (e.g. ``agents.params.preset("paper", mc=MCParams(eta=3.0))`` for a sweep, or
@@ -143,6 +150,8 @@ def run_agent(
         raise SimError(msg)
     validate(task, table)
     _check_start(rules, table.n_states)
+    if model is not None:
+        check_model(model, table, task)
     n_steps = task.steps if steps is None else int(steps)
     world_rng, decide_rng, mc_rng = (np.random.default_rng(s) for s in _streams(seed, 3))
     setup = agent_setup(agent, table.n_states, table.n_actions, rules)
@@ -166,10 +175,11 @@ def run_agent(
             world_rng=world_rng,
             decide_rng=decide_rng,
             mc_rng=mc_rng,
+            model=model,
         )
         if compiled is not None:
             return compiled
-    world = World(table, task, world_rng, rules.run)
+    world = World(table, task, world_rng, rules.run, model=model)
     seed_experts(setup.experts, seed, first=3)
     return run_agent_in(
         world,

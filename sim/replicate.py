@@ -61,7 +61,7 @@ from concurrent.futures.process import BrokenProcessPool
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, NamedTuple, Protocol
+from typing import TYPE_CHECKING, Any, NamedTuple, Protocol
 
 import numpy as np
 import pyarrow as pa
@@ -70,6 +70,7 @@ from agents.mb import Planner
 from agents.params import Preset
 from agents.registry import PAPER_AGENTS, agent_names
 from metanav.core.arrow_numpy import from_numpy
+from metanav.core.errors import MetanavError
 from metanav.core.progress import progress_bar
 from metanav.core.provenance import Provenance, describe_inputs
 from metanav.core.schemas import TRACES
@@ -82,6 +83,10 @@ from sim.phases import check_phase_options
 from sim.reach import reach_warnings
 from sim.resolve import resolve_agents, resolve_preset
 from sim.task import Change, Task, load_task, read_any_table, validate
+from sim.world import check_model
+
+if TYPE_CHECKING:
+    from metanav.core.model import LatentModel
 
 __all__ = [
     "COSTS",
@@ -128,6 +133,7 @@ class _Setup:
     steps: int
     agents: tuple[str, ...] = ()
     planner: Planner = "compiled"
+    model: LatentModel | None = None
 
 
 #: A replication of at most this many actions in all, none of its runs longer than
@@ -172,6 +178,7 @@ def run_one(setup: _Setup, job: _Job) -> dict[str, np.ndarray]:
         seed=run_seed(setup.root, job.run, job.agent),
         steps=setup.steps,
         planner=setup.planner,
+        model=setup.model,
     )
 
 
@@ -511,6 +518,7 @@ def replicate(
     hold: int | None = None,
     on_warning: Callable[[str], None] | None = None,
     planner: Planner | None = None,
+    model: str | Path = "auto",
 ) -> ReplicationResult:
     """Run ``runs`` × ``agents`` and write ``out_dir/traces.parquet``; see the module docstring.
 
@@ -523,6 +531,11 @@ def replicate(
     ``planner`` (:data:`agents.mb.Planner`): how MB's sweeps run; None chooses
     (:func:`choose_planner`). ``workers=None``: the machine's cores, or this process alone for a
     replication of at most :data:`IN_PROCESS_ACTIONS` actions.
+
+    ``model``: the world's transition model. ``auto``: the ``model.parquet`` beside the table
+    where there is one (``metanav transitions --model``), else the table; ``first``: the table;
+    or the path of a ``model.parquet`` of the table's map. The agents see the table's states
+    whichever runs the world.
     """
     check_not_importing_main("replicate()")
     names = resolve_agents(agents)
@@ -532,6 +545,9 @@ def replicate(
     table = read_any_table(Path(table_dir))
     task = load_task(Path(task_path), steps=steps)
     validate(task, table)
+    latent, model_file = _world_model(model, table_file)
+    if latent is not None:
+        check_model(latent, table, task)
     n_steps = int(task.steps)
     check_phase_options(window=window, hold=hold, steps=n_steps)
     for message in reach_warnings(task, table):
@@ -539,14 +555,15 @@ def replicate(
             warnings.warn(message, stacklevel=2)
         else:
             on_warning(message)
+    given: object = planner  # a caller's value, whatever its annotation says
+    if given is not None and given not in ("compiled", "interpreted"):
+        msg = f"unknown planner {given!r}; choose 'compiled' or 'interpreted'"
+        raise SimOptionError("planner", msg)
     if planner is None:
         planner = choose_planner(cost, runs, len(names), n_steps)
-    elif planner not in ("compiled", "interpreted"):
-        msg = f"unknown planner {planner!r}; choose 'compiled' or 'interpreted'"
-        raise SimOptionError("planner", msg)
     if workers is None and not scheduler and runs * len(names) * n_steps <= IN_PROCESS_ACTIONS:
         workers = 1  # a short replication: starting workers costs more than its runs
-    setup = _Setup(table, task, seed, rules, cost, n_steps, names, planner)
+    setup = _Setup(table, task, seed, rules, cost, n_steps, names, planner, latent)
     workers = workers or os.cpu_count() or 1
     jobs = [_Job(run, agent) for run in range(runs) for agent in names]
     parameters: dict[str, Any] = {
@@ -566,11 +583,17 @@ def replicate(
         "scheduler": scheduler,
         "warm_up_steps": WARM_UP_STEPS if cost == "wall" else 0,
         "planner": planner,
+        "model": "first" if latent is None else latent.kind,
+        "model_file": None if model_file is None else str(model_file),
+        "model_settings": None
+        if latent is None
+        else {"kappa": latent.kappa, "beta": latent.beta, "hidden_states": latent.n_hidden},
     }
+    model_inputs = [] if model_file is None else [model_file]
     provenance = Provenance(
         TRACES.name,
         TRACES.version,
-        inputs=describe_inputs([table_file, Path(task_path), *_change_tables(task)]),
+        inputs=describe_inputs([table_file, *model_inputs, Path(task_path), *_change_tables(task)]),
         parameters=parameters,
     )
 
@@ -629,6 +652,22 @@ def _describe_task(task: Task) -> dict[str, Any]:
         "reward_value": float(task.reward_value),
         "changes": [change(c) for c in task.changes],
     }
+
+
+def _world_model(model: str | Path, table_file: Path) -> tuple[LatentModel | None, Path | None]:
+    """The model ``replicate(model=...)`` names, read and checked against the table."""
+    from metanav.core.model import MODEL_FILE, read_model
+
+    if str(model) == "first":
+        return None, None
+    path = table_file.parent / MODEL_FILE if str(model) == "auto" else Path(model)
+    if str(model) == "auto" and not path.exists():
+        return None, None
+    try:
+        latent = read_model(path, table_file)
+    except MetanavError as err:
+        raise SimOptionError("model", f"model={str(model)!r}: {err}") from err
+    return latent, path
 
 
 def _change_tables(task: Task) -> list[Path]:

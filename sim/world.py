@@ -15,6 +15,11 @@ Semantics (SPEC, "World and task" and "Details that pin the semantics"):
   not reset), and the reward of the first action after the reward moves is discarded.
 - A pair (s, a) the table never tried leaves the agent where it is: the table invents no
   destination, and a bump that does not change state is the robot's own "no move" outcome.
+- With a :class:`metanav.core.model.LatentModel` the world steps on the model's hidden states
+  and shows the agent each one's map state (``state``); a run starts, and a reset puts the
+  robot, in the hidden state of that map state with no context. A block removes every hidden
+  transition between the two map states; a task that swaps in a whole table cannot run on a
+  model (the table has no hidden states) and is refused.
 
 Sampling is a binary search of one uniform draw in the pair's cumulative counts
 (:func:`bisect.bisect_right` on precomputed lists): no loop over successors, no numpy call per
@@ -24,16 +29,20 @@ step (on 8-element rows numpy's per-call overhead dominates).
 from __future__ import annotations
 
 from bisect import bisect_right
-from typing import NamedTuple
+from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
 
 from agents.params import RunRules
 from metanav.core.table import TransitionTable
+from sim.errors import SimError
 from sim.task import Task, block_counts, read_any_table
 
-__all__ = ["Step", "World"]
+if TYPE_CHECKING:
+    from metanav.core.model import LatentModel
+
+__all__ = ["Step", "World", "block_hidden", "check_model"]
 
 Transitions = list[list[list[tuple[float, int, float, bool]]]]
 
@@ -55,6 +64,7 @@ class World:
         task: Task,
         rng: np.random.Generator,
         rules: RunRules | None = None,
+        model: LatentModel | None = None,
     ) -> None:
         self.table = table
         self.task = task
@@ -62,10 +72,24 @@ class World:
         self.rng = rng
         self.n_states = table.n_states
         self.n_actions = table.n_actions
+        self.model = model
+        if model is not None:
+            check_model(model, table, task)
+        self._observe = None if model is None else model.observe.tolist()
         self._swaps = {
             c.table: read_any_table(c.table) for c in task.changes if c.table is not None
         }
         self.reset()
+
+    @property
+    def state(self) -> int:
+        """The map state the agent observes (the hidden state's, with a model)."""
+        return self.hidden if self._observe is None else self._observe[self.hidden]
+
+    @state.setter
+    def state(self, state: int) -> None:
+        """Put the robot in map state ``state`` (with a model: its hidden state of no context)."""
+        self.hidden = int(state)
 
     # ------------------------------------------------------------------------ episode control
 
@@ -78,9 +102,10 @@ class World:
         self._next_change = 0
         self._paid = False
         self._moved_now = False
-        self._set_counts(self.table.counts)
+        self._set_counts(self.table.counts if self.model is None else self.model.hidden.counts)
         start = self.rules.start_state
-        self.state = self._draw_initial() if start is None else int(start)
+        # a map state's hidden state with no context has the same index
+        self.hidden = self._draw_initial() if start is None else int(start)
         self._apply_due_changes()
         return self.state
 
@@ -89,16 +114,18 @@ class World:
         state = self.state
         resets = self._paid if self.rules.reset_on == "paid" else state == self.reward_state
         if resets:
-            next_state, reward = self._draw_initial(), 0.0
+            next_hidden, reward = self._draw_initial(), 0.0
+            next_state = next_hidden
         else:
-            cum, succ, total = self._rows[state][action]
+            cum, succ, total = self._rows[self.hidden][action]
             k = bisect_right(cum, self.rng.random() * total)
-            next_state = succ[min(k, len(succ) - 1)]
+            next_hidden = succ[min(k, len(succ) - 1)]
+            next_state = next_hidden if self._observe is None else self._observe[next_hidden]
             reward = self.task.reward_value if next_state == self.reward_state else 0.0
             if self._moved_now and self.rules.discard_reward_at_move:
                 reward = 0.0
         self._paid = reward > 0.0
-        self.state = next_state
+        self.hidden = next_hidden
         self.t += 1
         self._apply_due_changes()  # so that the dynamics in force are those of step self.t
         return Step(next_state, reward, resets)
@@ -107,6 +134,12 @@ class World:
 
     def probabilities(self) -> NDArray[np.float64]:
         """P(s'|s, a) in force now, (S, A, S); an untried pair stays in place."""
+        if self.model is not None:
+            msg = (
+                f"a {self.model.kind} model is not Markov in the map's states: it has no "
+                "P(s'|s, a) to give (run it, or use the first-order table)"
+            )
+            raise SimError(msg)
         totals = self._counts.sum(axis=2, keepdims=True)
         return np.asarray(self._counts / totals, dtype=np.float64)
 
@@ -157,7 +190,10 @@ class World:
                 self.reward_state = change.move_reward
                 self._moved_now = change.at == self.t
             elif change.block is not None:
-                self._set_counts(block_counts(self._counts, *change.block))
+                if self.model is None:
+                    self._set_counts(block_counts(self._counts, *change.block))
+                else:
+                    self._set_counts(block_hidden(self._counts, self.model.observe, *change.block))
             elif change.table is not None:
                 self._set_counts(self._swaps[change.table].counts)
 
@@ -169,7 +205,7 @@ class World:
         self._counts = counts
         cumulative = np.cumsum(counts, axis=2)
         rows: list[list[tuple[list[int], list[int], int]]] = []
-        for s in range(self.n_states):
+        for s in range(counts.shape[0]):
             row = []
             for a in range(self.n_actions):
                 succ = np.nonzero(counts[s, a])[0]
@@ -178,3 +214,30 @@ class World:
                 )
             rows.append(row)
         self._rows = rows
+
+
+def block_hidden(
+    counts: NDArray[np.int64], observe: NDArray[np.int64], a: int, b: int
+) -> NDArray[np.int64]:
+    """A model's weights with every hidden transition between map states a and b removed."""
+    out = counts.copy()
+    from_a, from_b = observe == a, observe == b
+    out[np.ix_(from_a, np.arange(counts.shape[1]), from_b)] = 0
+    out[np.ix_(from_b, np.arange(counts.shape[1]), from_a)] = 0
+    return out
+
+
+def check_model(model: LatentModel, table: TransitionTable, task: Task) -> None:
+    """Refuse a model that is not of ``table``'s map, or a task it cannot run."""
+    if (model.n_states, model.n_actions) != (table.n_states, table.n_actions):
+        msg = (
+            f"the {model.kind} model has {model.n_states} states and {model.n_actions} actions, "
+            f"the table {table.n_states} and {table.n_actions}: they are not of one map"
+        )
+        raise SimError(msg)
+    if any(c.table is not None for c in task.changes):
+        msg = (
+            f"the task swaps in a whole table, which a {model.kind} model cannot run (the table "
+            "has no hidden states): run it on the first-order table (--model first)"
+        )
+        raise SimError(msg)

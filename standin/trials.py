@@ -89,6 +89,7 @@ DECISION_TOPICS = {
     topics.REWARD: "std_msgs/msg/Float64",
     topics.EXPERT: "std_msgs/msg/String",
     topics.INFERENCE_NS: "std_msgs/msg/Int64",
+    topics.INFERENCE_OPS: "std_msgs/msg/Int64",
 }
 _SLAB = 0.05  # thickness of a blocking wall (m), as the arena's internal walls
 _PROBE = 0.01  # step (m) when looking for the walls a blocking slab spans between
@@ -353,7 +354,7 @@ def run_trial(
 def _decisions(run: TrialsRun, msgs: Messages) -> Extra:
     """The decision layer's messages of a trial, on :data:`DECISION_TOPICS`, in log-time order."""
     ser, store = msgs.serialize, msgs.store
-    float64, string, int64 = (store.types[t] for t in DECISION_TOPICS.values())
+    float64, string, int64, _ = (store.types[t] for t in DECISION_TOPICS.values())
     cols = run.columns
     rows: list[tuple[int, int, int, bytes]] = []  # (tick, order, topic index, payload)
     for k, outcome in enumerate(run.outcomes):
@@ -365,6 +366,8 @@ def _decisions(run: TrialsRun, msgs: Messages) -> Extra:
         cost = int(cols["cost_ns"][k])
         if cost >= 0:  # the ops cost model measures no time: nothing to publish
             rows.append((decided, 1, 2, ser(int64(data=cost), "std_msgs/msg/Int64")))
+        backups = int(cols["cost_ops"][k])  # counted under either cost model
+        rows.append((decided, 1, 3, ser(int64(data=backups), "std_msgs/msg/Int64")))
         reward = float(cols["reward"][k])
         if reward != 0.0:
             rows.append((outcome.tick_end, 2, 0, ser(float64(data=reward), "std_msgs/msg/Float64")))

@@ -12,6 +12,10 @@ from metanav.cli._options import SALVAGE, TYPESTORE
 from pipeline.errors import TrialsError
 
 
+def _g(value: float | None) -> str:
+    return "—" if value is None else f"{value:.3g}"
+
+
 @app.command("gap")
 def gap_command(
     *,
@@ -53,6 +57,18 @@ def gap_command(
         int, typer.Option("--resamples", help="Monte Carlo resamples per pair test.")
     ] = 9999,
     seed: Annotated[int, typer.Option("--seed", help="Seed of every resampling.")] = 0,
+    folds: Annotated[
+        int,
+        typer.Option(
+            "--folds",
+            help="k of the k-fold over the trials that judges folding them into the simulator "
+            "(each fold's simulator fitted on the other folds' trials; 0: skip).",
+        ),
+    ] = 2,
+    fold_runs: Annotated[
+        int | None,
+        typer.Option("--fold-runs", help="Simulated runs per fold (default: the replication's)."),
+    ] = None,
 ) -> None:
     """Set real trials against the replications and the exploration table: report.md, PNGs and
     metrics.json."""
@@ -65,6 +81,8 @@ def gap_command(
         agent=agent,
         change=change,
         seed=seed,
+        folds=folds,
+        fold_runs=fold_runs,
         dynamics=DynamicsOptions(
             method=method,  # type: ignore[arg-type]  # DynamicsOptions checks it
             statistic=statistic,  # type: ignore[arg-type]
@@ -86,6 +104,19 @@ def gap_command(
         f"{m['steps_compared']} steps; final reward real - sim {end['difference']['estimate']:.3g} "
         f"[{end['difference']['low']:.3g}, {end['difference']['high']:.3g}]"
     )
+    ratio = end.get("ratio") or {}
+    if ratio.get("estimate") is not None:
+        say(
+            f"reward ratio real / sim {_g(ratio['estimate'])} [{_g(ratio['low'])}, "
+            f"{_g(ratio['high'])}] ({m['prediction']['sim_model']} model)"
+        )
+    for entry in m["heldout"].get("models", []):
+        r = entry["ratio"]
+        if r["estimate"] is not None:
+            say(
+                f"held out ({m['heldout']['folds']}-fold over the trials, folded in): "
+                f"{entry['model']} ratio {_g(r['estimate'])} [{_g(r['low'])}, {_g(r['high'])}]"
+            )
     dynamics = (
         f"dynamics: {dyn['pairs_flagged']} of {dyn['pairs_tested']} pairs flagged at FDR {fdr}"
         if dyn["recorded"]

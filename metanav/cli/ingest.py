@@ -60,6 +60,9 @@ def ingest_command(  # noqa: PLR0917 - typer reads the parameters
     inference_topic: Annotated[
         str, typer.Option(help="Inference time in ns (std_msgs/Int64).")
     ] = _DEFAULTS.inference_topic,
+    inference_ops_topic: Annotated[
+        str, typer.Option(help="Inference in counted Bellman backups (std_msgs/Int64).")
+    ] = _DEFAULTS.inference_ops_topic,
 ) -> None:
     """Read recordings into OUT/poses.parquet and OUT/events.parquet."""
     # Here, not at the top: the readers import pandas and pyarrow, which the help does not need.
@@ -78,6 +81,7 @@ def ingest_command(  # noqa: PLR0917 - typer reads the parameters
         reward_topic=reward_topic,
         expert_topic=expert_topic,
         inference_topic=inference_topic,
+        inference_ops_topic=inference_ops_topic,
         stamps=stamps,
     )
     summary = ingest(bags, out_dir, options)

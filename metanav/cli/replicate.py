@@ -72,6 +72,15 @@ def replicate_command(  # noqa: PLR0917 - typer reads the parameters
             "draws them later).",
         ),
     ] = True,
+    model: Annotated[
+        str,
+        typer.Option(
+            "--model",
+            help="The world's transition model: auto (the model.parquet of `metanav transitions "
+            "--model` beside the table, if any, else the table), first (the table), or a "
+            "model.parquet's path. The agents see the table's states either way.",
+        ),
+    ] = "auto",
 ) -> None:
     """Run the chosen agents RUNS times each on TABLE and TASK; write traces, summary, figures.
 
@@ -104,7 +113,10 @@ def replicate_command(  # noqa: PLR0917 - typer reads the parameters
             window=window,
             hold=hold,
             on_warning=lambda message: say(f"warning: {message}"),
+            model=model,
         )
+        if result.parameters.get("model", "first") != "first":
+            say(f"world: the {result.parameters['model']} model {result.parameters['model_file']}")
         say(
             f"{result.rows} steps of {runs} run{'' if runs == 1 else 's'} in "
             f"{result.seconds:.1f} s wall "

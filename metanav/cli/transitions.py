@@ -77,6 +77,19 @@ _DWELL_DISTANCE = typer.Option(
     help="Metres: cut at state changes, a stay shorter than --dwell counts as a state if the "
     "robot travels this far in it (a robot that drives through states; 0: --dwell alone).",
 )
+_MODEL = typer.Option(
+    "--model",
+    help="The simulator's transition model: first (the paper's table P(s'|s,a), the default), "
+    "auto (every candidate scored by held-out likelihood, the simplest within the best's 95 % "
+    "interval kept), or a candidate: smoothed, prev-action, entry, prev-state (a hidden "
+    "context the agents do not see). Writes model.parquet and scores.json beside the table.",
+)
+_FOLDS = typer.Option(
+    "--folds", help="k of the k-fold over the exploration (contiguous stretches of time)."
+)
+_BLOCKS = typer.Option(
+    "--blocks", help="Stretches the exploration is cut into for the score's 95 % interval."
+)
 _SEG = SegmentOptions()
 _INGEST = IngestOptions()
 
@@ -202,10 +215,16 @@ def transitions_command(  # noqa: PLR0917 - typer reads the parameters
             "are added to the table as more experience (resets left out; repeatable).",
         ),
     ] = None,
+    model: Annotated[str, _MODEL] = "first",
+    folds: Annotated[int, _FOLDS] = 5,
+    blocks: Annotated[int, _BLOCKS] = 50,
 ) -> None:
     """Ingest recordings and make the map, the steps and the transition table in one go."""
+    from pipeline.transitions.choose import ModelOptions, build_model
     from pipeline.transitions.estimate import transitions_from_bags
     from pipeline.transitions.fold import fold_trials
+
+    model_options = ModelOptions(model=model, folds=folds, blocks=blocks)
 
     ingest_options = IngestOptions(
         pose_topic=pose_topic,
@@ -245,3 +264,47 @@ def transitions_command(  # noqa: PLR0917 - typer reads the parameters
         say(line)
     for path, added in fold_trials(out, fold or []).items():
         say(f"folded: {added} trial transitions of {path} into {out / 'transitions.parquet'}")
+    for line in build_model(out, model_options, fold or []).summary_lines():
+        say(line)
+
+
+@app.command("score")
+def score_command(  # noqa: PLR0917 - typer reads the parameters
+    table: Annotated[
+        Path,
+        typer.Argument(help="A folder of `metanav transitions` (transitions and steps.parquet)."),
+    ],
+    trials: Annotated[
+        Path | None,
+        typer.Option(
+            "--trials",
+            help="trials.parquet of `metanav trials` on the table's map: fit on the whole "
+            "exploration, score on these held-out trials (default: k-fold over the exploration).",
+        ),
+    ] = None,
+    folds: Annotated[int, _FOLDS] = 5,
+    blocks: Annotated[int, _BLOCKS] = 50,
+    seed: Annotated[int, typer.Option("--seed", help="Seed of the bootstrap.")] = 0,
+    out: Annotated[
+        Path | None, typer.Option("-o", "--out", help="Also write the scores to this JSON file.")
+    ] = None,
+) -> None:
+    """How well each transition model predicts the robot: the held-out log-likelihood of the
+    next state, in nats per step with a 95 % interval, and the model the selection rule keeps."""
+    from metanav.core.atomic import write_json_atomic
+    from pipeline.transitions.choose import ModelOptions, score_folder, score_lines
+
+    options = ModelOptions(model="auto", folds=folds, blocks=blocks, seed=seed)
+    _, scores = score_folder(table, options, trials)
+    for line in score_lines(scores):
+        say(line)
+    say(f"best: {scores.best}; kept by the rule: {scores.chosen}")
+    if out is not None:
+        payload = {
+            "table": str(table),
+            "trials": None if trials is None else str(trials),
+            "options": {"folds": folds, "blocks": blocks, "seed": seed},
+            **scores.as_dict(),
+        }
+        write_json_atomic(payload, out)
+        say(f"scores: {out}")

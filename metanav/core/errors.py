@@ -16,6 +16,7 @@ __all__ = [
     "ArtefactError",
     "EventsError",
     "MetanavError",
+    "ModelError",
     "OptionError",
     "OutputError",
     "PosesError",
@@ -75,6 +76,10 @@ class StatesError(ArtefactError):
 
 class TableError(ArtefactError):
     """A transition table that is malformed, or missing."""
+
+
+class ModelError(ArtefactError):
+    """A transition model (``model.parquet``) that is malformed, missing, or not the table's."""
 
 
 class TracesError(ArtefactError):

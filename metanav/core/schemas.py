@@ -7,6 +7,8 @@ Version history
 ---------------
 poses 1, events 1, states 1, steps 1, transitions 1, traces 1
     First versions (metanav 0.1).
+model 1
+    A transition model with a hidden state richer than the map's (issue 20).
 """
 
 from __future__ import annotations
@@ -17,6 +19,7 @@ import pyarrow as pa
 
 __all__ = [
     "EVENTS",
+    "MODEL",
     "POSES",
     "STATES",
     "STEPS",
@@ -112,6 +115,25 @@ TRANSITIONS = FileSchema(
             pa.field("action", pa.int8(), nullable=False),
             pa.field("next_state", pa.int32(), nullable=False),
             pa.field("count", pa.int64(), nullable=False),
+            pa.field("probability", pa.float64(), nullable=False),
+        ]
+    ),
+)
+
+#: A learned simulator whose hidden state h = (context, state) is richer than the map's state:
+#: integer weights w(h, a, h'), P(h'|h, a) = w / sum w. Hidden states 0..S-1 have no context.
+MODEL = FileSchema(
+    "model",
+    1,
+    pa.schema(
+        [
+            pa.field("hidden", pa.int32(), nullable=False),
+            pa.field("context", pa.int32(), nullable=False),  # -1: no context
+            pa.field("state", pa.int32(), nullable=False),  # the map's state h shows
+            pa.field("action", pa.int8(), nullable=False),
+            pa.field("next_hidden", pa.int32(), nullable=False),
+            pa.field("next_state", pa.int32(), nullable=False),
+            pa.field("weight", pa.int64(), nullable=False),
             pa.field("probability", pa.float64(), nullable=False),
         ]
     ),

@@ -9,6 +9,7 @@ __all__ = [
     "BUMPER",
     "EXPERT",
     "INFERENCE_NS",
+    "INFERENCE_OPS",
     "ODOM",
     "REWARD",
     "STATE",
@@ -23,3 +24,5 @@ STATE = "/decision/state"  #: std_msgs/Int32, the robot's own state label at eac
 REWARD = "/decision/reward"  #: std_msgs/Float64, the reward of each trial action
 EXPERT = "/decision/expert"  #: std_msgs/String, the expert that chose each trial action
 INFERENCE_NS = "/decision/inference_ns"  #: std_msgs/Int64, the winner's inference time
+#: std_msgs/Int64, the winner's inference in counted Bellman backups (the ``ops`` cost)
+INFERENCE_OPS = "/decision/inference_ops"

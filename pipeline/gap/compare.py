@@ -43,7 +43,9 @@ from scipy import stats
 from metanav.core.provenance import InputFile, Provenance
 from metanav.core.table import TABLE_FILE, TransitionTable
 from pipeline.gap.entry import STEPS_FILE, entry_effects, read_exploration_steps
+from pipeline.gap.heldout import heldout_folds
 from pipeline.gap.inputs import RECORDED, GapInputs, GapOptions, Runs, load_inputs, traces_path
+from pipeline.gap.predict import prediction_metrics, reward_ratio
 from pipeline.gap.stats import (
     DynamicsComparison,
     VisitationComparison,
@@ -153,6 +155,7 @@ def _curve_metrics(
             "real_mean": float(r.mean()),
             "sim_mean": float(s.mean()),
             "difference": interval._asdict(),
+            "ratio": reward_ratio(r, s, options.level, options.seed),
             "mann_whitney_u": float(test.statistic),
             "mann_whitney_p": float(test.pvalue),
         }
@@ -350,19 +353,35 @@ def compute_gap(inputs: GapInputs, options: GapOptions | None = None) -> GapResu
         options,
     )
     performance["reward"] = reward_metrics
-    if real.recorded("cost_ns") > 0 and sim.recorded("cost_ns") > 0:
-        cost_metrics, bands["cost"] = _curve_metrics(
-            "cumulative inference cost (s)",
-            np.cumsum(np.nan_to_num(real.matrix("cost_ns")), axis=1) * 1e-9,
-            np.cumsum(np.nan_to_num(sim.matrix("cost_ns")), axis=1) * 1e-9,
-            change,
-            options,
-        )
-        cost_metrics["recorded_fraction"] = real.recorded("cost_ns")
-        performance["cost"] = cost_metrics
-    else:
-        performance["cost"] = {"recorded": False, "note": "the robot did not record inference time"}
+    # Cost in counted backups where both sides counted them: the agent's work, whatever the
+    # machine; wall time beside it, which measures the machine as much as the agent.
+    for key, column, quantity, scale in (
+        ("cost", "cost_ops", "cumulative inference cost (Bellman backups)", 1.0),
+        ("cost_wall", "cost_ns", "cumulative inference time (s; machine-dependent)", 1e-9),
+    ):
+        if real.recorded(column) > 0 and sim.recorded(column) > 0:
+            cost_metrics, bands[key] = _curve_metrics(
+                quantity,
+                np.cumsum(np.nan_to_num(real.matrix(column)), axis=1) * scale,
+                np.cumsum(np.nan_to_num(sim.matrix(column)), axis=1) * scale,
+                change,
+                options,
+            )
+            cost_metrics["recorded_fraction"] = real.recorded(column)
+            performance[key] = cost_metrics
+        else:
+            what = "counted backups" if column == "cost_ops" else "inference time"
+            performance[key] = {
+                "recorded": False,
+                "note": f"the robot or the replications did not record {what} ({column})",
+            }
+    if performance["cost"].get("recorded") is False and "cost_wall" in bands:
+        # an older robot log times its inferences only: that is the cost compared
+        performance["cost"], bands["cost"] = performance.pop("cost_wall"), bands.pop("cost_wall")
+        performance["cost_wall"] = {"recorded": False, "note": "the cost above is the wall time"}
     selection = _selection(real, sim, change, options)
+    prediction = prediction_metrics(inputs, options.seed)
+    heldout = heldout_folds(inputs, options.folds, options.fold_runs, options.seed)
     entry, entry_metrics = _entry(inputs, dynamics, options)
     dynamics_metrics = _dynamics_metrics(inputs, kept, dropped, dynamics, options)
     sections = {
@@ -387,6 +406,8 @@ def compute_gap(inputs: GapInputs, options: GapOptions | None = None) -> GapResu
         "selection": selection,
         "dynamics": dynamics_metrics,
         "entry": entry_metrics,
+        "prediction": prediction,
+        "heldout": heldout,
         "visitation": {
             "real_runs": real.n_runs,
             "sim_runs": sim.n_runs,

@@ -26,6 +26,7 @@ from metanav.core.table import TABLE_FILE, TransitionTable
 from metanav.core.traces import read_traces_provenance, traces_dataset, traces_files
 from pipeline.errors import GapError
 from pipeline.gap.stats import DynamicsOptions
+from pipeline.transitions.fold import same_centres
 from sim.curves import RunGrid, winner_mb
 from sim.phases import HOLD, WINDOW
 
@@ -52,6 +53,9 @@ class GapOptions:
     visitation_resamples: int = 9999
     seed: int = 0
     top: int = 20  #: pairs listed in the report
+    #: k of the k-fold over the trials that judges folding them into the simulator (0: none)
+    folds: int = 2
+    fold_runs: int | None = None  #: simulated runs per fold (default: the replication's)
 
 
 class Runs:
@@ -97,6 +101,8 @@ class GapInputs:
     change: int | None
     paths: tuple[Path, Path, Path]
     trial_parameters: Mapping[str, Any]
+    #: the replications' parameters (their world model among them)
+    sim_parameters: Mapping[str, Any] = field(default_factory=dict)
 
 
 # ------------------------------------------------------------------------------------ input
@@ -147,7 +153,12 @@ def _check_map(
         raise GapError(msg)
     states = table_dir / STATES_FILE if table_dir.is_dir() else table_dir.parent / STATES_FILE
     sha = trial_map.get("sha256")
-    if sha and states.exists() and InputFile.of(states).sha256 != sha:
+    if (
+        sha
+        and states.exists()
+        and InputFile.of(states).sha256 != sha
+        and not same_centres(trial_map.get("path"), states)  # the map rewritten, same states
+    ):
         msg = (
             f"the trials were mapped on {trial_map.get('path')!r}, not on the exploration's "
             f"map {str(states)!r}: another map; map the trials with that one"
@@ -208,6 +219,7 @@ def load_inputs(
         change=change,
         paths=(Path(trials_path), Path(sim_dir), Path(table_dir)),
         trial_parameters=trial_prov.parameters,
+        sim_parameters=sim_prov.parameters,
     )
 
 

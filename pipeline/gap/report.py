@@ -18,6 +18,8 @@ import numpy as np
 
 from metanav.core.atomic import atomic_output, write_json_atomic
 from metanav.core.provenance import json_safe
+from pipeline.gap.heldout import heldout_lines
+from pipeline.gap.predict import models_figure, prediction_lines
 from sim.phases import smoothed_share
 
 if TYPE_CHECKING:
@@ -27,7 +29,10 @@ if TYPE_CHECKING:
 
 __all__ = ["FIGURES", "entry_sentences", "report_markdown", "write_report"]
 
-FIGURES = ("reward.png", "cost.png", "selection.png", "dynamics.png", "visitation.png")
+FIGURES = (
+    "reward.png", "cost.png", "cost_wall.png", "selection.png", "dynamics.png", "visitation.png",
+    "models.png",
+)  # fmt: skip
 _LISTED = 20  # entries of a list shown in the report (metrics.json has them all)
 
 
@@ -211,6 +216,30 @@ def report_markdown(result: GapResult) -> str:
         f" [{_fmt(reward_end['difference']['low'])}, {_fmt(reward_end['difference']['high'])}]"
         f" (Mann–Whitney p {_fmt(reward_end['mann_whitney_p'])});",
     ]
+    ratio = reward_end.get("ratio") or {}
+    if ratio.get("estimate") is not None:
+        lines.append(
+            f"- reward ratio real / simulated at the end: {_fmt(ratio['estimate'])} "
+            f"[{_fmt(ratio['low'])}, {_fmt(ratio['high'])}] (95 % BCa bootstrap; the simulator "
+            f"stepped on the {m['prediction']['sim_model']} model);"
+        )
+    pred = m["prediction"]
+    if pred.get("recorded"):
+        chosen = next(c for c in pred["candidates"] if c["model"] == pred["chosen"])
+        first = next(c for c in pred["candidates"] if c["model"] == "first")
+        lines.append(
+            f"- next-state prediction of the trials, held out: first order "
+            f"{first['nats_per_step']:.3f} nats/step, {pred['chosen']} (kept by the rule) "
+            f"{chosen['nats_per_step']:.3f}, best {pred['best']};"
+        )
+    for model in m["heldout"].get("models", []):
+        r = model["ratio"]
+        if r["estimate"] is not None:
+            lines.append(
+                f"- trials folded in, judged on held-out trials ({m['heldout']['folds']}-fold): "
+                f"{model['model']} model, reward ratio {_fmt(r['estimate'])} "
+                f"[{_fmt(r['low'])}, {_fmt(r['high'])}];"
+            )
     if dyn["recorded"]:
         lines.append(
             f"- dynamics: {dyn['pairs_flagged']} of {dyn['pairs_tested']} tested (state, action) "
@@ -239,6 +268,13 @@ def report_markdown(result: GapResult) -> str:
     lines.append("")
     lines += _curve_section("Cumulative reward", m["performance"]["reward"], "reward.png")
     lines += _curve_section("Cumulative inference cost", m["performance"]["cost"], "cost.png")
+    if m["performance"].get("cost_wall", {}).get("recorded") is not False:
+        lines += _curve_section(
+            "Cumulative inference time (machine-dependent)", m["performance"]["cost_wall"],
+            "cost_wall.png",
+        )  # fmt: skip
+    lines += prediction_lines(m["prediction"])
+    lines += heldout_lines(m["heldout"])
     lines += ["## Expert selection", ""]
     if not sel.get("recorded"):
         lines += [f"Not compared: {sel['note']}.", ""]
@@ -426,8 +462,12 @@ def write_report(result: GapResult, out_dir: Path) -> dict[str, Path]:
         written[name] = out_dir / name
 
     figure("reward.png", _curve_figure, result, "reward", "cumulative reward")
-    if "cost" in result.bands:
-        figure("cost.png", _curve_figure, result, "cost", "cumulative inference cost (s)")
+    performance = result.metrics["performance"]
+    for key in ("cost", "cost_wall"):
+        if key in result.bands:
+            figure(f"{key}.png", _curve_figure, result, key, performance[key]["quantity"])
+    if result.metrics["prediction"].get("recorded"):
+        figure("models.png", models_figure, result.metrics["prediction"])
     if result.metrics["selection"].get("recorded"):
         figure("selection.png", _selection_figure, result)
     if result.dynamics is not None:

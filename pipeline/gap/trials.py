@@ -9,9 +9,10 @@ From bags. Each bag goes through the same ingest (:func:`pipeline.ingest.read.in
 exploration's map (``--map``: the states are the exploration's, never rebuilt) and the same
 segmentation (:func:`pipeline.transitions.segment.segment`) as the exploration. The decision
 layer's own topics give the rest of a step's row (ingest's events of kinds ``reward``, ``expert``,
-``inference_ns``):
+``inference_ns``, ``inference_ops``):
 
-- the winning expert (0 MF, 1 MB, 2 DQN) and its inference time are published while deciding,
+- the winning expert (0 MF, 1 MB, 2 DQN) and its inference time (ns, and counted Bellman
+  backups: ``cost_ns``, ``cost_ops``) are published while deciding,
   before the action command: an event belongs to the first command at or after it;
 - the reward is published when an action completes: it belongs to the last command strictly
   before it (several in one action add up).
@@ -113,7 +114,7 @@ def decision_columns(
     """
     index = np.searchsorted(commands, t_start)
     out: dict[str, np.ndarray] = {}
-    for kind in ("expert", "inference_ns"):
+    for kind in ("expert", "inference_ns", "inference_ops"):
         t, value = events.select(kind, bag)
         owner = np.searchsorted(commands, t, side="left")  # first command at or after
         last = np.full(len(commands) + 1, np.nan)
@@ -196,6 +197,7 @@ def trials_from_bags(
         expert = decisions["expert"]
         winner = [EXPERT_CODES.get(int(c)) if np.isfinite(c) else None for c in expert]
         cost = decisions["inference_ns"]
+        backups = decisions["inference_ops"]
         frames.append(
             _table(
                 {
@@ -209,6 +211,7 @@ def trials_from_bags(
                     "reward": np.nan_to_num(reward, nan=0.0),
                     "winner": winner,
                     "cost_ns": [None if not np.isfinite(c) else round(c) for c in cost],
+                    "cost_ops": [None if not np.isfinite(c) else round(c) for c in backups],
                 }
             )
         )

@@ -34,6 +34,7 @@ class IngestOptions:
     reward_topic: str = topics.REWARD
     expert_topic: str = topics.EXPERT
     inference_topic: str = topics.INFERENCE_NS
+    inference_ops_topic: str = topics.INFERENCE_OPS
     stamps: str = "auto"  #: pose times: "header", "log" (receive time) or "auto" (see module)
     batch_size: int = 16_384  #: messages decoded (and rows written) at a time
     max_speed: float = DEFAULT_MAX_SPEED  #: m/s; a pose reached faster is a jump (plausible.py)
@@ -59,4 +60,5 @@ class IngestOptions:
             self.reward_topic: "reward",
             self.expert_topic: "expert",
             self.inference_topic: "inference_ns",
+            self.inference_ops_topic: "inference_ops",
         }

@@ -28,7 +28,7 @@ from metanav.core.table import TABLE_FILE, TransitionTable
 from metanav.core.traces import read_traces_provenance, traces_dataset, traces_files
 from pipeline.errors import TrialsError
 
-__all__ = ["fold_trials", "trial_counts"]
+__all__ = ["fold_trials", "same_centres", "trial_counts"]
 
 
 def trial_counts(frame: pd.DataFrame, table: TransitionTable) -> tuple[np.ndarray, int]:
@@ -50,7 +50,7 @@ def trial_counts(frame: pd.DataFrame, table: TransitionTable) -> tuple[np.ndarra
     return counts, int((~keep).sum())
 
 
-def _same_centres(trial_map: str | None, states: Path) -> bool:
+def same_centres(trial_map: str | None, states: Path) -> bool:
     """Whether the trials' map file, where it still exists, has the table's centres: a map
     reused with ``--map`` is rewritten (a new provenance, a new sha256) but the same states."""
     if not trial_map or not Path(trial_map).exists():
@@ -67,7 +67,7 @@ def _check_map(path: Path, parameters: dict[str, Any], table_dir: Path, n_states
         sha
         and states.exists()
         and InputFile.of(states).sha256 != sha
-        and not _same_centres(trial_map.get("path"), states)
+        and not same_centres(trial_map.get("path"), states)
     ):
         msg = (
             f"the trials {str(path)!r} were mapped on {trial_map.get('path')!r}, not on "

@@ -234,7 +234,10 @@ def test_gap_says_what_the_robot_did_not_record(inputs: dict[str, Path], tmp_pat
     from pipeline.gap.report import report_markdown
 
     text = report_markdown(result)
-    assert "Not compared: the robot did not record inference time." in text
+    assert (
+        "Not compared: the robot or the replications did not record counted backups (cost_ops)."
+        in text
+    )
     assert "not recorded in the trials (null): winner, p_mb" in text
 
 

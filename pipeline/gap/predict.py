@@ -1,0 +1,170 @@
+"""How well the simulator's transition models predict the trials, and the reward ratio.
+
+Two figures of the reality-gap report (issue 20) that say whether the learned simulator predicts
+the robot:
+
+- the held-out log-likelihood of the trials' next states under each candidate model
+  (:mod:`pipeline.transitions.models`), fitted on the whole exploration beside the table: the
+  trials are recordings no model saw, each one a resampling block of the 95 % interval;
+- the robot/simulation ratio of the mean cumulative reward, with a 95 % BCa bootstrap interval
+  (:func:`scipy.stats.bootstrap`, the real and simulated runs resampled apart; the percentile
+  interval where BCa's jackknife has no spread): a ratio whose
+  interval holds 1 is a simulator the robot does not contradict.
+
+The replication's own world model (``metanav replicate --model``, in its provenance) is named
+beside them, so a reader sees which model the simulated curves come from.
+"""
+
+from __future__ import annotations
+
+import warnings
+from typing import Any, Literal
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy import stats
+
+from pipeline.errors import ModelsError
+from pipeline.gap.entry import STEPS_FILE
+from pipeline.gap.inputs import GapInputs
+from pipeline.transitions.models import chains_from_steps, chains_from_trials, score_models
+
+__all__ = ["BLOCKS", "prediction_metrics", "reward_ratio"]
+
+#: Stretches of the exploration (its blocks when it is the held-out data; unused as training).
+BLOCKS = 50
+
+
+def reward_ratio(
+    real: NDArray[np.float64], sim: NDArray[np.float64], level: float = 0.95, seed: int = 0
+) -> dict[str, float | None]:
+    """mean(real) / mean(sim) with a BCa bootstrap interval (groups resampled apart); None
+    where the simulated mean is 0 or a group has fewer than 2 runs."""
+    real = np.asarray(real, dtype=np.float64)
+    sim = np.asarray(sim, dtype=np.float64)
+    if len(real) < 2 or len(sim) < 2 or sim.mean() == 0:
+        return {"estimate": None, "low": None, "high": None}
+
+    def ratio(x: NDArray[np.float64], y: NDArray[np.float64], axis: int = -1) -> Any:
+        return x.mean(axis=axis) / y.mean(axis=axis)
+
+    def interval(method: Literal["BCa", "percentile"]) -> tuple[float, float]:
+        with np.errstate(divide="ignore", invalid="ignore"), warnings.catch_warnings():
+            warnings.simplefilter("error", stats.DegenerateDataWarning)
+            result = stats.bootstrap(
+                (real, sim),
+                ratio,
+                vectorized=True,
+                n_resamples=9999,
+                confidence_level=level,
+                method=method,
+                random_state=np.random.default_rng(seed),
+            )
+        return float(result.confidence_interval.low), float(result.confidence_interval.high)
+
+    try:
+        low, high = interval("BCa")
+    except stats.DegenerateDataWarning:  # BCa's jackknife has no spread: percentile instead
+        low, high = interval("percentile")
+    clean = [None if not np.isfinite(v) else v for v in (low, high)]
+    return {"estimate": float(real.mean() / sim.mean()), "low": clean[0], "high": clean[1]}
+
+
+def prediction_metrics(inputs: GapInputs, seed: int = 0) -> dict[str, Any]:
+    """Every candidate model scored on the held-out trials, fitted on the exploration."""
+    import pandas as pd  # the exploration's steps
+
+    sim_model = inputs.sim_parameters.get("model", "first")
+    table_dir = inputs.paths[2] if inputs.paths[2].is_dir() else inputs.paths[2].parent
+    steps_path = table_dir / STEPS_FILE
+    base: dict[str, Any] = {"sim_model": sim_model}
+    if not steps_path.exists():
+        note = f"no exploration {STEPS_FILE} beside the table: no model can be fitted"
+        return {**base, "recorded": False, "note": note}
+    if inputs.trials["action"].isna().all():
+        return {**base, "recorded": False, "note": "the trials record no action"}
+    steps = pd.read_parquet(steps_path, columns=["t_start", "state", "action", "next_state", "bag"])
+    table = inputs.table
+    if len(steps) < 2 * BLOCKS or int(steps["state"].max()) >= table.n_states:
+        note = f"the exploration's {STEPS_FILE} is too short or not of the table's map"
+        return {**base, "recorded": False, "note": note}
+    held_out = chains_from_trials(inputs.trials)
+    try:
+        scores = score_models(
+            chains_from_steps(steps, BLOCKS), held_out, table.n_states, table.n_actions, seed=seed
+        )
+    except ModelsError as err:
+        return {**base, "recorded": False, "note": str(err)}
+    return {**base, "recorded": True, **scores.as_dict()}
+
+
+def prediction_lines(metrics: dict[str, Any]) -> list[str]:
+    """The report's section on the models' held-out score."""
+    lines = ["## How well the simulator predicts the trials", ""]
+    model = metrics["sim_model"]
+    lines.append(
+        f"The simulated runs stepped on the **{model}** model"
+        + (" (the paper's table)." if model == "first" else " (`metanav transitions --model`).")
+    )
+    lines.append("")
+    if not metrics.get("recorded"):
+        return [*lines, f"Models not scored: {metrics['note']}.", ""]
+    lines += [
+        "![models](models.png)",
+        "",
+        f"Held-out log-likelihood of the trials' next states ({metrics['evaluation']}; every "
+        "model fitted on the whole exploration; a 95 % interval from resampling the trials). "
+        f"Best: {metrics['best']}; the rule ({metrics['rule']}) keeps **{metrics['chosen']}**.",
+        "",
+        "| model | nats/step [95 % CI] | gain over first [95 % CI] | kappa | beta | hidden states "
+        "| unseen outcomes |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    gains = metrics["gain_over_first"]
+    for c in metrics["candidates"]:
+        g = gains.get(c["model"])
+        gain = (
+            "—"
+            if g is None
+            else f"{g['nats_per_step']:+.3f} [{g['ci95'][0]:+.3f}, {g['ci95'][1]:+.3f}]"
+        )
+        lo, hi = c["ci95"]
+        lines.append(
+            f"| {c['model']} | {c['nats_per_step']:.3f} [{lo:.3f}, {hi:.3f}] | {gain} | "
+            f"{c['kappa']} | {c['beta']} | {c['hidden_states']} | {c['unseen_outcomes']} |"
+        )
+    lines += [
+        "",
+        f"An outcome a model never saw is scored at the floor ({metrics['floor']} of the uniform "
+        "distribution), the same for every model; 'unseen outcomes' counts the steps that "
+        "needed it. '—': first order is the reference.",
+        "",
+    ]
+    return lines
+
+
+def models_figure(metrics: dict[str, Any], path: Any) -> None:
+    """Held-out nats per step of each model, with its 95 % interval (the report's models.png)."""
+    import matplotlib.pyplot as plt  # the report's backend (Agg) is set by pipeline.gap.report
+
+    candidates = metrics["candidates"]
+    names = [c["model"] for c in candidates]
+    means = np.asarray([c["nats_per_step"] for c in candidates])
+    lows = means - np.asarray([c["ci95"][0] for c in candidates])
+    highs = np.asarray([c["ci95"][1] for c in candidates]) - means
+    fig, ax = plt.subplots(figsize=(7, 3.8))
+    colors = ["tab:red" if n == metrics["chosen"] else "tab:blue" for n in names]
+    ax.bar(names, means, color=colors, alpha=0.7)
+    ax.errorbar(names, means, yerr=[lows, highs], fmt="none", ecolor="black", capsize=4)
+    for i, c in enumerate(candidates):
+        ax.annotate(f"{c['nats_per_step']:.3f}", (i, means[i]), ha="center", va="top",
+                    xytext=(0, -4), textcoords="offset points", fontsize=8)  # fmt: skip
+    ax.set_ylabel("held-out log-likelihood (nats / step)")
+    ax.set_title(
+        f"Next-state prediction of the trials, by model ({metrics['evaluation']})\n"
+        f"red: kept by the rule ({metrics['chosen']}); bars: 95 % interval over the trials",
+        fontsize=9,
+    )
+    fig.tight_layout()
+    fig.savefig(path, dpi=110, format="png")
+    plt.close(fig)

@@ -1,0 +1,245 @@
+"""The model stage: score the candidate transition models and write the chosen one.
+
+``metanav transitions ... --model auto`` (after the table) and ``metanav score`` come here.
+The candidates and their score are :mod:`pipeline.transitions.models`; this module reads the
+recordings (the exploration's ``steps.parquet``, trial traces), checks they are of the table's
+map, and writes ``model.parquet`` (:mod:`metanav.core.model`) beside the table, with every
+candidate's score in its provenance and in ``scores.json``.
+
+A folder holds ``model.parquet`` exactly when its model is not first order: a first-order
+choice removes an earlier run's model, so a replication of the folder runs the table.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from metanav.core.atomic import write_json_atomic
+from metanav.core.model import MODEL_FILE, LatentModel
+from metanav.core.provenance import InputFile, Provenance, json_safe
+from metanav.core.table import TABLE_FILE, TransitionTable
+from metanav.core.traces import read_traces_provenance, traces_dataset, traces_files
+from pipeline.errors import ModelOptionError, ModelsError
+from pipeline.transitions.fold import _check_map
+from pipeline.transitions.models import (
+    CONTEXTS,
+    Chains,
+    Context,
+    Scores,
+    chains_from_steps,
+    chains_from_trials,
+    fit,
+    latent_counts,
+    score_models,
+)
+from pipeline.transitions.steps import STEPS_FILE
+
+__all__ = [
+    "MODELS",
+    "SCORES_FILE",
+    "ModelOptions",
+    "ModelResult",
+    "build_model",
+    "read_trial_steps",
+    "score_folder",
+]
+
+#: What ``--model`` takes: a candidate's name, or ``auto`` (the selection rule chooses).
+MODELS: tuple[str, ...] = ("auto", *CONTEXTS)
+SCORES_FILE = "scores.json"
+
+
+@dataclass(frozen=True)
+class ModelOptions:
+    """Which transition model to build and how to score the candidates.
+
+    ``model``: ``first`` (the paper's table: nothing is scored or written), ``auto`` (every
+    candidate scored, the simplest within the best's interval kept) or a candidate's name
+    (scored beside the others, kept whatever its score). ``folds``: the k of the k-fold over
+    the exploration, in contiguous stretches; ``blocks``: how many stretches the exploration is
+    cut into for the interval (each fold is ``blocks / folds`` of them). ``seed``: the
+    bootstrap's.
+    """
+
+    model: str = "first"
+    folds: int = 5
+    blocks: int = 50
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        if self.model not in MODELS:
+            msg = f"model={self.model!r} must be one of {', '.join(MODELS)}"
+            raise ModelOptionError("model", msg)
+        if isinstance(self.folds, bool) or not isinstance(self.folds, int) or self.folds < 2:
+            msg = f"folds={self.folds!r} must be an integer >= 2 (5 is the default)"
+            raise ModelOptionError("folds", msg)
+        if not isinstance(self.blocks, int) or self.blocks < self.folds:
+            msg = f"blocks={self.blocks!r} must be an integer >= folds ({self.folds})"
+            raise ModelOptionError("blocks", msg)
+
+
+@dataclass(frozen=True)
+class ModelResult:
+    """What the stage scored and kept."""
+
+    scores: Scores | None
+    kind: str
+    path: Path | None  #: the model written, None for first order
+
+    def summary_lines(self) -> list[str]:
+        lines = []
+        if self.scores is not None:
+            lines += score_lines(self.scores)
+        where = f": {self.path}" if self.path is not None else " (the table itself)"
+        lines.append(f"model: {self.kind}{where}")
+        return lines
+
+
+def score_lines(scores: Scores) -> list[str]:
+    """The scores as the console shows them: one line per candidate."""
+    lines = [f"held-out log-likelihood of the next state ({scores.evaluation}):"]
+    for c in scores.candidates:
+        gain = scores.gains.get(c.kind)
+        extra = f", gain over first {gain[0]:+.3f} [{gain[1]:+.3f}, {gain[2]:+.3f}]" if gain else ""
+        mark = " <- chosen" if c.kind == scores.chosen else ""
+        lines.append(
+            f"  {c.kind:<11} {c.nats_per_step:7.3f} nats/step [{c.ci[0]:.3f}, {c.ci[1]:.3f}] "
+            f"(kappa {c.kappa}, beta {c.beta}, {c.hidden_states} hidden states, "
+            f"{c.unseen} unseen outcomes){extra}{mark}"
+        )
+    return lines
+
+
+def _exploration(table_dir: Path) -> pd.DataFrame:
+    path = table_dir / STEPS_FILE
+    if not path.exists():
+        msg = (
+            f"no {STEPS_FILE} in {str(table_dir)!r}: a model is fitted on the exploration's "
+            "steps; give a folder of `metanav transitions`"
+        )
+        raise ModelsError(msg)
+    return pd.read_parquet(path, columns=["t_start", "state", "action", "next_state", "bag"])
+
+
+def read_trial_steps(path: Path, table_dir: Path, table: TransitionTable) -> pd.DataFrame:
+    """A trials file of ``metanav trials`` on the table's map, checked."""
+    path = Path(path)
+    if path.is_dir():
+        path = path / "trials.parquet"
+    if not (path.exists() and traces_files(path)):
+        msg = f"no trial traces at {str(path)!r}; make them with `metanav trials`"
+        raise ModelsError(msg)
+    _check_map(path, read_traces_provenance(path).parameters, table_dir, table.n_states)
+    frame = traces_dataset(path).to_table().to_pandas()
+    if frame["action"].isna().all():
+        msg = f"the trials {str(path)!r} record no action: no transition of theirs can be scored"
+        raise ModelsError(msg)
+    highest = int(max(frame["state"].max(), frame["next_state"].max()))
+    if highest >= table.n_states or int(frame["state"].min()) < 0:
+        msg = (
+            f"the trials {str(path)!r} visit state {highest!r}, the table has states "
+            f"0..{table.n_states - 1}: map them with the table's states.parquet"
+        )
+        raise ModelsError(msg)
+    return pd.DataFrame(frame)
+
+
+def _folded(table_dir: Path, table: TransitionTable, folded: Sequence[Path]) -> Chains | None:
+    """The steps of the trials folded into the table, one chain after the other."""
+    chains = None
+    for path in folded:
+        more = chains_from_trials(read_trial_steps(path, table_dir, table))
+        chains = more if chains is None else chains.then(more)
+    return chains
+
+
+def score_folder(
+    table_dir: Path,
+    options: ModelOptions,
+    trials: Path | None = None,
+    folded: Sequence[Path] = (),
+) -> tuple[TransitionTable, Scores]:
+    """Every candidate's score: k-fold over the exploration of ``table_dir``, or fitted on the
+    whole exploration and scored on the held-out ``trials``; ``folded`` trials are more
+    training data in either case (the table's ``--fold-trials``)."""
+    table_dir = Path(table_dir)
+    table = TransitionTable.read(table_dir / TABLE_FILE)
+    steps = _exploration(table_dir)
+    if len(steps) < 2 * options.blocks:
+        msg = (
+            f"the exploration holds {len(steps)} steps, too few for {options.blocks} blocks of "
+            "at least 2: give fewer blocks (--blocks) or a longer exploration"
+        )
+        raise ModelOptionError("blocks", msg)
+    if int(steps["state"].max()) >= table.n_states:
+        msg = f"{str(table_dir / STEPS_FILE)!r} is not of the table's map ({table.n_states} states)"
+        raise ModelsError(msg)
+    exploration = chains_from_steps(steps, options.blocks)
+    extra = _folded(table_dir, table, folded)
+    if trials is None:
+        scores = score_models(
+            None, exploration, table.n_states, table.n_actions, folds=options.folds,
+            seed=options.seed, extra=extra,
+        )  # fmt: skip
+    else:
+        held_out = chains_from_trials(read_trial_steps(trials, table_dir, table))
+        scores = score_models(
+            exploration, held_out, table.n_states, table.n_actions, seed=options.seed,
+            extra=extra,
+        )  # fmt: skip
+    return table, scores
+
+
+def build_model(table_dir: Path, options: ModelOptions, folded: Sequence[Path] = ()) -> ModelResult:
+    """Score and write the model ``options`` asks for beside ``table_dir``'s table; ``folded``:
+    the trials folded into the table (:func:`pipeline.transitions.fold.fold_trials`), which
+    the model is fitted on too."""
+    table_dir = Path(table_dir)
+    stale = table_dir / MODEL_FILE
+    if options.model == "first":
+        stale.unlink(missing_ok=True)
+        return ModelResult(None, "first", None)
+    table, scores = score_folder(table_dir, options, folded=folded)
+    kind: Context = scores.chosen if options.model == "auto" else options.model  # type: ignore[assignment]
+    chosen = scores.by_kind(kind)
+    parameters: dict[str, Any] = {"model": json_safe(asdict(options))}
+    write_json_atomic(
+        {"parameters": parameters, **scores.as_dict(), "kept": kind}, table_dir / SCORES_FILE
+    )
+    if kind == "first":
+        stale.unlink(missing_ok=True)
+        return ModelResult(scores, kind, None)
+    steps = chains_from_steps(_exploration(table_dir), options.blocks)
+    extra = _folded(table_dir, table, folded)
+    if extra is not None:
+        steps = steps.then(extra)
+    fitted = fit(steps, kind, table.n_states, table.n_actions, kappa=chosen.kappa, beta=chosen.beta)
+    if not np.array_equal(fitted.n1, table.counts):
+        msg = (
+            f"the table in {str(table_dir)!r} is not the count of its steps and folded trials "
+            "(another run's table, or trials folded in by hand): make it again with "
+            "`metanav transitions`"
+        )
+        raise ModelsError(msg)
+    counts, observe, context = latent_counts(fitted)
+    model = LatentModel(
+        kind, TransitionTable(counts), observe, context, table.n_states, chosen.kappa, chosen.beta
+    )
+    provenance = Provenance(
+        "model",
+        1,
+        inputs=[
+            InputFile.of(table_dir / TABLE_FILE),
+            InputFile.of(table_dir / STEPS_FILE),
+            *(InputFile.of(Path(p)) for p in folded),
+        ],
+        parameters=parameters,
+        summary={"scores": scores.as_dict(), "chosen_by": options.model},
+    )
+    return ModelResult(scores, kind, model.write(table_dir, provenance))

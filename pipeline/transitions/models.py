@@ -1,0 +1,587 @@
+"""Transition models beyond first order, and their held-out predictive score.
+
+The paper's simulator is first order: P(s'|s, a), counted over the exploration. The robot's
+motion is not Markov in the map's states (SPEC, "How well a learned simulator predicts the
+robot"): where it goes from s depends on where in s it stands, which depends on how it came in.
+The candidates here keep the agents' observation (the map's state) and give the simulator a
+richer hidden state h = (c, s), with c a *context* read off the recent history:
+
+- ``first``: no context; the paper's table, the default and the reference;
+- ``prev-action``: the previous action (the heading the robot came in with);
+- ``entry``: the state the robot entered s from (kept through bumps that stay in s);
+- ``prev-state``: the previous step's state, P(s'|s_prev, s, a), the issue's second order.
+
+Each context model backs off to first order with a Dirichlet prior of strength ``kappa`` centred
+on the first-order row (the interpolated form of Katz back-off, MacKay & Peto 1995)::
+
+    P(s'|c, s, a) = (n(c, s, a, s') + kappa * P1(s'|s, a)) / (n(c, s, a) + kappa)
+
+so a context seen often speaks for itself and a rare one falls back on the pair's pooled row.
+A step with no history (the start of a recording, the step after the experimenter carried the
+robot back) has no context and follows P1. With ``kappa`` an integer the mixture has integer
+weights (numerator and denominator times n(s, a)), so the hidden model is an ordinary count
+table over the hidden states (:func:`latent_counts`) that the engine samples as it samples the
+paper's.
+
+Score (:func:`score_models`): the mean log-probability, in nats per step, that a model fitted on
+other data gives the next state actually reached. Folds are whole stretches (k contiguous time
+blocks of the exploration, or whole held-out recordings), never random steps: neighbouring steps
+are correlated. An outcome a model never saw from (s, a) gets the floor ``FLOOR / n_states``
+instead of probability zero (the model is mixed with ``FLOOR`` of the uniform distribution), the
+same for every candidate; how many held-out steps needed it is reported. The 95 % interval
+resamples the held-out blocks (:func:`scipy.stats.bootstrap`, percentile, paired across models).
+
+Selection (:func:`select_model`): each family's ``kappa`` is the best on the same folds; then the
+simplest family (fewest hidden states) whose score lies inside the best family's interval wins:
+parsimony, so that on a world that is first order by construction first order is chosen.
+
+Not here: a finer latent partition of the poses (the issue's option (c)); see the closing note of
+issue 20 and docs/learned-simulator.md.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field, replace
+from typing import Any, Literal
+
+import numpy as np
+import pandas as pd
+from numpy.typing import NDArray
+from scipy import stats
+
+from pipeline.errors import ModelOptionError, ModelsError
+
+__all__ = [
+    "BETAS",
+    "CONTEXTS",
+    "FLOOR",
+    "KAPPAS",
+    "Chains",
+    "Fit",
+    "ModelScore",
+    "Scores",
+    "chains_from_steps",
+    "chains_from_trials",
+    "contexts",
+    "fit",
+    "latent_counts",
+    "log_likelihood",
+    "score_models",
+    "select_model",
+]
+
+Context = Literal["first", "smoothed", "prev-action", "entry", "prev-state"]
+#: The candidate models, simplest first (first order is the reference).
+CONTEXTS: tuple[Context, ...] = ("first", "smoothed", "prev-action", "entry", "prev-state")
+#: The back-off strengths to first order tried for each context model (integers: the
+#: simulator's weights stay counts).
+KAPPAS: tuple[int, ...] = (0, 1, 2, 4, 8, 16, 32, 64)
+#: The smoothing strengths of first order towards the state's row over any action.
+BETAS: tuple[int, ...] = (0, 1, 2, 4, 8)
+#: The uniform share mixed into every model's prediction so that an unseen outcome is finite.
+FLOOR = 1e-4
+#: "no context": a step with no history follows the first-order row.
+NONE = -1
+
+
+@dataclass(frozen=True)
+class Chains:
+    """Steps in recording order: (s, a, s') and where a history starts afresh.
+
+    ``fresh[i]`` marks a step whose previous step is not its history (a recording's first, the
+    step after a reset, a gap in the chain: the previous next state is not this state).
+    ``block[i]`` is the resampling block the step belongs to (a stretch of time or a trial).
+    """
+
+    state: NDArray[np.int64]
+    action: NDArray[np.int64]
+    next_state: NDArray[np.int64]
+    fresh: NDArray[np.bool_]
+    block: NDArray[np.int64]
+
+    def __len__(self) -> int:
+        return len(self.state)
+
+    def then(self, other: Chains) -> Chains:
+        """These steps, then ``other``'s (its first step starts afresh)."""
+        fresh = other.fresh.copy()
+        if len(fresh):
+            fresh[0] = True
+        return Chains(
+            np.concatenate((self.state, other.state)),
+            np.concatenate((self.action, other.action)),
+            np.concatenate((self.next_state, other.next_state)),
+            np.concatenate((self.fresh, fresh)),
+            np.concatenate((self.block, other.block)),
+        )
+
+    def take(self, keep: NDArray[np.bool_]) -> Chains:
+        return Chains(
+            self.state[keep], self.action[keep], self.next_state[keep], self.fresh[keep],
+            self.block[keep],
+        )  # fmt: skip
+
+
+def _fresh_after(state: NDArray[np.int64], next_state: NDArray[np.int64], start: NDArray[np.bool_]):  # type: ignore[no-untyped-def]
+    fresh = start.copy()
+    fresh[1:] |= next_state[:-1] != state[1:]
+    if len(fresh):
+        fresh[0] = True
+    return fresh
+
+
+def chains_from_steps(steps: pd.DataFrame, blocks: int) -> Chains:
+    """The exploration's steps (``steps.parquet``) in time order, cut into ``blocks`` stretches
+    of equal step counts (the resampling and fold unit)."""
+    steps = steps.sort_values("t_start", kind="stable")
+    state = steps["state"].to_numpy(np.int64)
+    action = steps["action"].to_numpy(np.int64)
+    next_state = steps["next_state"].to_numpy(np.int64)
+    bag = steps["bag"].to_numpy()
+    start = np.zeros(len(state), dtype=np.bool_)
+    start[1:] = bag[1:] != bag[:-1]
+    fresh = _fresh_after(state, next_state, start)
+    if blocks < 2 or len(state) < blocks:
+        msg = (
+            f"blocks={blocks!r} cannot cut {len(state)} steps into stretches: give at least 2 "
+            "blocks and no more than there are steps"
+        )
+        raise ModelOptionError("blocks", msg)
+    block = (np.arange(len(state)) * blocks) // len(state)
+    return Chains(state, action, next_state, fresh, block.astype(np.int64))
+
+
+def chains_from_trials(trials: pd.DataFrame) -> Chains:
+    """Trial traces (``trials.parquet``): each trial one block; the reset after a paid arrival
+    (the experimenter carries the robot) is left out, and the step after it starts afresh."""
+    trials = trials.sort_values(["run", "step"], kind="stable")
+    run = trials["run"].to_numpy(np.int64)
+    reward = trials["reward"].fillna(0.0).to_numpy(np.float64)
+    known = trials["action"].notna().to_numpy()
+    state = trials["state"].to_numpy(np.int64)
+    action = trials["action"].fillna(0).to_numpy(np.int64)
+    next_state = trials["next_state"].to_numpy(np.int64)
+    start = np.zeros(len(run), dtype=np.bool_)
+    start[1:] = run[1:] != run[:-1]
+    if len(run):
+        start[0] = True
+    reset = np.zeros(len(run), dtype=np.bool_)
+    reset[1:] = (reward[:-1] > 0) & ~start[1:]
+    fresh = _fresh_after(state, next_state, start)
+    fresh[1:] |= reset[:-1] | ~known[:-1]
+    _, block = np.unique(run, return_inverse=True)
+    keep = ~reset & known
+    return Chains(state, action, next_state, fresh, block.astype(np.int64)).take(keep)
+
+
+def contexts(chains: Chains, kind: Context) -> NDArray[np.int64]:
+    """Each step's context under ``kind`` (:data:`NONE` where the history starts afresh)."""
+    n = len(chains)
+    c = np.full(n, NONE, dtype=np.int64)
+    if kind in ("first", "smoothed") or n == 0:
+        return c
+    prev = np.arange(n) - 1
+    linked = ~chains.fresh
+    if kind == "prev-state":
+        c[linked] = chains.state[prev[linked]]
+    elif kind == "prev-action":
+        c[linked] = chains.action[prev[linked]]
+    elif kind == "entry":
+        # entered from the previous state where it differs; kept through a stay (a bump)
+        carry = -2
+        raw = np.full(n, NONE, dtype=np.int64)
+        moved = linked & (chains.state[np.maximum(prev, 0)] != chains.state)
+        raw[moved] = chains.state[prev[moved]]
+        raw[linked & ~moved] = carry
+        source = np.where(raw != carry, np.arange(n), 0)
+        np.maximum.accumulate(source, out=source)
+        c = raw[source]
+    else:  # pragma: no cover - Literal
+        raise ModelsError(f"unknown context {kind!r}")
+    return c
+
+
+def _alphabet(kind: Context, n_states: int, n_actions: int) -> int:
+    sizes = {"prev-action": n_actions, "entry": n_states, "prev-state": n_states}
+    return sizes.get(kind, 1)
+
+
+@dataclass(frozen=True)
+class Fit:
+    """The counts a model is made of: first order n1[s, a, s'], and by context n2[c, s, a, s']."""
+
+    kind: Context
+    kappa: int
+    beta: int
+    n1: NDArray[np.int64]
+    n2: NDArray[np.int64] | None
+
+    @property
+    def n_states(self) -> int:
+        return int(self.n1.shape[0])
+
+    @property
+    def n_actions(self) -> int:
+        return int(self.n1.shape[1])
+
+
+def fit(
+    chains: Chains, kind: Context, n_states: int, n_actions: int, *, kappa: int = 0, beta: int = 0
+) -> Fit:
+    """Count the chains' steps for model ``kind``: back-off strength ``kappa`` (to first
+    order), ``beta`` (first order to the state's row over any action)."""
+    n1 = np.zeros((n_states, n_actions, n_states), dtype=np.int64)
+    np.add.at(n1, (chains.state, chains.action, chains.next_state), 1)
+    if kind in ("first", "smoothed"):
+        return Fit(kind, 0, int(beta), n1, None)
+    c = contexts(chains, kind)
+    has = c != NONE
+    n2 = np.zeros((_alphabet(kind, n_states, n_actions), n_states, n_actions, n_states), np.int64)
+    np.add.at(n2, (c[has], chains.state[has], chains.action[has], chains.next_state[has]), 1)
+    return Fit(kind, int(kappa), int(beta), n1, n2)
+
+
+def _first_order(
+    n1: NDArray[np.int64],
+    beta: int,
+    s: NDArray[np.int64],
+    a: NDArray[np.int64],
+    s2: NDArray[np.int64],
+) -> NDArray[np.float64]:
+    """P1(s'|s, a), smoothed by ``beta`` towards P(s'|s) over any action; an untried pair
+    leaves the robot where it is (as the world does: nothing is invented for it)."""
+    total = n1[s, a].sum(axis=1).astype(np.float64)
+    seen = n1[s, a, s2].astype(np.float64)
+    if beta:
+        pooled = n1.sum(axis=1)
+        from_s = pooled[s].sum(axis=1).astype(np.float64)
+        seen = seen + beta * pooled[s, s2] / np.maximum(from_s, 1.0)
+        p = seen / np.maximum(total + beta, 1.0)
+    else:
+        p = seen / np.maximum(total, 1.0)
+    return np.asarray(np.where(total > 0, p, (s2 == s).astype(np.float64)), dtype=np.float64)
+
+
+def log_likelihood(model: Fit, chains: Chains) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
+    """Per step: log of the model's probability of the next state reached (nats, floored), and
+    whether the floor was all it had (an outcome the model never saw there)."""
+    s, a, s2 = chains.state, chains.action, chains.next_state
+    p = _first_order(model.n1, model.beta, s, a, s2)
+    if model.n2 is not None:
+        c = contexts(chains, model.kind)
+        has = c != NONE
+        if model.n2.shape[0] <= (c.max(initial=-1)):
+            msg = f"a context {int(c.max())} lies outside the model's {model.n2.shape[0]}"
+            raise ModelsError(msg)
+        row = model.n2[c[has], s[has], a[has]]
+        seen = row[np.arange(len(row)), s2[has]].astype(np.float64)
+        total = row.sum(axis=1).astype(np.float64)
+        denom = total + model.kappa
+        mixed = np.where(denom > 0, (seen + model.kappa * p[has]) / np.maximum(denom, 1e-300),
+                         p[has])  # fmt: skip
+        p = p.copy()
+        p[has] = mixed
+    n_states = model.n_states
+    floored = (1.0 - FLOOR) * p + FLOOR / n_states
+    return np.log(floored), p == 0.0
+
+
+@dataclass(frozen=True)
+class ModelScore:
+    """One candidate's held-out score: nats per step with its 95 % interval."""
+
+    kind: Context
+    kappa: int
+    beta: int
+    nats_per_step: float
+    ci: tuple[float, float]
+    steps: int
+    unseen: int  #: held-out steps whose outcome the model never saw (scored by the floor)
+    hidden_states: int  #: the simulator's hidden states for this model (its size)
+    by_setting: Mapping[str, float] = field(default_factory=dict)  #: every (kappa, beta) tried
+
+    def as_dict(self) -> dict[str, Any]:
+        return {
+            "model": self.kind,
+            "kappa": self.kappa,
+            "beta": self.beta,
+            "nats_per_step": self.nats_per_step,
+            "ci95": list(self.ci),
+            "steps": self.steps,
+            "unseen_outcomes": self.unseen,
+            "hidden_states": self.hidden_states,
+            "by_setting": dict(self.by_setting),
+        }
+
+
+@dataclass(frozen=True)
+class Scores:
+    """Every candidate's score on one evaluation, the choice and how it was made."""
+
+    evaluation: str  #: "k-fold over N time blocks" or "held-out recordings (N trials)"
+    candidates: tuple[ModelScore, ...]
+    best: Context
+    chosen: Context
+    gains: Mapping[str, tuple[float, float, float]]  #: kind -> (gain over first, CI low, high)
+
+    def by_kind(self, kind: str) -> ModelScore:
+        for c in self.candidates:
+            if c.kind == kind:
+                return c
+        raise KeyError(kind)
+
+    def as_dict(self) -> dict[str, Any]:
+        return {
+            "evaluation": self.evaluation,
+            "candidates": [c.as_dict() for c in self.candidates],
+            "best": self.best,
+            "chosen": self.chosen,
+            "rule": "the simplest model (fewest hidden states) whose score lies inside the 95 % "
+            "interval of the best's; kappa per model: the best on the same folds",
+            "gain_over_first": {
+                k: {"nats_per_step": g[0], "ci95": [g[1], g[2]]} for k, g in self.gains.items()
+            },
+            "floor": FLOOR,
+        }
+
+
+def _ratio_ci(
+    sums: Sequence[NDArray[np.float64]], counts: NDArray[np.float64], seed: int
+) -> tuple[float, float]:
+    """95 % percentile interval of sum(x - y ...)/sum(n) over resampled blocks."""
+    if len(counts) < 2:
+        return (float("nan"), float("nan"))
+
+    def statistic(*columns: NDArray[np.float64], axis: int = -1) -> NDArray[np.float64]:
+        *values, n = columns
+        total = values[0].sum(axis=axis)
+        for v in values[1:]:
+            total = total - v.sum(axis=axis)
+        return np.asarray(total / n.sum(axis=axis))
+
+    result = stats.bootstrap(
+        (*sums, counts),
+        statistic,
+        paired=True,
+        vectorized=True,
+        n_resamples=2000,
+        method="percentile",
+        confidence_level=0.95,
+        random_state=np.random.default_rng(seed),
+    )
+    return float(result.confidence_interval.low), float(result.confidence_interval.high)
+
+
+def _block_sums(ll: NDArray[np.float64], block: NDArray[np.int64], n_blocks: int):  # type: ignore[no-untyped-def]
+    return np.bincount(block, weights=ll, minlength=n_blocks)
+
+
+def hidden_states(model: Fit) -> int:
+    """How many hidden states the simulator of ``model`` has (see :func:`latent_counts`)."""
+    return int(latent_counts(model)[0].shape[0])
+
+
+def score_models(
+    train: Chains | None,
+    held_out: Chains,
+    n_states: int,
+    n_actions: int,
+    *,
+    folds: int = 5,
+    kinds: Sequence[Context] = CONTEXTS,
+    kappas: Sequence[int] = KAPPAS,
+    betas: Sequence[int] = BETAS,
+    seed: int = 0,
+    extra: Chains | None = None,
+) -> Scores:
+    """Score every candidate, choose one (:func:`select_model`).
+
+    ``train`` None: k-fold over ``held_out``'s blocks (``folds`` contiguous groups of blocks,
+    each scored by a model fitted on the others). Otherwise: fitted on ``train``, scored on
+    ``held_out`` (every block a held-out recording). ``extra``: more training steps (trials
+    folded into the table), added to every fold's training and never scored.
+    """
+    if len(held_out) == 0:
+        msg = "no held-out step to score: the recordings hold no completed action"
+        raise ModelsError(msg)
+    n_blocks = int(held_out.block.max()) + 1
+    if train is None:
+        if not 2 <= folds <= n_blocks:
+            msg = (
+                f"folds={folds!r} must lie in 2..{n_blocks} (the stretches the steps are cut into)"
+            )
+            raise ModelOptionError("folds", msg)
+        fold_of_block = (np.arange(n_blocks) * folds) // n_blocks
+        step_fold = fold_of_block[held_out.block]
+        small = [f for f in range(folds) if (step_fold == f).sum() < 20]
+        if small:
+            msg = (
+                f"fold {small[0]} holds {(step_fold == small[0]).sum()} steps, fewer than 20: "
+                "give fewer folds or a longer recording"
+            )
+            raise ModelOptionError("folds", msg)
+        splits = [(held_out.take(step_fold != f), step_fold == f) for f in range(folds)]
+        if extra is not None:
+            splits = [(on.then(extra), scored) for on, scored in splits]
+        evaluation = f"k-fold over time: {folds} folds of contiguous stretches, {n_blocks} blocks"
+    else:
+        on = train if extra is None else train.then(extra)
+        splits = [(on, np.ones(len(held_out), dtype=np.bool_))]
+        evaluation = f"held-out recordings: {n_blocks} of them, each one block"
+    counts = np.bincount(held_out.block, minlength=n_blocks).astype(np.float64)
+
+    def grid(kind: Context) -> list[tuple[int, int]]:
+        if kind == "first":
+            return [(0, 0)]
+        if kind == "smoothed":
+            return [(0, b) for b in betas if b > 0]
+        return [(k, b) for k in kappas for b in betas]
+
+    results: dict[str, tuple[int, int, NDArray[np.float64], int, dict[str, float]]] = {}
+    for kind in kinds:
+        fitted = [(fit(on, kind, n_states, n_actions), scored) for on, scored in splits]
+        best: tuple[float, int, int, NDArray[np.float64], int] | None = None
+        by_setting: dict[str, float] = {}
+        for kappa, beta in grid(kind):
+            ll = np.empty(len(held_out))
+            unseen = 0
+            for model, scored in fitted:
+                # contexts come from the whole chain: a fold's first step keeps its history
+                values, floor_only = log_likelihood(
+                    replace(model, kappa=kappa, beta=beta), held_out
+                )
+                ll[scored] = values[scored]
+                unseen += int(floor_only[scored].sum())
+            mean = float(ll.mean())
+            by_setting[f"kappa={kappa},beta={beta}"] = mean
+            if best is None or mean > best[0]:
+                best = (mean, kappa, beta, ll, unseen)
+        assert best is not None
+        results[kind] = (best[1], best[2], best[3], best[4], by_setting)
+
+    sums = {k: _block_sums(r[2], held_out.block, n_blocks) for k, r in results.items()}
+    full = train if train is not None else held_out
+    if extra is not None:
+        full = full.then(extra)
+    candidates = []
+    for name, (kappa, beta, ll, unseen, by_setting) in results.items():
+        kind = _as_context(name)
+        size = hidden_states(fit(full, kind, n_states, n_actions, kappa=kappa, beta=beta))
+        candidates.append(
+            ModelScore(
+                kind,
+                kappa,
+                beta,
+                float(ll.mean()),
+                _ratio_ci([sums[kind]], counts, seed),
+                len(ll),
+                unseen,
+                size,
+                by_setting,
+            )
+        )
+    gains: dict[str, tuple[float, float, float]] = {}
+    if "first" in results:
+        for name in results:
+            if name != "first":
+                low, high = _ratio_ci([sums[name], sums["first"]], counts, seed)
+                gain = float(results[name][2].mean() - results["first"][2].mean())
+                gains[name] = (gain, low, high)
+    best_kind, chosen = select_model(candidates)
+    return Scores(evaluation, tuple(candidates), best_kind, chosen, gains)
+
+
+def _as_context(name: str) -> Context:
+    for kind in CONTEXTS:
+        if kind == name:
+            return kind
+    raise ModelsError(f"unknown model {name!r}; the candidates are {', '.join(CONTEXTS)}")
+
+
+def select_model(candidates: Sequence[ModelScore]) -> tuple[Context, Context]:
+    """(best, chosen): the best score, and the simplest candidate (fewest hidden states, then
+    the order of :data:`CONTEXTS`) whose score lies inside the best's 95 % interval."""
+    best = max(candidates, key=lambda c: c.nats_per_step)
+    low = best.ci[0] if np.isfinite(best.ci[0]) else best.nats_per_step
+    within = [c for c in candidates if c.nats_per_step >= low]
+    chosen = min(within, key=lambda c: (c.hidden_states, CONTEXTS.index(c.kind)))
+    return best.kind, chosen.kind
+
+
+def _next_context(kind: Context, c: int, s: int, a: int, s2: int) -> int:
+    if kind == "prev-state":
+        return s
+    if kind == "prev-action":
+        return a
+    if kind == "entry":
+        return s if s2 != s else c
+    return NONE
+
+
+def latent_counts(
+    model: Fit,
+) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.int64]]:
+    """The simulator of ``model``: integer weights over hidden states (H, A, H), each hidden
+    state's observed state (H,), and its context (H,, :data:`NONE` for none).
+
+    Hidden states 0..S-1 are (no context, s): where a run starts and where a reset puts the
+    robot. The others are the (context, state) pairs reachable from them, in the order first
+    reached. Each row is the model's mixture times its denominator, so its weights are integers
+    and its probabilities exactly those of :func:`log_likelihood` (before the floor): with
+    N = n(s, a), m(s, s') = n(s, ., s') and M = m(s, .),
+
+    - no context: n(s,a,s') M + beta m(s,s')  (just n(s, a, s') when beta is 0);
+    - context c:  n(c,s,a,s') (N + beta) M + kappa (n(s,a,s') M + beta m(s,s'))
+      (n(c,s,a,s') N + kappa n(s,a,s') when beta is 0).
+
+    An untried pair has no row: the world leaves the robot where it is. First order gives back
+    the table itself (H = S).
+    """
+    n1 = model.n1
+    n_states, n_actions = model.n_states, model.n_actions
+    beta, kappa = model.beta, model.kappa
+    pooled = n1.sum(axis=1)  # m(s, s')
+    from_s = pooled.sum(axis=1)  # M(s)
+    totals = n1.sum(axis=2)  # N(s, a)
+
+    def first_row(s: int, a: int) -> NDArray[np.int64]:
+        if not beta:
+            return np.asarray(n1[s, a], dtype=np.int64)
+        return np.asarray(n1[s, a] * from_s[s] + beta * pooled[s], dtype=np.int64)
+
+    index: dict[tuple[int, int], int] = {(NONE, s): s for s in range(n_states)}
+    keys: list[tuple[int, int]] = [(NONE, s) for s in range(n_states)]
+    rows: list[tuple[int, int, int, int]] = []  # (h, a, h', weight)
+    i = 0
+    while i < len(keys):
+        c, s = keys[i]
+        for a in range(n_actions):
+            pair_total = int(totals[s, a])
+            if pair_total == 0:
+                continue  # untried: the world leaves the robot where it is
+            base = first_row(s, a)
+            if c == NONE or model.n2 is None:
+                weights = base
+            else:
+                seen = model.n2[c, s, a]
+                scale = (pair_total + beta) * from_s[s] if beta else pair_total
+                weights = np.asarray(seen * scale + kappa * base, dtype=np.int64)
+                if weights.sum() == 0:  # kappa 0 and a context never seen here: first order
+                    weights = base
+            for s2 in np.flatnonzero(weights):
+                nxt = _next_context(model.kind, c, s, a, int(s2))
+                key = (nxt, int(s2))
+                if key not in index:
+                    index[key] = len(keys)
+                    keys.append(key)
+                rows.append((i, a, index[key], int(weights[s2])))
+        i += 1
+    n_hidden = len(keys)
+    counts = np.zeros((n_hidden, n_actions, n_hidden), dtype=np.int64)
+    if rows:
+        table = np.asarray(rows, dtype=np.int64)
+        np.add.at(counts, (table[:, 0], table[:, 1], table[:, 2]), table[:, 3])
+    observe = np.asarray([s for _, s in keys], dtype=np.int64)
+    context = np.asarray([c for c, _ in keys], dtype=np.int64)
+    return counts, observe, context

@@ -1,0 +1,133 @@
+"""`metanav transitions --model`, `metanav score` and `metanav replicate --model` on a 2-hour
+stand-in exploration: what is written, what is run, and what is refused."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import NamedTuple
+
+import pytest
+
+from metanav.cli import main
+from metanav.core.model import MODEL_FILE, read_model
+from metanav.core.provenance import InputFile, read_provenance
+from metanav.core.traces import read_traces_provenance
+from standin.explore import ExploreConfig, synth_explore
+
+
+class Explored(NamedTuple):
+    bag: Path
+    centres: Path
+    task: Path
+
+
+@pytest.fixture(scope="module")
+def explored(tmp_path_factory: pytest.TempPathFactory) -> Explored:
+    root = tmp_path_factory.mktemp("models")
+    made = synth_explore(
+        root / "explore.bag", ExploreConfig(hours=2.0, seed=3), show_progress=False
+    )
+    task = root / "task.toml"
+    task.write_text("steps = 300\ninitial_states = [0]\n\n[reward]\nstate = 5\nvalue = 1.0\n")
+    return Explored(made.bag, made.truth / "centres.parquet", task)
+
+
+def _transitions(x: Explored, out: Path, *extra: str) -> int:
+    return main(["transitions", str(x.bag), "--map", str(x.centres), "-o", str(out), *extra])
+
+
+def test_auto_scores_every_candidate_and_keeps_one(
+    explored: Explored, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "t"
+    assert _transitions(explored, out, "--model", "auto") == 0
+    printed = capsys.readouterr().err
+    assert "held-out log-likelihood of the next state (k-fold over time: 5 folds" in printed
+    scores = json.loads((out / "scores.json").read_text())
+    names = [c["model"] for c in scores["candidates"]]
+    assert names == ["first", "smoothed", "prev-action", "entry", "prev-state"]
+    best = max(scores["candidates"], key=lambda c: c["nats_per_step"])
+    kept = next(c for c in scores["candidates"] if c["model"] == scores["kept"])
+    assert kept["nats_per_step"] >= best["ci95"][0]  # within the best's interval
+    simpler = [c for c in scores["candidates"] if c["hidden_states"] < kept["hidden_states"]]
+    assert all(c["nats_per_step"] < best["ci95"][0] for c in simpler)  # and the simplest so
+    assert "<- chosen" in printed and f"model: {scores['kept']}" in printed
+    if scores["kept"] == "first":
+        assert not (out / MODEL_FILE).exists()
+    else:
+        model = read_model(out)
+        assert model.kind == scores["kept"]
+        provenance = read_provenance(out / MODEL_FILE, "model", 1)
+        table_sha = InputFile.of(out / "transitions.parquet").sha256
+        assert table_sha in [i.sha256 for i in provenance.inputs]
+        assert provenance.summary["scores"]["chosen"] == scores["chosen"]
+
+
+def test_a_named_model_runs_in_replicate_and_first_removes_it(
+    explored: Explored, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "t"
+    assert _transitions(explored, out, "--model", "entry") == 0
+    assert read_model(out).kind == "entry"
+    rep = tmp_path / "rep"
+    argv = ["replicate", str(out), "--task", str(explored.task), "--agents", "MC-EC",
+            "--runs", "2", "--cost", "ops", "--no-figures", "-o", str(rep)]  # fmt: skip
+    assert main(argv) == 0
+    assert "world: the entry model" in capsys.readouterr().err
+    parameters = read_traces_provenance(rep / "traces.parquet").parameters
+    assert parameters["model"] == "entry" and parameters["model_file"].endswith(MODEL_FILE)
+    assert main([*argv, "--model", "first"]) == 0
+    assert read_traces_provenance(rep / "traces.parquet").parameters["model"] == "first"
+    assert _transitions(explored, out) == 0  # --model first, the default
+    assert not (out / MODEL_FILE).exists()
+    assert main(argv) == 0
+    assert read_traces_provenance(rep / "traces.parquet").parameters["model"] == "first"
+
+
+def test_score_prints_and_writes_json(
+    explored: Explored, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "t"
+    assert _transitions(explored, out) == 0
+    capsys.readouterr()
+    assert (
+        main(["score", str(out), "--folds", "4", "--blocks", "20", "-o", str(tmp_path / "s.json")])
+        == 0
+    )
+    printed = capsys.readouterr().err
+    assert "4 folds of contiguous stretches, 20 blocks" in printed
+    assert "best: " in printed and "kept by the rule: " in printed
+    payload = json.loads((tmp_path / "s.json").read_text())
+    assert payload["options"] == {"folds": 4, "blocks": 20, "seed": 0}
+    assert len(payload["candidates"]) == 5
+
+
+def test_bad_model_input_is_one_line_and_nothing_is_overwritten(
+    explored: Explored, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "t"
+    assert _transitions(explored, out, "--model", "entry") == 0
+    before = (out / MODEL_FILE).read_bytes()
+    capsys.readouterr()
+    assert _transitions(explored, tmp_path / "u", "--model", "fourth-order") == 1
+    err = capsys.readouterr().err
+    assert err.startswith("error: --model 'fourth-order' must be one of auto, first")
+    assert err.count("\n") == 1 and not (tmp_path / "u").exists()
+    assert main(["score", str(out), "--folds", "1"]) == 1
+    assert "error: --folds 1 must be an integer >= 2" in capsys.readouterr().err
+    assert main(["score", str(out), "--blocks", "4000"]) == 1
+    assert "too few for 4000 blocks" in capsys.readouterr().err
+    assert (out / MODEL_FILE).read_bytes() == before
+    # the table rewritten by another run: its model no longer belongs to it
+    other = tmp_path / "other"
+    assert _transitions(explored, other) == 0
+    (out / "transitions.parquet").write_bytes((other / "transitions.parquet").read_bytes())
+    rep = tmp_path / "rep"
+    argv = ["replicate", str(out), "--task", str(explored.task), "--agents", "MC-EC",
+            "--runs", "1", "--cost", "ops", "--no-figures", "-o", str(rep)]  # fmt: skip
+    capsys.readouterr()
+    assert main(argv) == 1
+    err = capsys.readouterr().err
+    assert "was made with another table than" in err and err.count("\n") == 1
+    assert not rep.exists()
