@@ -48,23 +48,31 @@ replicate: $(STAMP)  ## the paper's protocol on the table of `make transitions` 
 	$(BIN)/metanav replicate $(TABLE) --task $(TASK) -o $(REPLICATE_OUT)
 
 # The whole loop on the robot stand-in. The 1-hour sample in data/ never reaches the goal region, so
-# this records the paper's 13 hours first (lz4, about 120 MB, a minute); about 10 minutes in all.
+# this records the paper's 13 hours first (lz4, about 120 MB, a minute); about 8 minutes in all,
+# most of it the TRIALS closed-loop trials (about 7 s each).
 # The map is the robot's own (explore.truth/centres.parquet): the robot decided on those states.
-gap: $(STAMP)  ## stand-in exploration -> transitions -> replications -> stand-in trials -> reality-gap report
+# The simulator's model is chosen by held-out likelihood (--model auto); trials and replications
+# count the inference cost in backups (--cost ops), so both sides run the same agent on any machine.
+TRIALS ?= 40
+AGENT  ?= MC-EC
+gap: $(STAMP)  ## stand-in exploration -> transitions + model -> replications -> stand-in trials -> reality-gap report
 	$(BIN)/metanav synth explore --hours 13 --seed 0 --compression lz4 --force -o $(GAP_OUT)/explore.bag
-	$(BIN)/metanav transitions $(GAP_OUT)/explore.bag --map $(GAP_OUT)/explore.truth/centres.parquet -o $(GAP_OUT)/transitions
-	$(BIN)/metanav synth trials --map $(GAP_OUT)/transitions/states.parquet --agent MC-EC --trials 10 --steps 1600 --seed 1 -o $(GAP_OUT)/trial_bags
-	$(BIN)/metanav replicate $(GAP_OUT)/transitions --task $(GAP_OUT)/trial_bags/task.toml --agents MC-EC --runs 100 --seed 2 -o $(GAP_OUT)/replicate
-	$(BIN)/metanav trials $(GAP_OUT)/trial_bags/trial_*.bag --map $(GAP_OUT)/transitions/states.parquet --agent MC-EC --seed 1 -o $(GAP_OUT)/trials
+	$(BIN)/metanav transitions $(GAP_OUT)/explore.bag --map $(GAP_OUT)/explore.truth/centres.parquet --model auto -o $(GAP_OUT)/transitions
+	$(BIN)/metanav synth trials --map $(GAP_OUT)/transitions/states.parquet --agent $(AGENT) --trials $(TRIALS) --steps 1600 --seed 1 --cost ops -o $(GAP_OUT)/trial_bags
+	$(BIN)/metanav replicate $(GAP_OUT)/transitions --task $(GAP_OUT)/trial_bags/task.toml --agents $(AGENT) --runs 100 --seed 2 --cost ops -o $(GAP_OUT)/replicate
+	$(BIN)/metanav trials $(GAP_OUT)/trial_bags/trial_*.bag --map $(GAP_OUT)/transitions/states.parquet --agent $(AGENT) --seed 1 -o $(GAP_OUT)/trials
 	$(BIN)/metanav gap --trials $(GAP_OUT)/trials --sim $(GAP_OUT)/replicate --table $(GAP_OUT)/transitions -o $(GAP_OUT)/report
 	@echo "report: $(GAP_OUT)/report/report.md"
 
 # The null of the trial path, after `make gap`: the same trials with the robot moved by the
-# exploration's own table instead of physics; the report should find no gap (docs/reality-gap).
+# exploration's own table instead of physics, set against replications on that table (--model
+# first: the world the null robot lives in); the report should find no gap, and its model
+# scores should keep first order (docs/reality-gap).
 gap-null: $(STAMP)  ## table-driven stand-in trials -> the same reading and report (after `make gap`)
-	$(BIN)/metanav synth trials --map $(GAP_OUT)/transitions/states.parquet --agent MC-EC --trials 10 --steps 1600 --seed 1 --dynamics table --table $(GAP_OUT)/transitions -o $(GAP_OUT)/table_bags
-	$(BIN)/metanav trials $(GAP_OUT)/table_bags/trial_*.bag --map $(GAP_OUT)/transitions/states.parquet --agent MC-EC --seed 1 -o $(GAP_OUT)/table_trials
-	$(BIN)/metanav gap --trials $(GAP_OUT)/table_trials --sim $(GAP_OUT)/replicate --table $(GAP_OUT)/transitions -o $(GAP_OUT)/table_report
+	$(BIN)/metanav synth trials --map $(GAP_OUT)/transitions/states.parquet --agent $(AGENT) --trials $(TRIALS) --steps 1600 --seed 1 --cost ops --dynamics table --table $(GAP_OUT)/transitions -o $(GAP_OUT)/table_bags
+	$(BIN)/metanav replicate $(GAP_OUT)/transitions --task $(GAP_OUT)/table_bags/task.toml --agents $(AGENT) --runs 100 --seed 2 --cost ops --model first -o $(GAP_OUT)/table_replicate
+	$(BIN)/metanav trials $(GAP_OUT)/table_bags/trial_*.bag --map $(GAP_OUT)/transitions/states.parquet --agent $(AGENT) --seed 1 -o $(GAP_OUT)/table_trials
+	$(BIN)/metanav gap --trials $(GAP_OUT)/table_trials --sim $(GAP_OUT)/table_replicate --table $(GAP_OUT)/transitions -o $(GAP_OUT)/table_report
 	@echo "report: $(GAP_OUT)/table_report/report.md"
 
 clean:  ## remove outputs and the virtual environment

@@ -105,14 +105,14 @@ def gap_command(
         f"[{end['difference']['low']:.3g}, {end['difference']['high']:.3g}]"
     )
     ratio = end.get("ratio") or {}
-    if ratio.get("estimate") is not None:
+    if ratio:
         say(
             f"reward ratio real / sim {_g(ratio['estimate'])} [{_g(ratio['low'])}, "
             f"{_g(ratio['high'])}] ({m['prediction']['sim_model']} model)"
         )
     for entry in m["heldout"].get("models", []):
         r = entry["ratio"]
-        if r["estimate"] is not None:
+        if r:
             say(
                 f"held out ({m['heldout']['folds']}-fold over the trials, folded in): "
                 f"{entry['model']} ratio {_g(r['estimate'])} [{_g(r['low'])}, {_g(r['high'])}]"

@@ -382,6 +382,8 @@ def compute_gap(inputs: GapInputs, options: GapOptions | None = None) -> GapResu
     selection = _selection(real, sim, change, options)
     prediction = prediction_metrics(inputs, options.seed)
     heldout = heldout_folds(inputs, options.folds, options.fold_runs, options.seed)
+    for entry in heldout.get("models", []):  # the figure's curves, kept out of metrics.json
+        bands[f"model:{entry['model']}"] = entry.pop("curves")
     entry, entry_metrics = _entry(inputs, dynamics, options)
     dynamics_metrics = _dynamics_metrics(inputs, kept, dropped, dynamics, options)
     sections = {

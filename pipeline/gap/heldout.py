@@ -20,6 +20,7 @@ from typing import Any
 
 import numpy as np
 import pandas as pd
+from numpy.typing import NDArray
 
 from metanav.core.model import LatentModel
 from metanav.core.table import TransitionTable
@@ -28,6 +29,8 @@ from pipeline.gap.inputs import GapInputs
 from pipeline.gap.predict import BLOCKS, reward_ratio
 from pipeline.transitions.models import (
     CONTEXTS,
+    Chains,
+    Context,
     chains_from_steps,
     chains_from_trials,
     fit,
@@ -81,36 +84,49 @@ def heldout_folds(
     fold_of = {int(r): (i * folds) // len(run_ids) for i, r in enumerate(run_ids)}
     real_final = _final_rewards(inputs.trials, steps)
     per_run = int(runs or params.get("runs") or 100)
+    cost = str(params.get("cost", "ops"))
+
+    def simulate(
+        chains: Chains, name: Context, kappa: int, beta: int, key: int
+    ) -> NDArray[np.float64]:
+        """Rewards (runs, steps) of ``per_run`` runs in the model of ``chains`` (seeds apart
+        by ``key``)."""
+        fitted = fit(chains, name, table.n_states, table.n_actions, kappa=kappa, beta=beta)
+        folded = TransitionTable(fitted.n1, table.reset_rows)
+        latent = None
+        if name != "first":
+            counts, observe, context = latent_counts(fitted)
+            latent = LatentModel(
+                name, TransitionTable(counts), observe, context, table.n_states, kappa, beta
+            )
+        return np.asarray([
+            run_agent(
+                folded, task, inputs.agent, preset=params["preset"], cost=cost,
+                seed=np.random.SeedSequence(seed, spawn_key=(key, i)), steps=steps,
+                model=latent,
+            )["reward"]
+            for i in range(per_run)
+        ], dtype=np.float64)  # fmt: skip
+
     results = []
     for name, kappa, beta in models:
         if name not in CONTEXTS:
             continue
+        kind = CONTEXTS[CONTEXTS.index(name)]
         real_all: list[float] = []
         sim_all: list[float] = []
         by_fold = []
+        alone_rewards = simulate(exploration, kind, kappa, beta, 0)
+        alone = alone_rewards.sum(axis=1)
+        folded_curves = []
         for f in range(folds):
             held = [r for r, k in fold_of.items() if k == f]
             train = inputs.trials[~inputs.trials["run"].isin(held)]
-            chains = exploration.then(chains_from_trials(train))
-            fitted = fit(chains, name, table.n_states, table.n_actions, kappa=kappa, beta=beta)
-            folded = TransitionTable(fitted.n1, table.reset_rows)
-            latent = None
-            if name != "first":
-                counts, observe, context = latent_counts(fitted)
-                latent = LatentModel(
-                    name, TransitionTable(counts), observe, context, table.n_states, kappa, beta
-                )
-            sim = [
-                float(
-                    run_agent(
-                        folded, task, inputs.agent, preset=params["preset"],
-                        cost=str(params.get("cost", "ops")),
-                        seed=np.random.SeedSequence(seed, spawn_key=(1 + f, i)), steps=steps,
-                        model=latent,
-                    )["reward"].sum()
-                )
-                for i in range(per_run)
-            ]  # fmt: skip
+            rewards = simulate(
+                exploration.then(chains_from_trials(train)), kind, kappa, beta, 1 + f
+            )
+            folded_curves.append(np.cumsum(rewards, axis=1).mean(axis=0))
+            sim = rewards.sum(axis=1).tolist()
             real = [float(real_final[r]) for r in held]
             by_fold.append(
                 {
@@ -132,6 +148,16 @@ def heldout_folds(
                 "sim_mean": float(np.mean(sim_all)),
                 "ratio": reward_ratio(np.asarray(real_all), np.asarray(sim_all), seed=seed),
                 "folds": by_fold,
+                # fitted on the exploration alone, against every trial (nothing folded)
+                "exploration_only": {
+                    "sim_mean": float(np.mean(alone)),
+                    "ratio": reward_ratio(np.asarray(real_all), np.asarray(alone), seed=seed),
+                },
+                # mean cumulative reward per step: the figure's (compute_gap moves them to bands)
+                "curves": {
+                    "exploration_only": np.cumsum(alone_rewards, axis=1).mean(axis=0),
+                    "folded": np.mean(folded_curves, axis=0),
+                },
             }
         )
     return {
@@ -158,7 +184,10 @@ def heldout_lines(metrics: dict[str, Any]) -> list[str]:
         "trials, which it never saw. Ratio: mean final reward real / simulated, every trial "
         "held out once (95 % BCa bootstrap).",
         "",
-        "| model | real mean | simulated mean | ratio [95 % CI] | per fold |",
+        "![the robot against each model](models_reward.png)",
+        "",
+        "| model | real mean | exploration alone: sim mean, ratio [95 % CI] | trials folded: "
+        "sim mean, held-out ratio [95 % CI] | per fold |",
         "|---|---|---|---|---|",
     ]
     for m in metrics["models"]:
@@ -167,16 +196,52 @@ def heldout_lines(metrics: dict[str, Any]) -> list[str]:
             f"{f['ratio']['estimate']:.2f}" if f["ratio"]["estimate"] is not None else "—"
             for f in m["folds"]
         )
-        interval = (
-            "—"
-            if r["estimate"] is None
-            else f"{r['estimate']:.3f} [{_num(r['low'])}, {_num(r['high'])}]"
-        )
+        alone = m["exploration_only"]
         lines.append(
-            f"| {m['model']} | {m['real_mean']:.2f} | {m['sim_mean']:.2f} | {interval} | {folds} |"
+            f"| {m['model']} | {m['real_mean']:.2f} | {alone['sim_mean']:.2f}, "
+            f"{_interval(alone['ratio'])} | {m['sim_mean']:.2f}, {_interval(r)} | {folds} |"
         )
     return [*lines, ""]
 
 
+def _interval(ratio: dict[str, Any]) -> str:
+    if ratio["estimate"] is None:
+        return "—"
+    return f"{ratio['estimate']:.3f} [{_num(ratio['low'])}, {_num(ratio['high'])}]"
+
+
 def _num(value: float | None) -> str:
     return "—" if value is None else f"{value:.3f}"
+
+
+def heldout_figure(
+    metrics: dict[str, Any],
+    bands: dict[str, dict[str, NDArray[np.float64]]],
+    real_curve: NDArray[np.float64],
+    path: Any,
+) -> None:
+    """The robot's mean cumulative reward against each model's simulation, fitted on the
+    exploration alone (dashed) and with the other folds' trials (solid): models_reward.png."""
+    import matplotlib.pyplot as plt  # the report's backend (Agg) is set by pipeline.gap.report
+
+    fig, ax = plt.subplots(figsize=(8, 4.5))
+    steps = np.arange(1, len(real_curve) + 1)
+    ax.plot(steps, real_curve, color="tab:red", linewidth=2.2, label="robot (real mean)")
+    for m, color in zip(metrics["models"], ("tab:blue", "tab:gray", "tab:green"), strict=False):
+        curves = bands[f"model:{m['model']}"]
+        n = min(len(real_curve), len(curves["folded"]))
+        ax.plot(steps[:n], curves["exploration_only"][:n], color=color, linestyle="--",
+                label=f"{m['model']}: exploration alone")  # fmt: skip
+        ax.plot(steps[:n], curves["folded"][:n], color=color,
+                label=f"{m['model']}: other folds' trials folded in")  # fmt: skip
+    ax.set_xlabel("action")
+    ax.set_ylabel("mean cumulative reward")
+    ax.set_title(
+        f"{metrics['agent']}: the robot against each model's simulation "
+        f"({metrics['folds']}-fold over the trials, {metrics['runs_per_fold']} runs per fold)",
+        fontsize=9,
+    )
+    ax.legend(loc="upper left", fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110, format="png")
+    plt.close(fig)

@@ -157,7 +157,7 @@ def models_figure(metrics: dict[str, Any], path: Any) -> None:
     ax.bar(names, means, color=colors, alpha=0.7)
     ax.errorbar(names, means, yerr=[lows, highs], fmt="none", ecolor="black", capsize=4)
     for i, c in enumerate(candidates):
-        ax.annotate(f"{c['nats_per_step']:.3f}", (i, means[i]), ha="center", va="top",
+        ax.annotate(f"{c['nats_per_step']:.3f}", (i, c["ci95"][0]), ha="center", va="top",
                     xytext=(0, -4), textcoords="offset points", fontsize=8)  # fmt: skip
     ax.set_ylabel("held-out log-likelihood (nats / step)")
     ax.set_title(

@@ -18,7 +18,7 @@ import numpy as np
 
 from metanav.core.atomic import atomic_output, write_json_atomic
 from metanav.core.provenance import json_safe
-from pipeline.gap.heldout import heldout_lines
+from pipeline.gap.heldout import heldout_figure, heldout_lines
 from pipeline.gap.predict import models_figure, prediction_lines
 from sim.phases import smoothed_share
 
@@ -31,7 +31,7 @@ __all__ = ["FIGURES", "entry_sentences", "report_markdown", "write_report"]
 
 FIGURES = (
     "reward.png", "cost.png", "cost_wall.png", "selection.png", "dynamics.png", "visitation.png",
-    "models.png",
+    "models.png", "models_reward.png",
 )  # fmt: skip
 _LISTED = 20  # entries of a list shown in the report (metrics.json has them all)
 
@@ -468,6 +468,12 @@ def write_report(result: GapResult, out_dir: Path) -> dict[str, Path]:
             figure(f"{key}.png", _curve_figure, result, key, performance[key]["quantity"])
     if result.metrics["prediction"].get("recorded"):
         figure("models.png", models_figure, result.metrics["prediction"])
+    if result.metrics["heldout"].get("recorded"):
+        real_curve = result.bands["reward"]["real_mean"]
+        figure(
+            "models_reward.png", heldout_figure, result.metrics["heldout"], result.bands,
+            real_curve,
+        )  # fmt: skip
     if result.metrics["selection"].get("recorded"):
         figure("selection.png", _selection_figure, result)
     if result.dynamics is not None:

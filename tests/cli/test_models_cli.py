@@ -4,6 +4,7 @@ stand-in exploration: what is written, what is run, and what is refused."""
 from __future__ import annotations
 
 import json
+import tomllib
 from pathlib import Path
 from typing import NamedTuple
 
@@ -131,3 +132,46 @@ def test_bad_model_input_is_one_line_and_nothing_is_overwritten(
     err = capsys.readouterr().err
     assert "was made with another table than" in err and err.count("\n") == 1
     assert not rep.exists()
+
+
+def test_the_gap_report_scores_the_models_and_folds_the_trials_honestly(
+    explored: Explored, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    table = tmp_path / "t"
+    assert _transitions(explored, table, "--model", "entry") == 0
+    bags = tmp_path / "bags"
+    argv = ["synth", "trials", "--map", str(table / "states.parquet"), "--agent", "MC-EC",
+            "--trials", "4", "--steps", "150", "--seed", "1", "--cost", "ops",
+            "-o", str(bags)]  # fmt: skip
+    assert main(argv) == 0
+    trials = tmp_path / "trials"
+    goal = tomllib.loads((bags / "task.toml").read_text())["reward"]["state"]  # short trials
+    assert main(["trials", *map(str, sorted(bags.glob("trial_*.bag"))), "--map",
+                 str(table / "states.parquet"), "--agent", "MC-EC", "--reward-state", str(goal),
+                 "-o", str(trials)]) == 0  # fmt: skip
+    rep = tmp_path / "rep"
+    assert main(["replicate", str(table), "--task", str(bags / "task.toml"), "--agents", "MC-EC",
+                 "--runs", "6", "--cost", "ops", "--no-figures", "-o", str(rep)]) == 0  # fmt: skip
+    report = tmp_path / "report"
+    capsys.readouterr()
+    assert main(["gap", "--trials", str(trials), "--sim", str(rep), "--table", str(table),
+                 "-o", str(report), "--resamples", "199", "--folds", "2",
+                 "--fold-runs", "4"]) == 0  # fmt: skip
+    printed = capsys.readouterr().err
+    assert "(entry model)" in printed and "held out (2-fold over the trials" in printed
+    metrics = json.loads((report / "metrics.json").read_text())
+    assert metrics["prediction"]["sim_model"] == "entry"
+    assert metrics["prediction"]["evaluation"].startswith("held-out recordings: 4 of them")
+    heldout = metrics["heldout"]
+    assert [m["model"] for m in heldout["models"]] == ["entry", "first"]
+    for m in heldout["models"]:
+        held = sorted(r for f in m["folds"] for r in f["held_out_trials"])
+        assert held == [0, 1, 2, 3]  # every trial held out once
+        assert "curves" not in m
+    # the cost is compared in counted backups: both sides counted them
+    assert metrics["performance"]["cost"]["quantity"].endswith("(Bellman backups)")
+    assert metrics["performance"]["cost_wall"]["recorded"] is False
+    text = (report / "report.md").read_text()
+    assert "## How well the simulator predicts the trials" in text
+    assert "## Trials folded into the simulator, judged on held-out trials" in text
+    assert (report / "models.png").exists() and (report / "models_reward.png").exists()

@@ -266,3 +266,17 @@ def test_samples_to_resolve_a_divergence() -> None:
     # a quarter of the divergence needs 16 times the tries: n = 1 / (2 pi 0.0625^2) = 40.7
     assert samples_to_resolve(np.array([8, 0]), np.array([0, 8]), 0.125) == 41
     assert samples_to_resolve(np.array([5, 0]), np.array([7, 0]), 0.0) == 0
+
+
+def test_reward_ratio_is_the_ratio_of_means_with_an_interval_around_it() -> None:
+    from pipeline.gap.predict import reward_ratio
+
+    real = np.array([2.0, 4.0, 3.0, 5.0, 1.0])
+    sim = np.array([1.0, 3.0, 2.0, 2.0])
+    ratio = reward_ratio(real, sim)
+    assert ratio["estimate"] == pytest.approx(3.0 / 2.0)
+    assert ratio["low"] < 1.5 < ratio["high"]
+    assert reward_ratio(real, np.zeros(4)) == {"estimate": None, "low": None, "high": None}
+    # one repeated value on each side: no spread for BCa, the percentile interval is a point
+    flat = reward_ratio(np.full(5, 2.0), np.full(4, 4.0))
+    assert flat["estimate"] == flat["low"] == flat["high"] == pytest.approx(0.5)
