@@ -64,7 +64,7 @@ def gap_command(
             help="k of the k-fold over the trials that judges folding them into the simulator "
             "(each fold's simulator fitted on the other folds' trials; 0: skip).",
         ),
-    ] = 2,
+    ] = 4,
     fold_runs: Annotated[
         int | None,
         typer.Option("--fold-runs", help="Simulated runs per fold (default: the replication's)."),

@@ -54,7 +54,7 @@ class GapOptions:
     seed: int = 0
     top: int = 20  #: pairs listed in the report
     #: k of the k-fold over the trials that judges folding them into the simulator (0: none)
-    folds: int = 2
+    folds: int = 4
     fold_runs: int | None = None  #: simulated runs per fold (default: the replication's)
 
 
