@@ -391,8 +391,12 @@ def compute_gap(inputs: GapInputs, options: GapOptions | None = None) -> GapResu
         "selection": selection,
         "dynamics": dynamics_metrics,
     }
+    trial_cost = "wall" if real.recorded("cost_ns") > 0 else "ops"
+    cost_modes = {"trials": trial_cost, "sim": inputs.sim_parameters.get("cost")}
     metrics: dict[str, Any] = {
         "agent": inputs.agent,
+        # the MC's criterion reads the cost: under different modes the two sides differ in it
+        "cost_modes": cost_modes,
         "real_runs": real.n_runs,
         "sim_runs": sim.n_runs,
         "steps_compared": steps,

@@ -209,6 +209,13 @@ def report_markdown(result: GapResult) -> str:
         "Headline:",
         "",
     ]
+    modes = m.get("cost_modes") or {}
+    if modes.get("sim") and modes["trials"] != modes["sim"]:
+        lines.append(
+            f"- **the two sides ran different cost models**: the trials {modes['trials']}, the "
+            f"simulation {modes['sim']}; a criterion that reads the cost (MC-EC's) chose under "
+            "different costs: run both with `--cost ops`;"
+        )
     for gone in m["not_compared"]:
         lines.append(f"- **not compared: {gone['section']}** — {gone['reason']};")
     lines += [

@@ -70,8 +70,9 @@ def test_synth_trials_records_bags_with_the_decision_topics(
     experts = [m.data for m in topics["/decision/expert"]]  # type: ignore[attr-defined]
     assert len(experts) == 30
     assert set(experts) <= {"MF", "MB"}
-    # the ops cost model measures no time: no inference topic
+    # the ops cost model measures no time: no inference topic; the backups are counted
     assert "/decision/inference_ns" not in topics
+    assert len(topics["/decision/inference_ops"]) == 30
     assert {"/odom", "/tf", "/mobile_base/events/bumper", "/decision/state"} <= set(topics)
     # same seed: the same bag, byte for byte
     again = tmp_path / "again"
@@ -167,6 +168,7 @@ def test_synth_trials_read_back_through_metanav_trials(tmp_path: Path, stand_in_
     assert len(frame) == 60
     assert frame["winner"].tolist() == [m.data for m in topics["/decision/expert"]]  # type: ignore[attr-defined]
     assert frame["cost_ns"].tolist() == [m.data for m in topics["/decision/inference_ns"]]  # type: ignore[attr-defined]
+    assert frame["cost_ops"].tolist() == [m.data for m in topics["/decision/inference_ops"]]  # type: ignore[attr-defined]
     assert frame["reward"].sum() == record["trials"][0]["reward"] > 0
     states = [m.data for m in topics["/decision/state"]]  # type: ignore[attr-defined]
     assert frame["next_state"].tolist() == states
