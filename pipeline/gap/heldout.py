@@ -16,6 +16,7 @@ Runs are ``runs`` per fold (default the replication's own count).
 
 from __future__ import annotations
 
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -27,11 +28,11 @@ from metanav.core.table import TransitionTable
 from pipeline.gap.entry import STEPS_FILE
 from pipeline.gap.inputs import GapInputs
 from pipeline.gap.predict import BLOCKS, reward_ratio
+from pipeline.transitions.choose import exploration_chains
 from pipeline.transitions.models import (
     CONTEXTS,
     Chains,
     Context,
-    chains_from_steps,
     chains_from_trials,
     fit,
     latent_counts,
@@ -70,12 +71,7 @@ def heldout_folds(
     task = load_task(params["task"])
     steps = min(int(task.steps), int(inputs.trials.groupby("run")["step"].max().min()) + 1)
     table = inputs.table
-    exploration = chains_from_steps(
-        pd.read_parquet(
-            table_dir / STEPS_FILE, columns=["t_start", "state", "action", "next_state", "bag"]
-        ),
-        BLOCKS,
-    )
+    exploration, partition = exploration_chains(table_dir, BLOCKS)
     kind = str(params.get("model", "first"))
     settings = params.get("model_settings") or {}
     models = [(kind, int(settings.get("kappa", 0)), int(settings.get("beta", 0)))]
@@ -92,6 +88,8 @@ def heldout_folds(
         """Rewards (runs, steps) of ``per_run`` runs in the model of ``chains`` (seeds apart
         by ``key``)."""
         fitted = fit(chains, name, table.n_states, table.n_actions, kappa=kappa, beta=beta)
+        if partition is not None:  # fine: a reset leaves the robot in its centre's cell
+            fitted = replace(fitted, centre_cell=partition.centre_cell)
         folded = TransitionTable(fitted.n1, table.reset_rows)
         latent = None
         if name != "first":

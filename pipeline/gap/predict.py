@@ -27,7 +27,8 @@ from scipy import stats
 from pipeline.errors import ModelsError
 from pipeline.gap.entry import STEPS_FILE
 from pipeline.gap.inputs import GapInputs
-from pipeline.transitions.models import chains_from_steps, chains_from_trials, score_models
+from pipeline.transitions.choose import exploration_chains
+from pipeline.transitions.models import chains_from_trials, score_models
 
 __all__ = ["BLOCKS", "prediction_metrics", "reward_ratio"]
 
@@ -83,16 +84,15 @@ def prediction_metrics(inputs: GapInputs, seed: int = 0) -> dict[str, Any]:
         return {**base, "recorded": False, "note": note}
     if inputs.trials["action"].isna().all():
         return {**base, "recorded": False, "note": "the trials record no action"}
-    steps = pd.read_parquet(steps_path, columns=["t_start", "state", "action", "next_state", "bag"])
+    steps = pd.read_parquet(steps_path, columns=["state"])
     table = inputs.table
     if len(steps) < 2 * BLOCKS or int(steps["state"].max()) >= table.n_states:
         note = f"the exploration's {STEPS_FILE} is too short or not of the table's map"
         return {**base, "recorded": False, "note": note}
     held_out = chains_from_trials(inputs.trials)
     try:
-        scores = score_models(
-            chains_from_steps(steps, BLOCKS), held_out, table.n_states, table.n_actions, seed=seed
-        )
+        exploration, _ = exploration_chains(table_dir, BLOCKS)
+        scores = score_models(exploration, held_out, table.n_states, table.n_actions, seed=seed)
     except ModelsError as err:
         return {**base, "recorded": False, "note": str(err)}
     return {**base, "recorded": True, **scores.as_dict()}

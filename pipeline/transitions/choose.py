@@ -13,7 +13,7 @@ choice removes an earlier run's model, so a replication of the folder runs the t
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -22,10 +22,13 @@ import pandas as pd
 
 from metanav.core.atomic import write_json_atomic
 from metanav.core.model import MODEL_FILE, LatentModel
+from metanav.core.poses import POSES_FILE, read_poses
 from metanav.core.provenance import InputFile, Provenance, json_safe
+from metanav.core.states import STATES_FILE, read_states
 from metanav.core.table import TABLE_FILE, TransitionTable
 from metanav.core.traces import read_traces_provenance, traces_dataset, traces_files
 from pipeline.errors import ModelOptionError, ModelsError
+from pipeline.transitions.finer import Partition, partition_steps
 from pipeline.transitions.fold import _check_map
 from pipeline.transitions.models import (
     CONTEXTS,
@@ -46,6 +49,7 @@ __all__ = [
     "ModelOptions",
     "ModelResult",
     "build_model",
+    "exploration_chains",
     "read_trial_steps",
     "score_folder",
 ]
@@ -116,6 +120,24 @@ def score_lines(scores: Scores) -> list[str]:
     return lines
 
 
+def _partition(table_dir: Path, steps: pd.DataFrame) -> Partition | None:
+    """The cells of the exploration's steps (the ``fine`` model), where its poses are beside
+    the table; None without them (``fine`` is then not a candidate)."""
+    poses, states = table_dir / POSES_FILE, table_dir / STATES_FILE
+    if not (poses.exists() and states.exists()):
+        return None
+    return partition_steps(steps, read_poses(poses), read_states(states).centres)
+
+
+def exploration_chains(table_dir: Path, blocks: int) -> tuple[Chains, Partition | None]:
+    """The exploration's steps beside a table as chains in ``blocks`` stretches, with their
+    cells where the poses are there too."""
+    frame = _exploration(Path(table_dir))
+    partition = _partition(Path(table_dir), frame)
+    cells = None if partition is None else partition.cell
+    return chains_from_steps(frame, blocks, cells), partition
+
+
 def _exploration(table_dir: Path) -> pd.DataFrame:
     path = table_dir / STEPS_FILE
     if not path.exists():
@@ -180,7 +202,10 @@ def score_folder(
     if int(steps["state"].max()) >= table.n_states:
         msg = f"{str(table_dir / STEPS_FILE)!r} is not of the table's map ({table.n_states} states)"
         raise ModelsError(msg)
-    exploration = chains_from_steps(steps, options.blocks)
+    partition = _partition(table_dir, steps)
+    exploration = chains_from_steps(
+        steps, options.blocks, None if partition is None else partition.cell
+    )
     extra = _folded(table_dir, table, folded)
     if trials is None:
         scores = score_models(
@@ -215,11 +240,16 @@ def build_model(table_dir: Path, options: ModelOptions, folded: Sequence[Path] =
     if kind == "first":
         stale.unlink(missing_ok=True)
         return ModelResult(scores, kind, None)
-    steps = chains_from_steps(_exploration(table_dir), options.blocks)
+    steps, partition = exploration_chains(table_dir, options.blocks)
     extra = _folded(table_dir, table, folded)
     if extra is not None:
         steps = steps.then(extra)
     fitted = fit(steps, kind, table.n_states, table.n_actions, kappa=chosen.kappa, beta=chosen.beta)
+    summary: dict[str, Any] = {"scores": scores.as_dict(), "chosen_by": options.model}
+    if kind == "fine":
+        assert partition is not None  # scored, so the poses were there
+        fitted = replace(fitted, centre_cell=partition.centre_cell)
+        summary["cell_centres"] = np.round(partition.centres, 4).tolist()
     if not np.array_equal(fitted.n1, table.counts):
         msg = (
             f"the table in {str(table_dir)!r} is not the count of its steps and folded trials "
@@ -240,6 +270,6 @@ def build_model(table_dir: Path, options: ModelOptions, folded: Sequence[Path] =
             *(InputFile.of(Path(p)) for p in folded),
         ],
         parameters=parameters,
-        summary={"scores": scores.as_dict(), "chosen_by": options.model},
+        summary=summary,
     )
     return ModelResult(scores, kind, model.write(table_dir, provenance))

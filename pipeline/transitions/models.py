@@ -41,7 +41,7 @@ issue 20 and docs/learned-simulator.md.
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from typing import Any, Literal
 
@@ -71,9 +71,13 @@ __all__ = [
     "select_model",
 ]
 
-Context = Literal["first", "smoothed", "prev-action", "entry", "prev-state"]
+Context = Literal["first", "smoothed", "prev-action", "entry", "prev-state", "fine"]
 #: The candidate models, simplest first (first order is the reference).
-CONTEXTS: tuple[Context, ...] = ("first", "smoothed", "prev-action", "entry", "prev-state")
+CONTEXTS: tuple[Context, ...] = (
+    "first", "smoothed", "prev-action", "entry", "prev-state", "fine",
+)  # fmt: skip
+#: The models whose context is read off the state sequence (``fine`` needs the poses).
+HISTORY: tuple[Context, ...] = CONTEXTS[:5]
 #: The back-off strengths to first order tried for each context model (integers: the
 #: simulator's weights stay counts).
 KAPPAS: tuple[int, ...] = (0, 1, 2, 4, 8, 16, 32, 64)
@@ -83,6 +87,8 @@ BETAS: tuple[int, ...] = (0, 1, 2, 4, 8)
 FLOOR = 1e-4
 #: "no context": a step with no history follows the first-order row.
 NONE = -1
+#: Cells per state of the finer partition (``fine``: 3x the map's states).
+CELLS = 3
 
 
 @dataclass(frozen=True)
@@ -92,6 +98,8 @@ class Chains:
     ``fresh[i]`` marks a step whose previous step is not its history (a recording's first, the
     step after a reset, a gap in the chain: the previous next state is not this state).
     ``block[i]`` is the resampling block the step belongs to (a stretch of time or a trial).
+    ``cell[i]``: where in its state the step started, the cell of the finer partition
+    (:mod:`pipeline.transitions.finer`), :data:`NONE` where the poses are not known.
     """
 
     state: NDArray[np.int64]
@@ -99,6 +107,11 @@ class Chains:
     next_state: NDArray[np.int64]
     fresh: NDArray[np.bool_]
     block: NDArray[np.int64]
+    cell: NDArray[np.int64] | None = None
+
+    @property
+    def cells(self) -> NDArray[np.int64]:
+        return self.cell if self.cell is not None else np.full(len(self), NONE, dtype=np.int64)
 
     def __len__(self) -> int:
         return len(self.state)
@@ -114,12 +127,15 @@ class Chains:
             np.concatenate((self.next_state, other.next_state)),
             np.concatenate((self.fresh, fresh)),
             np.concatenate((self.block, other.block)),
+            None
+            if self.cell is None and other.cell is None
+            else np.concatenate((self.cells, other.cells)),
         )
 
     def take(self, keep: NDArray[np.bool_]) -> Chains:
         return Chains(
             self.state[keep], self.action[keep], self.next_state[keep], self.fresh[keep],
-            self.block[keep],
+            self.block[keep], None if self.cell is None else self.cell[keep],
         )  # fmt: skip
 
 
@@ -131,10 +147,14 @@ def _fresh_after(state: NDArray[np.int64], next_state: NDArray[np.int64], start:
     return fresh
 
 
-def chains_from_steps(steps: pd.DataFrame, blocks: int) -> Chains:
+def chains_from_steps(
+    steps: pd.DataFrame, blocks: int, cell: NDArray[np.int64] | None = None
+) -> Chains:
     """The exploration's steps (``steps.parquet``) in time order, cut into ``blocks`` stretches
-    of equal step counts (the resampling and fold unit)."""
-    steps = steps.sort_values("t_start", kind="stable")
+    of equal step counts (the resampling and fold unit). ``cell``: each step's cell of the
+    finer partition, in the order of ``steps``."""
+    order = np.argsort(steps["t_start"].to_numpy(), kind="stable")
+    steps = steps.iloc[order]
     state = steps["state"].to_numpy(np.int64)
     action = steps["action"].to_numpy(np.int64)
     next_state = steps["next_state"].to_numpy(np.int64)
@@ -149,7 +169,8 @@ def chains_from_steps(steps: pd.DataFrame, blocks: int) -> Chains:
         )
         raise ModelOptionError("blocks", msg)
     block = (np.arange(len(state)) * blocks) // len(state)
-    return Chains(state, action, next_state, fresh, block.astype(np.int64))
+    cells = None if cell is None else np.asarray(cell, dtype=np.int64)[order]
+    return Chains(state, action, next_state, fresh, block.astype(np.int64), cells)
 
 
 def chains_from_trials(trials: pd.DataFrame) -> Chains:
@@ -181,6 +202,8 @@ def contexts(chains: Chains, kind: Context) -> NDArray[np.int64]:
     c = np.full(n, NONE, dtype=np.int64)
     if kind in ("first", "smoothed") or n == 0:
         return c
+    if kind == "fine":
+        return chains.cells.copy()
     prev = np.arange(n) - 1
     linked = ~chains.fresh
     if kind == "prev-state":
@@ -204,7 +227,7 @@ def contexts(chains: Chains, kind: Context) -> NDArray[np.int64]:
 
 def _alphabet(kind: Context, n_states: int, n_actions: int) -> int:
     sizes = {"prev-action": n_actions, "entry": n_states, "prev-state": n_states}
-    return sizes.get(kind, 1)
+    return sizes.get(kind, CELLS if kind == "fine" else 1)
 
 
 @dataclass(frozen=True)
@@ -216,6 +239,10 @@ class Fit:
     beta: int
     n1: NDArray[np.int64]
     n2: NDArray[np.int64] | None
+    #: ``fine``: where each (s, a, s') landed, n[s, a, s', cell of the next step's start]
+    landing: NDArray[np.int64] | None = None
+    #: ``fine``: the cell of each state's centre (where a reset puts the robot)
+    centre_cell: NDArray[np.int64] | None = None
 
     @property
     def n_states(self) -> int:
@@ -239,7 +266,14 @@ def fit(
     has = c != NONE
     n2 = np.zeros((_alphabet(kind, n_states, n_actions), n_states, n_actions, n_states), np.int64)
     np.add.at(n2, (c[has], chains.state[has], chains.action[has], chains.next_state[has]), 1)
-    return Fit(kind, int(kappa), int(beta), n1, n2)
+    if kind != "fine":
+        return Fit(kind, int(kappa), int(beta), n1, n2)
+    landing = np.zeros((n_states, n_actions, n_states, CELLS), dtype=np.int64)
+    nxt = np.arange(1, len(chains))
+    known = ~chains.fresh[1:] & (c[1:] != NONE)
+    i = nxt[known] - 1
+    np.add.at(landing, (chains.state[i], chains.action[i], chains.next_state[i], c[i + 1]), 1)
+    return Fit(kind, int(kappa), int(beta), n1, n2, landing)
 
 
 def _first_order(
@@ -338,7 +372,9 @@ class Scores:
             "best": self.best,
             "chosen": self.chosen,
             "rule": "the simplest model (fewest hidden states) whose score lies inside the 95 % "
-            "interval of the best's; kappa per model: the best on the same folds",
+            "interval of the best's, among the models of the state history (fine, which needs "
+            "the poses, is scored but kept only by name); kappa and beta per model: the best on "
+            "the same folds",
             "gain_over_first": {
                 k: {"nats_per_step": g[0], "ci95": [g[1], g[2]]} for k, g in self.gains.items()
             },
@@ -379,6 +415,8 @@ def _block_sums(ll: NDArray[np.float64], block: NDArray[np.int64], n_blocks: int
 
 def hidden_states(model: Fit) -> int:
     """How many hidden states the simulator of ``model`` has (see :func:`latent_counts`)."""
+    if model.kind == "fine":  # each state itself (a reset's) and its cells
+        return int(model.n1.shape[0] * (CELLS + 1))
     return int(latent_counts(model)[0].shape[0])
 
 
@@ -405,6 +443,8 @@ def score_models(
     if len(held_out) == 0:
         msg = "no held-out step to score: the recordings hold no completed action"
         raise ModelsError(msg)
+    if held_out.cell is None or (train is not None and train.cell is None):
+        kinds = [k for k in kinds if k != "fine"]  # no poses: no cell to condition on
     n_blocks = int(held_out.block.max()) + 1
     if train is None:
         if not 2 <= folds <= n_blocks:
@@ -488,7 +528,9 @@ def score_models(
                 low, high = _ratio_ci([sums[name], sums["first"]], counts, seed)
                 gain = float(results[name][2].mean() - results["first"][2].mean())
                 gains[name] = (gain, low, high)
-    best_kind, chosen = select_model(candidates)
+    # fine is scored beside the others, but kept only when asked for by name: the trials carry
+    # no poses, so it can be neither scored on held-out trials nor folded with them
+    best_kind, chosen = select_model([c for c in candidates if c.kind in HISTORY])
     return Scores(evaluation, tuple(candidates), best_kind, chosen, gains)
 
 
@@ -538,17 +580,12 @@ def latent_counts(
     An untried pair has no row: the world leaves the robot where it is. First order gives back
     the table itself (H = S).
     """
+    if model.kind == "fine":
+        return _fine_counts(model)
     n1 = model.n1
     n_states, n_actions = model.n_states, model.n_actions
-    beta, kappa = model.beta, model.kappa
-    pooled = n1.sum(axis=1)  # m(s, s')
-    from_s = pooled.sum(axis=1)  # M(s)
     totals = n1.sum(axis=2)  # N(s, a)
-
-    def first_row(s: int, a: int) -> NDArray[np.int64]:
-        if not beta:
-            return np.asarray(n1[s, a], dtype=np.int64)
-        return np.asarray(n1[s, a] * from_s[s] + beta * pooled[s], dtype=np.int64)
+    first_row, context_row = _rows(model)
 
     index: dict[tuple[int, int], int] = {(NONE, s): s for s in range(n_states)}
     keys: list[tuple[int, int]] = [(NONE, s) for s in range(n_states)]
@@ -560,15 +597,7 @@ def latent_counts(
             pair_total = int(totals[s, a])
             if pair_total == 0:
                 continue  # untried: the world leaves the robot where it is
-            base = first_row(s, a)
-            if c == NONE or model.n2 is None:
-                weights = base
-            else:
-                seen = model.n2[c, s, a]
-                scale = (pair_total + beta) * from_s[s] if beta else pair_total
-                weights = np.asarray(seen * scale + kappa * base, dtype=np.int64)
-                if weights.sum() == 0:  # kappa 0 and a context never seen here: first order
-                    weights = base
+            weights = first_row(s, a) if c == NONE else context_row(c, s, a)
             for s2 in np.flatnonzero(weights):
                 nxt = _next_context(model.kind, c, s, a, int(s2))
                 key = (nxt, int(s2))
@@ -585,3 +614,91 @@ def latent_counts(
     observe = np.asarray([s for _, s in keys], dtype=np.int64)
     context = np.asarray([c for c, _ in keys], dtype=np.int64)
     return counts, observe, context
+
+
+RowOf = Callable[[int, int], NDArray[np.int64]]
+
+
+def _rows(model: Fit) -> tuple[RowOf, Callable[[int, int, int], NDArray[np.int64]]]:
+    """The integer rows of :func:`latent_counts`: first order's, and a context's."""
+    n1 = model.n1
+    beta, kappa = model.beta, model.kappa
+    pooled = n1.sum(axis=1)  # m(s, s')
+    from_s = pooled.sum(axis=1)  # M(s)
+    totals = n1.sum(axis=2)  # N(s, a)
+
+    def first_row(s: int, a: int) -> NDArray[np.int64]:
+        if not beta:
+            return np.asarray(n1[s, a], dtype=np.int64)
+        return np.asarray(n1[s, a] * from_s[s] + beta * pooled[s], dtype=np.int64)
+
+    def context_row(c: int, s: int, a: int) -> NDArray[np.int64]:
+        base = first_row(s, a)
+        if model.n2 is None:
+            return base
+        seen = model.n2[c, s, a]
+        scale = (totals[s, a] + beta) * from_s[s] if beta else totals[s, a]
+        weights = np.asarray(seen * scale + kappa * base, dtype=np.int64)
+        return base if weights.sum() == 0 else weights  # kappa 0, a context never seen here
+
+    return first_row, context_row
+
+
+#: The resolution of a landing cell's share in ``fine``'s integer rows (1 / 2**16).
+LANDING_SCALE = 1 << 16
+
+
+def _landing_shares(counts: NDArray[np.int64], fallback: int) -> NDArray[np.int64]:
+    """Shares of :data:`LANDING_SCALE` in proportion to ``counts`` (largest remainders, so they
+    add up exactly); all to ``fallback`` where there is no count."""
+    total = int(counts.sum())
+    shares = np.zeros(len(counts), dtype=np.int64)
+    if total == 0:
+        shares[fallback] = LANDING_SCALE
+        return shares
+    exact = counts * LANDING_SCALE / total
+    shares[:] = np.floor(exact)
+    short = LANDING_SCALE - int(shares.sum())
+    shares[np.argsort(-(exact - shares), kind="stable")[:short]] += 1
+    return shares
+
+
+def _fine_counts(
+    model: Fit,
+) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.int64]]:
+    """:func:`latent_counts` of ``fine``: the hidden state is (cell, state), where the cell is
+    where in the state the robot stands (:mod:`pipeline.transitions.finer`).
+
+    Hidden states 0..S-1 are the states as a reset leaves the robot (at the centre: the row of
+    the centre's cell); S + s * CELLS + k is cell k of state s. From (k, s) under a: the next
+    state s' with the back-off mixture of ``k`` (as any context), and the cell it lands in with
+    the landings seen for (s, a, s') (those of s' from anywhere where (s, a, s') has none, the
+    centre's cell where s' has none), each a share of :data:`LANDING_SCALE`: so the next
+    state's probability is exact and the landing's to 1 / 65 536.
+    """
+    n1 = model.n1
+    n_states, n_actions = model.n_states, model.n_actions
+    assert model.landing is not None
+    landing = model.landing
+    centre = (
+        model.centre_cell if model.centre_cell is not None else np.zeros(n_states, dtype=np.int64)
+    )
+    anywhere = landing.sum(axis=(0, 1))  # (S', CELLS)
+    _, context_row = _rows(model)
+    totals = n1.sum(axis=2)
+    n_hidden = n_states * (CELLS + 1)
+    counts = np.zeros((n_hidden, n_actions, n_hidden), dtype=np.int64)
+    for h in range(n_hidden):
+        s, cell = (h, int(centre[h])) if h < n_states else divmod(h - n_states, CELLS)
+        for a in range(n_actions):
+            if totals[s, a] == 0:
+                continue  # untried: the world leaves the robot where it is
+            weights = context_row(cell, s, a)
+            for s2 in np.flatnonzero(weights):
+                seen = landing[s, a, s2]
+                shares = _landing_shares(seen if seen.sum() else anywhere[s2], int(centre[s2]))
+                to = n_states + s2 * CELLS + np.arange(CELLS)
+                counts[h, a, to] += weights[s2] * shares
+    observe = np.concatenate((np.arange(n_states), np.repeat(np.arange(n_states), CELLS)))
+    context = np.concatenate((np.full(n_states, NONE), np.tile(np.arange(CELLS), n_states)))
+    return counts, observe.astype(np.int64), context.astype(np.int64)

@@ -47,7 +47,7 @@ def test_auto_scores_every_candidate_and_keeps_one(
     assert "held-out log-likelihood of the next state (k-fold over time: 5 folds" in printed
     scores = json.loads((out / "scores.json").read_text())
     names = [c["model"] for c in scores["candidates"]]
-    assert names == ["first", "smoothed", "prev-action", "entry", "prev-state"]
+    assert names == ["first", "smoothed", "prev-action", "entry", "prev-state", "fine"]
     best = max(scores["candidates"], key=lambda c: c["nats_per_step"])
     kept = next(c for c in scores["candidates"] if c["model"] == scores["kept"])
     assert kept["nats_per_step"] >= best["ci95"][0]  # within the best's interval
@@ -101,7 +101,7 @@ def test_score_prints_and_writes_json(
     assert "best: " in printed and "kept by the rule: " in printed
     payload = json.loads((tmp_path / "s.json").read_text())
     assert payload["options"] == {"folds": 4, "blocks": 20, "seed": 0}
-    assert len(payload["candidates"]) == 5
+    assert len(payload["candidates"]) == 6
 
 
 def test_bad_model_input_is_one_line_and_nothing_is_overwritten(

@@ -165,3 +165,29 @@ def test_a_newer_model_version_and_a_missing_model_are_refused(tmp_path: Path) -
         read_model(path)
     with pytest.raises(ModelError, match=r"no model at .*metanav transitions --model auto"):
         read_model(tmp_path / "elsewhere" / MODEL_FILE)
+
+
+def test_the_engine_runs_the_fine_model_as_the_reference_loop_does(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    from dataclasses import replace
+
+    table, _ = _random_model(5)
+    rng = np.random.default_rng(5)
+    n = 3000
+    states = rng.integers(0, 8, n + 1)
+    chains = Chains(states[:-1], rng.integers(0, 4, n), states[1:], np.zeros(n, dtype=np.bool_),
+                    np.zeros(n, dtype=np.int64), rng.integers(0, 3, n))  # fmt: skip
+    fitted = replace(fit(chains, "fine", 8, 4, kappa=2, beta=1), centre_cell=np.zeros(8, np.int64))
+    counts, observe, context = latent_counts(fitted)
+    model = LatentModel("fine", TransitionTable(counts), observe, context, 8, 2, 1)
+    table = TransitionTable(fitted.n1)
+    task = Task(steps=300, initial_states=(0,), reward_state=6, reward_value=1.0)
+    runs = {}
+    for engine in ("compiled", "python"):
+        monkeypatch.setenv(ENGINE_ENV, engine)
+        runs[engine] = run_agent(
+            table, task, "MC-EC", cost="ops", seed=np.random.SeedSequence(4), model=model
+        )
+    for column in ("state", "action", "next_state", "reward", "cost_ops"):
+        np.testing.assert_array_equal(runs["compiled"][column], runs["python"][column])

@@ -195,3 +195,53 @@ def test_held_out_scoring_fits_on_the_training_chain() -> None:
 def test_too_many_folds_are_refused() -> None:
     with pytest.raises(ModelOptionError, match=r"folds=30 must lie in 2\.\.20"):
         score_models(None, _markov_chain(1, 400, seed=4), 6, 2, folds=30)
+
+
+def _fine_chain() -> Chains:
+    """A corridor 0 - 1 - 2 walked back and forth under one action; each step's cell says where
+    in its state it started: entering 1 from 0 the robot stands in cell 0, from 2 in cell 2."""
+    states = [0, 1, 2, 1, 0, 1, 2, 1, 0, 1, 2]
+    s = np.asarray(states[:-1])
+    cell = np.asarray([1, 0, 1, 2, 1, 0, 1, 2, 1, 0])
+    fresh = np.zeros(len(s), dtype=np.bool_)
+    fresh[0] = True
+    return Chains(s, np.zeros(len(s), dtype=np.int64), np.asarray(states[1:]), fresh,
+                  np.zeros(len(s), dtype=np.int64), cell)  # fmt: skip
+
+
+def test_the_fine_model_conditions_on_the_cell_and_its_table_agrees() -> None:
+    from dataclasses import replace
+
+    from pipeline.transitions.models import CELLS, LANDING_SCALE
+
+    chain = _fine_chain()
+    model = replace(fit(chain, "fine", 3, 1, kappa=1), centre_cell=np.array([1, 1, 1]))
+    # from 1: n(1, 0, .) = [2, 0, 3]; from its cell 0 (came from 0): to 2 three times, never
+    # to 0: (3 + 1 * 3/5) / (3 + 1) = 9/10
+    probe = Chains(np.array([1]), np.array([0]), np.array([2]), np.array([True]),
+                   np.zeros(1, dtype=np.int64), np.array([0]))  # fmt: skip
+    ll, _ = log_likelihood(model, probe)
+    assert ll[0] == pytest.approx(math.log((1 - FLOOR) * 9 / 10 + FLOOR / 3))
+    counts, observe, _ = latent_counts(model)
+    assert len(observe) == 3 * (CELLS + 1) and observe[:3].tolist() == [0, 1, 2]
+    hidden = 3 + 1 * CELLS + 0  # state 1, cell 0
+    row = counts[hidden, 0]
+    assert row[observe == 2].sum() / row.sum() == pytest.approx(9 / 10, abs=1e-12)
+    # it lands in 2's cell 1 (every landing seen there), with all of the share
+    to_two = row[3 + 2 * CELLS : 3 + 3 * CELLS]
+    assert to_two.tolist() == [0, to_two.sum(), 0] and to_two.sum() % LANDING_SCALE == 0
+    # a reset's hidden state 1 has the row of 1's centre cell (1): never entered, first order
+    np.testing.assert_array_equal(counts[1, 0], counts[3 + 1 * CELLS + 1, 0])
+
+
+def test_fine_is_scored_only_where_the_cells_are_known() -> None:
+    chain = _markov_chain(1, 2000, seed=5)
+    scores = score_models(None, chain, 6, 2, folds=4)
+    assert "fine" not in [c.kind for c in scores.candidates]
+    cells = np.random.default_rng(0).integers(0, 3, len(chain))
+    with_cells = Chains(
+        chain.state, chain.action, chain.next_state, chain.fresh, chain.block, cells
+    )
+    scores = score_models(None, with_cells, 6, 2, folds=4)
+    assert "fine" in [c.kind for c in scores.candidates]
+    assert scores.chosen != "fine"  # kept only by name
