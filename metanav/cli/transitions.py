@@ -82,7 +82,8 @@ _MODEL = typer.Option(
     help="The simulator's transition model: first (the paper's table P(s'|s,a), the default), "
     "auto (every candidate scored by held-out likelihood, the simplest within the best's 95 % "
     "interval kept), or a candidate: smoothed, prev-action, entry, prev-state (a hidden "
-    "context the agents do not see). Writes model.parquet and scores.json beside the table.",
+    "context the agents do not see), fine (a finer partition of the poses: scored, kept by "
+    "name only). Writes model.parquet and scores.json beside the table.",
 )
 _FOLDS = typer.Option(
     "--folds", help="k of the k-fold over the exploration (contiguous stretches of time)."
