@@ -9,7 +9,9 @@ richer hidden state h = (c, s), with c a *context* read off the recent history:
 - ``first``: no context; the paper's table, the default and the reference;
 - ``prev-action``: the previous action (the heading the robot came in with);
 - ``entry``: the state the robot entered s from (kept through bumps that stay in s);
-- ``prev-state``: the previous step's state, P(s'|s_prev, s, a), the issue's second order.
+- ``prev-state``: the previous step's state, P(s'|s_prev, s, a), the issue's second order;
+- ``fine``: the cell of the state the action started in, a finer partition of the poses
+  (:mod:`pipeline.transitions.finer`); its next context is drawn, not read off the history.
 
 Each context model backs off to first order with a Dirichlet prior of strength ``kappa`` centred
 on the first-order row (the interpolated form of Katz back-off, MacKay & Peto 1995)::
@@ -35,8 +37,9 @@ Selection (:func:`select_model`): each family's ``kappa`` is the best on the sam
 simplest family (fewest hidden states) whose score lies inside the best family's interval wins:
 parsimony, so that on a world that is first order by construction first order is chosen.
 
-Not here: a finer latent partition of the poses (the issue's option (c)); see the closing note of
-issue 20 and docs/learned-simulator.md.
+``fine`` needs the poses: it is a candidate only where the scored steps carry their cells, and
+the selection keeps it only by name (trial traces carry no poses, so it can be neither scored on
+held-out trials nor folded with them; docs/learned-simulator.md).
 """
 
 from __future__ import annotations
