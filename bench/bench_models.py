@@ -9,7 +9,9 @@ robot's own centres, as ``make gap`` does), in the same run:
 - a simulated step: 100 MC-EC runs of 1600 actions in the compiled engine, under ``ops``, on the
   first-order table and on each candidate model (the richest has the most hidden states),
   warm (the engine compiled and the worlds built by a first pass), the median of 5 passes.
-  Target: the richest model's step at most 1.5x a first-order step.
+  Target: the richest model's step at most 1.5x a first-order step. The same with MF only,
+  whose own cost does not depend on what the model makes it learn: there the world's share of
+  a step shows (MC-EC's MB plans more or fewer sweeps as the model changes what it learns).
 
 ``quick``: 2 hours of exploration, 1 pass each.
 """
@@ -38,14 +40,14 @@ def _metanav(*argv: str) -> float:
     return time.perf_counter() - started
 
 
-def _step_seconds(table: Any, task: Any, model: Any, runs: int) -> float:
+def _step_seconds(table: Any, task: Any, model: Any, runs: int, agent: str = "MC-EC") -> float:
     import numpy as np
 
     from sim.loop import run_agent
 
     started = time.perf_counter()
     for i in range(runs):
-        run_agent(table, task, "MC-EC", cost="ops", seed=np.random.SeedSequence(0, spawn_key=(i,)),
+        run_agent(table, task, agent, cost="ops", seed=np.random.SeedSequence(0, spawn_key=(i,)),
                   model=model)  # fmt: skip
     return (time.perf_counter() - started) / (runs * task.steps)
 
@@ -96,11 +98,14 @@ def run(quick: bool = False) -> dict[str, Any]:
         for model in models.values():  # warm: the engine compiled, each world built
             _step_seconds(table, task, model, 1)
         per_step: dict[str, list[float]] = {name: [] for name in models}
+        mf_step: dict[str, list[float]] = {name: [] for name in models}
         for _ in range(passes):
             for name, model in models.items():
                 per_step[name].append(_step_seconds(table, task, model, runs))
+                mf_step[name].append(_step_seconds(table, task, model, runs, "MF"))
     richest = max((k for k in sizes if k != "table"), key=lambda k: sizes[k])
     medians = {k: statistics.median(v) for k, v in per_step.items()}
+    mf_medians = {k: statistics.median(v) for k, v in mf_step.items()}
     figures = {
         "hours": hours,
         "steps": len(steps),
@@ -109,6 +114,10 @@ def run(quick: bool = False) -> dict[str, Any]:
         "transitions_ratio": statistics.median(auto) / statistics.median(first),
         "transitions_target": "auto <= 2x first",
         "step_ns": {k: round(v * 1e9, 1) for k, v in medians.items()},
+        # MF only: an agent whose own cost does not depend on what it learns, so the world's
+        # share of a step shows (MC-EC's MB plans more or less as the model makes it learn)
+        "mf_step_ns": {k: round(v * 1e9, 1) for k, v in mf_medians.items()},
+        "mf_step_ratio_richest": mf_medians[richest] / mf_medians["table"],
         "hidden_states": sizes,
         "richest": richest,
         "step_ratio_richest": medians[richest] / medians["table"],
@@ -122,7 +131,9 @@ def run(quick: bool = False) -> dict[str, Any]:
         f"(target <= 2: {'met' if figures['transitions_met'] else 'NOT met'})"
     )
     for name, ns in figures["step_ns"].items():
-        print(f"   step on {name} ({sizes[name]} hidden states): {ns:.0f} ns")
+        mf = figures["mf_step_ns"][name]
+        print(f"   step on {name} ({sizes[name]} hidden states): MC-EC {ns:.0f} ns, MF {mf:.0f} ns")
+    print(f"   MF only, richest / table: {figures['mf_step_ratio_richest']:.2f}")
     print(
         f"   richest ({richest}) / table: {figures['step_ratio_richest']:.2f} "
         f"(target <= 1.5: {'met' if figures['step_met'] else 'NOT met'})"

@@ -245,3 +245,8 @@ def test_fine_is_scored_only_where_the_cells_are_known() -> None:
     scores = score_models(None, with_cells, 6, 2, folds=4)
     assert "fine" in [c.kind for c in scores.candidates]
     assert scores.chosen != "fine"  # kept only by name
+
+
+def test_a_fold_with_too_few_steps_is_refused() -> None:
+    with pytest.raises(ModelOptionError, match=r"fold 0 holds 12 steps, fewer than 20"):
+        score_models(None, _markov_chain(1, 60, seed=6), 6, 2, folds=5)
