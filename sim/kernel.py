@@ -34,9 +34,14 @@ from numpy.typing import NDArray
 
 from agents.arbiters import _INV_SQRT_2PI, _SQRT2
 from agents.mb import compiled_sweeps
+from sim.engine_cache import restore_cache, use_keyed_cache
 from sim.native import monotonic_ns, ufunc_log
 
 __all__ = ["run_kernel"]
+
+# Every function below is cached in a folder keyed on all the sources compiled into the kernel
+# (sim.engine_cache), not on this file alone; the setting is restored at the end of the module.
+_numba_cache = use_keyed_cache()
 
 _sweeps = compiled_sweeps()  # MB's value iteration, called from the kernel
 
@@ -866,3 +871,6 @@ def _popcount(x: int) -> int:  # pragma: no cover
         x &= x - 1
         count += 1
     return int(count)
+
+
+restore_cache(_numba_cache)  # the decorators above have chosen their cache folder
