@@ -49,7 +49,8 @@ replicate: $(STAMP)  ## the paper's protocol on the table of `make transitions` 
 
 # The whole loop on the robot stand-in. The 1-hour sample in data/ never reaches the goal region, so
 # this records the paper's 13 hours first (lz4, about 120 MB, a minute); about 8 minutes in all,
-# most of it the TRIALS closed-loop trials (about 7 s each).
+# most of it the TRIALS closed-loop trials (about 7 s each; lz4 bags, about 1 GB in all).
+# AGENT=MB (or MF, ...) runs the same loop for another agent (docs/learned-simulator.md).
 # The map is the robot's own (explore.truth/centres.parquet): the robot decided on those states.
 # The simulator's model is chosen by held-out likelihood (--model auto); trials and replications
 # count the inference cost in backups (--cost ops), so both sides run the same agent on any machine.
@@ -58,7 +59,7 @@ AGENT  ?= MC-EC
 gap: $(STAMP)  ## stand-in exploration -> transitions + model -> replications -> stand-in trials -> reality-gap report
 	$(BIN)/metanav synth explore --hours 13 --seed 0 --compression lz4 --force -o $(GAP_OUT)/explore.bag
 	$(BIN)/metanav transitions $(GAP_OUT)/explore.bag --map $(GAP_OUT)/explore.truth/centres.parquet --model auto -o $(GAP_OUT)/transitions
-	$(BIN)/metanav synth trials --map $(GAP_OUT)/transitions/states.parquet --agent $(AGENT) --trials $(TRIALS) --steps 1600 --seed 1 --cost ops -o $(GAP_OUT)/trial_bags
+	$(BIN)/metanav synth trials --map $(GAP_OUT)/transitions/states.parquet --agent $(AGENT) --trials $(TRIALS) --steps 1600 --seed 1 --cost ops --compression lz4 -o $(GAP_OUT)/trial_bags
 	$(BIN)/metanav replicate $(GAP_OUT)/transitions --task $(GAP_OUT)/trial_bags/task.toml --agents $(AGENT) --runs 100 --seed 2 --cost ops -o $(GAP_OUT)/replicate
 	$(BIN)/metanav trials $(GAP_OUT)/trial_bags/trial_*.bag --map $(GAP_OUT)/transitions/states.parquet --agent $(AGENT) --seed 1 -o $(GAP_OUT)/trials
 	$(BIN)/metanav gap --trials $(GAP_OUT)/trials --sim $(GAP_OUT)/replicate --table $(GAP_OUT)/transitions -o $(GAP_OUT)/report
@@ -69,7 +70,7 @@ gap: $(STAMP)  ## stand-in exploration -> transitions + model -> replications ->
 # first: the world the null robot lives in); the report should find no gap, and its model
 # scores should keep first order (docs/reality-gap).
 gap-null: $(STAMP)  ## table-driven stand-in trials -> the same reading and report (after `make gap`)
-	$(BIN)/metanav synth trials --map $(GAP_OUT)/transitions/states.parquet --agent $(AGENT) --trials $(TRIALS) --steps 1600 --seed 1 --cost ops --dynamics table --table $(GAP_OUT)/transitions -o $(GAP_OUT)/table_bags
+	$(BIN)/metanav synth trials --map $(GAP_OUT)/transitions/states.parquet --agent $(AGENT) --trials $(TRIALS) --steps 1600 --seed 1 --cost ops --compression lz4 --dynamics table --table $(GAP_OUT)/transitions -o $(GAP_OUT)/table_bags
 	$(BIN)/metanav replicate $(GAP_OUT)/transitions --task $(GAP_OUT)/table_bags/task.toml --agents $(AGENT) --runs 100 --seed 2 --cost ops --model first -o $(GAP_OUT)/table_replicate
 	$(BIN)/metanav trials $(GAP_OUT)/table_bags/trial_*.bag --map $(GAP_OUT)/transitions/states.parquet --agent $(AGENT) --seed 1 -o $(GAP_OUT)/table_trials
 	$(BIN)/metanav gap --trials $(GAP_OUT)/table_trials --sim $(GAP_OUT)/table_replicate --table $(GAP_OUT)/transitions -o $(GAP_OUT)/table_report

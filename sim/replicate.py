@@ -663,10 +663,18 @@ def _world_model(model: str | Path, table_file: Path) -> tuple[LatentModel | Non
     path = table_file.parent / MODEL_FILE if str(model) == "auto" else Path(model)
     if str(model) == "auto" and not path.exists():
         return None, None
+    if str(model) not in ("auto", "first") and not path.exists():
+        msg = (
+            f"model={str(model)!r}: no such file; give auto (the folder's model.parquet), first "
+            "(the table) or a model.parquet's path (made by `metanav transitions --model`)"
+        )
+        raise SimOptionError("model", msg)
     try:
         latent = read_model(path, table_file)
     except MetanavError as err:
         raise SimOptionError("model", f"model={str(model)!r}: {err}") from err
+    if latent.kind == "first":  # the table itself: run it as the table
+        return None, None
     return latent, path
 
 

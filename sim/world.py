@@ -237,7 +237,7 @@ def check_model(model: LatentModel, table: TransitionTable, task: Task) -> None:
         raise SimError(msg)
     if any(c.table is not None for c in task.changes):
         msg = (
-            f"the task swaps in a whole table, which a {model.kind} model cannot run (the table "
+            f"the task swaps in a whole table, which the {model.kind} model cannot run (the table "
             "has no hidden states): run it on the first-order table (--model first)"
         )
         raise SimError(msg)

@@ -81,15 +81,13 @@ def main(argv: list[str] | None = None) -> int:
         sys.stderr.write(f"error: {in_flags(_one_line(err), args)}\n")
         return 1
     except (Interrupted, KeyboardInterrupt) as stop:
-        if debug or DEBUG["enabled"]:
-            raise stop.__cause__ or stop from None
-        said = str(stop) if isinstance(stop, Interrupted) else "interrupted"
-        if isinstance(stop, Terminated) or isinstance(stop.__cause__, Terminated):
-            sys.stderr.write(f"error: {said.replace('interrupted', 'terminated', 1)}\n")
-            return 143  # 128 + SIGTERM, as the shell reports a process that SIGTERM ended
-        sys.stderr.write(f"error: {said}\n")
-        return 130
+        return _interrupted(stop, debug)
     except Exception as err:
+        # Ctrl-C or SIGTERM while compiled code ran: Python raises it as the call returns, and
+        # the call reports "returned a result with an exception set" (SystemError) around it
+        behind = _interruption_behind(err)
+        if behind is not None:
+            return _interrupted(behind, debug)
         if debug or DEBUG["enabled"]:
             raise
         sys.stderr.write(
@@ -98,6 +96,30 @@ def main(argv: list[str] | None = None) -> int:
         )
         return 2
     return code if isinstance(code, int) else 0  # a --help or typer.Exit's code; else None
+
+
+def _interrupted(stop: BaseException, debug: bool) -> int:
+    """``error: interrupted`` (130) or ``error: terminated`` (143), with what was kept."""
+    if debug or DEBUG["enabled"]:
+        raise stop.__cause__ or stop from None
+    said = str(stop) if isinstance(stop, Interrupted) else "interrupted"
+    if isinstance(stop, Terminated) or isinstance(stop.__cause__, Terminated):
+        sys.stderr.write(f"error: {said.replace('interrupted', 'terminated', 1)}\n")
+        return 143  # 128 + SIGTERM, as the shell reports a process that SIGTERM ended
+    sys.stderr.write(f"error: {said}\n")
+    return 130
+
+
+def _interruption_behind(err: BaseException) -> BaseException | None:
+    """The Ctrl-C or SIGTERM a SystemError of a native call carries as its cause, if any."""
+    if not isinstance(err, SystemError):
+        return None
+    seen: BaseException | None = err.__cause__ or err.__context__
+    while seen is not None:
+        if isinstance(seen, (Interrupted, KeyboardInterrupt)):
+            return seen
+        seen = seen.__cause__ or seen.__context__
+    return None
 
 
 _SHOW_WARNING = warnings.showwarning

@@ -93,7 +93,7 @@ def gap_command(
         ),
     )
     inputs = load_inputs(trials, sim, table, options)
-    result = compute_gap(inputs, options)
+    result = compute_gap(inputs, options, progress=None)
     written = write_report(result, out)
     m = result.metrics
     end = m["performance"]["reward"]["points"]["end"]

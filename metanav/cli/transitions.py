@@ -86,7 +86,9 @@ _MODEL = typer.Option(
     "name only). Writes model.parquet and scores.json beside the table.",
 )
 _FOLDS = typer.Option(
-    "--folds", help="k of the k-fold over the exploration (contiguous stretches of time)."
+    "--folds",
+    help="k of the k-fold over the exploration (contiguous stretches of time; with "
+    "score --trials the trials are the held-out data and no fold is made).",
 )
 _BLOCKS = typer.Option(
     "--blocks", help="Stretches the exploration is cut into for the score's 95 % interval."
@@ -221,9 +223,8 @@ def transitions_command(  # noqa: PLR0917 - typer reads the parameters
     blocks: Annotated[int, _BLOCKS] = 50,
 ) -> None:
     """Ingest recordings and make the map, the steps and the transition table in one go."""
-    from pipeline.transitions.choose import ModelOptions, build_model
+    from pipeline.transitions.choose import ModelOptions
     from pipeline.transitions.estimate import transitions_from_bags
-    from pipeline.transitions.fold import fold_trials
 
     model_options = ModelOptions(model=model, folds=folds, blocks=blocks)
 
@@ -253,6 +254,8 @@ def transitions_command(  # noqa: PLR0917 - typer reads the parameters
             dwell=dwell,
             dwell_distance=dwell_distance,
         ),
+        fold=fold or [],
+        model_options=model_options,
     )
     say(f"poses: {out / 'poses.parquet'} ({ingested.poses_written} from {ingested.pose_source})")
     kinds = ", ".join(f"{k} {v}" for k, v in ingested.events_by_kind.items()) or "none"
@@ -263,10 +266,11 @@ def transitions_command(  # noqa: PLR0917 - typer reads the parameters
         say(f"warning: {warning}")
     for line in result.summary_lines():
         say(line)
-    for path, added in fold_trials(out, fold or []).items():
+    for path, added in (result.folded or {}).items():
         say(f"folded: {added} trial transitions of {path} into {out / 'transitions.parquet'}")
-    for line in build_model(out, model_options, fold or []).summary_lines():
-        say(line)
+    if result.model is not None:
+        for line in result.model.summary_lines():
+            say(line)
 
 
 @app.command("score")
@@ -293,8 +297,15 @@ def score_command(  # noqa: PLR0917 - typer reads the parameters
     """How well each transition model predicts the robot: the held-out log-likelihood of the
     next state, in nats per step with a 95 % interval, and the model the selection rule keeps."""
     from metanav.core.atomic import write_json_atomic
+    from pipeline.errors import ModelOptionError
     from pipeline.transitions.choose import ModelOptions, score_folder, score_lines
 
+    if out is not None and (out.is_symlink() or (out.exists() and not out.is_file())):
+        msg = (
+            f"-o {str(out)!r} is not a regular file (a folder, a device or a link): give the "
+            "path of a new or existing .json file"
+        )
+        raise ModelOptionError("out", msg)
     options = ModelOptions(model="auto", folds=folds, blocks=blocks, seed=seed)
     _, scores = score_folder(table, options, trials)
     for line in score_lines(scores):

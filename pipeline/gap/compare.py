@@ -323,8 +323,11 @@ def _entry(
     }
 
 
-def compute_gap(inputs: GapInputs, options: GapOptions | None = None) -> GapResult:
-    """All three comparisons on checked inputs."""
+def compute_gap(
+    inputs: GapInputs, options: GapOptions | None = None, *, progress: bool | None = False
+) -> GapResult:
+    """All three comparisons on checked inputs. ``progress``: a bar (or lines) while the
+    folded evaluation runs its simulations (None: a bar on a terminal, lines elsewhere)."""
     options = options or GapOptions()
     table = inputs.table
     steps = min(_horizon(inputs.trials), _horizon(inputs.sim))
@@ -381,7 +384,7 @@ def compute_gap(inputs: GapInputs, options: GapOptions | None = None) -> GapResu
         performance["cost_wall"] = {"recorded": False, "note": "the cost above is the wall time"}
     selection = _selection(real, sim, change, options)
     prediction = prediction_metrics(inputs, options.seed)
-    heldout = heldout_folds(inputs, options.folds, options.fold_runs, options.seed)
+    heldout = heldout_folds(inputs, options.folds, options.fold_runs, options.seed, progress)
     for entry in heldout.get("models", []):  # the figure's curves, kept out of metrics.json
         bands[f"model:{entry['model']}"] = entry.pop("curves")
     entry, entry_metrics = _entry(inputs, dynamics, options)

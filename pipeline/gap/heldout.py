@@ -16,6 +16,7 @@ Runs are ``runs`` per fold (default the replication's own count).
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import replace
 from typing import Any
 
@@ -24,6 +25,7 @@ import pandas as pd
 from numpy.typing import NDArray
 
 from metanav.core.model import LatentModel
+from metanav.core.progress import progress_bar
 from metanav.core.table import TransitionTable
 from pipeline.gap.entry import STEPS_FILE
 from pipeline.gap.inputs import GapInputs
@@ -49,7 +51,11 @@ def _final_rewards(frame: pd.DataFrame, steps: int) -> pd.Series:
 
 
 def heldout_folds(
-    inputs: GapInputs, folds: int = 2, runs: int | None = None, seed: int = 0
+    inputs: GapInputs,
+    folds: int = 4,
+    runs: int | None = None,
+    seed: int = 0,
+    progress: bool | None = False,
 ) -> dict[str, Any]:
     """Per model (the replication's and first order): the held-out reward ratio over k folds."""
     params = inputs.sim_parameters
@@ -107,57 +113,23 @@ def heldout_folds(
         ], dtype=np.float64)  # fmt: skip
 
     results = []
-    for name, kappa, beta in models:
-        if name not in CONTEXTS:
-            continue
-        kind = CONTEXTS[CONTEXTS.index(name)]
-        real_all: list[float] = []
-        sim_all: list[float] = []
-        by_fold = []
-        alone_rewards = simulate(exploration, kind, kappa, beta, 0)
-        alone = alone_rewards.sum(axis=1)
-        folded_curves = []
-        for f in range(folds):
-            held = [r for r, k in fold_of.items() if k == f]
-            train = inputs.trials[~inputs.trials["run"].isin(held)]
-            rewards = simulate(
-                exploration.then(chains_from_trials(train)), kind, kappa, beta, 1 + f
-            )
-            folded_curves.append(np.cumsum(rewards, axis=1).mean(axis=0))
-            sim = rewards.sum(axis=1).tolist()
-            real = [float(real_final[r]) for r in held]
-            by_fold.append(
-                {
-                    "fold": f,
-                    "held_out_trials": [int(r) for r in held],
-                    "real_mean": float(np.mean(real)),
-                    "sim_mean": float(np.mean(sim)),
-                    "ratio": reward_ratio(np.asarray(real), np.asarray(sim), seed=seed),
-                }
-            )
-            real_all += real
-            sim_all += sim
-        results.append(
-            {
-                "model": name,
-                "kappa": kappa,
-                "beta": beta,
-                "real_mean": float(np.mean(real_all)),
-                "sim_mean": float(np.mean(sim_all)),
-                "ratio": reward_ratio(np.asarray(real_all), np.asarray(sim_all), seed=seed),
-                "folds": by_fold,
-                # fitted on the exploration alone, against every trial (nothing folded)
-                "exploration_only": {
-                    "sim_mean": float(np.mean(alone)),
-                    "ratio": reward_ratio(np.asarray(real_all), np.asarray(alone), seed=seed),
-                },
-                # mean cumulative reward per step: the figure's (compute_gap moves them to bands)
-                "curves": {
-                    "exploration_only": np.cumsum(alone_rewards, axis=1).mean(axis=0),
-                    "folded": np.mean(folded_curves, axis=0),
-                },
-            }
-        )
+    with progress_bar(progress) as bar:
+        task_id = bar.add_task("folding the trials", total=len(models) * (folds + 1))
+        for name, kappa, beta in models:
+            if name in CONTEXTS:
+                kind = CONTEXTS[CONTEXTS.index(name)]
+                results.append(
+                    _one_model(
+                        (kind, kappa, beta),
+                        inputs.trials,
+                        fold_of,
+                        real_final,
+                        exploration,
+                        simulate=simulate,
+                        advance=lambda: bar.advance(task_id),
+                        seed=seed,
+                    )
+                )
     return {
         "recorded": True,
         "folds": folds,
@@ -166,6 +138,66 @@ def heldout_folds(
         "agent": inputs.agent,
         "cost": params.get("cost"),
         "models": results,
+    }
+
+
+def _one_model(
+    model: tuple[Context, int, int],
+    trials: pd.DataFrame,
+    fold_of: dict[int, int],
+    real_final: pd.Series,
+    exploration: Chains,
+    *,
+    simulate: Callable[[Chains, Context, int, int, int], NDArray[np.float64]],
+    advance: Callable[[], None],
+    seed: int,
+) -> dict[str, Any]:
+    """One model's runs: fitted on the exploration alone, then once per fold held out."""
+    kind, kappa, beta = model
+    alone_rewards = simulate(exploration, kind, kappa, beta, 0)
+    advance()
+    real_all: list[float] = []
+    sim_all: list[float] = []
+    by_fold = []
+    folded_curves = []
+    for f in range(max(fold_of.values()) + 1):
+        held = [r for r, k in fold_of.items() if k == f]
+        train = trials[~trials["run"].isin(held)]
+        rewards = simulate(exploration.then(chains_from_trials(train)), kind, kappa, beta, 1 + f)
+        advance()
+        folded_curves.append(np.cumsum(rewards, axis=1).mean(axis=0))
+        sim = rewards.sum(axis=1).tolist()
+        real = [float(real_final[r]) for r in held]
+        by_fold.append(
+            {
+                "fold": f,
+                "held_out_trials": [int(r) for r in held],
+                "real_mean": float(np.mean(real)),
+                "sim_mean": float(np.mean(sim)),
+                "ratio": reward_ratio(np.asarray(real), np.asarray(sim), seed=seed),
+            }
+        )
+        real_all += real
+        sim_all += sim
+    alone = alone_rewards.sum(axis=1)
+    return {
+        "model": kind,
+        "kappa": kappa,
+        "beta": beta,
+        "real_mean": float(np.mean(real_all)),
+        "sim_mean": float(np.mean(sim_all)),
+        "ratio": reward_ratio(np.asarray(real_all), np.asarray(sim_all), seed=seed),
+        "folds": by_fold,
+        # fitted on the exploration alone, against every trial (nothing folded)
+        "exploration_only": {
+            "sim_mean": float(np.mean(alone)),
+            "ratio": reward_ratio(np.asarray(real_all), np.asarray(alone), seed=seed),
+        },
+        # mean cumulative reward per step: the figure's (compute_gap moves them to bands)
+        "curves": {
+            "exploration_only": np.cumsum(alone_rewards, axis=1).mean(axis=0),
+            "folded": np.mean(folded_curves, axis=0),
+        },
     }
 
 
@@ -180,7 +212,9 @@ def heldout_lines(metrics: dict[str, Any]) -> list[str]:
         f"{metrics['runs_per_fold']} simulated runs of {metrics['agent']} in it "
         f"({metrics['steps']} actions, cost {metrics['cost']}) are set against the fold's "
         "trials, which it never saw. Ratio: mean final reward real / simulated, every trial "
-        "held out once (95 % BCa bootstrap).",
+        "held out once (95 % BCa bootstrap). The exploration-alone column is its own "
+        f"{metrics['runs_per_fold']} runs on other seeds than the replication's, so it differs "
+        "from the headline's ratio by that sampling alone.",
         "",
         "![the robot against each model](models_reward.png)",
         "",

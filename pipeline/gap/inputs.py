@@ -24,7 +24,7 @@ from metanav.core.provenance import InputFile, Provenance
 from metanav.core.states import STATES_FILE
 from metanav.core.table import TABLE_FILE, TransitionTable
 from metanav.core.traces import read_traces_provenance, traces_dataset, traces_files
-from pipeline.errors import GapError
+from pipeline.errors import GapError, GapOptionError
 from pipeline.gap.stats import DynamicsOptions
 from pipeline.transitions.fold import same_centres
 from sim.curves import RunGrid, winner_mb
@@ -56,6 +56,20 @@ class GapOptions:
     #: k of the k-fold over the trials that judges folding them into the simulator (0: none)
     folds: int = 4
     fold_runs: int | None = None  #: simulated runs per fold (default: the replication's)
+
+    def __post_init__(self) -> None:
+        if isinstance(self.folds, bool) or not isinstance(self.folds, int) or self.folds < 0:
+            msg = f"folds={self.folds!r} must be 0 (no folded evaluation) or an integer >= 2"
+            raise GapOptionError("folds", msg)
+        if self.folds == 1:
+            msg = "folds=1 holds out nothing: give 0 (no folded evaluation) or at least 2"
+            raise GapOptionError("folds", msg)
+        if self.fold_runs is not None and (
+            isinstance(self.fold_runs, bool) or not isinstance(self.fold_runs, int)
+            or self.fold_runs < 2
+        ):  # fmt: skip
+            msg = f"fold_runs={self.fold_runs!r} must be an integer >= 2 (simulated runs per fold)"
+            raise GapOptionError("fold_runs", msg)
 
 
 class Runs:
@@ -174,6 +188,13 @@ def load_inputs(
     table = TransitionTable.read(Path(table_dir))
     trials, trial_prov = _read_traces(Path(trials_path), "trials")
     sim, sim_prov = _read_traces(Path(sim_dir), "simulated")
+    n_trials = int(trials["run"].nunique())
+    if options.folds > n_trials:
+        msg = (
+            f"folds={options.folds!r} cannot cut {n_trials} trials into folds of at least one: "
+            f"give at most {n_trials}, or 0 to skip the folded evaluation"
+        )
+        raise GapOptionError("folds", msg)
     real_agents = sorted(trials["agent"].unique())
     agent = options.agent
     if agent is None:

@@ -92,7 +92,12 @@ def prediction_metrics(inputs: GapInputs, seed: int = 0) -> dict[str, Any]:
     held_out = chains_from_trials(inputs.trials)
     try:
         exploration, _ = exploration_chains(table_dir, BLOCKS)
-        scores = score_models(exploration, held_out, table.n_states, table.n_actions, seed=seed)
+        # each model's smoothing chosen on the exploration (5-fold), not on the trials it scores
+        tuned = score_models(None, exploration, table.n_states, table.n_actions, seed=seed)
+        settings: dict[str, tuple[int, int]] = {c.kind: (c.kappa, c.beta) for c in tuned.candidates}
+        scores = score_models(
+            exploration, held_out, table.n_states, table.n_actions, seed=seed, settings=settings
+        )
     except ModelsError as err:
         return {**base, "recorded": False, "note": str(err)}
     return {**base, "recorded": True, **scores.as_dict()}
@@ -113,7 +118,8 @@ def prediction_lines(metrics: dict[str, Any]) -> list[str]:
         "![models](models.png)",
         "",
         f"Held-out log-likelihood of the trials' next states ({metrics['evaluation']}; every "
-        "model fitted on the whole exploration; a 95 % interval from resampling the trials). "
+        "model fitted on the whole exploration, its kappa and beta chosen by 5-fold over the "
+        "exploration, never on the trials; a 95 % interval from resampling the trials). "
         f"Best: {metrics['best']}; the rule ({metrics['rule']}) keeps **{metrics['chosen']}**.",
         "",
         "| model | nats/step [95 % CI] | gain over first [95 % CI] | kappa | beta | hidden states "
@@ -137,7 +143,12 @@ def prediction_lines(metrics: dict[str, Any]) -> list[str]:
         "",
         f"An outcome a model never saw is scored at the floor ({metrics['floor']} of the uniform "
         "distribution), the same for every model; 'unseen outcomes' counts the steps that "
-        "needed it. '—': first order is the reference.",
+        "needed it. '—': first order is the reference."
+        + (
+            ""
+            if any(c["model"] == "fine" for c in metrics["candidates"])
+            else " `fine` is not scored here: the trials carry no poses, so no cell."
+        ),
         "",
     ]
     return lines
@@ -160,6 +171,7 @@ def models_figure(metrics: dict[str, Any], path: Any) -> None:
         ax.annotate(f"{c['nats_per_step']:.3f}", (i, c["ci95"][0]), ha="center", va="top",
                     xytext=(0, -4), textcoords="offset points", fontsize=8)  # fmt: skip
     ax.set_ylabel("held-out log-likelihood (nats / step)")
+    ax.set_ylim(min(c["ci95"][0] for c in candidates) * 1.15, 0.0)  # room for the labels
     ax.set_title(
         f"Next-state prediction of the trials, by model ({metrics['evaluation']})\n"
         f"red: kept by the rule ({metrics['chosen']}); bars: 95 % interval over the trials",

@@ -173,6 +173,8 @@ def _curve_section(name: str, metrics: dict[str, Any], figure: str) -> list[str]
         "",
         f"![{name}]({figure})",
         "",
+        f"Quantity: {metrics['quantity']}.",
+        "",
         f"{metrics['real_runs']} real runs against {metrics['sim_runs']} simulated, "
         f"{metrics['steps']} steps. Real mean inside the band of single simulated runs at "
         f"{metrics['fraction_inside_band_of_runs']:.1%} of the steps, inside the 95 % band of the "

@@ -6,8 +6,8 @@ recordings (the exploration's ``steps.parquet``, trial traces), checks they are 
 map, and writes ``model.parquet`` (:mod:`metanav.core.model`) beside the table, with every
 candidate's score in its provenance and in ``scores.json``.
 
-A folder holds ``model.parquet`` exactly when its model is not first order: a first-order
-choice removes an earlier run's model, so a replication of the folder runs the table.
+Every run writes both ``model.parquet`` (for first order, the table itself) and ``scores.json``
+into the stage's staging folder, so the folder's table, model and scores are always one run's.
 """
 
 from __future__ import annotations
@@ -21,7 +21,7 @@ import numpy as np
 import pandas as pd
 
 from metanav.core.atomic import write_json_atomic
-from metanav.core.model import MODEL_FILE, LatentModel
+from metanav.core.model import LatentModel
 from metanav.core.poses import POSES_FILE, read_poses
 from metanav.core.provenance import InputFile, Provenance, json_safe
 from metanav.core.states import STATES_FILE, read_states
@@ -34,6 +34,7 @@ from pipeline.transitions.models import (
     CONTEXTS,
     Chains,
     Context,
+    ModelScore,
     Scores,
     chains_from_steps,
     chains_from_trials,
@@ -84,8 +85,11 @@ class ModelOptions:
             msg = f"folds={self.folds!r} must be an integer >= 2 (5 is the default)"
             raise ModelOptionError("folds", msg)
         if not isinstance(self.blocks, int) or self.blocks < self.folds:
-            msg = f"blocks={self.blocks!r} must be an integer >= folds ({self.folds})"
-            raise ModelOptionError("blocks", msg)
+            msg = (
+                f"folds={self.folds!r} needs at least as many blocks (blocks={self.blocks!r}): "
+                "give fewer folds or more blocks"
+            )
+            raise ModelOptionError("folds", msg)
 
 
 @dataclass(frozen=True)
@@ -224,28 +228,65 @@ def score_folder(
 def build_model(table_dir: Path, options: ModelOptions, folded: Sequence[Path] = ()) -> ModelResult:
     """Score and write the model ``options`` asks for beside ``table_dir``'s table; ``folded``:
     the trials folded into the table (:func:`pipeline.transitions.fold.fold_trials`), which
-    the model is fitted on too."""
+    the model is fitted on too.
+
+    Both files are always written, so that a folder made in one staging swap never keeps an
+    earlier run's model beside a new table: ``model.parquet`` (for first order the table itself,
+    with no hidden context) and ``scores.json`` (for ``first``: that nothing was scored)."""
     table_dir = Path(table_dir)
-    stale = table_dir / MODEL_FILE
-    if options.model == "first":
-        stale.unlink(missing_ok=True)
-        return ModelResult(None, "first", None)
-    table, scores = score_folder(table_dir, options, folded=folded)
-    kind: Context = scores.chosen if options.model == "auto" else options.model  # type: ignore[assignment]
-    chosen = scores.by_kind(kind)
     parameters: dict[str, Any] = {"model": json_safe(asdict(options))}
-    write_json_atomic(
-        {"parameters": parameters, **scores.as_dict(), "kept": kind}, table_dir / SCORES_FILE
-    )
+    table = TransitionTable.read(table_dir / TABLE_FILE)
+    scores: Scores | None = None
+    if options.model == "first":
+        kind: Context = "first"
+        payload: dict[str, Any] = {"parameters": parameters, "kept": "first", "scored": False}
+    else:
+        table, scores = score_folder(table_dir, options, folded=folded)
+        kind = scores.chosen if options.model == "auto" else options.model  # type: ignore[assignment]
+        payload = {"parameters": parameters, **scores.as_dict(), "kept": kind, "scored": True}
+    write_json_atomic(payload, table_dir / SCORES_FILE)
+    summary: dict[str, Any] = {"chosen_by": options.model}
+    if scores is not None:
+        summary["scores"] = scores.as_dict()
     if kind == "first":
-        stale.unlink(missing_ok=True)
-        return ModelResult(scores, kind, None)
+        n = table.n_states
+        model = LatentModel("first", table, np.arange(n), np.full(n, -1), n)
+    else:
+        assert scores is not None
+        model = _fitted_model(
+            table_dir, table, scores.by_kind(kind), options, folded=folded, summary=summary
+        )
+    provenance = Provenance(
+        "model",
+        1,
+        inputs=[
+            InputFile.of(table_dir / TABLE_FILE),
+            InputFile.of(table_dir / STEPS_FILE),
+            *(InputFile.of(Path(p)) for p in folded),
+        ],
+        parameters=parameters,
+        summary=summary,
+    )
+    path = model.write(table_dir, provenance)
+    return ModelResult(scores, kind, None if kind == "first" else path)
+
+
+def _fitted_model(
+    table_dir: Path,
+    table: TransitionTable,
+    chosen: ModelScore,
+    options: ModelOptions,
+    *,
+    folded: Sequence[Path],
+    summary: dict[str, Any],
+) -> LatentModel:
+    """The chosen candidate fitted on the whole exploration (and the folded trials)."""
+    kind = chosen.kind
     steps, partition = exploration_chains(table_dir, options.blocks)
     extra = _folded(table_dir, table, folded)
     if extra is not None:
         steps = steps.then(extra)
     fitted = fit(steps, kind, table.n_states, table.n_actions, kappa=chosen.kappa, beta=chosen.beta)
-    summary: dict[str, Any] = {"scores": scores.as_dict(), "chosen_by": options.model}
     if kind == "fine":
         assert partition is not None  # scored, so the poses were there
         fitted = replace(fitted, centre_cell=partition.centre_cell)
@@ -258,18 +299,6 @@ def build_model(table_dir: Path, options: ModelOptions, folded: Sequence[Path] =
         )
         raise ModelsError(msg)
     counts, observe, context = latent_counts(fitted)
-    model = LatentModel(
+    return LatentModel(
         kind, TransitionTable(counts), observe, context, table.n_states, chosen.kappa, chosen.beta
     )
-    provenance = Provenance(
-        "model",
-        1,
-        inputs=[
-            InputFile.of(table_dir / TABLE_FILE),
-            InputFile.of(table_dir / STEPS_FILE),
-            *(InputFile.of(Path(p)) for p in folded),
-        ],
-        parameters=parameters,
-        summary=summary,
-    )
-    return ModelResult(scores, kind, model.write(table_dir, provenance))

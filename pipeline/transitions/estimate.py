@@ -15,7 +15,7 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import pandas as pd
@@ -37,6 +37,9 @@ from pipeline.ingest.read import IngestOptions, IngestSummary, ingest
 from pipeline.transitions.segment import by_session, segment
 from pipeline.transitions.steps import SegmentOptions, SegmentSummary, write_steps
 from pipeline.transitions.topology import DEFAULT_SPACING, StateMap, make_builder
+
+if TYPE_CHECKING:
+    from pipeline.transitions.choose import ModelOptions, ModelResult
 
 __all__ = [
     "LabelAgreement",
@@ -164,6 +167,8 @@ class TablesResult:
     map_reused: bool
     labels: LabelAgreement | None = None
     events_given: bool = True
+    folded: Mapping[str, int] | None = None  #: trial transitions added, per trials file
+    model: ModelResult | None = None  #: the transition model written beside the table
 
     def summary_lines(self) -> list[str]:
         """The run's short summary, one line each."""
@@ -323,12 +328,20 @@ def transitions_from_bags(
     segment_options: SegmentOptions | None = None,
     *,
     progress: bool | None = None,
+    fold: Sequence[Path] = (),
+    model_options: ModelOptions | None = None,
 ) -> tuple[IngestSummary, TablesResult]:
-    """Ingest ``bags``, then map, segment and estimate: the five tables in ``out_dir``.
+    """Ingest ``bags``, then map, segment and estimate: the five tables in ``out_dir``; then
+    the trials ``fold`` folded into the table (:func:`pipeline.transitions.fold.fold_trials`)
+    and the transition model (:func:`pipeline.transitions.choose.build_model`: ``model.parquet``
+    and ``scores.json``, first order by default).
 
     Everything is made in a hidden folder inside ``out_dir`` and moved into place only once all
-    of it succeeded, so a failure at any stage leaves ``out_dir`` as it was.
+    of it succeeded, so a failure (or a kill) at any stage leaves ``out_dir`` as it was.
     """
+    from pipeline.transitions.choose import ModelOptions, build_model
+    from pipeline.transitions.fold import fold_trials
+
     ingest_options = ingest_options or IngestOptions()
     options = options or MapOptions()  # checked on creation: before the ingest and the map read
     reused = StateMap.read(options.map_path) if options.map_path is not None else None
@@ -350,10 +363,15 @@ def transitions_from_bags(
             parameters={"ingest": json_safe(asdict(ingest_options))},
             reused=reused,
         )
+        folded = fold_trials(staging, list(fold))
+        model = build_model(staging, model_options or ModelOptions(), list(fold))
     moved = replace(
         result,
         states_path=out_dir / result.states_path.name,
         steps_path=out_dir / result.steps_path.name,
         table_path=out_dir / result.table_path.name,
+        table=TransitionTable.read(out_dir / result.table_path.name) if fold else result.table,
+        folded=folded,
+        model=replace(model, path=None if model.path is None else out_dir / model.path.name),
     )
     return ingested, moved

@@ -435,17 +435,34 @@ def score_models(
     betas: Sequence[int] = BETAS,
     seed: int = 0,
     extra: Chains | None = None,
+    settings: Mapping[str, tuple[int, int]] | None = None,
 ) -> Scores:
     """Score every candidate, choose one (:func:`select_model`).
 
     ``train`` None: k-fold over ``held_out``'s blocks (``folds`` contiguous groups of blocks,
     each scored by a model fitted on the others). Otherwise: fitted on ``train``, scored on
     ``held_out`` (every block a held-out recording). ``extra``: more training steps (trials
-    folded into the table), added to every fold's training and never scored.
+    folded into the table), added to every fold's training and never scored. ``settings``:
+    each model's (kappa, beta) fixed beforehand (chosen on other data), instead of the best of
+    the grids on ``held_out`` itself.
     """
     if len(held_out) == 0:
         msg = "no held-out step to score: the recordings hold no completed action"
         raise ModelsError(msg)
+    for chains in (held_out, train, extra):
+        highest = (
+            -1
+            if chains is None or not len(chains)
+            else int(max(chains.state.max(), chains.next_state.max()))
+        )
+        if highest >= n_states or (chains is not None and len(chains) and (
+            int(chains.action.max()) >= n_actions or int(chains.state.min()) < 0
+        )):  # fmt: skip
+            msg = (
+                f"the steps reach state {highest} or an action outside the model's "
+                f"{n_states} states and {n_actions} actions: give the table's sizes"
+            )
+            raise ModelOptionError("n_states", msg)
     if held_out.cell is None or (train is not None and train.cell is None):
         kinds = [k for k in kinds if k != "fine"]  # no poses: no cell to condition on
     n_blocks = int(held_out.block.max()) + 1
@@ -475,6 +492,8 @@ def score_models(
     counts = np.bincount(held_out.block, minlength=n_blocks).astype(np.float64)
 
     def grid(kind: Context) -> list[tuple[int, int]]:
+        if settings is not None and kind in settings:
+            return [settings[kind]]
         if kind == "first":
             return [(0, 0)]
         if kind == "smoothed":

@@ -46,3 +46,30 @@ def test_names_become_the_flags_of_the_command_that_ran() -> None:
         "--out 'x.db'; pass --force"
     )
     assert "output" not in flags_of(["synth", "trials"])
+
+
+def test_an_interrupt_inside_compiled_code_is_an_interrupt_not_a_bug(
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    """Ctrl-C while numba's kernel runs surfaces as a SystemError around the KeyboardInterrupt
+    ("returned a result with an exception set"): said as `error: interrupted`, exit 130."""
+    from metanav.cli import _interrupted, _interruption_behind
+    from metanav.cli._conduct import Terminated
+
+    def native_call(stop: BaseException) -> SystemError:
+        try:
+            try:
+                raise stop
+            except BaseException as err:
+                raise SystemError("run_kernel returned a result with an exception set") from err
+        except SystemError as wrapped:
+            return wrapped
+
+    behind = _interruption_behind(native_call(KeyboardInterrupt()))
+    assert isinstance(behind, KeyboardInterrupt)
+    assert _interrupted(behind, debug=False) == 130
+    assert capsys.readouterr().err == "error: interrupted\n"
+    assert _interrupted(_interruption_behind(native_call(Terminated())), debug=False) == 143  # type: ignore[arg-type]
+    assert capsys.readouterr().err == "error: terminated\n"
+    assert _interruption_behind(native_call(ValueError("x"))) is None
+    assert _interruption_behind(RuntimeError("y")) is None

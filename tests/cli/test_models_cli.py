@@ -55,7 +55,7 @@ def test_auto_scores_every_candidate_and_keeps_one(
     assert all(c["nats_per_step"] < best["ci95"][0] for c in simpler)  # and the simplest so
     assert "<- chosen" in printed and f"model: {scores['kept']}" in printed
     if scores["kept"] == "first":
-        assert not (out / MODEL_FILE).exists()
+        assert read_model(out).kind == "first"
     else:
         model = read_model(out)
         assert model.kind == scores["kept"]
@@ -80,8 +80,9 @@ def test_a_named_model_runs_in_replicate_and_first_removes_it(
     assert parameters["model"] == "entry" and parameters["model_file"].endswith(MODEL_FILE)
     assert main([*argv, "--model", "first"]) == 0
     assert read_traces_provenance(rep / "traces.parquet").parameters["model"] == "first"
-    assert _transitions(explored, out) == 0  # --model first, the default
-    assert not (out / MODEL_FILE).exists()
+    assert _transitions(explored, out) == 0  # --model first, the default: the table itself
+    assert read_model(out).kind == "first"
+    assert json.loads((out / "scores.json").read_text())["scored"] is False
     assert main(argv) == 0
     assert read_traces_provenance(rep / "traces.parquet").parameters["model"] == "first"
 
@@ -175,3 +176,26 @@ def test_the_gap_report_scores_the_models_and_folds_the_trials_honestly(
     assert "## How well the simulator predicts the trials" in text
     assert "## Trials folded into the simulator, judged on held-out trials" in text
     assert (report / "models.png").exists() and (report / "models_reward.png").exists()
+
+
+def test_a_refused_model_leaves_the_folder_as_it_was_and_gap_options_are_checked(
+    explored: Explored, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "t"
+    assert _transitions(explored, out, "--model", "entry") == 0
+    before = {p.name: p.read_bytes() for p in out.iterdir()}
+    capsys.readouterr()
+    # refused after the table was made (too few steps for the blocks): nothing is swapped in
+    assert _transitions(explored, out, "--model", "auto", "--blocks", "100000") == 1
+    assert "too few for 100000 blocks" in capsys.readouterr().err
+    assert {p.name: p.read_bytes() for p in out.iterdir()} == before
+    # a folder is not a JSON file to write the scores to
+    assert main(["score", str(out), "-o", str(tmp_path)]) == 1
+    assert "is not a regular file" in capsys.readouterr().err
+    from pipeline.errors import GapOptionError
+    from pipeline.gap.inputs import GapOptions
+
+    for bad, match in (({"folds": -2}, "folds=-2 must be 0"), ({"folds": 1}, "holds out nothing"),
+                       ({"fold_runs": 0}, "fold_runs=0 must be an integer >= 2")):  # fmt: skip
+        with pytest.raises(GapOptionError, match=match):
+            GapOptions(**bad)  # type: ignore[arg-type]

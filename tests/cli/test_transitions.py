@@ -304,7 +304,7 @@ def test_topics_split_over_bags_recorded_at_once_are_one_session(
     assert sessions["sessions"] == [[str(tf_bag), str(rest_bag)]]
 
 
-def test_transitions_writes_five_plain_tables(
+def test_transitions_writes_five_plain_tables_and_the_model(
     short: Short, capsys: pytest.CaptureFixture[str]
 ) -> None:
     assert main(["transitions", str(short.bag), "-o", str(short.out)]) == 0
@@ -312,7 +312,9 @@ def test_transitions_writes_five_plain_tables(
     names = sorted(p.name for p in short.out.iterdir())
     assert names == [
         "events.parquet",
+        "model.parquet",  # first order by default: the table itself, as a model
         "poses.parquet",
+        "scores.json",
         "states.parquet",
         "steps.parquet",
         "transitions.parquet",

@@ -75,7 +75,7 @@ def test_a_model_of_another_map_or_a_table_swap_is_refused(tmp_path: Path) -> No
         World(other, _task(), np.random.default_rng(0), model=model)
     table.write(tmp_path, Provenance("transitions", 1))
     swap = _task(changes=(Change(at=5, table=tmp_path / TABLE_FILE),))
-    with pytest.raises(SimError, match=r"swaps in a whole table, which a entry model cannot run"):
+    with pytest.raises(SimError, match=r"swaps in a whole table, which the entry model cannot run"):
         World(table, swap, np.random.default_rng(0), model=model)
     with pytest.raises(SimError, match="not Markov in the map's states"):
         World(table, _task(), np.random.default_rng(0), model=model).probabilities()
