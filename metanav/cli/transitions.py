@@ -298,7 +298,7 @@ def score_command(  # noqa: PLR0917 - typer reads the parameters
     next state, in nats per step with a 95 % interval, and the model the selection rule keeps."""
     from metanav.core.atomic import write_json_atomic
     from pipeline.errors import ModelOptionError
-    from pipeline.transitions.choose import ModelOptions, score_folder, score_lines
+    from pipeline.transitions.choose import ModelOptions, folded_into, score_folder, score_lines
 
     if out is not None and (out.is_symlink() or (out.exists() and not out.is_file())):
         msg = (
@@ -310,6 +310,8 @@ def score_command(  # noqa: PLR0917 - typer reads the parameters
     _, scores = score_folder(table, options, trials)
     for line in score_lines(scores):
         say(line)
+    for path in folded_into(table):
+        say(f"  (trained with the trials folded into the table too: {path})")
     say(f"best: {scores.best}; kept by the rule: {scores.chosen}")
     if out is not None:
         payload = {

@@ -40,7 +40,8 @@ import pandas as pd
 from numpy.typing import NDArray
 from scipy import stats
 
-from metanav.core.provenance import InputFile, Provenance
+from metanav.core.provenance import InputFile, Provenance, read_provenance
+from metanav.core.schemas import TRANSITIONS
 from metanav.core.table import TABLE_FILE, TransitionTable
 from pipeline.gap.entry import STEPS_FILE, entry_effects, read_exploration_steps
 from pipeline.gap.heldout import heldout_folds
@@ -395,11 +396,17 @@ def compute_gap(
         "dynamics": dynamics_metrics,
     }
     trial_cost = "wall" if real.recorded("cost_ns") > 0 else "ops"
+    table_file = inputs.paths[2] / TABLE_FILE if inputs.paths[2].is_dir() else inputs.paths[2]
+    trials_sha = InputFile.of(traces_path(inputs.paths[0])).sha256
+    table_inputs = read_provenance(table_file, TRANSITIONS.name, TRANSITIONS.version).inputs
+    seen_by_table = any(i.sha256 == trials_sha for i in table_inputs)
     cost_modes = {"trials": trial_cost, "sim": inputs.sim_parameters.get("cost")}
     metrics: dict[str, Any] = {
         "agent": inputs.agent,
         # the MC's criterion reads the cost: under different modes the two sides differ in it
         "cost_modes": cost_modes,
+        # the table was made with these very trials folded in: the simulation has seen them
+        "trials_folded_into_table": seen_by_table,
         "real_runs": real.n_runs,
         "sim_runs": sim.n_runs,
         "steps_compared": steps,

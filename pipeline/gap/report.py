@@ -211,6 +211,12 @@ def report_markdown(result: GapResult) -> str:
         "Headline:",
         "",
     ]
+    if m.get("trials_folded_into_table"):
+        lines.append(
+            "- **these trials are folded into the table** (`--fold-trials`): the simulation has "
+            "seen them, so the comparisons below are not held out; the folded section judges "
+            "folding on trials a simulator never saw;"
+        )
     modes = m.get("cost_modes") or {}
     if modes.get("sim") and modes["trials"] != modes["sim"]:
         lines.append(

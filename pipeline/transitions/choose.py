@@ -23,7 +23,8 @@ import pandas as pd
 from metanav.core.atomic import write_json_atomic
 from metanav.core.model import LatentModel
 from metanav.core.poses import POSES_FILE, read_poses
-from metanav.core.provenance import InputFile, Provenance, json_safe
+from metanav.core.provenance import InputFile, Provenance, json_safe, read_provenance
+from metanav.core.schemas import TRANSITIONS
 from metanav.core.states import STATES_FILE, read_states
 from metanav.core.table import TABLE_FILE, TransitionTable
 from metanav.core.traces import read_traces_provenance, traces_dataset, traces_files
@@ -51,6 +52,7 @@ __all__ = [
     "ModelResult",
     "build_model",
     "exploration_chains",
+    "folded_into",
     "read_trial_steps",
     "score_folder",
 ]
@@ -189,13 +191,16 @@ def score_folder(
     table_dir: Path,
     options: ModelOptions,
     trials: Path | None = None,
-    folded: Sequence[Path] = (),
+    folded: Sequence[Path] | None = None,
 ) -> tuple[TransitionTable, Scores]:
     """Every candidate's score: k-fold over the exploration of ``table_dir``, or fitted on the
     whole exploration and scored on the held-out ``trials``; ``folded`` trials are more
-    training data in either case (the table's ``--fold-trials``)."""
+    training data in either case (the table's ``--fold-trials``; None: those the table's
+    provenance lists)."""
     table_dir = Path(table_dir)
     table = TransitionTable.read(table_dir / TABLE_FILE)
+    if folded is None:
+        folded = folded_into(table_dir)
     steps = _exploration(table_dir)
     if len(steps) < 2 * options.blocks:
         msg = (
@@ -223,6 +228,23 @@ def score_folder(
             extra=extra,
         )  # fmt: skip
     return table, scores
+
+
+def folded_into(table_dir: Path) -> list[Path]:
+    """The trials files folded into the table of ``table_dir`` (its provenance), checked to
+    be there still."""
+    provenance = read_provenance(
+        Path(table_dir) / TABLE_FILE, TRANSITIONS.name, TRANSITIONS.version
+    )
+    paths = [Path(p) for p in provenance.parameters.get("folded_trials") or {}]
+    gone = [p for p in paths if not p.exists()]
+    if gone:
+        msg = (
+            f"the table in {str(table_dir)!r} has the trials {str(gone[0])!r} folded in, and they "
+            "are gone: its model cannot be fitted or scored without them"
+        )
+        raise ModelsError(msg)
+    return paths
 
 
 def build_model(table_dir: Path, options: ModelOptions, folded: Sequence[Path] = ()) -> ModelResult:

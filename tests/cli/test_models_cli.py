@@ -199,3 +199,33 @@ def test_a_refused_model_leaves_the_folder_as_it_was_and_gap_options_are_checked
                        ({"fold_runs": 0}, "fold_runs=0 must be an integer >= 2")):  # fmt: skip
         with pytest.raises(GapOptionError, match=match):
             GapOptions(**bad)  # type: ignore[arg-type]
+
+
+def test_trials_folded_into_the_table_are_scored_with_it_and_flagged_by_gap(
+    explored: Explored, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    first = tmp_path / "first"
+    assert _transitions(explored, first) == 0
+    bags = tmp_path / "bags"
+    assert main(["synth", "trials", "--map", str(first / "states.parquet"), "--agent", "MC-EC",
+                 "--trials", "2", "--steps", "120", "--seed", "1", "--cost", "ops",
+                 "-o", str(bags)]) == 0  # fmt: skip
+    goal = tomllib.loads((bags / "task.toml").read_text())["reward"]["state"]
+    trials = tmp_path / "trials"
+    assert main(["trials", *map(str, sorted(bags.glob("trial_*.bag"))), "--map",
+                 str(first / "states.parquet"), "--agent", "MC-EC", "--reward-state", str(goal),
+                 "-o", str(trials)]) == 0  # fmt: skip
+    folded = tmp_path / "folded"
+    assert _transitions(explored, folded, "--fold-trials", str(trials), "--model", "entry") == 0
+    assert read_model(folded).kind == "entry"  # fitted on the exploration and the trials
+    capsys.readouterr()
+    assert main(["score", str(folded), "--blocks", "20", "--folds", "4"]) == 0
+    assert "trained with the trials folded into the table too" in capsys.readouterr().err
+    rep = tmp_path / "rep"
+    assert main(["replicate", str(folded), "--task", str(bags / "task.toml"), "--agents", "MC-EC",
+                 "--runs", "3", "--cost", "ops", "--no-figures", "-o", str(rep)]) == 0  # fmt: skip
+    report = tmp_path / "report"
+    assert main(["gap", "--trials", str(trials), "--sim", str(rep), "--table", str(folded),
+                 "-o", str(report), "--resamples", "99", "--folds", "0"]) == 0  # fmt: skip
+    assert json.loads((report / "metrics.json").read_text())["trials_folded_into_table"] is True
+    assert "these trials are folded into the table" in (report / "report.md").read_text()
