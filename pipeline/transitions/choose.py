@@ -27,10 +27,9 @@ from metanav.core.provenance import InputFile, Provenance, json_safe, read_prove
 from metanav.core.schemas import TRANSITIONS
 from metanav.core.states import STATES_FILE, read_states
 from metanav.core.table import TABLE_FILE, TransitionTable
-from metanav.core.traces import read_traces_provenance, traces_dataset, traces_files
 from pipeline.errors import ModelOptionError, ModelsError
 from pipeline.transitions.finer import Partition, partition_steps
-from pipeline.transitions.fold import _check_map
+from pipeline.transitions.fold import read_trials_of
 from pipeline.transitions.models import (
     CONTEXTS,
     Chains,
@@ -156,26 +155,9 @@ def _exploration(table_dir: Path) -> pd.DataFrame:
 
 
 def read_trial_steps(path: Path, table_dir: Path, table: TransitionTable) -> pd.DataFrame:
-    """A trials file of ``metanav trials`` on the table's map, checked."""
-    path = Path(path)
-    if path.is_dir():
-        path = path / "trials.parquet"
-    if not (path.exists() and traces_files(path)):
-        msg = f"no trial traces at {str(path)!r}; make them with `metanav trials`"
-        raise ModelsError(msg)
-    _check_map(path, read_traces_provenance(path).parameters, table_dir, table.n_states)
-    frame = traces_dataset(path).to_table().to_pandas()
-    if frame["action"].isna().all():
-        msg = f"the trials {str(path)!r} record no action: no transition of theirs can be scored"
-        raise ModelsError(msg)
-    highest = int(max(frame["state"].max(), frame["next_state"].max()))
-    if highest >= table.n_states or int(frame["state"].min()) < 0:
-        msg = (
-            f"the trials {str(path)!r} visit state {highest!r}, the table has states "
-            f"0..{table.n_states - 1}: map them with the table's states.parquet"
-        )
-        raise ModelsError(msg)
-    return pd.DataFrame(frame)
+    """A trials file of ``metanav trials`` on the table's map, checked
+    (:func:`pipeline.transitions.fold.read_trials_of`)."""
+    return read_trials_of(path, table_dir, table.n_states)
 
 
 def _folded(table_dir: Path, table: TransitionTable, folded: Sequence[Path]) -> Chains | None:

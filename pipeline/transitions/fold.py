@@ -28,7 +28,7 @@ from metanav.core.table import TABLE_FILE, TransitionTable
 from metanav.core.traces import read_traces_provenance, traces_dataset, traces_files
 from pipeline.errors import TrialsError
 
-__all__ = ["fold_trials", "same_centres", "trial_counts"]
+__all__ = ["fold_trials", "read_trials_of", "same_centres", "trial_counts"]
 
 
 def trial_counts(frame: pd.DataFrame, table: TransitionTable) -> tuple[np.ndarray, int]:
@@ -82,6 +82,31 @@ def _check_map(path: Path, parameters: dict[str, Any], table_dir: Path, n_states
         raise TrialsError(msg)
 
 
+def read_trials_of(path: Path, table_dir: Path, n_states: int) -> pd.DataFrame:
+    """The trial traces ``path`` (``metanav trials``), checked to be of the map of
+    ``table_dir`` and to record their actions."""
+    path = Path(path) / "trials.parquet" if Path(path).is_dir() else Path(path)
+    if not (path.exists() and traces_files(path)):
+        msg = f"no trial traces at {str(path)!r}; make them with `metanav trials`"
+        raise TrialsError(msg)
+    _check_map(path, read_traces_provenance(path).parameters, table_dir, n_states)
+    frame: pd.DataFrame = traces_dataset(path).to_table().to_pandas()
+    if frame["action"].isna().all():
+        msg = (
+            f"the trials {str(path)!r} record no action (the public implementation's logs "
+            "do not): they hold no (state, action) transition to add or to score"
+        )
+        raise TrialsError(msg)
+    highest = int(max(frame["state"].max(), frame["next_state"].max()))
+    if highest >= n_states or int(frame["state"].min()) < 0:
+        msg = (
+            f"the trials {str(path)!r} visit state {highest!r}, the table has states "
+            f"0..{n_states - 1}: map them with {str(Path(table_dir) / STATES_FILE)!r}"
+        )
+        raise TrialsError(msg)
+    return frame
+
+
 def fold_trials(table_dir: Path, trials: list[Path]) -> dict[str, int]:
     """Add the trials' transitions to ``table_dir/transitions.parquet``, rewritten atomically
     with the trials among its inputs; returns the count added per trials file (none given: the
@@ -97,24 +122,7 @@ def fold_trials(table_dir: Path, trials: list[Path]) -> dict[str, int]:
     inputs = list(provenance.inputs)
     for given in trials:
         path = Path(given) / "trials.parquet" if Path(given).is_dir() else Path(given)
-        if not (path.exists() and traces_files(path)):
-            msg = f"no trial traces at {str(path)!r}; make them with `metanav trials`"
-            raise TrialsError(msg)
-        _check_map(path, read_traces_provenance(path).parameters, table_dir, table.n_states)
-        frame = traces_dataset(path).to_table().to_pandas()
-        if frame["action"].isna().all():
-            msg = (
-                f"the trials {str(path)!r} record no action (the public implementation's logs "
-                "do not): they hold no (state, action) transition to add"
-            )
-            raise TrialsError(msg)
-        highest = int(max(frame["state"].max(), frame["next_state"].max()))
-        if highest >= table.n_states:
-            msg = (
-                f"the trials {str(path)!r} visit state {highest!r}, the table has states "
-                f"0..{table.n_states - 1}: map them with {str(table_dir / STATES_FILE)!r}"
-            )
-            raise TrialsError(msg)
+        frame = read_trials_of(path, table_dir, table.n_states)
         more, _ = trial_counts(frame, table)
         counts += more
         added[str(path)] = int(more.sum())
