@@ -49,7 +49,7 @@ replicate: $(STAMP)  ## the paper's protocol on the table of `make transitions` 
 
 # The whole loop on the robot stand-in. The 1-hour sample in data/ never reaches the goal region, so
 # this records the paper's 13 hours first (lz4, about 120 MB, a minute); about 8 minutes in all,
-# most of it the TRIALS closed-loop trials (about 7 s each; lz4 bags, about 1 GB in all).
+# most of it the TRIALS closed-loop trials (about 7 s each; lz4 bags, about 1.4 GB in all).
 # AGENT=MB (or MF, ...) runs the same loop for another agent (docs/learned-simulator.md).
 # The map is the robot's own (explore.truth/centres.parquet): the robot decided on those states.
 # The simulator's model is chosen by held-out likelihood (--model auto); trials and replications
