@@ -212,3 +212,19 @@ def test_no_help_imports_rich_markdown_or_pydantic() -> None:
     assert set(probe["codes"].values()) == {0}
     assert len(probe["codes"]) >= 15
     assert probe["modules"] == []
+
+
+def test_the_private_typer_names_the_cli_uses_are_there() -> None:
+    """typer vendors click as typer._click from 0.26 on (private): pyproject pins the tested
+    range, and this fails on a typer that no longer has what the CLI imports from it."""
+    import importlib.metadata
+
+    from typer import _click
+    from typer._click import exceptions
+
+    for name in ("Context", "HelpFormatter", "Command"):
+        assert hasattr(_click, name), name
+    for name in ("ClickException", "NoArgsIsHelpError", "UsageError"):
+        assert hasattr(exceptions, name), name
+    major, minor = (int(p) for p in importlib.metadata.version("typer").split(".")[:2])
+    assert (0, 26) <= (major, minor) < (0, 30)
