@@ -15,11 +15,19 @@ own locations, keyed on the kernel's file alone, as before; such an install is n
 from __future__ import annotations
 
 import hashlib
+import os
 import shutil
 from collections.abc import Sequence
 from pathlib import Path
 
-__all__ = ["ENGINE_SOURCES", "restore_cache", "source_digest", "use_keyed_cache"]
+__all__ = [
+    "ENGINE_SOURCES",
+    "engine_cached",
+    "keyed_folder",
+    "restore_cache",
+    "source_digest",
+    "use_keyed_cache",
+]
 
 #: The modules whose code the kernel compiles, by their files (relative to the repository).
 ENGINE_SOURCES: tuple[str, ...] = (
@@ -45,6 +53,20 @@ def source_digest(paths: Sequence[Path] | None = None) -> str:
     return digest.hexdigest()
 
 
+def keyed_folder(base: str | None = None) -> Path:
+    """The engine's cache folder for today's sources (``base``: numba's CACHE_DIR setting, by
+    default ``NUMBA_CACHE_DIR`` as numba reads it; empty: beside the kernel)."""
+    base = os.environ.get("NUMBA_CACHE_DIR", "") if base is None else base
+    root = Path(base) if base else Path(__file__).resolve().parent / "__pycache__"
+    return root / f"{PREFIX}{source_digest()[:16]}"
+
+
+def engine_cached() -> bool:
+    """Whether the kernel of today's sources is in the cache (else the next run compiles it,
+    about 20 s). Reads files only: numba is not imported."""
+    return any(keyed_folder().rglob("kernel.run_kernel-*.nbi"))
+
+
 def use_keyed_cache() -> str:
     """Point numba's cache at the engine's keyed folder; returns the setting it replaced (give
     it to :func:`restore_cache` once the kernel's functions are decorated: a dispatcher takes
@@ -52,10 +74,11 @@ def use_keyed_cache() -> str:
     from numba import config
 
     previous = str(getattr(config, "CACHE_DIR", "") or "")  # NUMBA_CACHE_DIR, as numba read it
-    base = Path(previous) if previous else Path(__file__).resolve().parent / "__pycache__"
-    folder = base / f"{PREFIX}{source_digest()[:16]}"
+    folder = keyed_folder(previous)
     if not folder.exists():
-        for stale in base.glob(f"{PREFIX}*"):  # an earlier version's engine: never read again
+        for stale in folder.parent.glob(
+            f"{PREFIX}*"
+        ):  # an earlier version's engine: never read again
             shutil.rmtree(stale, ignore_errors=True)
     setattr(config, "CACHE_DIR", str(folder))  # noqa: B010 - numba's module has no stubs for it
     return previous

@@ -561,6 +561,18 @@ def replicate(
         raise SimOptionError("planner", msg)
     if planner is None:
         planner = choose_planner(cost, runs, len(names), n_steps)
+    if planner == "compiled" and any(not a.startswith("DQN") for a in names):
+        from sim.engine_cache import engine_cached
+
+        if not engine_cached():
+            message = (
+                "the compiled engine of these sources is not in numba's cache yet: it is compiled "
+                "first (about 20 s, once; `make install` does it ahead)"
+            )
+            if on_warning is None:
+                warnings.warn(message, stacklevel=2)
+            else:
+                on_warning(message)
     if workers is None and not scheduler and runs * len(names) * n_steps <= IN_PROCESS_ACTIONS:
         workers = 1  # a short replication: starting workers costs more than its runs
     setup = _Setup(table, task, seed, rules, cost, n_steps, names, planner, latent)
