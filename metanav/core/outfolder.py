@@ -28,6 +28,7 @@ import errno
 import fcntl
 import os
 import shutil
+import stat
 import tempfile
 from collections.abc import Collection, Iterator
 from dataclasses import dataclass, field
@@ -61,10 +62,21 @@ def folder_lock(target: Path) -> Iterator[None]:
     lock = _lock_path(target)
     try:
         target.parent.mkdir(parents=True, exist_ok=True)
-        fd = os.open(lock, os.O_RDWR | os.O_CREAT, 0o666)
+        # never through a link: the lock is written (our pid), and must not land elsewhere
+        fd = os.open(lock, os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW, 0o666)
     except OSError as err:
+        if err.errno == errno.ELOOP:
+            msg = (
+                f"the lock file {str(lock)!r} is a symbolic link, which metanav never makes: "
+                "remove it (nothing was written through it)"
+            )
+            raise OutputError(msg) from err
         msg = f"cannot write in the output folder {str(target.parent)!r}: {err.strerror}"
         raise OutputError(msg) from err
+    if not stat.S_ISREG(os.fstat(fd).st_mode):
+        os.close(fd)
+        msg = f"the lock file {str(lock)!r} is not a regular file: remove it"
+        raise OutputError(msg)
     try:
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)

@@ -133,3 +133,19 @@ def test_a_folder_holding_other_files_is_refused_not_deleted(tmp_path: Path) -> 
     ):
         pass
     assert _files(out) == {"notes.txt": "mine", "summary.json": "old"}
+
+
+def test_a_lock_file_that_is_a_link_is_refused_and_nothing_is_written_through_it(
+    tmp_path: Path,
+) -> None:
+    """Issue 26, item 2: `.out.lock` a symlink to another file must not get our pid."""
+    victim = tmp_path / "victim.txt"
+    victim.write_text("precious\n")
+    (tmp_path / ".out.lock").symlink_to(victim)
+    with (
+        pytest.raises(OutputError, match=r"is a symbolic link, which metanav never makes"),
+        output_folder(tmp_path / "out"),
+    ):
+        pass
+    assert victim.read_text() == "precious\n"
+    assert not (tmp_path / "out").exists()
