@@ -13,7 +13,7 @@ from typing import Any
 
 from sim.errors import SimError
 
-__all__ = ["nsga2", "trials_to_run"]
+__all__ = ["nsga2", "storage_url", "trials_to_run"]
 
 Evaluate = Callable[[dict[str, Any]], tuple[float, float]]
 
@@ -28,6 +28,17 @@ def _optuna() -> Any:
     return optuna
 
 
+def storage_url(storage: Path) -> str:
+    """The SQLite URL of ``storage``, escaped (issue 26, item 4): a ``?``, ``%`` or ``#`` in
+    the output path is the path's, not the URL's query or an escape, so the study stays in the
+    output folder whatever its name."""
+    from sqlalchemy.engine import URL  # Optuna's own dependency: there wherever Optuna is
+
+    return URL.create("sqlite", database=str(Path(storage).resolve())).render_as_string(
+        hide_password=False
+    )
+
+
 def trials_to_run(storage: Path, study_name: str, trials: int) -> int:
     """How many trials :func:`nsga2` will run now to reach ``trials`` finished ones; first marks
     FAIL the trials an earlier, killed session left RUNNING.
@@ -39,7 +50,7 @@ def trials_to_run(storage: Path, study_name: str, trials: int) -> int:
     if not storage.is_file():
         return trials
     try:
-        study = optuna.load_study(study_name=study_name, storage=f"sqlite:///{storage}")
+        study = optuna.load_study(study_name=study_name, storage=storage_url(storage))
     except KeyError:  # no such study yet in the file
         return trials
     _fail_abandoned(optuna, study)
@@ -71,7 +82,7 @@ def nsga2(
     optuna = _optuna()
     study = optuna.create_study(
         study_name=study_name,
-        storage=f"sqlite:///{storage}",
+        storage=storage_url(storage),
         directions=["maximize", "minimize"],
         sampler=optuna.samplers.NSGAIISampler(population_size=population, seed=seed),
         load_if_exists=True,

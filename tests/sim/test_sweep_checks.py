@@ -266,3 +266,20 @@ def test_an_axis_for_the_reference_is_refused_not_dropped(
     sweep(table, task, tmp_path / "s", agents="MC-EC,MB", params=["MC-EC:mb.gamma=0.5,0.95"],
           steps=20, defaults=False, **_quick())  # fmt: skip
     assert (tmp_path / "s" / "sweep.parquet").exists()
+
+
+def test_the_study_stays_in_an_oddly_named_output_folder(tmp_path: Path) -> None:
+    """Issue 26, item 4: '?', '%2F' or a query in the path are the path's, not the URL's."""
+    pytest.importorskip("optuna")
+    import optuna
+    from sqlalchemy.engine import make_url
+
+    from sim.sweep_search import storage_url
+
+    for name in ("q?x=1", "a%2Fb", "m?mode=memory&cache=shared", "h#t"):
+        folder = tmp_path / name
+        folder.mkdir()
+        url = storage_url(folder / "study.db")
+        assert make_url(url).database == str((folder / "study.db").resolve())
+        optuna.create_study(study_name="s", storage=url)
+        assert (folder / "study.db").is_file()
