@@ -231,14 +231,17 @@ _PR_SET_PDEATHSIG = 1
 _WORKER_SETUP: list[_Setup] = []
 
 
-def _die_with_parent() -> None:
-    """End this worker when the process that started it dies, even by SIGKILL.
+def _die_with_parent(parent: int) -> None:
+    """End this worker when the process that started it (pid ``parent``, given at spawn) dies,
+    even by SIGKILL.
 
     Without it a killed ``replicate`` leaves its workers (and, through them, multiprocessing's
     resource tracker) running. On Linux the kernel sends SIGKILL at once (``PR_SET_PDEATHSIG``);
-    elsewhere, and as a fallback, a thread notices the parent change within half a second.
+    elsewhere, and as a fallback, a thread notices the parent change within half a second. The
+    parent's pid comes from the parent itself: read here with ``getppid()``, a parent killed
+    while this worker started would already be pid 1's, and the worker would live on (issue 26,
+    item 3: 2 of 5 kills at spawn left orphans).
     """
-    parent = os.getppid()
     with contextlib.suppress(OSError, AttributeError):
         libc = ctypes.CDLL(None, use_errno=True)
         libc.prctl(_PR_SET_PDEATHSIG, signal.SIGKILL)
@@ -274,13 +277,13 @@ def _compile_first(setup: _Setup) -> None:
         )
 
 
-def _init_worker(setup_file: str) -> None:
+def _init_worker(setup_file: str, parent: int) -> None:
     # Ctrl-C reaches the whole process group: the parent stops the pool and says so in one
     # line; a worker that also took it would print its own traceback.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     if hasattr(signal, "pthread_sigmask"):  # blocked while it started (_local): now ignored
         signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
-    _die_with_parent()
+    _die_with_parent(parent)
     with Path(setup_file).open("rb") as stream:
         setup: _Setup = pickle.load(stream)  # written by our parent just before
     _WORKER_SETUP[:] = [setup]
@@ -377,7 +380,10 @@ def _local(setup: _Setup, workers: int, scratch: Path) -> Iterator[_Submit]:
     with setup_file.open("wb") as stream:
         pickle.dump(setup, stream, protocol=pickle.HIGHEST_PROTOCOL)
     pool = ProcessPoolExecutor(
-        workers, mp_context=context, initializer=_init_worker, initargs=(str(setup_file),)
+        workers,
+        mp_context=context,
+        initializer=_init_worker,
+        initargs=(str(setup_file), os.getpid()),
     )
 
     def submit(job: _Job) -> Future[_Result]:

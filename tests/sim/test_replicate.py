@@ -373,3 +373,22 @@ def test_a_short_replication_runs_here_unless_workers_are_given(
     _run(arena, tmp_path / "asked", workers=2, cost="wall")
     asked = read_traces_provenance(tmp_path / "asked" / "traces.parquet").parameters
     assert asked["workers"] == 2
+
+
+def test_a_worker_whose_parent_is_already_gone_ends_at_once() -> None:
+    """Issue 26, item 3: the parent's pid is given at spawn; a worker started by a parent that
+    died meanwhile (re-parented to another process) ends instead of living on."""
+    import sys
+
+    def worker(parent: str) -> subprocess.CompletedProcess[str]:
+        code = (
+            f"import os\nfrom sim.replicate import _die_with_parent\n_die_with_parent({parent})\n"
+        )
+        return subprocess.run([sys.executable, "-c", code + "print('alive')\n"], check=False,
+                              capture_output=True, text=True, timeout=60,
+                              cwd=Path(__file__).resolve().parents[2])  # fmt: skip
+
+    gone = worker("os.getppid() + 99999")
+    assert gone.returncode == 1 and "alive" not in gone.stdout
+    here = worker("os.getppid()")
+    assert here.returncode == 0 and "alive" in here.stdout
