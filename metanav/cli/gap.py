@@ -8,6 +8,7 @@ from typing import Annotated
 import typer
 
 from metanav.cli._app import app, say
+from metanav.cli._conduct import on_interrupt
 from metanav.cli._options import SALVAGE, TYPESTORE
 from pipeline.errors import TrialsError
 
@@ -73,8 +74,9 @@ def gap_command(
     """Set real trials against the replications and the exploration table: report.md, PNGs and
     metrics.json."""
     # Imported here: matplotlib and scipy.stats are not needed by the other commands.
+    from metanav.core.outfolder import output_folder
     from pipeline.gap.compare import GapOptions, compute_gap, load_inputs
-    from pipeline.gap.report import write_report
+    from pipeline.gap.report import FIGURES, write_report
     from pipeline.gap.stats import DynamicsOptions
 
     options = GapOptions(
@@ -94,7 +96,14 @@ def gap_command(
     )
     inputs = load_inputs(trials, sim, table, options)
     result = compute_gap(inputs, options, progress=None)
-    written = write_report(result, out)
+    # the report folder is one unit, as replicate's: built beside it, swapped in whole, locked
+    contents = ("report.md", "metrics.json", *FIGURES)
+    untouched = f"{str(out)!r} is as it was before the run"
+    with output_folder(out, contents=contents) as folder, on_interrupt(untouched):
+        for path in folder.stale:
+            say(f"warning: removed {str(path)!r}, left by a run that was killed")
+        made = write_report(result, folder.staging)
+    written = {name: out / path.name for name, path in made.items()}
     m = result.metrics
     end = m["performance"]["reward"]["points"]["end"]
     dyn = m["dynamics"]

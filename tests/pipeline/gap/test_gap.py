@@ -367,3 +367,24 @@ def test_gap_says_why_no_pair_can_be_compared() -> None:
     with pytest.raises(GapError, match=r"visit states \[3\], the exploration tried actions only "
                        r"in \[1, 2\], so they share no states"):  # fmt: skip
         compare_dynamics(trial, explored)
+
+
+def test_the_report_folder_is_swapped_in_whole_and_locked(
+    inputs: dict[str, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """Issue 26, item 1 for `metanav gap`: the folder is built beside its place and swapped in;
+    a folder holding anything else is refused; a second writer is refused."""
+    out = tmp_path / "report"
+    args = ["gap", "--trials", str(inputs["trials"].parent), "--sim", str(inputs["sim"]),
+            "--table", str(inputs["table"]), "-o", str(out), "--resamples", "99"]  # fmt: skip
+    assert main(args) == 0
+    first = {p.name: p.stat().st_ino for p in out.iterdir()}
+    assert main([*args, "--seed", "3"]) == 0
+    assert {p.name for p in out.iterdir()} == set(first)  # the same files, all new
+    assert all(p.stat().st_ino != first[p.name] for p in out.iterdir())
+    assert not list(tmp_path.glob(".report.*.staging"))  # no staging left
+    (out / "notes.txt").write_text("mine\n")
+    capsys.readouterr()
+    assert main(args) == 1
+    assert "notes.txt" in capsys.readouterr().err
+    assert (out / "notes.txt").read_text() == "mine\n"
