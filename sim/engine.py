@@ -50,7 +50,7 @@ if TYPE_CHECKING:
     from metanav.core.table import TransitionTable
     from sim.task import Task
 
-__all__ = ["ENGINE_ENV", "compiled_run", "enabled", "parameters", "warm"]
+__all__ = ["ENGINE_ENV", "compiled_run", "enabled", "parameters"]
 
 #: The environment variable that turns the engine off (``python``) or on (anything else).
 ENGINE_ENV = "METANAV_ENGINE"
@@ -354,15 +354,3 @@ def compiled_run(
         "mc_ns": mc_ns,
         "learn_ns": learn_ns,
     }
-
-
-def warm() -> None:
-    """Compile the kernel into numba's cache (``make install`` calls it): one short run, since
-    every agent and cost model runs the one kernel of one signature."""
-    from metanav.core.table import TransitionTable
-    from sim.loop import run_agent
-    from sim.task import Task
-
-    table = TransitionTable(np.ones((3, 2, 3), dtype=np.int64))
-    task = Task(steps=10, initial_states=(0,), reward_state=2, reward_value=1.0)
-    run_agent(table, task, "MC-EC", cost="ops", seed=np.random.SeedSequence(0))
