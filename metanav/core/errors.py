@@ -31,8 +31,11 @@ class MetanavError(Exception):
     """An error meant for the user: its message is the whole explanation."""
 
 
-class OptionError(MetanavError):
+class OptionError(MetanavError, ValueError):
     """A value that an option record's field, or a function's argument, cannot take.
+
+    Also a :class:`ValueError`, as scikit-learn's ``InvalidParameterError`` is: a Python user's
+    ``except ValueError`` catches a refused value whichever library refused it (issue 22).
 
     ``argument`` is its Python name (``infer_by``); the message names it so, with the value:
     ``infer_by='x' must be one of auto, pauses, state-changes``. Each package derives its own

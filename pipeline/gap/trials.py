@@ -48,6 +48,7 @@ import pyarrow.compute as pc
 
 from metanav.core.events import Events, read_events
 from metanav.core.poses import read_poses
+from metanav.core.progress import progress_bar
 from metanav.core.provenance import (
     InputFile,
     Provenance,
@@ -165,56 +166,61 @@ def trials_from_bags(
     state_map = StateMap.read(Path(map_path))
     frames, ingested, segmented, inputs = [], [], [], []
     rewards_recorded = False
-    for run, bag in enumerate(bags):
-        # One ingest per trial: trials are separate recordings whose clocks may overlap (the
-        # stand-in starts every recording at the same epoch), which one merged stream would
-        # treat as out-of-order poses.
-        with tempfile.TemporaryDirectory(prefix="metanav-trials-") as tmp:
-            summary = ingest([Path(bag)], Path(tmp), options.ingest, progress)
-            poses = read_poses(Path(tmp) / "poses.parquet")
-            events = read_events(Path(tmp) / "events.parquet")
-            # the bag, as ingest hashed it: no second pass over it
-            inputs += read_provenance(Path(tmp) / "poses.parquet", POSES.name, POSES.version).inputs
-        steps, segments = segment(poses, state_map, events)
-        ingested.append(summary.to_dict())
-        segmented.append(segments.as_dict())
-        name = str(Path(bag))
-        rows = steps  # in time order already: one bag
-        if rows.empty:
-            msg = (
-                f"trial {name!r} has no completed action; check its action topic "
-                f"({options.ingest.action_topic!r}) and that the robot moved"
+    with progress_bar(progress) as bar:  # a line per few seconds off a terminal
+        task = bar.add_task("trials", total=len(bags))
+        for run, bag in enumerate(bags):
+            # One ingest per trial: trials are separate recordings whose clocks may overlap (the
+            # stand-in starts every recording at the same epoch), which one merged stream would
+            # treat as out-of-order poses.
+            with tempfile.TemporaryDirectory(prefix="metanav-trials-") as tmp:
+                summary = ingest([Path(bag)], Path(tmp), options.ingest, progress=False)
+                poses = read_poses(Path(tmp) / "poses.parquet")
+                events = read_events(Path(tmp) / "events.parquet")
+                # the bag, as ingest hashed it: no second pass over it
+                inputs += read_provenance(
+                    Path(tmp) / "poses.parquet", POSES.name, POSES.version
+                ).inputs
+            steps, segments = segment(poses, state_map, events)
+            ingested.append(summary.to_dict())
+            segmented.append(segments.as_dict())
+            name = str(Path(bag))
+            rows = steps  # in time order already: one bag
+            if rows.empty:
+                msg = (
+                    f"trial {name!r} has no completed action; check its action topic "
+                    f"({options.ingest.action_topic!r}) and that the robot moved"
+                )
+                raise TrialsError(msg)
+            commands = events.select("action", poses.bags[0])[0]  # sorted by time
+            t_start = rows["t_start"].to_numpy(np.int64)
+            decisions = decision_columns(t_start, commands, events, poses.bags[0])
+            rewards_recorded |= bool(decisions["any_reward_events"][0])
+            reward = decisions["reward"]
+            if options.reward_state is not None:
+                arrived = rows["next_state"].to_numpy() == options.reward_state
+                reward = np.where(arrived, options.reward_value, 0.0)
+            expert = decisions["expert"]
+            winner = [EXPERT_CODES.get(int(c)) if np.isfinite(c) else None for c in expert]
+            cost = decisions["inference_ns"]
+            backups = decisions["inference_ops"]
+            frames.append(
+                _table(
+                    {
+                        "run": np.full(len(rows), run),
+                        "agent": [options.agent] * len(rows),
+                        "seed": np.full(len(rows), options.seed),
+                        "step": np.arange(len(rows)),
+                        "state": rows["state"].to_numpy(),
+                        "action": rows["action"].to_numpy(),
+                        "next_state": rows["next_state"].to_numpy(),
+                        "reward": np.nan_to_num(reward, nan=0.0),
+                        "winner": winner,
+                        "cost_ns": [None if not np.isfinite(c) else round(c) for c in cost],
+                        "cost_ops": [None if not np.isfinite(c) else round(c) for c in backups],
+                    }
+                )
             )
-            raise TrialsError(msg)
-        commands = events.select("action", poses.bags[0])[0]  # sorted by time
-        t_start = rows["t_start"].to_numpy(np.int64)
-        decisions = decision_columns(t_start, commands, events, poses.bags[0])
-        rewards_recorded |= bool(decisions["any_reward_events"][0])
-        reward = decisions["reward"]
-        if options.reward_state is not None:
-            arrived = rows["next_state"].to_numpy() == options.reward_state
-            reward = np.where(arrived, options.reward_value, 0.0)
-        expert = decisions["expert"]
-        winner = [EXPERT_CODES.get(int(c)) if np.isfinite(c) else None for c in expert]
-        cost = decisions["inference_ns"]
-        backups = decisions["inference_ops"]
-        frames.append(
-            _table(
-                {
-                    "run": np.full(len(rows), run),
-                    "agent": [options.agent] * len(rows),
-                    "seed": np.full(len(rows), options.seed),
-                    "step": np.arange(len(rows)),
-                    "state": rows["state"].to_numpy(),
-                    "action": rows["action"].to_numpy(),
-                    "next_state": rows["next_state"].to_numpy(),
-                    "reward": np.nan_to_num(reward, nan=0.0),
-                    "winner": winner,
-                    "cost_ns": [None if not np.isfinite(c) else round(c) for c in cost],
-                    "cost_ops": [None if not np.isfinite(c) else round(c) for c in backups],
-                }
-            )
-        )
+            bar.advance(task)
     if not rewards_recorded and options.reward_state is None:
         msg = (
             f"the trials record no reward (topic {options.ingest.reward_topic!r}); give the "

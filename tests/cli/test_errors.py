@@ -73,3 +73,11 @@ def test_an_interrupt_inside_compiled_code_is_an_interrupt_not_a_bug(
     assert capsys.readouterr().err == "error: terminated\n"
     assert _interruption_behind(native_call(ValueError("x"))) is None
     assert _interruption_behind(RuntimeError("y")) is None
+
+
+def test_a_refused_value_is_a_value_error_too() -> None:
+    """Issue 22, item 6: `except ValueError` catches metanav's refusals, naming the argument."""
+    with pytest.raises(ValueError, match=r"infer_by='x' must be one of") as caught:
+        SegmentOptions(infer_by="x")
+    assert isinstance(caught.value, OptionError) and caught.value.argument == "infer_by"
+    assert pickle.loads(pickle.dumps(caught.value)).argument == "infer_by"
