@@ -28,7 +28,8 @@ from pipeline.errors import ModelsError
 from pipeline.gap.entry import STEPS_FILE
 from pipeline.gap.inputs import GapInputs
 from pipeline.transitions.choose import exploration_chains
-from pipeline.transitions.models import chains_from_trials, score_models
+from pipeline.transitions.models import chains_from_trials
+from pipeline.transitions.scoring import score_models
 
 __all__ = ["BLOCKS", "prediction_metrics", "reward_ratio"]
 

@@ -34,14 +34,12 @@ from pipeline.transitions.models import (
     CONTEXTS,
     Chains,
     Context,
-    ModelScore,
-    Scores,
     chains_from_steps,
     chains_from_trials,
     fit,
     latent_counts,
-    score_models,
 )
+from pipeline.transitions.scoring import ModelScore, Scores, score_models
 from pipeline.transitions.steps import STEPS_FILE
 
 __all__ = [

@@ -20,8 +20,8 @@ from pipeline.transitions.models import (
     fit,
     latent_counts,
     log_likelihood,
-    score_models,
 )
+from pipeline.transitions.scoring import score_models
 
 
 def _chain(states: list[int], actions: list[int], fresh: list[int] | None = None) -> Chains:
