@@ -20,6 +20,7 @@ __all__ = [
     "ROBOT_MAPS",
     "ExploreConfig",
     "check_format",
+    "parse_pair",
 ]
 
 #: The spacing d (m) that gives the default arena (:mod:`standin.arena`) 38 centres, as the
@@ -92,3 +93,16 @@ class ExploreConfig:
         if self.robot_map not in ROBOT_MAPS:
             msg = f"robot_map={self.robot_map!r} must be one of {', '.join(ROBOT_MAPS)}"
             raise StandinOptionError("robot_map", msg)
+
+
+def parse_pair(text: str | None) -> tuple[int, int] | None:
+    """``"20,21"`` -> (20, 21)."""
+    if text is None:
+        return None
+    parts = text.replace("-", ",").split(",")
+    try:
+        a, b = (int(p) for p in parts)
+    except ValueError as err:
+        msg = f"block={text!r} must be two states S1,S2"
+        raise StandinOptionError("block", msg) from err
+    return a, b

@@ -53,6 +53,7 @@ from sim.task import Change, Task, task_toml
 from sim.world import Step
 from standin.arena import Arena, Rect, default_arena, nearest_centre
 from standin.errors import StandinError, StandinOptionError
+from standin.options import parse_pair
 from standin.recorder import (
     CALLERIDS,
     Extra,
@@ -363,11 +364,10 @@ def _decisions(run: TrialsRun, msgs: Messages) -> Extra:
         decided = max(0, outcome.tick_start - 1)
         winner = str(cols["winner"][k])
         rows.append((decided, 0, 1, ser(string(data=winner), "std_msgs/msg/String")))
-        cost = int(cols["cost_ns"][k])
-        if cost >= 0:  # the ops cost model measures no time: nothing to publish
-            rows.append((decided, 1, 2, ser(int64(data=cost), "std_msgs/msg/Int64")))
-        backups = int(cols["cost_ops"][k])  # counted under either cost model
-        rows.append((decided, 1, 3, ser(int64(data=backups), "std_msgs/msg/Int64")))
+        for topic, column in ((2, "cost_ns"), (3, "cost_ops")):  # backups: counted in either
+            cost = int(cols[column][k])  # the ops cost model measures no time: -1, not published
+            if cost >= 0:
+                rows.append((decided, 1, topic, ser(int64(data=cost), "std_msgs/msg/Int64")))
         reward = float(cols["reward"][k])
         if reward != 0.0:
             rows.append((outcome.tick_end, 2, 0, ser(float64(data=reward), "std_msgs/msg/Float64")))
@@ -489,16 +489,3 @@ def synth_trials(
 def read_centres(map_path: Path) -> NDArray[np.float64]:
     """The centres of an exploration map (``states.parquet`` or its folder), by state."""
     return read_states(map_path).centres
-
-
-def parse_pair(text: str | None) -> tuple[int, int] | None:
-    """``"20,21"`` -> (20, 21)."""
-    if text is None:
-        return None
-    parts = text.replace("-", ",").split(",")
-    try:
-        a, b = (int(p) for p in parts)
-    except ValueError as err:
-        msg = f"block={text!r} must be two states S1,S2"
-        raise StandinOptionError("block", msg) from err
-    return a, b

@@ -31,7 +31,13 @@ from pipeline.transitions.choose import exploration_chains
 from pipeline.transitions.models import chains_from_trials
 from pipeline.transitions.scoring import score_models
 
-__all__ = ["BLOCKS", "prediction_metrics", "reward_ratio"]
+__all__ = [
+    "BLOCKS",
+    "model_headline",
+    "prediction_metrics",
+    "reward_ratio",
+    "warning_lines",
+]
 
 #: Stretches of the exploration (its blocks when it is the held-out data; unused as training).
 BLOCKS = 50
@@ -181,3 +187,57 @@ def models_figure(metrics: dict[str, Any], path: Any) -> None:
     fig.tight_layout()
     fig.savefig(path, dpi=110, format="png")
     plt.close(fig)
+
+
+def _fmt(value: float | None) -> str:
+    return "—" if value is None else f"{value:.3g}"
+
+
+def warning_lines(m: dict[str, Any]) -> list[str]:
+    """The headline's warnings: trials the table has seen, and two sides on two cost models."""
+    lines = []
+    if m.get("trials_folded_into_table"):
+        lines.append(
+            "- **these trials are folded into the table** (`--fold-trials`): the simulation has "
+            "seen them, so the comparisons below are not held out; the folded section judges "
+            "folding on trials a simulator never saw;"
+        )
+    modes = m.get("cost_modes") or {}
+    if modes.get("sim") and modes["trials"] != modes["sim"]:
+        lines.append(
+            f"- **the two sides ran different cost models**: the trials {modes['trials']}, the "
+            f"simulation {modes['sim']}; a criterion that reads the cost (MC-EC's) chose under "
+            "different costs: run both with `--cost ops`;"
+        )
+    return lines
+
+
+def model_headline(m: dict[str, Any]) -> list[str]:
+    """The headline's lines on the simulator's model: the reward ratio, the models' scores on
+    the trials, and the trials folded in, judged held out."""
+    lines = []
+    ratio = m["performance"]["reward"]["points"]["end"].get("ratio") or {}
+    if ratio.get("estimate") is not None:
+        lines.append(
+            f"- reward ratio real / simulated at the end: {_fmt(ratio['estimate'])} "
+            f"[{_fmt(ratio['low'])}, {_fmt(ratio['high'])}] (95 % BCa bootstrap; the simulator "
+            f"stepped on the {m['prediction']['sim_model']} model);"
+        )
+    pred = m["prediction"]
+    if pred.get("recorded"):
+        chosen = next(c for c in pred["candidates"] if c["model"] == pred["chosen"])
+        first = next(c for c in pred["candidates"] if c["model"] == "first")
+        lines.append(
+            f"- next-state prediction of the trials, held out: first order "
+            f"{first['nats_per_step']:.3f} nats/step, {pred['chosen']} (kept by the rule) "
+            f"{chosen['nats_per_step']:.3f}, best {pred['best']};"
+        )
+    for model in m["heldout"].get("models", []):
+        r = model["ratio"]
+        if r["estimate"] is not None:
+            lines.append(
+                f"- trials folded in, judged on held-out trials ({m['heldout']['folds']}-fold): "
+                f"{model['model']} model, reward ratio {_fmt(r['estimate'])} "
+                f"[{_fmt(r['low'])}, {_fmt(r['high'])}];"
+            )
+    return lines

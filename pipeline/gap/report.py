@@ -19,7 +19,7 @@ import numpy as np
 from metanav.core.atomic import atomic_output, write_json_atomic
 from metanav.core.provenance import json_safe
 from pipeline.gap.heldout import heldout_figure, heldout_lines
-from pipeline.gap.predict import models_figure, prediction_lines
+from pipeline.gap.predict import model_headline, models_figure, prediction_lines, warning_lines
 from sim.phases import smoothed_share
 
 if TYPE_CHECKING:
@@ -211,19 +211,7 @@ def report_markdown(result: GapResult) -> str:
         "Headline:",
         "",
     ]
-    if m.get("trials_folded_into_table"):
-        lines.append(
-            "- **these trials are folded into the table** (`--fold-trials`): the simulation has "
-            "seen them, so the comparisons below are not held out; the folded section judges "
-            "folding on trials a simulator never saw;"
-        )
-    modes = m.get("cost_modes") or {}
-    if modes.get("sim") and modes["trials"] != modes["sim"]:
-        lines.append(
-            f"- **the two sides ran different cost models**: the trials {modes['trials']}, the "
-            f"simulation {modes['sim']}; a criterion that reads the cost (MC-EC's) chose under "
-            "different costs: run both with `--cost ops`;"
-        )
+    lines += warning_lines(m)
     for gone in m["not_compared"]:
         lines.append(f"- **not compared: {gone['section']}** — {gone['reason']};")
     lines += [
@@ -231,30 +219,7 @@ def report_markdown(result: GapResult) -> str:
         f" [{_fmt(reward_end['difference']['low'])}, {_fmt(reward_end['difference']['high'])}]"
         f" (Mann–Whitney p {_fmt(reward_end['mann_whitney_p'])});",
     ]
-    ratio = reward_end.get("ratio") or {}
-    if ratio.get("estimate") is not None:
-        lines.append(
-            f"- reward ratio real / simulated at the end: {_fmt(ratio['estimate'])} "
-            f"[{_fmt(ratio['low'])}, {_fmt(ratio['high'])}] (95 % BCa bootstrap; the simulator "
-            f"stepped on the {m['prediction']['sim_model']} model);"
-        )
-    pred = m["prediction"]
-    if pred.get("recorded"):
-        chosen = next(c for c in pred["candidates"] if c["model"] == pred["chosen"])
-        first = next(c for c in pred["candidates"] if c["model"] == "first")
-        lines.append(
-            f"- next-state prediction of the trials, held out: first order "
-            f"{first['nats_per_step']:.3f} nats/step, {pred['chosen']} (kept by the rule) "
-            f"{chosen['nats_per_step']:.3f}, best {pred['best']};"
-        )
-    for model in m["heldout"].get("models", []):
-        r = model["ratio"]
-        if r["estimate"] is not None:
-            lines.append(
-                f"- trials folded in, judged on held-out trials ({m['heldout']['folds']}-fold): "
-                f"{model['model']} model, reward ratio {_fmt(r['estimate'])} "
-                f"[{_fmt(r['low'])}, {_fmt(r['high'])}];"
-            )
+    lines += model_headline(m)
     if dyn["recorded"]:
         lines.append(
             f"- dynamics: {dyn['pairs_flagged']} of {dyn['pairs_tested']} tested (state, action) "

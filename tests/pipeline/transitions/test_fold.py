@@ -110,3 +110,15 @@ def test_fold_takes_a_reused_map_and_refuses_another(table_dir: Path, tmp_path: 
     }
     with pytest.raises(TrialsError, match=r"were mapped on .*other/states.parquet.*another map"):
         fold_trials(table_dir, [mapped_on(other, "b.parquet")])
+
+
+def test_trials_of_another_map_are_refused_for_scoring_too(table_dir: Path, tmp_path: Path) -> None:
+    """Issue 20's bad input: `metanav score --trials` (and the model's fit) read trials with
+    the folding's checks: trials mapped on another map are one-line refusals."""
+    from pipeline.transitions.choose import read_trial_steps
+
+    other = _trials(tmp_path / "other.parquet", [(0, 0, 1, 0.0, 0)], n_states=5)
+    with pytest.raises(TrialsError, match=r"were mapped on 5 states, the table has 3"):
+        read_trial_steps(other, table_dir, TransitionTable.read(table_dir))
+    mine = _trials(tmp_path / "mine.parquet", [(0, 0, 1, 0.0, 0), (1, 0, 2, 0.0, 0)], n_states=3)
+    assert len(read_trial_steps(mine, table_dir, TransitionTable.read(table_dir))) == 2
