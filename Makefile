@@ -23,7 +23,7 @@ $(STAMP): pyproject.toml
 	$(BIN)/python -m pip install --quiet -e '.[dev,dask,search]'
 	$(BIN)/python -m pip install --quiet torch==2.13.0  # the DQN's CPU build (pyproject: dqn extra); unpinned pulls CUDA
 	@echo "compiling the run engine into numba's cache (about 20 s, once per version of its sources)"
-	$(BIN)/python -m sim.warm
+	$(BIN)/python -m metanav.sim.warm
 	@touch $(STAMP)
 
 install: $(STAMP)  ## create .venv and install metanav with its dev tools

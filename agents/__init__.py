@@ -1,5 +1,6 @@
 """The experts (model-free, model-based, DQN), the arbitration criteria, the meta-controller, and
-the agents they make by name (:mod:`agents.registry`: the canonical list and the paper's four).
+the agents they make by name (:mod:`metanav.agents.registry`: the canonical list and the paper's
+four).
 
 This package depends on nothing else in metanav: it sees integer states, actions and rewards.
 Only the parameters and the registry are imported with the package; the rest on first use (numpy
@@ -13,8 +14,8 @@ from __future__ import annotations
 import importlib
 from typing import TYPE_CHECKING, Any
 
-from agents.params import PRESETS, MBParams, MCParams, MFParams, Preset, RunRules, preset
-from agents.registry import (
+from metanav.agents.params import PRESETS, MBParams, MCParams, MFParams, Preset, RunRules, preset
+from metanav.agents.registry import (
     AGENTS,
     PAPER_AGENTS,
     AgentFactory,
@@ -24,7 +25,7 @@ from agents.registry import (
 )
 
 if TYPE_CHECKING:
-    from agents.base import (
+    from metanav.agents.base import (
         AgentSetup,
         Criterion,
         Decision,
@@ -33,7 +34,7 @@ if TYPE_CHECKING:
         RewardedStates,
         Transition,
     )
-    from agents.criteria import (
+    from metanav.agents.criteria import (
         EntropyAndCost,
         EntropyOnly,
         Random,
@@ -41,10 +42,10 @@ if TYPE_CHECKING:
         entropy_bits,
         kappa,
     )
-    from agents.dqn import DQNExpert, DQNParams
-    from agents.mb import ModelBased, value_iteration
-    from agents.metacontroller import Arbitration, MetaController
-    from agents.mf import ModelFree
+    from metanav.agents.dqn import DQNExpert, DQNParams
+    from metanav.agents.mb import ModelBased, value_iteration
+    from metanav.agents.metacontroller import Arbitration, MetaController
+    from metanav.agents.mf import ModelFree
 
 # Imported on first use (numpy, and numba for MB): the command line reads the registry's names to
 # build its help, and importing this package must stay cheap for it.

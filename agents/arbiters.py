@@ -1,13 +1,13 @@
 """Arbitration criteria from the literature, beside the paper's MC-EC / MC-E / MC-Rnd.
 
-Each is a :class:`agents.base.Criterion` over the same two experts (MF expert 0, MB expert 1)
-and the same meta-controller; the MC's selection rule (softmax or argmax, ``MCParams``) turns
+Each is a :class:`metanav.agents.base.Criterion` over the same two experts (MF expert 0, MB expert
+1) and the same meta-controller; the MC's selection rule (softmax or argmax, ``MCParams``) turns
 their expert values into the winner. Their parameters live in the preset records
-(:class:`agents.params.ReliabilityParams`, :class:`~agents.params.VOIParams`,
-:class:`~agents.params.GateParams`). Two hooks, both outside the paper's interface:
+(:class:`metanav.agents.params.ReliabilityParams`, :class:`~metanav.agents.params.VOIParams`,
+:class:`~metanav.agents.params.GateParams`). Two hooks, both outside the paper's interface:
 
 - ``locate(state)``: the MC tells a criterion the current state before asking for its values
-  (:meth:`agents.metacontroller.MetaController.arbitrate`), for per-state data of its own;
+  (:meth:`metanav.agents.metacontroller.MetaController.arbitrate`), for per-state data of its own;
 - :class:`Watched`: MF wrapped so that every executed transition also gives the criterion MF's
   reward prediction error and MB's state prediction error, computed from the experts' own tables
   just before they learn it. The run loop is unchanged: it sees an expert called "MF".
@@ -56,15 +56,15 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from agents.criteria import entropy_bits
+from metanav.agents.criteria import entropy_bits
 
 if TYPE_CHECKING:
     from numpy.typing import NDArray
 
-    from agents.base import Decision, Inference, Transition
-    from agents.mb import ModelBased
-    from agents.mf import ModelFree
-    from agents.params import GateParams, ReliabilityParams, VOIParams
+    from metanav.agents.base import Decision, Inference, Transition
+    from metanav.agents.mb import ModelBased
+    from metanav.agents.mf import ModelFree
+    from metanav.agents.params import GateParams, ReliabilityParams, VOIParams
 
 __all__ = ["EntropyGate", "Reliability", "ValueOfInformation", "Watched", "information_value"]
 

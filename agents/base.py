@@ -109,7 +109,7 @@ class Criterion(Protocol):
     returned values; ``-inf`` excludes an expert (the single-expert criteria), equal values tie.
 
     A criterion with per-state data of its own also defines ``locate(state: int) -> None``: the
-    MC calls it with the current state just before :meth:`values` (:mod:`agents.arbiters`).
+    MC calls it with the current state just before :meth:`values` (:mod:`metanav.agents.arbiters`).
     """
 
     #: A short name ("entropy-cost", "entropy", "random", "only-MF", ...).

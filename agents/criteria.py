@@ -13,7 +13,7 @@ in bits (the public code's ``-k 7``).
 
 The criteria offered: entropy and cost (MC-EC), entropy only (MC-E), random (MC-Rnd, equal values:
 a fair draw among the experts) and a single expert (MF only, MB only, DQN). Each implements
-:class:`agents.base.Criterion`.
+:class:`metanav.agents.base.Criterion`.
 """
 
 from __future__ import annotations

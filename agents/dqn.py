@@ -21,7 +21,7 @@ The algorithm (Mnih et al. 2015, Algorithm 1), one executed transition at a time
 Choices where the paper is silent (each a field of :class:`DQNParams`):
 
 - Optimiser: plain SGD, learning rate 0.1 (SGD and Adam are torch.optim's arithmetic, written out
-  in :mod:`agents.dqn_optim` so that a run does not import torch's compiler). The paper's
+  in :mod:`metanav.agents.dqn_optim` so that a run does not import torch's compiler). The paper's
   alpha = 0.1 is a learning rate; the public implementation passed it to Adam, but Adam's steps
   are about lr per weight whatever the gradient, so 0.1 moves each weight by up to 0.1 per
   minibatch, two orders above Adam's usual 1e-3; for SGD on targets in [0, 1], 0.1 is an
@@ -82,9 +82,17 @@ from typing import TYPE_CHECKING, Literal
 
 import numpy as np
 
-from agents.base import AgentSetup, Decision, Inference, RewardedStates, Transition, draw, softmax
-from agents.criteria import SingleExpert
-from agents.dqn_optim import SGD, Adam
+from metanav.agents.base import (
+    AgentSetup,
+    Decision,
+    Inference,
+    RewardedStates,
+    Transition,
+    draw,
+    softmax,
+)
+from metanav.agents.criteria import SingleExpert
+from metanav.agents.dqn_optim import SGD, Adam
 
 if TYPE_CHECKING:
     from types import ModuleType
@@ -92,7 +100,7 @@ if TYPE_CHECKING:
     import torch
     from numpy.typing import NDArray
 
-    from agents.params import Preset
+    from metanav.agents.params import Preset
 
 __all__ = [
     "ADAM",
@@ -296,7 +304,8 @@ class DQNExpert:
         self.online = QNetwork(n_states, n_actions, p.hidden, self.generator)
         self.target = QNetwork(n_states, n_actions, p.hidden, self.generator)
         self.target.load(self.online)
-        # torch.optim's arithmetic, without torch.optim's import of the compiler (agents.dqn_optim)
+        # torch.optim's arithmetic, without torch.optim's import of the compiler
+        # (metanav.agents.dqn_optim)
         if p.optimizer == "sgd":
             self.optimizer: SGD | Adam = SGD(self.online.parameters, lr=p.learning_rate)
         else:

@@ -44,7 +44,7 @@ from typing import Literal
 import numpy as np
 from numpy.typing import NDArray
 
-from agents.base import (
+from metanav.agents.base import (
     Decision,
     Inference,
     RewardedStates,
@@ -52,7 +52,7 @@ from agents.base import (
     softmax,
     softmax_decision,
 )
-from agents.params import MBParams
+from metanav.agents.params import MBParams
 
 __all__ = ["ModelBased", "Planner", "compiled_sweeps", "value_iteration"]
 
@@ -210,7 +210,8 @@ class ModelBased:
     """Sliding-window model and value iteration (paper, eqs. 1-3).
 
     ``planner`` says how the sweeps run (:data:`Planner`); either gives the same Q and ops. The
-    run loop sets ``interpreted`` for a run too short to repay loading numba (:mod:`sim.loop`).
+    run loop sets ``interpreted`` for a run too short to repay loading numba
+    (:mod:`metanav.sim.loop`).
     """
 
     name = "MB"

@@ -4,8 +4,8 @@ Dromnelle et al. (2020), "Meta-controller and arbitration method": for each stat
 the MC keeps a low-pass-filtered copy of E's action probabilities,
 ``f <- (1 - alpha) f + alpha P`` (eq. 5, alpha = 0.6, uniform at start), and of E's measured
 inference time (0 at start), both updated only when E was selected. A criterion
-(:mod:`agents.criteria`) turns the entropies (eq. 6) and times into expert values (eq. 7); the
-MC draws the winner by a softmax over them (tau = 0.02). The loser's inference is not run: that
+(:mod:`metanav.agents.criteria`) turns the entropies (eq. 6) and times into expert values (eq. 7);
+the MC draws the winner by a softmax over them (tau = 0.02). The loser's inference is not run: that
 is the saving.
 
 Deviations:
@@ -28,9 +28,9 @@ from typing import NamedTuple
 import numpy as np
 from numpy.typing import NDArray
 
-from agents.base import Criterion, draw, softmax
-from agents.criteria import entropy_bits
-from agents.params import MCParams
+from metanav.agents.base import Criterion, draw, softmax
+from metanav.agents.criteria import entropy_bits
+from metanav.agents.params import MCParams
 
 __all__ = ["Arbitration", "MetaController"]
 
@@ -62,7 +62,8 @@ class MetaController:
         self.probs = np.full((n_states, n_experts, n_actions), 1.0 / n_actions)
         self.time = np.zeros((n_states, n_experts))
         self.visited = np.zeros(n_states, dtype=bool)
-        # A criterion that keeps per-state data of its own (agents.arbiters) is told the state.
+        # A criterion that keeps per-state data of its own (metanav.agents.arbiters) is told the
+        # state.
         self._locate = getattr(criterion, "locate", None)
 
     def arbitrate(self, state: int, rng: np.random.Generator) -> Arbitration:

@@ -9,8 +9,8 @@ Deviations from the paper's text, all from SPEC (the paper does not say otherwis
 
 - Once the rewarded state is known (the first arrival that pays r > 0) its Q values are 0, set
   before that transition is learned, and transitions out of it (the world's reset) are not
-  learned. Which state is the rewarded one is remembered as :class:`agents.base.RewardedStates`
-  says (``goal_memory``).
+  learned. Which state is the rewarded one is remembered as
+  :class:`metanav.agents.base.RewardedStates` says (``goal_memory``).
 - ``public-code`` preset: the reward is multiplied by 1.9 in the update, and one rewarded state
   is remembered at a time until a reward is paid elsewhere.
 - The ops cost of the inference (the deterministic cost model) is 1: one read.
@@ -21,7 +21,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-from agents.base import (
+from metanav.agents.base import (
     Decision,
     Inference,
     RewardedStates,
@@ -29,7 +29,7 @@ from agents.base import (
     softmax,
     softmax_decision,
 )
-from agents.params import MFParams
+from metanav.agents.params import MFParams
 
 __all__ = ["ModelFree"]
 

@@ -229,7 +229,8 @@ class RunRules:
 
 @dataclass(frozen=True)
 class ReliabilityParams:
-    """MC-Rel: reliability-based arbitration (Lee, Shimojo & O'Doherty 2014; agents.arbiters).
+    """MC-Rel: reliability-based arbitration (Lee, Shimojo & O'Doherty 2014;
+    metanav.agents.arbiters).
 
     Not Lee et al.'s fitted values (fitted to people on a two-stage task, they do not transfer):
     defaults chosen so that P(MB) rises within a few steps of unreliable MF and falls within a

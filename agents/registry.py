@@ -1,9 +1,9 @@
 """The agents by name: the one canonical list, the paper's default set, and how each is built.
 
-An agent is its experts and a criterion (:class:`agents.base.AgentSetup`), built for a table of
-(n_states, n_actions) under a preset (:class:`agents.params.Preset`). :data:`AGENTS` is the
-canonical list and order of the built-in agents: reports list agents in it, and a run's seed uses
-an agent's index in :func:`agent_names` (the built-ins, then any registered later), so an agent
+An agent is its experts and a criterion (:class:`metanav.agents.base.AgentSetup`), built for a table
+of (n_states, n_actions) under a preset (:class:`metanav.agents.params.Preset`). :data:`AGENTS` is
+the canonical list and order of the built-in agents: reports list agents in it, and a run's seed
+uses an agent's index in :func:`agent_names` (the built-ins, then any registered later), so an agent
 keeps its index for good — a new one goes at the end, none is ever reordered. :data:`PAPER_AGENTS`
 are the four of the paper's figure 3, the default of a replication.
 
@@ -12,7 +12,7 @@ the names (the command line does, to build its help and defaults) imports neithe
 compiled value iteration) nor torch (the DQN's, an optional extra).
 
 Errors are :class:`ValueError` (this package imports nothing else of metanav); the simulator
-resolves names through :mod:`sim.resolve`, which gives them as its own errors.
+resolves names through :mod:`metanav.sim.resolve`, which gives them as its own errors.
 """
 
 from __future__ import annotations
@@ -21,10 +21,10 @@ import importlib
 from collections.abc import Callable, Sequence
 from typing import TYPE_CHECKING
 
-from agents.params import Preset
+from metanav.agents.params import Preset
 
-if TYPE_CHECKING:  # agents.base imports numpy, which reading the names need not
-    from agents.base import AgentSetup
+if TYPE_CHECKING:  # metanav.agents.base imports numpy, which reading the names need not
+    from metanav.agents.base import AgentSetup
 
 __all__ = [
     "AGENTS",
@@ -42,16 +42,16 @@ AgentFactory = Callable[[int, int, Preset], "AgentSetup"]
 
 # In the canonical order: a run's seed is its agent's index here (append, never reorder).
 _REGISTRY: dict[str, AgentFactory | str] = {
-    "MF": "agents.setups:mf_only",
-    "MB": "agents.setups:mb_only",
-    "MC-EC": "agents.setups:mc_ec",
-    "MC-E": "agents.setups:mc_e",
-    "MC-Rnd": "agents.setups:mc_rnd",
-    "DQN": "agents.dqn:dqn_agent",
-    "DQN-Adam": "agents.dqn:dqn_adam_agent",
-    "MC-Rel": "agents.setups:mc_rel",
-    "MC-VOI": "agents.setups:mc_voi",
-    "MC-Gate": "agents.setups:mc_gate",
+    "MF": "metanav.agents.setups:mf_only",
+    "MB": "metanav.agents.setups:mb_only",
+    "MC-EC": "metanav.agents.setups:mc_ec",
+    "MC-E": "metanav.agents.setups:mc_e",
+    "MC-Rnd": "metanav.agents.setups:mc_rnd",
+    "DQN": "metanav.agents.dqn:dqn_agent",
+    "DQN-Adam": "metanav.agents.dqn:dqn_adam_agent",
+    "MC-Rel": "metanav.agents.setups:mc_rel",
+    "MC-VOI": "metanav.agents.setups:mc_voi",
+    "MC-Gate": "metanav.agents.setups:mc_gate",
 }
 
 #: Every built-in agent, in the canonical order.

@@ -4,17 +4,17 @@ Dromnelle et al. (2020), section 4.1: MF only, MB only, and the meta-controller 
 with the entropy-and-cost criterion (MC-EC), the entropy alone (MC-E) or a coin flip (MC-Rnd).
 Every agent holds both experts, MF first (the MC's expert 0) and MB second, so that each learns
 from every executed transition whoever chose it (SPEC, "The experts"); a single-expert agent's
-criterion always picks its own. The registry (:mod:`agents.registry`) builds them by name.
+criterion always picks its own. The registry (:mod:`metanav.agents.registry`) builds them by name.
 """
 
 from __future__ import annotations
 
-from agents.arbiters import EntropyGate, Reliability, ValueOfInformation, Watched
-from agents.base import AgentSetup
-from agents.criteria import EntropyAndCost, EntropyOnly, Random, SingleExpert
-from agents.mb import ModelBased
-from agents.mf import ModelFree
-from agents.params import Preset
+from metanav.agents.arbiters import EntropyGate, Reliability, ValueOfInformation, Watched
+from metanav.agents.base import AgentSetup
+from metanav.agents.criteria import EntropyAndCost, EntropyOnly, Random, SingleExpert
+from metanav.agents.mb import ModelBased
+from metanav.agents.mf import ModelFree
+from metanav.agents.params import Preset
 
 __all__ = ["mb_only", "mc_e", "mc_ec", "mc_gate", "mc_rel", "mc_rnd", "mc_voi", "mf_only"]
 
@@ -51,7 +51,7 @@ def mc_rnd(n_states: int, n_actions: int, preset: Preset) -> AgentSetup:
 
 
 # ---------------------------------------------------------------- criteria from the literature
-# (agents.arbiters): the same two experts, their parameters in the preset's records.
+# (metanav.agents.arbiters): the same two experts, their parameters in the preset's records.
 
 
 def mc_rel(n_states: int, n_actions: int, preset: Preset) -> AgentSetup:

@@ -24,8 +24,8 @@ def main(argv: list[str]) -> int:
     began, began_cpu = time.perf_counter(), time.process_time()
     figures: dict[str, object] = {}
     if argv[0] == "replicate":
-        from agents.registry import PAPER_AGENTS
-        from sim.replicate import replicate
+        from metanav.agents.registry import PAPER_AGENTS
+        from metanav.sim.replicate import replicate
 
         table, task, out, runs, workers = argv[1:6]
         result = replicate(
@@ -42,11 +42,11 @@ def main(argv: list[str]) -> int:
         figures["runs_wall_s"] = round(result.seconds, 2)
         figures["runs_cpu_s"] = round(result.cpu_seconds, 2)
     elif argv[0] == "summary":
-        from sim.summary import summary_from_traces
+        from metanav.sim.summary import summary_from_traces
 
         summary_from_traces(Path(argv[1]))
     elif argv[0] == "figures":
-        from sim.figures import figures_from_traces
+        from metanav.sim.figures import figures_from_traces
 
         figures_from_traces(Path(argv[1]))
     else:

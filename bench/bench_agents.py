@@ -24,16 +24,16 @@ from typing import Any
 
 import numpy as np
 
-from agents.base import Transition
-from agents.criteria import EntropyAndCost, entropy_bits
-from agents.mb import ModelBased
-from agents.metacontroller import MetaController
-from agents.params import PRESETS, MCParams
-from agents.registry import PAPER_AGENTS
+from metanav.agents.base import Transition
+from metanav.agents.criteria import EntropyAndCost, entropy_bits
+from metanav.agents.mb import ModelBased
+from metanav.agents.metacontroller import MetaController
+from metanav.agents.params import PRESETS, MCParams
+from metanav.agents.registry import PAPER_AGENTS
 from metanav.core.table import TransitionTable
-from sim.loop import run_agent
-from sim.task import Task, load_task, read_any_table
-from sim.world import World
+from metanav.sim.loop import run_agent
+from metanav.sim.task import Task, load_task, read_any_table
+from metanav.sim.world import World
 
 ROOT = Path(__file__).resolve().parents[1]
 ARENA = ROOT.parent / "shared" / "data" / "realisticNavWorld.json"
@@ -149,7 +149,7 @@ def _compile_seconds() -> float:
     """First call of the kernel in a fresh process with an empty numba cache."""
     code = (
         "import time, numpy as np; t = time.perf_counter();"
-        "from agents.mb import value_iteration;"
+        "from metanav.agents.mb import value_iteration;"
         "value_iteration(np.zeros((2, 1)), np.eye(2), np.array([0]), gamma=0.9);"
         "print(time.perf_counter() - t)"
     )

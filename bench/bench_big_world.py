@@ -57,8 +57,8 @@ def tiled(counts: np.ndarray, copies: int) -> np.ndarray:
 def _child(copies: int, agent: str, preset: str) -> dict[str, Any]:
     """One size, one agent: in this process (a fresh one)."""
     from metanav.core.table import TransitionTable
-    from sim.loop import run_agent
-    from sim.task import Change, Task, read_any_table
+    from metanav.sim.loop import run_agent
+    from metanav.sim.task import Change, Task, read_any_table
 
     table = TransitionTable(counts=tiled(read_any_table(WORLD).counts, copies))
     task = Task(

@@ -42,9 +42,9 @@ def run(quick: bool = False) -> dict[str, Any]:
         return {"skipped": "torch is not installed: pip install torch==2.13.0"}
     import_s = time.perf_counter() - started
 
-    from sim.loop import run_agent
-    from sim.task import load_task
-    from sim.worldfile import import_world
+    from metanav.sim.loop import run_agent
+    from metanav.sim.task import load_task
+    from metanav.sim.worldfile import import_world
 
     steps = 3200 if quick else 6400
     table = import_world(WORLD)

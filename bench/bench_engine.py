@@ -72,11 +72,12 @@ def _env(**extra: str) -> dict[str, str]:
 
 def _compiled_agents() -> list[str]:
     """The built-in agents the compiled engine runs under both presets, asked of the engine
-    (:func:`sim.engine.parameters`): all but the DQNs, MC-Rel, MC-VOI and MC-Gate included."""
-    from agents.params import PRESETS
-    from agents.registry import AGENTS, build_agent
-    from sim.engine import parameters
-    from sim.task import Task
+    (:func:`metanav.sim.engine.parameters`): all but the DQNs, MC-Rel, MC-VOI and MC-Gate
+    included."""
+    from metanav.agents.params import PRESETS
+    from metanav.agents.registry import AGENTS, build_agent
+    from metanav.sim.engine import parameters
+    from metanav.sim.task import Task
 
     task = Task(steps=1, initial_states=(0,), reward_state=1)
 
@@ -94,9 +95,9 @@ def _load() -> float:
 
 
 def _protocol(table_dir: Path, tmp: Path, runs: int) -> dict[str, Any]:
-    from agents.registry import PAPER_AGENTS
     from bench._rss import peak_mb
-    from sim.replicate import replicate
+    from metanav.agents.registry import PAPER_AGENTS
+    from metanav.sim.replicate import replicate
 
     walls, cpus = [], []
     for repeat in range(REPEATS):
@@ -165,8 +166,8 @@ def _dask_protocol(table_dir: Path, tmp: Path, runs: int) -> dict[str, Any]:
         return {"skipped": "dask.distributed is not installed (pip install 'metanav[dask]')"}
     import pyarrow.dataset as ds
 
-    from agents.registry import PAPER_AGENTS
-    from sim.replicate import replicate
+    from metanav.agents.registry import PAPER_AGENTS
+    from metanav.sim.replicate import replicate
 
     with distributed.LocalCluster(
         n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None
@@ -201,7 +202,7 @@ def _dask_protocol(table_dir: Path, tmp: Path, runs: int) -> dict[str, Any]:
 
 
 def _mb_only(table: Any, task: Any) -> dict[str, Any]:
-    from sim.loop import run_agent
+    from metanav.sim.loop import run_agent
 
     figures: dict[str, Any] = {}
     for preset in ("paper", "public-code"):
@@ -231,7 +232,7 @@ def _mb_only(table: Any, task: Any) -> dict[str, Any]:
 
 
 def _per_step(table: Any, task: Any) -> dict[str, Any]:
-    from sim.loop import run_agent
+    from metanav.sim.loop import run_agent
 
     figures: dict[str, Any] = {}
     for preset in ("paper", "public-code"):
@@ -253,9 +254,9 @@ def _per_step(table: Any, task: Any) -> dict[str, Any]:
 
 
 def _criteria_vs_python(table: Any, task: Any) -> dict[str, Any]:
-    """MC-Rel, MC-VOI and MC-Gate (agents.arbiters): CPU per action of a full-task run, cost ops,
-    compiled against the Python loop (``METANAV_ENGINE=python``), medians of 3 seeds."""
-    from sim.loop import run_agent
+    """MC-Rel, MC-VOI and MC-Gate (metanav.agents.arbiters): CPU per action of a full-task run, cost
+    ops, compiled against the Python loop (``METANAV_ENGINE=python``), medians of 3 seeds."""
+    from metanav.sim.loop import run_agent
 
     figures: dict[str, Any] = {}
     for preset in ("paper", "public-code"):
@@ -296,7 +297,7 @@ def _criteria_vs_python(table: Any, task: Any) -> dict[str, Any]:
 def _mc_overhead(table: Any, task: Any) -> dict[str, Any]:
     """Under cost "wall" in the engine: the MC's own time per step (``mc_ns``) against MF's
     inference (``cost_ns`` of the steps MF won), medians over the steps of 3 MC-EC runs."""
-    from sim.loop import run_agent
+    from metanav.sim.loop import run_agent
 
     figures: dict[str, Any] = {}
     for preset in ("paper", "public-code"):
@@ -395,8 +396,8 @@ def _start_up(table_dir: Path, tmp: Path, quick: bool) -> dict[str, Any]:
 
 
 def _compare(job: tuple[str, str, int, int]) -> tuple[str, str, int, bool]:
-    from sim.loop import COLUMNS, run_agent
-    from sim.task import load_task, read_any_table
+    from metanav.sim.loop import COLUMNS, run_agent
+    from metanav.sim.task import load_task, read_any_table
 
     agent, preset, seed, steps = job
     table, task = read_any_table(WORLD), load_task(TASK)
@@ -438,8 +439,8 @@ def run(quick: bool = False) -> dict[str, Any]:
     if not WORLD.exists():
         return {"skipped": f"{WORLD} is absent: the paper's arena is not on this machine"}
     from metanav.core.provenance import Provenance
-    from sim.task import load_task, read_any_table
-    from sim.worldfile import import_world
+    from metanav.sim.task import load_task, read_any_table
+    from metanav.sim.worldfile import import_world
 
     figures: dict[str, Any] = {"load_start": _load(), "targets": TARGETS}
     print(f"   load average {figures['load_start']}", flush=True)

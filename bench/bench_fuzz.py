@@ -217,7 +217,7 @@ def ingest_mutant(mutant: Mutant, out: Path, *, salvage: bool, cli: bool = True)
     are judged by their message as the CLI prints it) and classify what it gave."""
     from metanav.cli import main
     from metanav.core.errors import MetanavError
-    from pipeline.ingest.read import IngestOptions, ingest
+    from metanav.pipeline.ingest.read import IngestOptions, ingest
 
     argv = ["ingest", str(mutant.path), "-o", str(out)]
     if salvage:

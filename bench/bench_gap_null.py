@@ -4,7 +4,7 @@
 (``GAP_OUT``, default ``out/gap``: its ``replicate`` and ``transitions``) into 10 "real" and 90
 "simulated" runs, 200 times (the dynamics on 40 of the splits), and prints the coverage of 0 by
 the reward and cost CIs, the rank and occupancy tests' rejection rates, and the dynamics' flag
-rate (:func:`pipeline.gap.calibrate.null_calibration`). ``--quick``: 50 splits, 10 with
+rate (:func:`metanav.pipeline.gap.calibrate.null_calibration`). ``--quick``: 50 splits, 10 with
 dynamics.
 """
 
@@ -16,7 +16,7 @@ from typing import Any
 
 from metanav.core.table import TransitionTable
 from metanav.core.traces import traces_dataset
-from pipeline.gap.calibrate import CalibrationOptions, null_calibration
+from metanav.pipeline.gap.calibrate import CalibrationOptions, null_calibration
 
 
 def run(quick: bool = False) -> dict[str, Any]:

@@ -38,7 +38,7 @@ import json, sys, time
 from pathlib import Path
 
 from bench._rss import peak_mb  # the child runs in the repository's root (cwd)
-from pipeline.ingest.read import IngestOptions, ingest
+from metanav.pipeline.ingest.read import IngestOptions, ingest
 
 imported_mb = peak_mb()
 options = IngestOptions(pose_topic=sys.argv[3] or None)
@@ -53,7 +53,7 @@ print(json.dumps({"seconds": seconds, "rss_mb": peak_mb(), "import_rss_mb": impo
 
 def write_recording(folder: Path, fmt: str, hours: float) -> Path:
     """A stand-in exploration of ``hours`` (20 Hz odometry) in ``fmt``."""
-    from standin.explore import ExploreConfig, synth_explore
+    from metanav.standin.explore import ExploreConfig, synth_explore
 
     name = {"ros1": "explore.bag", "mcap": "explore.mcap"}.get(fmt, "explore")
     config = ExploreConfig(hours=hours, seed=0, fmt=fmt)

@@ -43,7 +43,7 @@ def _metanav(*argv: str) -> float:
 def _step_seconds(table: Any, task: Any, model: Any, runs: int, agent: str = "MC-EC") -> float:
     import numpy as np
 
-    from sim.loop import run_agent
+    from metanav.sim.loop import run_agent
 
     started = time.perf_counter()
     for i in range(runs):
@@ -57,8 +57,8 @@ def run(quick: bool = False) -> dict[str, Any]:
 
     from metanav.core.model import LatentModel
     from metanav.core.table import TransitionTable
-    from pipeline.transitions.models import CONTEXTS, chains_from_steps, fit, latent_counts
-    from sim.task import Task
+    from metanav.pipeline.transitions.models import CONTEXTS, chains_from_steps, fit, latent_counts
+    from metanav.sim.task import Task
 
     hours, repeats, passes = (2.0, 1, 1) if quick else (13.0, 3, 5)
     with tempfile.TemporaryDirectory() as tmp:

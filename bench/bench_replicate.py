@@ -18,11 +18,11 @@ import time
 from pathlib import Path
 from typing import Any
 
-from agents.registry import PAPER_AGENTS
+from metanav.agents.registry import PAPER_AGENTS
 from metanav.core.provenance import Provenance
-from sim.replicate import replicate
-from sim.summary import summary_from_traces
-from sim.worldfile import import_world
+from metanav.sim.replicate import replicate
+from metanav.sim.summary import summary_from_traces
+from metanav.sim.worldfile import import_world
 
 ROOT = Path(__file__).resolve().parents[1]
 WORLD = ROOT.parent / "shared" / "data" / "realisticNavWorld.json"

@@ -3,16 +3,17 @@ MC-EC's total against MB-only's, on worlds of ~40, ~400 and ~4000 states (docs/s
 
 Worlds: ``metanav world tile`` of the real arena (``../shared/data/realisticNavWorld.json``,
 imported) with the paper's task (``data/tasks/paper_real_arena.toml``), 1, 11 and 105 copies
-(38, 418 and 3990 states; :mod:`sim.tiling` for the layout: start and first goal in copy 0, the
-goal change one corridor away in copy 1, corridors of 4 counts each way).
+(38, 418 and 3990 states; :mod:`metanav.sim.tiling` for the layout: start and first goal in copy 0,
+the goal change one corridor away in copy 1, corridors of 4 counts each way).
 
-Runs (the library's :func:`sim.loop.run_agent`, seeds :func:`sim.replicate.run_seed`, root 0):
-the full task (6400 actions) under ``cost wall`` and ``cost ops``; every tabular agent (MF, MB,
-MC-EC, MC-E, MC-Rnd, MC-Rel, MC-VOI, MC-Gate), all in the compiled engine, 10 runs at 38 and
-418 states, 5 at 3990. ``--quick``: 3 runs (2 at 3990). ``PYTHON_LOOP`` (empty: every criterion
-is compiled) names agents to run on the Python loop instead, 3 runs at 38 and 418 states, beside
-3 runs of MB-only on the Python loop (``METANAV_ENGINE=python``), so that such a criterion's wall
-cost is compared with an MB timed the same way.
+Runs (the library's :func:`metanav.sim.loop.run_agent`, seeds
+:func:`metanav.sim.replicate.run_seed`, root 0): the full task (6400 actions) under ``cost wall``
+and ``cost ops``; every tabular agent (MF, MB, MC-EC, MC-E, MC-Rnd, MC-Rel, MC-VOI, MC-Gate), all in
+the compiled engine, 10 runs at 38 and 418 states, 5 at 3990. ``--quick``: 3 runs (2 at 3990).
+``PYTHON_LOOP`` (empty: every criterion is compiled) names agents to run on the Python loop instead,
+3 runs at 38 and 418 states, beside 3 runs of MB-only on the Python loop
+(``METANAV_ENGINE=python``), so that such a criterion's wall cost is compared with an MB timed the
+same way.
 
 Per world and agent: reward (mean), inference cost (``cost_ns``, ``cost_ops``), the MC's own
 time (``mc_ns``), MB's inference per step where it ran (ns, median and mean), and the ratios to
@@ -85,7 +86,7 @@ def _load() -> float:
 
 def _open(folder: str) -> None:
     from metanav.core.table import TransitionTable
-    from sim.task import load_task
+    from metanav.sim.task import load_task
 
     _WORLD["table"] = TransitionTable.read(Path(folder))
     _WORLD["task"] = load_task(Path(folder) / "task.toml")
@@ -94,9 +95,9 @@ def _open(folder: str) -> None:
 
 def _one(job: tuple[str, str, str, int]) -> dict[str, Any]:
     """One run in a worker: its totals and per-step figures."""
-    from sim.engine import ENGINE_ENV
-    from sim.loop import run_agent
-    from sim.replicate import run_seed
+    from metanav.sim.engine import ENGINE_ENV
+    from metanav.sim.loop import run_agent
+    from metanav.sim.replicate import run_seed
 
     agent, engine, cost, run = job
     os.environ[ENGINE_ENV] = engine
@@ -133,8 +134,8 @@ def _one(job: tuple[str, str, str, int]) -> dict[str, Any]:
 
 
 def _make_world(copies: int, folder: Path) -> dict[str, Any]:
-    from sim.task import load_task, read_any_table
-    from sim.tiling import tile_world, write_tiled
+    from metanav.sim.task import load_task, read_any_table
+    from metanav.sim.tiling import tile_world, write_tiled
 
     began = time.perf_counter()
     world = tile_world(read_any_table(WORLD), load_task(TASK), copies)
@@ -309,7 +310,7 @@ def _break_even(results: dict[str, Any]) -> dict[str, Any]:
 def run(quick: bool = False) -> dict[str, Any]:
     if not WORLD.exists():
         return {"skipped": f"{WORLD} is absent: the paper's arena is not on this machine"}
-    from sim.task import load_task
+    from metanav.sim.task import load_task
 
     steps = load_task(TASK).steps
     results: dict[str, Any] = {"load_start": _load(), "steps": steps, "worlds": []}

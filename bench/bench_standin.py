@@ -19,12 +19,12 @@ import tempfile
 from pathlib import Path
 from typing import Any
 
-from standin.recorder import FORMATS
+from metanav.standin.recorder import FORMATS
 
 _CHILD = """
 import json, sys, time
 from pathlib import Path
-from standin.explore import ExploreConfig, synth_explore
+from metanav.standin.explore import ExploreConfig, synth_explore
 
 def peak_mb():
     for line in Path("/proc/self/status").read_text().splitlines():

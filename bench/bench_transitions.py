@@ -3,8 +3,8 @@
 On a stand-in 13-hour exploration (``metanav synth explore``, ROS 1, about 936 000 poses and
 5 400 actions) it measures, in the same run and on the same bag, medians of:
 
-- ingest alone (``pipeline.ingest.read.ingest``): the baseline;
-- the whole stage (``pipeline.transitions.estimate.transitions_from_bags``: ingest, then the
+- ingest alone (``metanav.pipeline.ingest.read.ingest``): the baseline;
+- the whole stage (``metanav.pipeline.transitions.estimate.transitions_from_bags``: ingest, then the
   map, the segmentation and the estimate), which is what ``metanav transitions`` runs;
 - ``metanav transitions`` and ``metanav ingest`` as commands, once each, for the wall time a user
   sees (it includes the CLI's start-up).
@@ -31,8 +31,8 @@ import json, sys, time
 from pathlib import Path
 
 from bench._rss import peak_mb  # the child runs in the repository's root (cwd)
-from pipeline.transitions.estimate import transitions_from_bags
-from pipeline.ingest.read import IngestOptions, ingest
+from metanav.pipeline.transitions.estimate import transitions_from_bags
+from metanav.pipeline.ingest.read import IngestOptions, ingest
 
 imported_mb = peak_mb()
 bag, out, what = Path(sys.argv[1]), Path(sys.argv[2]), sys.argv[3]
@@ -71,7 +71,7 @@ def _command(argv: list[str]) -> float:
 
 
 def run(quick: bool = False) -> dict[str, Any]:
-    from standin.explore import ExploreConfig, synth_explore
+    from metanav.standin.explore import ExploreConfig, synth_explore
 
     hours, repeats = (0.5, 1) if quick else (13.0, 3)
     with tempfile.TemporaryDirectory(prefix="bench-transitions-") as tmp:

@@ -11,12 +11,12 @@ from typing import TYPE_CHECKING
 from metanav.core.lazy import lazy_exports
 
 if TYPE_CHECKING:
-    from sim.env import ENV_ID, TableEnv
-    from sim.replicate import ReplicationResult
-    from sim.summary import summarize
-    from sim.task import Change, Task, load_task, validate
-    from sim.world import Step, World
-    from sim.worldfile import export_world, import_world
+    from metanav.sim.env import ENV_ID, TableEnv
+    from metanav.sim.replicate import ReplicationResult
+    from metanav.sim.summary import summarize
+    from metanav.sim.task import Change, Task, load_task, validate
+    from metanav.sim.world import Step, World
+    from metanav.sim.worldfile import export_world, import_world
 
 _EXPORTS = {
     "Change": "task",

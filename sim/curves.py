@@ -20,10 +20,10 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 from numpy.typing import NDArray
 
-from agents.registry import canonical_order
+from metanav.agents.registry import canonical_order
 from metanav.core.arrow_numpy import to_numpy
 from metanav.core.traces import PART_FILE, read_traces, read_traces_table
-from sim.errors import SimError
+from metanav.sim.errors import SimError
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -221,9 +221,9 @@ class CurveChunks:
     """One agent's runs in a replication's partition file, a few at a time, in run order.
 
     Made by :func:`curve_chunks` only for a file of one row group per run (what
-    :func:`sim.replicate.replicate` writes), all runs of the same length, read from the file's
-    footer: ``n_runs`` and ``n_steps`` are known before any run is read, and the columns it has
-    (``names``).
+    :func:`metanav.sim.replicate.replicate` writes), all runs of the same length, read from the
+    file's footer: ``n_runs`` and ``n_steps`` are known before any run is read, and the columns it
+    has (``names``).
     """
 
     def __init__(

@@ -1,15 +1,15 @@
-"""The compiled run engine: which runs take :mod:`sim.kernel`, and the arrays it is given.
+"""The compiled run engine: which runs take :mod:`metanav.sim.kernel`, and the arrays it is given.
 
-:func:`sim.loop.run_agent` asks :func:`compiled_run` first; it returns None for a run the kernel
-does not do, and the Python loop runs it. The kernel does the paper's agents — MF only, MB only,
-MC-EC, MC-E and MC-Rnd — and MC-Rel, MC-VOI and MC-Gate (:mod:`agents.arbiters`), that is the
-experts :class:`agents.mf.ModelFree` (for MC-Rel and MC-VOI seen through
-:class:`agents.arbiters.Watched`) and :class:`agents.mb.ModelBased` under any of the shipped
-criteria, with either preset (or any :class:`agents.params.Preset` built from their fields,
-the criteria's records included), under both cost models. Which agent
-is which is read from what :func:`sim.loop.build_agent` builds (the experts' and the criterion's
-classes and parameters), not from its name, so a re-registered name cannot be run as something
-else.
+:func:`metanav.sim.loop.run_agent` asks :func:`compiled_run` first; it returns None for a run the
+kernel does not do, and the Python loop runs it. The kernel does the paper's agents — MF only, MB
+only, MC-EC, MC-E and MC-Rnd — and MC-Rel, MC-VOI and MC-Gate (:mod:`metanav.agents.arbiters`), that
+is the experts :class:`metanav.agents.mf.ModelFree` (for MC-Rel and MC-VOI seen through
+:class:`metanav.agents.arbiters.Watched`) and :class:`metanav.agents.mb.ModelBased` under any of the
+shipped criteria, with either preset (or any :class:`metanav.agents.params.Preset` built from their
+fields, the criteria's records included), under both cost models. Which agent
+is which is read from what :func:`metanav.sim.loop.build_agent` builds (the experts' and the
+criterion's classes and parameters), not from its name, so a re-registered name cannot be run as
+something else.
 
 Both cost models: ``ops`` gives the reference's trace bit for bit; ``wall`` times each inference
 alone with the monotonic clock at the preset's resolution, as the Python loop does, but what it
@@ -19,7 +19,7 @@ Not compiled (the Python loop runs them, with the same results as before):
 
 - the DQN and any expert or criterion other than the shipped ones, and a Watched MF that wraps
   another MB or reports to another criterion (or MC-Rel / MC-VOI without it);
-- :func:`sim.loop.run_agent_in` (a caller's own world: the stand-in's trials).
+- :func:`metanav.sim.loop.run_agent_in` (a caller's own world: the stand-in's trials).
 
 ``METANAV_ENGINE=python`` in the environment turns the engine off (the reference loop for every
 run), e.g. to compare the two.
@@ -33,22 +33,22 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from agents.arbiters import EntropyGate, Reliability, ValueOfInformation, Watched
-from agents.criteria import EntropyAndCost, EntropyOnly, Random, SingleExpert
-from agents.mb import ModelBased
-from agents.mf import ModelFree
-from sim import kernel as k
-from sim.native import log_loop
-from sim.task import read_any_table
+from metanav.agents.arbiters import EntropyGate, Reliability, ValueOfInformation, Watched
+from metanav.agents.criteria import EntropyAndCost, EntropyOnly, Random, SingleExpert
+from metanav.agents.mb import ModelBased
+from metanav.agents.mf import ModelFree
+from metanav.sim import kernel as k
+from metanav.sim.native import log_loop
+from metanav.sim.task import read_any_table
 
 if TYPE_CHECKING:
     from numpy.typing import NDArray
 
-    from agents.base import AgentSetup
-    from agents.params import Preset
+    from metanav.agents.base import AgentSetup
+    from metanav.agents.params import Preset
     from metanav.core.model import LatentModel
     from metanav.core.table import TransitionTable
-    from sim.task import Task
+    from metanav.sim.task import Task
 
 __all__ = ["ENGINE_ENV", "compiled_run", "enabled", "parameters"]
 
@@ -141,7 +141,7 @@ _ARBITERS: dict[type, int] = {
 def _model_free(first: object, mb: ModelBased, criterion: object) -> ModelFree | None:
     """The MF expert the kernel models (expert 0), or None if the pair is not one it knows.
 
-    MC-Rel and MC-VOI see MF through :class:`agents.arbiters.Watched`, which must wrap this
+    MC-Rel and MC-VOI see MF through :class:`metanav.agents.arbiters.Watched`, which must wrap this
     run's MB and report to this criterion; a criterion that reads MF's table (MC-VOI, MC-Gate)
     must read this MF's. Any other wrapping or pairing is left to the Python loop."""
     if type(first) is Watched:
@@ -189,7 +189,7 @@ class _World:
     def __init__(
         self, table: TransitionTable, task: Task, model: LatentModel | None = None
     ) -> None:
-        # With a model the world's states are its hidden states (sim.world.World)
+        # With a model the world's states are its hidden states (metanav.sim.world.World)
         dynamics = table if model is None else model.hidden
         n_states, n_actions = dynamics.n_states, dynamics.n_actions
         observe = np.arange(n_states, dtype=np.int64) if model is None else model.observe
@@ -247,8 +247,8 @@ def _entries(counts: NDArray[np.int64]) -> Entries:
 def _blocked(
     entries: Entries, n_actions: int, block: tuple[int, int], observe: NDArray[np.int64]
 ) -> Entries:
-    """:func:`sim.task.block_counts` on entries (:func:`sim.world.block_hidden` for a model's
-    hidden states): a -> b and b -> a removed (any action)."""
+    """:func:`metanav.sim.task.block_counts` on entries (:func:`metanav.sim.world.block_hidden` for
+    a model's hidden states): a -> b and b -> a removed (any action)."""
     pair, nxt, count = entries
     a, b = block
     state, reached = observe[pair // n_actions], observe[nxt]
@@ -257,7 +257,7 @@ def _blocked(
 
 
 def _prepared(entries: Entries, n_states: int, n_actions: int) -> Entries:
-    """:meth:`sim.world.World._set_counts`: an untried pair leaves the agent in place."""
+    """:meth:`metanav.sim.world.World._set_counts`: an untried pair leaves the agent in place."""
     pair, nxt, count = entries
     tried = np.zeros(n_states * n_actions, dtype=np.bool_)
     tried[pair] = True  # the counts are validated non-negative: nonzero is positive
@@ -299,14 +299,14 @@ def compiled_run(
     fake_clock_ns: int | None = None,
     model: LatentModel | None = None,
 ) -> dict[str, NDArray[np.generic]] | None:
-    """The run in the compiled kernel, with the columns of :func:`sim.loop.run_agent`, or None
-    when the kernel does not do this run (see the module docstring).
+    """The run in the compiled kernel, with the columns of :func:`metanav.sim.loop.run_agent`, or
+    None when the kernel does not do this run (see the module docstring).
 
     The generators are the run's own three streams, unused so far: the kernel takes their
     doubles in the order the Python loop would. ``fake_clock_ns`` (tests, ``cost="wall"``):
     instead of the clock, the i-th reading advances by ``fake_clock_ns * (1 + i % 7)``.
     ``model``: the world steps on the model's hidden states (checked by the caller against the
-    table, :func:`sim.world.check_model`); the agents see the table's states.
+    table, :func:`metanav.sim.world.check_model`); the agents see the table's states.
     """
     if cost not in ("ops", "wall") or not enabled():
         return None
@@ -336,7 +336,7 @@ def compiled_run(
     )
     state, action, next_state, reward, winner, p_mb, h_mf, h_mb, cost_ops = columns[:9]
     cost_ns, mc_ns, learn_ns = columns[9:]
-    if cost == "ops":  # sim.loop.NOT_MEASURED: the clock was not read
+    if cost == "ops":  # metanav.sim.loop.NOT_MEASURED: the clock was not read
         cost_ns, mc_ns, learn_ns = (np.full(n_steps, -1, dtype=np.int64) for _ in range(3))
     names = np.asarray([e.name for e in setup.experts])
     return {

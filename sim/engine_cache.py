@@ -1,11 +1,11 @@
 """numba's cache of the compiled engine, keyed on every source compiled into it.
 
 numba keys a cached function on its own file's modification time and size. The engine's kernel
-(:mod:`sim.kernel`) also compiles MB's sweeps (:mod:`agents.mb`), constants of
-:mod:`agents.arbiters` and the native calls of :mod:`sim.native` into its code: an edit to one
-of them left the kernel's cache valid and ``metanav replicate`` running the old code (numba does
-not follow a cached function's callees across files). So the kernel's functions are cached in
-a folder named by the sha256 of all those sources (``metanav-engine-<digest>``, under
+(:mod:`metanav.sim.kernel`) also compiles MB's sweeps (:mod:`metanav.agents.mb`), constants of
+:mod:`metanav.agents.arbiters` and the native calls of :mod:`metanav.sim.native` into its code: an
+edit to one of them left the kernel's cache valid and ``metanav replicate`` running the old code
+(numba does not follow a cached function's callees across files). So the kernel's functions are
+cached in a folder named by the sha256 of all those sources (``metanav-engine-<digest>``, under
 ``NUMBA_CACHE_DIR`` where it is set, else beside the kernel in ``sim/__pycache__``): an edit to
 any of them is a new folder, a cold cache, a fresh compile. Older folders are removed as a new
 one is made. Where the folder cannot be written (a read-only install), numba falls back to its

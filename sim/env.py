@@ -2,8 +2,8 @@
 
 ``gymnasium.make("metanav/Table-v0", table=TABLE, task=TASK)`` — ``table`` a
 :class:`~metanav.core.table.TransitionTable` or a table directory / ``transitions.parquet`` / world
-``.json``; ``task`` a :class:`~sim.task.Task` or a task TOML file; ``preset`` (default
-``paper``) a preset's name or an :class:`~agents.params.Preset`, whose run rules the world
+``.json``; ``task`` a :class:`~metanav.sim.task.Task` or a task TOML file; ``preset`` (default
+``paper``) a preset's name or an :class:`~metanav.agents.params.Preset`, whose run rules the world
 follows. Observations are the state (``Discrete(n_states)``), actions the eight directions
 (``Discrete(n_actions)``).
 
@@ -40,12 +40,12 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from agents.params import Preset
+from metanav.agents.params import Preset
 from metanav.core.table import TransitionTable
-from sim.errors import SimError
-from sim.resolve import resolve_preset
-from sim.task import Task, load_task, read_any_table, validate
-from sim.world import World
+from metanav.sim.errors import SimError
+from metanav.sim.resolve import resolve_preset
+from metanav.sim.task import Task, load_task, read_any_table, validate
+from metanav.sim.world import World
 
 __all__ = ["ENV_ID", "MAX_EPISODE_STEPS", "TableEnv"]
 
@@ -121,4 +121,6 @@ class TableEnv(gym.Env[np.int64, np.int64]):
 
 
 if ENV_ID not in gym.registry:
-    gym.register(id=ENV_ID, entry_point="sim.env:TableEnv", max_episode_steps=MAX_EPISODE_STEPS)
+    gym.register(
+        id=ENV_ID, entry_point="metanav.sim.env:TableEnv", max_episode_steps=MAX_EPISODE_STEPS
+    )

@@ -3,11 +3,12 @@
 Panels A to C of the paper's figure 3 are per-step statistics over runs (the mean cumulative
 reward and its sd, the mean cumulative cost, the mean probability of selecting each expert),
 panel D two single runs, and the map a count per state: :class:`FigureCurves` holds those for
-one agent, built by :func:`figure_curves` from its runs in chunks (:func:`sim.curves.agent_chunks`),
-so that drawing the figures holds one chunk of runs at a time whatever the number of runs. The
-per-step statistics are :class:`sim.moments.StepMoments` (its docstring: the means are those of
-the whole (runs, steps) arrays bit for bit, the sd agrees to rounding). :class:`StateVisits` is
-the map's count, per segment and state, of the arbiter's decisions and of those MB took.
+one agent, built by :func:`figure_curves` from its runs in chunks
+(:func:`metanav.sim.curves.agent_chunks`), so that drawing the figures holds one chunk of runs at a
+time whatever the number of runs. The per-step statistics are
+:class:`metanav.sim.moments.StepMoments` (its docstring: the means are those of the whole (runs,
+steps) arrays bit for bit, the sd agrees to rounding). :class:`StateVisits` is the map's count, per
+segment and state, of the arbiter's decisions and of those MB took.
 """
 
 from __future__ import annotations
@@ -20,8 +21,8 @@ import numpy as np
 import pyarrow as pa
 from numpy.typing import NDArray
 
-from sim.curves import AgentCurves, winner_mb
-from sim.moments import StepMoments
+from metanav.sim.curves import AgentCurves, winner_mb
+from metanav.sim.moments import StepMoments
 
 __all__ = ["SINGLE_RUNS", "FigureCurves", "StateVisits", "figure_curves"]
 
@@ -33,7 +34,7 @@ SINGLE_RUNS = 2
 class FigureCurves:
     """One agent's curves as the figures plot them (per step over runs, and the first runs).
 
-    The cumulative values are per run, as in :mod:`sim.figures`' panels: NaN (not recorded)
+    The cumulative values are per run, as in :mod:`metanav.sim.figures`' panels: NaN (not recorded)
     counts as 0 before the cumulative sum; an unrecorded selection probability or winner counts
     as 0.5 (no preference).
     """

@@ -36,10 +36,10 @@ from metanav.core.atomic import atomic_output
 from metanav.core.states import STATES_FILE, read_states
 from metanav.core.table import TransitionTable
 from metanav.core.traces import TRACES_DIR, read_traces_provenance, read_traces_table
-from sim.curves import AgentCurves, agent_chunks, curve_chunks, traces_agents
-from sim.figure_curves import FigureCurves, StateVisits, figure_curves
-from sim.phases import moving_average
-from sim.task import read_any_table
+from metanav.sim.curves import AgentCurves, agent_chunks, curve_chunks, traces_agents
+from metanav.sim.figure_curves import FigureCurves, StateVisits, figure_curves
+from metanav.sim.phases import moving_average
+from metanav.sim.task import read_any_table
 
 __all__ = [
     "COLOURS",
@@ -383,10 +383,11 @@ def draw_figures(
 ) -> list[Path]:
     """Write the figures into ``out_dir``; returns their paths.
 
-    ``curves``: each agent's runs, whole or reduced (:func:`sim.figure_curves.figure_curves`).
-    ``visits`` (a :class:`sim.figure_curves.StateVisits` with the same changes, or a frame with
-    columns step, state, mb: 1.0 when MB won) and ``states`` (state, x, y, in ``map_unit``) make
-    the map; ``summary`` (from :func:`sim.summary.summarize`) adds the phase marks to panel C.
+    ``curves``: each agent's runs, whole or reduced
+    (:func:`metanav.sim.figure_curves.figure_curves`). ``visits`` (a
+    :class:`metanav.sim.figure_curves.StateVisits` with the same changes, or a frame with columns
+    step, state, mb: 1.0 when MB won) and ``states`` (state, x, y, in ``map_unit``) make the map;
+    ``summary`` (from :func:`metanav.sim.summary.summarize`) adds the phase marks to panel C.
     """
     out_dir = Path(out_dir)
     changes = list(changes)

@@ -1,27 +1,28 @@
 """The compiled run: a whole run of MF, MB and the meta-controller in one numba kernel.
 
-This is the reference loop of :mod:`sim.loop` with the experts of :mod:`agents.mf` and
-:mod:`agents.mb`, the meta-controller of :mod:`agents.metacontroller` and the criteria of
-:mod:`agents.criteria` and :mod:`agents.arbiters`, written once more over flat arrays so that
-a run never leaves native code. The Python modules stay the documentation of the algorithm;
-this one follows them operation for operation, in the same floating-point order, so that a run
-gives the same trace bit for bit (tests/sim/test_engine.py runs both on the same seeds):
+This is the reference loop of :mod:`metanav.sim.loop` with the experts of :mod:`metanav.agents.mf`
+and :mod:`metanav.agents.mb`, the meta-controller of :mod:`metanav.agents.metacontroller` and the
+criteria of :mod:`metanav.agents.criteria` and :mod:`metanav.agents.arbiters`, written once more
+over flat arrays so that a run never leaves native code. The Python modules stay the documentation
+of the algorithm; this one follows them operation for operation, in the same floating-point order,
+so that a run gives the same trace bit for bit (tests/sim/test_engine.py runs both on the same
+seeds):
 
 - random draws are the run's own generators' doubles, drawn beforehand in Python
   (``Generator.random(n)`` gives the same doubles as n calls of ``random()``, and each stream is
   used by one consumer: the world, the decisions, the MC);
 - sums follow the reference: Python's left-to-right ``sum`` and ``accumulate`` over floats,
-  numpy's pairwise sum in the entropy, numpy's own ``log`` (:mod:`sim.native`);
+  numpy's pairwise sum in the entropy, numpy's own ``log`` (:mod:`metanav.sim.native`);
 - ``math.exp``, ``math.log`` and ``math.erfc`` are the C library's, as in CPython (3.11 on
   Linux; tests/sim/test_engine_criteria.py checks it);
-- MC-Rel's and MC-VOI's prediction errors are taken where :class:`agents.arbiters.Watched`
+- MC-Rel's and MC-VOI's prediction errors are taken where :class:`metanav.agents.arbiters.Watched`
   takes them: MB's SPE before the experts learn, MF's RPE right after MF learns.
 
-The ``wall`` cost model reads the monotonic clock (:func:`sim.native.monotonic_ns`, that of
+The ``wall`` cost model reads the monotonic clock (:func:`metanav.sim.native.monotonic_ns`, that of
 ``time.perf_counter_ns``) where the Python loop reads it; a fake clock replaces it in tests, so
 that decisions under ``wall`` can be compared with the reference's under the same readings.
 What it does not do: experts other than MF and MB, criteria other than the shipped ones.
-:mod:`sim.engine` decides which runs come here.
+:mod:`metanav.sim.engine` decides which runs come here.
 """
 
 from __future__ import annotations
@@ -32,27 +33,28 @@ import numpy as np
 from numba import njit
 from numpy.typing import NDArray
 
-from agents.arbiters import _INV_SQRT_2PI, _SQRT2
-from agents.mb import compiled_sweeps
-from sim.engine_cache import restore_cache, use_keyed_cache
-from sim.native import monotonic_ns, ufunc_log
+from metanav.agents.arbiters import _INV_SQRT_2PI, _SQRT2
+from metanav.agents.mb import compiled_sweeps
+from metanav.sim.engine_cache import restore_cache, use_keyed_cache
+from metanav.sim.native import monotonic_ns, ufunc_log
 
 __all__ = ["run_kernel"]
 
 # Every function below is cached in a folder keyed on all the sources compiled into the kernel
-# (sim.engine_cache), not on this file alone; the setting is restored at the end of the module.
+# (metanav.sim.engine_cache), not on this file alone; the setting is restored at the end of the
+# module.
 _numba_cache = use_keyed_cache()
 
 _sweeps = compiled_sweeps()  # MB's value iteration, called from the kernel
 
-# Criterion codes (sim.engine maps the criteria objects to these).
+# Criterion codes (metanav.sim.engine maps the criteria objects to these).
 EC, ENTROPY, RANDOM, SINGLE = 0, 1, 2, 3
-# ... and those of agents.arbiters: MC-Rel, MC-VOI, MC-Gate.
+# ... and those of metanav.agents.arbiters: MC-Rel, MC-VOI, MC-Gate.
 RELIABILITY, VOI, GATE = 4, 5, 6
 # Clocks: none (cost "ops"), the monotonic clock (cost "wall"), a fake one (tests).
 NO_CLOCK, MONOTONIC, FAKE = 0, 1, 2
 
-# Indices of the float and int parameter vectors (sim.engine fills them).
+# Indices of the float and int parameter vectors (metanav.sim.engine fills them).
 (F_MF_ALPHA, F_MF_GAMMA, F_MF_TAU, F_MF_RSCALE, F_MB_GAMMA, F_MB_TAU, F_MB_THRESHOLD,
  F_MB_RSCALE, F_MC_ALPHA, F_MC_ETA, F_MC_TAU, F_MC_FLOOR, F_H_SCALE, F_REWARD_VALUE,
  F_MF_QINIT, F_MB_QINIT, N_FLOAT) = range(17)  # fmt: skip
@@ -63,7 +65,7 @@ NO_CLOCK, MONOTONIC, FAKE = 0, 1, 2
  N_INT) = range(25)  # fmt: skip
 # The map's states the agents see (the world may step on more: a model's hidden states).
 I_N_STATES, N_INT = N_INT, N_INT + 1
-# The criteria of agents.arbiters, appended (the indices above keep their values): their
+# The criteria of metanav.agents.arbiters, appended (the indices above keep their values): their
 # parameter records (ReliabilityParams, VOIParams, GateParams) and the criteria's own tau, floor.
 (F_REL_RPE_RATE, F_REL_SPE_RATE, F_REL_RPE_MAX, F_REL_TO_MB_A, F_REL_TO_MB_B, F_REL_TO_MF_A,
  F_REL_TO_MF_B, F_REL_P_START, F_REL_TAU, F_VOI_PRIOR_VAR, F_VOI_VARIANCE_RATE,
@@ -171,7 +173,7 @@ def _softmax(
     out: NDArray[np.float64],
     neumaier: bool,
 ) -> None:  # pragma: no cover
-    """:func:`agents.base.softmax` into ``out``."""
+    """:func:`metanav.agents.base.softmax` into ``out``."""
     n = row.shape[0]
     top = row[0]
     for i in range(1, n):
@@ -200,7 +202,7 @@ def _softmax_decision(
     row: NDArray[np.float64], tau: float, u: float, cum: NDArray[np.float64],
     out: NDArray[np.float64],
 ) -> int:  # pragma: no cover  # fmt: skip
-    """:func:`agents.base.softmax_decision`: the action, and its distribution into ``out``."""
+    """:func:`metanav.agents.base.softmax_decision`: the action, its distribution into ``out``."""
     n = row.shape[0]
     top = row[0]
     for i in range(1, n):
@@ -240,7 +242,7 @@ def _apply_due_changes(  # noqa: PLR0917 - a compiled helper takes positional ar
     moved_now: bool,
     table: int,
 ) -> tuple[int, int, bool, int]:  # pragma: no cover
-    """:meth:`sim.world.World._apply_due_changes`: the changes due by step ``t``, applied in
+    """:meth:`metanav.sim.world.World._apply_due_changes`: the changes due by step ``t``, applied in
     order; returns (next change, rewarded state, whether the reward moved at ``t``, table)."""
     while next_change < change_at.shape[0] and change_at[next_change] <= t:
         c = next_change
@@ -258,7 +260,7 @@ def _apply_due_changes(  # noqa: PLR0917 - a compiled helper takes positional ar
 
 @njit(cache=True)
 def _observe(goals: NDArray[np.bool_], single: bool, s2: int, r: float) -> tuple[bool, bool]:
-    """:meth:`agents.base.RewardedStates.observe`: (became rewarded, some state dropped)."""
+    """:meth:`metanav.agents.base.RewardedStates.observe`: (became rewarded, some state dropped)."""
     was = goals[s2]
     if r > 0.0:
         if was:
@@ -278,7 +280,8 @@ def _observe(goals: NDArray[np.bool_], single: bool, s2: int, r: float) -> tuple
 
 
 # ------------------------------------------------------------------------------ the criteria of
-# agents.arbiters (MC-Rel, MC-VOI, MC-Gate): their per-run data and what they read of the experts
+# metanav.agents.arbiters (MC-Rel, MC-VOI, MC-Gate): their per-run data and what they read of
+# the experts
 
 
 @njit(cache=True)
@@ -292,7 +295,8 @@ def _modelled(  # noqa: PLR0917 - a compiled helper takes positional arguments
     pair: int,
     s2: int,
 ) -> float:  # pragma: no cover
-    """T(s, a, s') of MB's model (``agents.mb.ModelBased.t``), before it learns the transition.
+    """T(s, a, s') of MB's model (``metanav.agents.mb.ModelBased.t``), before it learns the
+    transition.
 
     Outcomes: the row's first n = min(visits, window) slots are the window's next states, so
     the reference's count of s' is how many of them are s' (t = count / n, 0 before the first
@@ -321,7 +325,8 @@ def _reliability_observe(  # noqa: PLR0917 - a compiled helper takes positional 
     spe: float,
     has_spe: bool,
 ) -> None:  # pragma: no cover
-    """:meth:`agents.arbiters.Reliability.observe` on rel = [filtered |RPE|, filtered SPE, P(MB)].
+    """:meth:`metanav.agents.arbiters.Reliability.observe` on rel = [filtered |RPE|, filtered SPE,
+    P(MB)].
 
     Python's ``min(x, 1.0)`` and ``max(x, 0.0)`` spelled out (the first argument on a tie)."""
     if has_rpe:
@@ -341,7 +346,7 @@ def _reliability_observe(  # noqa: PLR0917 - a compiled helper takes positional 
 
 @njit(cache=True)
 def _log_weight(p: float, tau: float) -> float:  # pragma: no cover
-    """``agents.arbiters._log_weight``: tau log p, -inf for p = 0."""
+    """``metanav.agents.arbiters._log_weight``: tau log p, -inf for p = 0."""
     return tau * math.log(p) if p > 0.0 else -np.inf
 
 
@@ -349,7 +354,7 @@ def _log_weight(p: float, tau: float) -> float:  # pragma: no cover
 def _information_gain(
     mu: NDArray[np.float64], var: NDArray[np.float64]
 ) -> float:  # pragma: no cover
-    """``information_value(mu, sqrt(var)).max()`` (:mod:`agents.arbiters`), in its order.
+    """``information_value(mu, sqrt(var)).max()`` (:mod:`metanav.agents.arbiters`), in its order.
 
     The best action is the first maximum (a stable argsort of -mu), the second best the first
     maximum of the others; a NaN gain makes the maximum NaN, as numpy's ``max``."""
@@ -422,7 +427,7 @@ def run_kernel(  # noqa: PLR0917 - one run, in the reference's order
     n_pairs = n_states * n_actions
     neumaier = ip[I_NEUMAIER] != 0
 
-    # ---- the world (sim.world.World)
+    # ---- the world (metanav.sim.world.World)
     w_table = 0
     w_reward_state = ip[I_REWARD_STATE]
     w_next_change = 0
@@ -445,14 +450,14 @@ def run_kernel(  # noqa: PLR0917 - one run, in the reference's order
         w_next_change, w_reward_state, w_moved_now, w_table,
     )  # fmt: skip
 
-    # ---- MF (agents.mf.ModelFree)
+    # ---- MF (metanav.agents.mf.ModelFree)
     mf_alpha, mf_gamma, mf_tau = fp[F_MF_ALPHA], fp[F_MF_GAMMA], fp[F_MF_TAU]
     mf_rscale = fp[F_MF_RSCALE]
     mf_single = ip[I_MF_SINGLE] != 0
     mf_q = np.full((n_states, n_actions), fp[F_MF_QINIT])
     mf_goals = np.zeros(n_states, dtype=np.bool_)
 
-    # ---- MB (agents.mb.ModelBased)
+    # ---- MB (metanav.agents.mb.ModelBased)
     mb_gamma, mb_tau, mb_threshold = fp[F_MB_GAMMA], fp[F_MB_TAU], fp[F_MB_THRESHOLD]
     mb_rscale = fp[F_MB_RSCALE]
     mb_single = ip[I_MB_SINGLE] != 0
@@ -490,7 +495,7 @@ def run_kernel(  # noqa: PLR0917 - one run, in the reference's order
     n_credited = 0
     mask = (1 << window) - 1
 
-    # ---- the MC (agents.metacontroller.MetaController)
+    # ---- the MC (metanav.agents.metacontroller.MetaController)
     mc_alpha, mc_eta, mc_tau, floor = fp[F_MC_ALPHA], fp[F_MC_ETA], fp[F_MC_TAU], fp[F_MC_FLOOR]
     h_scale = fp[F_H_SCALE]
     argmax = ip[I_MC_ARGMAX] != 0
@@ -507,9 +512,9 @@ def run_kernel(  # noqa: PLR0917 - one run, in the reference's order
     discard = ip[I_DISCARD] != 0
     learn_resets = not reset_paid
 
-    # ---- the criteria of agents.arbiters: MC-Rel's [filtered |RPE|, filtered SPE, P(MB)],
+    # ---- the criteria of metanav.agents.arbiters: MC-Rel's [filtered |RPE|, filtered SPE, P(MB)],
     # MC-VOI's per-pair variance of MF's Q and R-bar, MC-Gate's per-state hand-over
-    observes = criterion in (RELIABILITY, VOI)  # agents.arbiters.Watched
+    observes = criterion in (RELIABILITY, VOI)  # metanav.agents.arbiters.Watched
     rel = np.array([0.0, 0.0, fp[F_REL_P_START]])
     rel_tau = fp[F_REL_TAU]
     voi_var = np.full((n_states, n_actions), fp[F_VOI_PRIOR_VAR])

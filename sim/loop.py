@@ -6,8 +6,8 @@ action; the world executes it; every expert learns from the executed transition,
 it. The MC's own work (arbitration and filtering) is timed apart (``mc_ns``), as is the experts'
 learning (``learn_ns``).
 
-Agents are built by name from the registry (:mod:`agents.registry`, through
-:func:`sim.resolve.agent_setup`). A run's randomness comes from its own
+Agents are built by name from the registry (:mod:`metanav.agents.registry`, through
+:func:`metanav.sim.resolve.agent_setup`). A run's randomness comes from its own
 ``numpy.random.SeedSequence`` alone: three child streams (world, decisions, MC) are derived from
 it statelessly, so calling :func:`run_agent` twice with one seed gives one run twice. An expert
 with randomness of its own (the DQN's weights and minibatches) defines ``seed(SeedSequence)``
@@ -29,15 +29,15 @@ from typing import TYPE_CHECKING, Literal, Protocol
 import numpy as np
 from numpy.typing import NDArray
 
-from agents.base import AgentSetup, Expert, Transition
-from agents.mb import ModelBased, Planner
-from agents.metacontroller import MetaController
-from agents.params import Preset
+from metanav.agents.base import AgentSetup, Expert, Transition
+from metanav.agents.mb import ModelBased, Planner
+from metanav.agents.metacontroller import MetaController
+from metanav.agents.params import Preset
 from metanav.core.table import TransitionTable
-from sim.errors import SimError, SimOptionError
-from sim.resolve import agent_setup, resolve_preset
-from sim.task import Task, validate
-from sim.world import Step, World, check_model
+from metanav.sim.errors import SimError, SimOptionError
+from metanav.sim.resolve import agent_setup, resolve_preset
+from metanav.sim.task import Task, validate
+from metanav.sim.world import Step, World, check_model
 
 if TYPE_CHECKING:
     from metanav.core.model import LatentModel
@@ -75,7 +75,7 @@ Cost = Literal["wall", "ops"]
 
 
 class Environment(Protocol):
-    """What the loop needs of a world: the table's (:class:`sim.world.World`) or another."""
+    """What the loop needs of a world: the table's (:class:`metanav.sim.world.World`) or another."""
 
     @property
     def state(self) -> int: ...
@@ -128,10 +128,10 @@ def run_agent(
     ``model`` (a :class:`metanav.core.model.LatentModel` of the table's map): the world steps
     on its hidden states instead of the table's, and the agent still sees the table's states.
 
-    ``preset`` names a preset (``paper``, ``public-code``) or is a :class:`agents.params.Preset`
-    (e.g. ``agents.params.preset("paper", mc=MCParams(eta=3.0))`` for a sweep, or
-    ``MCParams(scaled=False)`` for eq. 7 unscaled). The task is validated against the table
-    (:func:`sim.task.validate`) first.
+    ``preset`` names a preset (``paper``, ``public-code``) or is a
+    :class:`metanav.agents.params.Preset` (e.g. ``metanav.agents.params.preset("paper",
+    mc=MCParams(eta=3.0))`` for a sweep, or ``MCParams(scaled=False)`` for eq. 7 unscaled). The task
+    is validated against the table (:func:`metanav.sim.task.validate`) first.
 
     Returns the columns of :data:`COLUMNS`, one entry per step. ``winner`` holds the expert
     names; ``p_mb`` the probability that MB was selected (0 for an agent without MB); ``h_mf``
@@ -163,7 +163,7 @@ def run_agent(
             if isinstance(expert, ModelBased):
                 expert.planner = "interpreted"
     elif len(setup.experts) == 2:
-        from sim.engine import compiled_run
+        from metanav.sim.engine import compiled_run
 
         compiled = compiled_run(
             table,
@@ -203,7 +203,8 @@ def run_agent_in(
     mc_rng: np.random.Generator,
 ) -> dict[str, NDArray[np.generic]]:
     """Run the built agent ``setup`` in a world of the caller's (the stand-in robot's trials,
-    :mod:`standin.trials`) for ``n_steps`` actions; the loop and the columns of :func:`run_agent`.
+    :mod:`metanav.standin.trials`) for ``n_steps`` actions; the loop and the columns of
+    :func:`run_agent`.
 
     Nothing is validated or reseeded: the caller gives the decision and MC streams, and seeds
     experts with randomness of their own. ``wall``: measured inference time, else counted ops.

@@ -1,10 +1,10 @@
 """A replication started from a script's top level, re-run by each spawned worker: refused.
 
-Local workers are started with multiprocessing's ``spawn`` method (:mod:`sim.replicate`), which
-re-imports the parent's main script in every worker (as ``__mp_main__``) before the worker
-does anything else. A script that calls :func:`sim.replicate.replicate` (or
-:func:`sim.sweep.sweep`) with ``workers > 1`` outside ``if __name__ == "__main__":`` thus calls
-it again in every worker, during that import. That worker then failed (multiprocessing refuses
+Local workers are started with multiprocessing's ``spawn`` method (:mod:`metanav.sim.replicate`),
+which re-imports the parent's main script in every worker (as ``__mp_main__``) before the worker
+does anything else. A script that calls :func:`metanav.sim.replicate.replicate` (or
+:func:`metanav.sim.sweep.sweep`) with ``workers > 1`` outside ``if __name__ == "__main__":`` thus
+calls it again in every worker, during that import. That worker then failed (multiprocessing refuses
 a new process from a process still starting), before it had read the rest of what the parent
 sends a new process; the parent, which keeps the read end of that pipe open until it has
 written everything, blocked for good once the setup (the table, pickled) was larger than the
@@ -12,8 +12,8 @@ pipe's buffer: a hang.
 
 Two parts, each enough to end the hang alone:
 
-- :mod:`sim.replicate` sends the setup by file, so what goes through the pipe is small and the
-  parent sees the worker die: its pool is broken, which it reports in one line
+- :mod:`metanav.sim.replicate` sends the setup by file, so what goes through the pipe is small and
+  the parent sees the worker die: its pool is broken, which it reports in one line
   (:func:`broken_pool_error`);
 - :func:`check_not_importing_main`, called first by ``replicate`` and ``sweep``, ends such a
   worker before it does any work, with a message naming the script. The check is
@@ -28,7 +28,7 @@ from __future__ import annotations
 import multiprocessing
 import sys
 
-from sim.errors import SimError
+from metanav.sim.errors import SimError
 
 __all__ = ["MAIN_GUARD_HINT", "broken_pool_error", "check_not_importing_main"]
 

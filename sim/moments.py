@@ -4,7 +4,7 @@ A replication's curves are (runs, steps) arrays; what its summary and figures dr
 mostly per step over runs: the mean cumulative reward and its sd, the mean cumulative cost, the
 mean probability of selecting MB, the share of steps MB won. :class:`StepMoments` computes those
 from chunks of runs, so that only one chunk is held at once whatever the number of runs, and
-is the one place where this is done (:mod:`sim.summary`, :mod:`sim.figure_curves`).
+is the one place where this is done (:mod:`metanav.sim.summary`, :mod:`metanav.sim.figure_curves`).
 
 How it relates to the whole-array numpy result, ``values.mean(axis=0)`` and
 ``values.std(axis=0, ddof=ddof)`` of all runs at once (NaN-free values; with NaN, the

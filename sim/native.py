@@ -1,7 +1,7 @@
 """Native calls from numba-compiled code: numpy's own ``log`` loop, and the monotonic clock.
 
 numpy's ``log``, so that compiled entropies are bit-identical to
-:func:`agents.criteria.entropy_bits`.
+:func:`metanav.agents.criteria.entropy_bits`.
 
 numpy computes ``np.log`` of float64 with SIMD code of its own (AVX-512 / SVML where the CPU has
 it), which differs from the C library's ``log`` — the one numba calls — in the last bit for about

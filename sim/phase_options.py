@@ -1,15 +1,15 @@
-"""The parameters of the phase rule (:mod:`sim.phases`, where the rule is) and their check.
+"""The parameters of the phase rule (:mod:`metanav.sim.phases`, where the rule is) and their check.
 
 They live here, in a module of the standard library only, because the command line shows them
-in its help (``--window``, ``--hold``) and checks them before a run: :mod:`sim.phases` imports
-numpy. :mod:`sim.phases` re-exports all of it.
+in its help (``--window``, ``--hold``) and checks them before a run: :mod:`metanav.sim.phases`
+imports numpy. :mod:`metanav.sim.phases` re-exports all of it.
 """
 
 from __future__ import annotations
 
 from numbers import Integral
 
-from sim.errors import SimOptionError
+from metanav.sim.errors import SimOptionError
 
 __all__ = ["HOLD", "THRESHOLD", "WINDOW", "check_phase_options"]
 

@@ -3,8 +3,9 @@
 Dromnelle et al. (2020), section 4.1 (SPEC, "What the paper found"): expert selection shows three
 phases, again after the change — MF while exploring before the first reward, MB leading once the
 reward is found, MF taking over (towards action 800) once it has learned from MB's
-demonstrations. The replication summary (:mod:`sim.summary`) and the reality-gap report
-(:mod:`pipeline.gap.compare`) both time them with :func:`phase_timing`, with the same defaults.
+demonstrations. The replication summary (:mod:`metanav.sim.summary`) and the reality-gap report
+(:mod:`metanav.pipeline.gap.compare`) both time them with :func:`phase_timing`, with the same
+defaults.
 
 The rule, in one segment of a run (from the start or a change to the next change or the end):
 
@@ -31,7 +32,7 @@ from typing import NamedTuple
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from sim.phase_options import HOLD, THRESHOLD, WINDOW, check_phase_options  # re-exported
+from metanav.sim.phase_options import HOLD, THRESHOLD, WINDOW, check_phase_options  # re-exported
 
 __all__ = [
     "HOLD",

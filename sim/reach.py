@@ -2,8 +2,8 @@
 
 A task whose rewarded state no tried transition leads to from the initial states (or whose
 initial states have no way out) runs, but every agent earns 0, and nothing says why. This walks
-the task's timeline as :func:`sim.task.validate` does (the table in force, its blocks, the reward
-where it is) and, for each stretch of steps between changes, says which initial states cannot
+the task's timeline as :func:`metanav.sim.task.validate` does (the table in force, its blocks, the
+reward where it is) and, for each stretch of steps between changes, says which initial states cannot
 reach the rewarded state through the tried transitions (n(s, a, s') > 0). These are warnings,
 not errors: a task may mean to withhold the reward for a while.
 """
@@ -16,7 +16,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from metanav.core.table import TransitionTable
-from sim.task import Task, block_counts, read_any_table
+from metanav.sim.task import Task, block_counts, read_any_table
 
 __all__ = ["reach_warnings", "reachable_from"]
 

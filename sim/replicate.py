@@ -8,8 +8,8 @@ broadcast ``scatter`` on Dask), each job being just (run, agent).
 
 Seeds (SPEC, "Seeds"): run ``r`` of agent ``a`` draws everything from
 ``numpy.random.SeedSequence(root, spawn_key=(r, i))``, ``i`` the agent's index in
-:func:`agents.registry.agent_names` (the built-in agents in their canonical order,
-:data:`agents.registry.AGENTS`, then those registered later) — a pure function of the root
+:func:`metanav.agents.registry.agent_names` (the built-in agents in their canonical order,
+:data:`metanav.agents.registry.AGENTS`, then those registered later) — a pure function of the root
 seed, the run index and the agent, so a run's streams do not depend on which other runs or agents
 were started, in which order, or on which worker. (``SeedSequence.spawn`` is stateful: calling it
 per run in a worker would give different streams.) With the ``ops`` cost model a replication is
@@ -66,9 +66,9 @@ from typing import TYPE_CHECKING, Any, NamedTuple, Protocol
 import numpy as np
 import pyarrow as pa
 
-from agents.mb import Planner
-from agents.params import Preset
-from agents.registry import PAPER_AGENTS, agent_names
+from metanav.agents.mb import Planner
+from metanav.agents.params import Preset
+from metanav.agents.registry import PAPER_AGENTS, agent_names
 from metanav.core.arrow_numpy import from_numpy
 from metanav.core.errors import MetanavError
 from metanav.core.progress import progress_bar
@@ -76,14 +76,14 @@ from metanav.core.provenance import Provenance, describe_inputs
 from metanav.core.schemas import TRACES
 from metanav.core.table import TABLE_FILE, TransitionTable
 from metanav.core.traces import FILE_SCHEMA, TRACES_DIR, replication_staging
-from sim.errors import SimError, SimOptionError
-from sim.loop import NOT_MEASURED, run_agent
-from sim.main_guard import broken_pool_error, check_not_importing_main
-from sim.phases import check_phase_options
-from sim.reach import reach_warnings
-from sim.resolve import resolve_agents, resolve_preset
-from sim.task import Change, Task, load_task, read_any_table, validate
-from sim.world import check_model
+from metanav.sim.errors import SimError, SimOptionError
+from metanav.sim.loop import NOT_MEASURED, run_agent
+from metanav.sim.main_guard import broken_pool_error, check_not_importing_main
+from metanav.sim.phases import check_phase_options
+from metanav.sim.reach import reach_warnings
+from metanav.sim.resolve import resolve_agents, resolve_preset
+from metanav.sim.task import Change, Task, load_task, read_any_table, validate
+from metanav.sim.world import check_model
 
 if TYPE_CHECKING:
     from metanav.core.model import LatentModel
@@ -375,7 +375,7 @@ def _local(setup: _Setup, workers: int, scratch: Path) -> Iterator[_Submit]:
     context = multiprocessing.get_context("spawn")
     # The setup (the table) goes by file, not with the spawned process: CPython's parent writes
     # that to the new process's pipe while holding the pipe's other end, so a worker that ended
-    # before reading it all (an unguarded script: sim.main_guard) left the parent blocked.
+    # before reading it all (an unguarded script: metanav.sim.main_guard) left the parent blocked.
     setup_file = scratch / "setup.pickle"
     with setup_file.open("wb") as stream:
         pickle.dump(setup, stream, protocol=pickle.HIGHEST_PROTOCOL)
@@ -531,10 +531,10 @@ def replicate(
     ``progress=None`` shows a bar on a terminal, and a line every few seconds elsewhere.
     ``window`` and ``hold``, the phase options of the summary that will follow, are checked
     against the run's steps before any run. A task whose reward cannot be reached
-    (:func:`sim.reach.reach_warnings`) is run, after a warning to ``on_warning`` (default:
+    (:func:`metanav.sim.reach.reach_warnings`) is run, after a warning to ``on_warning`` (default:
     :func:`warnings.warn`).
 
-    ``planner`` (:data:`agents.mb.Planner`): how MB's sweeps run; None chooses
+    ``planner`` (:data:`metanav.agents.mb.Planner`): how MB's sweeps run; None chooses
     (:func:`choose_planner`). ``workers=None``: the machine's cores, or this process alone for a
     replication of at most :data:`IN_PROCESS_ACTIONS` actions.
 
@@ -568,7 +568,7 @@ def replicate(
     if planner is None:
         planner = choose_planner(cost, runs, len(names), n_steps)
     if planner == "compiled" and any(not a.startswith("DQN") for a in names):
-        from sim.engine_cache import engine_cached
+        from metanav.sim.engine_cache import engine_cached
 
         if not engine_cached():
             message = (

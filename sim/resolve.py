@@ -1,23 +1,24 @@
 """Presets and agents by name, resolved once where they enter the simulator.
 
-A user names a preset (``paper``, ``public-code``: :data:`agents.params.PRESETS`) and agents
-(:data:`agents.registry.AGENTS`, and any registered later) as strings. The entry points — a
-replication (:func:`sim.replicate.replicate`), one run (:func:`sim.loop.run_agent`), the
-Gymnasium environment (:class:`sim.env.TableEnv`) and the stand-in's trials
-(:func:`standin.trials.synth_trials`) — resolve them here before any work and hand the
-:class:`~agents.params.Preset` and the checked names inward, so that an unknown name is refused
-at once, with one message that names the argument, as a :class:`~sim.errors.SimOptionError`
-(the agents' own errors are plain :class:`ValueError`: agents import nothing of metanav).
+A user names a preset (``paper``, ``public-code``: :data:`metanav.agents.params.PRESETS`) and agents
+(:data:`metanav.agents.registry.AGENTS`, and any registered later) as strings. The entry points — a
+replication (:func:`metanav.sim.replicate.replicate`), one run (:func:`metanav.sim.loop.run_agent`),
+the Gymnasium environment (:class:`metanav.sim.env.TableEnv`) and the stand-in's trials
+(:func:`metanav.standin.trials.synth_trials`) — resolve them here before any work and hand the
+:class:`~metanav.agents.params.Preset` and the checked names inward, so that an unknown name is
+refused at once, with one message that names the argument, as a
+:class:`~metanav.sim.errors.SimOptionError` (the agents' own errors are plain :class:`ValueError`:
+agents import nothing of metanav).
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
 
-from agents.base import AgentSetup
-from agents.params import Preset, preset
-from agents.registry import agent_names, build_agent, check_agents
-from sim.errors import SimError, SimOptionError
+from metanav.agents.base import AgentSetup
+from metanav.agents.params import Preset, preset
+from metanav.agents.registry import agent_names, build_agent, check_agents
+from metanav.sim.errors import SimError, SimOptionError
 
 __all__ = ["agent_setup", "resolve_agent", "resolve_agents", "resolve_preset"]
 
@@ -51,8 +52,9 @@ def resolve_agent(agent: str) -> str:
 
 
 def agent_setup(agent: str, n_states: int, n_actions: int, rules: Preset) -> AgentSetup:
-    """The experts and criterion of ``agent`` (:func:`agents.registry.build_agent`); a missing
-    optional dependency (torch, for the DQN) is a :class:`SimError` that says how to install it."""
+    """The experts and criterion of ``agent`` (:func:`metanav.agents.registry.build_agent`); a
+    missing optional dependency (torch, for the DQN) is a :class:`SimError` that says how to install
+    it."""
     name = resolve_agent(agent)
     try:
         return build_agent(name, n_states, n_actions, rules)

@@ -2,8 +2,8 @@
 
 Everything here is computed from the traces alone (``traces.parquet``, schema
 :data:`metanav.core.schemas.TRACES`), arranged per agent as arrays of shape (runs, steps)
-(:class:`sim.curves.AgentCurves`), so that a summary can be recomputed from any replication's
-output.
+(:class:`metanav.sim.curves.AgentCurves`), so that a summary can be recomputed from any
+replication's output.
 
 Per agent (Dromnelle et al. 2020, section 4.1 and figure 3):
 
@@ -26,8 +26,8 @@ each segment of the run (from the start or a change to the next change or the en
     per run, the first step of the segment whose reward is > 0; reported as the median and the
     mean over the runs that found one, and how many runs found none.
 ``mb_leads``, ``mf_takes_over``
-    the phases of :func:`sim.phases.phase_timing`, the rule the reality-gap report uses too: the
-    first step from which the *smoothed MB share* (the across-run mean of ``winner == "MB"``, a
+    the phases of :func:`metanav.sim.phases.phase_timing`, the rule the reality-gap report uses too:
+    the first step from which the *smoothed MB share* (the across-run mean of ``winner == "MB"``, a
     centred moving average of ``window`` steps inside the segment) stays above ``threshold``
     (0.5) for ``hold`` steps (default 100; or to the segment's end), then the first later step
     from which it stays below ``threshold`` as long.
@@ -57,10 +57,10 @@ from numpy.typing import NDArray
 from metanav.core.atomic import atomic_output, write_json_atomic
 from metanav.core.provenance import InputFile, Provenance, json_safe
 from metanav.core.traces import TRACES_DIR, read_traces_provenance
-from sim.curves import AgentCurves, RunChunks, WholeCurves, agent_chunks, traces_agents
-from sim.errors import SimError
-from sim.moments import StepMoments
-from sim.phases import HOLD, THRESHOLD, WINDOW, phase_timing, rule_text, smoothed_share
+from metanav.sim.curves import AgentCurves, RunChunks, WholeCurves, agent_chunks, traces_agents
+from metanav.sim.errors import SimError
+from metanav.sim.moments import StepMoments
+from metanav.sim.phases import HOLD, THRESHOLD, WINDOW, phase_timing, rule_text, smoothed_share
 
 __all__ = [
     "PAPER_FIGURES",
@@ -102,7 +102,7 @@ def arbitrates(agent: str) -> bool:
 
 def ops_unit(agent: str) -> str:
     """What ``agent``'s ``cost_ops`` counts: the DQN's multiply-accumulates of its forward pass
-    (agents.dqn), every other agent's Bellman backups (MF's table read counting one)."""
+    (metanav.agents.dqn), every other agent's Bellman backups (MF's table read counting one)."""
     return "multiply-accumulates" if agent.startswith("DQN") else "backups"
 
 
@@ -156,8 +156,8 @@ class _AgentReduction:
 
     What the summary needs of an agent's (runs, steps) curves is either per run (totals, first
     rewards: one value per run), per step over runs (the MB share, a
-    :class:`sim.moments.StepMoments`), or a sum over all steps (each expert's inference cost), so
-    only one chunk's curves are held at once. The
+    :class:`metanav.sim.moments.StepMoments`), or a sum over all steps (each expert's inference
+    cost), so only one chunk's curves are held at once. The
     figures are those of the whole curves at once, bit for bit: per-run values are the same rows
     in the same (run) order; the summed "MB won" values are 0 or 1 and the summed costs whole
     nanoseconds, whose float sums are exact (below 2**53) in any order.
@@ -246,8 +246,8 @@ class _AgentReduction:
     def phases(self, window: int, threshold: float, hold: int) -> list[dict[str, Any]]:
         """The phase timing of each segment (see the module docstring)."""
         segments = []
-        # sim.phases.mb_share of all runs (0 where no run recorded a winner); a 1-D share is its
-        # own mb_share, so the phase functions get it as one "run"
+        # metanav.sim.phases.mb_share of all runs (0 where no run recorded a winner); a 1-D share is
+        # its own mb_share, so the phase functions get it as one "run"
         share_of_runs = np.nan_to_num(self.mb_won.mean(), nan=0.0)
         for k, (start, end) in enumerate(itertools.pairwise(self.bounds)):
             mb_share = share_of_runs[start:end]

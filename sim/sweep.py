@@ -2,16 +2,16 @@
 
 A sweep runs, for each agent (a criterion: ``MC-EC``, ``MC-Gate``, ...) and each point of a grid
 over the preset's parameters (``gate.on_bits=0.5,1,1.5``: a record of
-:class:`agents.params.Preset`, a field, the values), one seeded replication of ``runs`` runs
-(:func:`sim.replicate.replicate`, locally or on a Dask scheduler), and sets it against MB only,
-the reference, run once with the same runs. The objectives of a point are its reward ratio
+:class:`metanav.agents.params.Preset`, a field, the values), one seeded replication of ``runs`` runs
+(:func:`metanav.sim.replicate.replicate`, locally or on a Dask scheduler), and sets it against MB
+only, the reference, run once with the same runs. The objectives of a point are its reward ratio
 (mean total reward over MB-only's) and its cost ratio (mean total inference cost over MB-only's;
 ``cost="ops"`` by default, counted backups, so that a sweep is bit-for-bit repeatable), each
 with a 95 % bootstrap interval. Each agent's default (the preset's own values of the swept
 fields) is run as a point too, so that the figure can mark it.
 
-Run seeds are those of a replication (:func:`sim.replicate.run_seed`: root seed, run, agent):
-every point of one agent runs on the same seeds (common random numbers across the grid).
+Run seeds are those of a replication (:func:`metanav.sim.replicate.run_seed`: root seed, run,
+agent): every point of one agent runs on the same seeds (common random numbers across the grid).
 
 Resuming: each point's result is ``points/<key>/point.json``, written atomically once its
 replication is done, ``key`` a hash of everything that makes the point (agent, parameters,
@@ -24,7 +24,7 @@ point, and ``points/`` and ``out_dir`` if they are then empty and were not there
 
 Checked before anything runs: every point the grid (or the search) can make is built into the
 preset's records, which refuse a value outside its domain or choices
-(:mod:`agents.params`); a replication's folder (``metanav replicate -o``) is refused as
+(:mod:`metanav.agents.params`); a replication's folder (``metanav replicate -o``) is refused as
 ``out_dir``.
 
 Outputs (``out_dir``), each with its provenance: ``sweep.parquet``, one row per point of this
@@ -59,20 +59,20 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.compute as pc
 
-from agents.params import Preset, field_choices
+from metanav.agents.params import Preset, field_choices
 from metanav.core.atomic import write_json_atomic, write_parquet_atomic
 from metanav.core.outfolder import folder_lock
 from metanav.core.progress import progress_bar
 from metanav.core.provenance import Provenance, describe_inputs
 from metanav.core.table import TABLE_FILE
 from metanav.core.traces import TRACES_DIR, read_traces
-from sim.errors import SimOptionError
-from sim.main_guard import check_not_importing_main
-from sim.replicate import COSTS, replicate
-from sim.resolve import agent_setup, resolve_agents, resolve_preset
-from sim.sweep_figure import pareto_figure
-from sim.sweep_search import nsga2, trials_to_run
-from sim.task import load_task, read_any_table, validate
+from metanav.sim.errors import SimOptionError
+from metanav.sim.main_guard import check_not_importing_main
+from metanav.sim.replicate import COSTS, replicate
+from metanav.sim.resolve import agent_setup, resolve_agents, resolve_preset
+from metanav.sim.sweep_figure import pareto_figure
+from metanav.sim.sweep_search import nsga2, trials_to_run
+from metanav.sim.task import load_task, read_any_table, validate
 
 __all__ = [
     "PAPER_CLAIM",

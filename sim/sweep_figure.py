@@ -19,7 +19,7 @@ _CLAIM = (1.0 / 3.0, 0.95)
 
 
 def pareto_figure(table: pa.Table, path: Path, *, cost: str) -> Path:
-    """Draw ``table`` (:func:`sim.sweep.sweep`'s rows) into ``path`` (PNG), atomically."""
+    """Draw ``table`` (:func:`metanav.sim.sweep.sweep`'s rows) into ``path`` (PNG), atomically."""
     import matplotlib as mpl
 
     mpl.use("Agg")

@@ -11,7 +11,7 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
-from sim.errors import SimError
+from metanav.sim.errors import SimError
 
 __all__ = ["nsga2", "storage_url", "trials_to_run"]
 

@@ -16,10 +16,10 @@ caught)::
 
 Steps count from 0: a change ``at = 1600`` applies from the 1601st action on. A ``table`` path is
 relative to the task file and names a table directory, a ``transitions.parquet`` or a world
-``.json`` file of the public implementation (imported with :func:`sim.worldfile.import_world`).
-A ``block`` removes the transitions between two states in both directions in the table in force
-(rows renormalised); a table swapped in later replaces the dynamics wholesale, earlier blocks
-included.
+``.json`` file of the public implementation (imported with
+:func:`metanav.sim.worldfile.import_world`). A ``block`` removes the transitions between two states
+in both directions in the table in force (rows renormalised); a table swapped in later replaces the
+dynamics wholesale, earlier blocks included.
 
 :func:`validate` checks a task against the table it will run on: every state exists, no block
 empties a tried pair's row, and no row that encodes the paper's reset (``table.reset_rows``, see
@@ -40,8 +40,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from metanav.core.table import TransitionTable
-from sim.errors import SimOptionError, TableError, TaskError
-from sim.worldfile import import_world
+from metanav.sim.errors import SimOptionError, TableError, TaskError
+from metanav.sim.worldfile import import_world
 
 __all__ = [
     "Change",

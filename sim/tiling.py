@@ -54,8 +54,8 @@ from metanav.core.outfolder import output_folder
 from metanav.core.provenance import Provenance, describe_inputs
 from metanav.core.schemas import TRANSITIONS
 from metanav.core.table import TABLE_FILE, TransitionTable
-from sim.errors import SimOptionError, TaskError
-from sim.task import Change, Task, read_any_table, task_toml, validate
+from metanav.sim.errors import SimOptionError, TaskError
+from metanav.sim.task import Change, Task, read_any_table, task_toml, validate
 
 __all__ = [
     "EAST",
@@ -187,7 +187,8 @@ def pick_corridor(
 
 def _stretches(task: Task, n_tables: int, offset: int, goal: int) -> list[set[int]]:
     """Per table of the task (the first, then each swap in order): the tiled states rewarded
-    while it is in force (stretches of no steps do not count, as in :func:`sim.task.validate`)."""
+    while it is in force (stretches of no steps do not count, as in
+    :func:`metanav.sim.task.validate`)."""
     rewarded: list[set[int]] = [set() for _ in range(n_tables)]
     reward, table, since, swaps = task.reward_state, 0, 0, 0
     for change in task.changes:

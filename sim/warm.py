@@ -1,8 +1,8 @@
-"""Compile the run engine into numba's cache ahead of the first run: ``python -m sim.warm``.
+"""Compile the run engine into numba's cache ahead of the first run: ``python -m metanav.sim.warm``.
 
 ``make install`` runs it, so that the first replication after an install loads the engine
 (about a second) instead of compiling it (about 20 s). One short run is enough: every agent and
-cost model runs the one kernel of one signature (:mod:`sim.kernel`).
+cost model runs the one kernel of one signature (:mod:`metanav.sim.kernel`).
 """
 
 from __future__ import annotations
@@ -10,8 +10,8 @@ from __future__ import annotations
 import numpy as np
 
 from metanav.core.table import TransitionTable
-from sim.loop import run_agent
-from sim.task import Task
+from metanav.sim.loop import run_agent
+from metanav.sim.task import Task
 
 __all__ = ["warm"]
 

@@ -10,9 +10,9 @@ Semantics (SPEC, "World and task" and "Details that pin the semantics"):
 - ``paper`` rules: after an arrival that paid, the next action, whatever it is, takes the agent
   to an initial state drawn uniformly; that reset pays nothing and is flagged (``Step.reset``) so
   that the run loop does not teach it to the experts.
-- ``public-code`` rules (:class:`agents.params.RunRules`): the reset is triggered by acting from
-  the world's current rewarded state (an agent standing on the old goal when the reward moves is
-  not reset), and the reward of the first action after the reward moves is discarded.
+- ``public-code`` rules (:class:`metanav.agents.params.RunRules`): the reset is triggered by acting
+  from the world's current rewarded state (an agent standing on the old goal when the reward moves
+  is not reset), and the reward of the first action after the reward moves is discarded.
 - A pair (s, a) the table never tried leaves the agent where it is: the table invents no
   destination, and a bump that does not change state is the robot's own "no move" outcome.
 - With a :class:`metanav.core.model.LatentModel` the world steps on the model's hidden states
@@ -34,10 +34,10 @@ from typing import TYPE_CHECKING, NamedTuple
 import numpy as np
 from numpy.typing import NDArray
 
-from agents.params import RunRules
+from metanav.agents.params import RunRules
 from metanav.core.table import TransitionTable
-from sim.errors import SimError
-from sim.task import Task, block_counts, read_any_table
+from metanav.sim.errors import SimError
+from metanav.sim.task import Task, block_counts, read_any_table
 
 if TYPE_CHECKING:
     from metanav.core.model import LatentModel

@@ -40,7 +40,7 @@ from numpy.typing import NDArray
 
 from metanav.core.atomic import atomic_output
 from metanav.core.table import TransitionTable
-from sim.errors import WorldFileError
+from metanav.sim.errors import WorldFileError
 
 __all__ = [
     "MAX_RESET_TARGETS",

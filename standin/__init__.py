@@ -10,10 +10,10 @@ from typing import TYPE_CHECKING
 from metanav.core.lazy import lazy_exports
 
 if TYPE_CHECKING:
-    from standin.arena import Arena, default_arena, even_centres
-    from standin.explore import ExploreConfig, synth_explore
-    from standin.recorder import write_bag
-    from standin.robot import Outcome, Robot, RobotParams, explore
+    from metanav.standin.arena import Arena, default_arena, even_centres
+    from metanav.standin.explore import ExploreConfig, synth_explore
+    from metanav.standin.recorder import write_bag
+    from metanav.standin.robot import Outcome, Robot, RobotParams, explore
 
 _EXPORTS = {
     "Arena": "arena",

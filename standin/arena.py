@@ -30,8 +30,8 @@ from typing import Any, NamedTuple
 import numpy as np
 from numpy.typing import NDArray
 
-from standin.errors import StandinError
-from standin.options import DEFAULT_SPACING  # re-exported: was defined here
+from metanav.standin.errors import StandinError
+from metanav.standin.options import DEFAULT_SPACING  # re-exported: was defined here
 
 __all__ = [
     "DEFAULT_SPACING",

@@ -1,18 +1,18 @@
 """``metanav synth explore``: a stand-in exploration recorded as a real ROS bag, with its truth.
 
 The paper's exploration phase (Dromnelle et al. 2020, section 4: "a 13 hours exploration of the
-real arena (without the reward)") replayed by the stand-in robot (:mod:`standin.robot`) in the
-default arena (:mod:`standin.arena`), with actions drawn uniformly at random, and recorded by
-:mod:`standin.recorder`. Beside the bag ``X.bag`` (or folder ``X/``, or ``X.mcap``) goes the
-stand-in's ground truth, ``X.truth/``:
+real arena (without the reward)") replayed by the stand-in robot (:mod:`metanav.standin.robot`) in
+the default arena (:mod:`metanav.standin.arena`), with actions drawn uniformly at random, and
+recorded by :mod:`metanav.standin.recorder`. Beside the bag ``X.bag`` (or folder ``X/``, or
+``X.mcap``) goes the stand-in's ground truth, ``X.truth/``:
 
 - ``centres.parquet`` -- the stand-in's states (schema ``states``: state, x, y, samples = ticks
   spent nearest to the centre); it can be given to stage 2 as its map. With ``robot_map="even"``
   (the default) they are laid over the arena's free space before the run
-  (:func:`standin.arena.even_centres`: all 38 at 0.75 m, whatever the robot visits); with
+  (:func:`metanav.standin.arena.even_centres`: all 38 at 0.75 m, whatever the robot visits); with
   ``"incremental"`` the robot builds them as it explores, as the paper's robot did in its
-  preliminary exploration (:class:`standin.robot.Robot`, ``grow``), numbered in the order they were
-  created;
+  preliminary exploration (:class:`metanav.standin.robot.Robot`, ``grow``), numbered in the order
+  they were created;
 - ``steps.parquet`` -- the actions the robot executed (schema ``steps``; t_start and t_end are
   the stamps of its /decision/action and /decision/state messages; action_source "recorded");
 - ``poses.parquet`` -- the true pose in the map frame at every odometry tick (schema ``poses``,
@@ -47,11 +47,23 @@ from metanav.core.progress import progress_bar
 from metanav.core.provenance import Provenance, json_safe
 from metanav.core.schemas import POSES, STATES, STEPS
 from metanav.core.states import write_states
-from standin.arena import Arena, default_arena, even_centres, nearest_centre
-from standin.errors import StandinOptionError
-from standin.options import FORMATS, MAX_HOURS, ROBOT_MAPS, ExploreConfig  # were defined here
-from standin.recorder import STREAMS, TOPICS, OdometryModel, messages, ros_version, write_bag
-from standin.robot import EPOCH_NS, Robot, RobotParams, Timeline, explore
+from metanav.standin.arena import Arena, default_arena, even_centres, nearest_centre
+from metanav.standin.errors import StandinOptionError
+from metanav.standin.options import (  # were defined here
+    FORMATS,
+    MAX_HOURS,
+    ROBOT_MAPS,
+    ExploreConfig,
+)
+from metanav.standin.recorder import (
+    STREAMS,
+    TOPICS,
+    OdometryModel,
+    messages,
+    ros_version,
+    write_bag,
+)
+from metanav.standin.robot import EPOCH_NS, Robot, RobotParams, Timeline, explore
 
 __all__ = [
     "MAX_HOURS",

@@ -1,7 +1,7 @@
 """What ``metanav synth explore`` records (:class:`ExploreConfig`) and the bag formats it writes
 (:data:`FORMATS`), in a module the command line can read to build its help without importing
 the recorder (rosbags, pyarrow), the exploration (scipy) or numpy. Re-exported by
-:mod:`standin.explore` and :mod:`standin.recorder`, where they are used.
+:mod:`metanav.standin.explore` and :mod:`metanav.standin.recorder`, where they are used.
 """
 
 from __future__ import annotations
@@ -10,7 +10,7 @@ import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 
-from standin.errors import StandinOptionError
+from metanav.standin.errors import StandinOptionError
 
 __all__ = [
     "DEFAULT_SPACING",
@@ -23,7 +23,7 @@ __all__ = [
     "parse_pair",
 ]
 
-#: The spacing d (m) that gives the default arena (:mod:`standin.arena`) 38 centres, as the
+#: The spacing d (m) that gives the default arena (:mod:`metanav.standin.arena`) 38 centres, as the
 #: paper's arena has states.
 DEFAULT_SPACING = 0.75
 

@@ -20,9 +20,9 @@ bag is written with, so its definition goes into the bag as a real recorder puts
 connection header, ROS 2 ``message_definitions`` table or mcap schema).
 
 The three high-rate streams (about 2.5 messages per tick) are serialised in blocks with numpy
-(:class:`standin.rosmsgs.FixedLayout`), and written in log-time order with rosbags' writers
+(:class:`metanav.standin.rosmsgs.FixedLayout`), and written in log-time order with rosbags' writers
 (:func:`write_bag`): ROS 1, ROS 2 with sqlite3 or mcap storage, or a bare mcap file. A caller
-with topics of its own (the trials' decision layer, :mod:`standin.trials`) passes them as an
+with topics of its own (the trials' decision layer, :mod:`metanav.standin.trials`) passes them as an
 :class:`Extra`, merged in by log time.
 """
 
@@ -40,9 +40,9 @@ from rosbags import rosbag1, rosbag2
 from metanav.core import topics
 from metanav.core.atomic import staged_output
 from metanav.core.errors import OutputError
-from standin.options import FORMATS, check_format  # re-exported: they were defined here
-from standin.robot import Timeline, wrap_angles
-from standin.rosmsgs import (
+from metanav.standin.options import FORMATS, check_format  # re-exported: they were defined here
+from metanav.standin.robot import Timeline, wrap_angles
+from metanav.standin.rosmsgs import (
     BUMPER_MSG,
     BUMPER_TYPE,
     TOPICS,
@@ -135,7 +135,7 @@ def odometry(timeline: Timeline, model: OdometryModel, rng: np.random.Generator)
     The odom frame starts at the robot's first pose (odometry reads zero when the base starts).
     Each tick's true motion is split into a signed forward distance and a rotation, corrupted,
     and integrated at the mid-heading: vectorised with cumulative sums. Ticks the robot was
-    carried to (:meth:`standin.robot.Robot.place`) add no odometric motion.
+    carried to (:meth:`metanav.standin.robot.Robot.place`) add no odometric motion.
     """
     dt = 1.0 / timeline.rate
     dx, dy = np.diff(timeline.x), np.diff(timeline.y)

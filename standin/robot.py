@@ -25,10 +25,10 @@ than the spacing from every centre adds a centre there: a new state, and so a st
 ends the action. States are numbered in the order they were created and never move.
 
 The robot keeps its whole timeline (true pose at every tick, action, bumper and state events),
-which :mod:`standin.recorder` turns into ROS messages. Its step-wise API, :meth:`Robot.execute`,
-is what any policy drives: :func:`explore` is the uniformly random one of the paper's
-exploration phase. All randomness comes from the generator given to the robot (the physics) and
-the one given to the policy, so that a seed fixes the whole run.
+which :mod:`metanav.standin.recorder` turns into ROS messages. Its step-wise API,
+:meth:`Robot.execute`, is what any policy drives: :func:`explore` is the uniformly random one of the
+paper's exploration phase. All randomness comes from the generator given to the robot (the physics)
+and the one given to the policy, so that a seed fixes the whole run.
 """
 
 from __future__ import annotations
@@ -41,8 +41,8 @@ from typing import NamedTuple
 import numpy as np
 from numpy.typing import NDArray
 
-from standin.arena import Arena, nearest_centre
-from standin.errors import StandinError, StandinOptionError
+from metanav.standin.arena import Arena, nearest_centre
+from metanav.standin.errors import StandinError, StandinOptionError
 
 __all__ = [
     "BUMPER_CENTER",
@@ -287,8 +287,9 @@ class Robot:
     def place(self, x: float, y: float, yaw: float | None = None) -> None:
         """The experimenter's hand: the robot is at (x, y) on the next tick (heading kept if None).
 
-        Its wheels do not turn, so the odometry does not move (:func:`standin.recorder.odometry`);
-        the SLAM estimate follows the robot, so ``map -> odom`` jumps, as after a relocalisation.
+        Its wheels do not turn, so the odometry does not move
+        (:func:`metanav.standin.recorder.odometry`); the SLAM estimate follows the robot, so ``map
+        -> odom`` jumps, as after a relocalisation.
         """
         yaw = self._yaw if yaw is None else _wrap(float(yaw))
         if self.arena.clearance(np.array([[x, y]]))[0] < self.params.radius:
@@ -359,7 +360,8 @@ class Robot:
         wobble = 0.0
         distance = 0.0
         driven = 0
-        # imported here: scipy.signal costs a second or more; `import standin.robot` must be cheap
+        # imported here: scipy.signal costs a second or more; `import metanav.standin.robot` must be
+        # cheap
         from scipy.signal import lfilter
 
         while driven < limit:
@@ -376,7 +378,8 @@ class Robot:
             pts = np.stack([x, y], axis=1)
             hit = np.flatnonzero(self.arena.clearance(pts) < p.radius)
             # squared distances to every centre, once: the nearest (ties to the lower index, as
-            # standin.arena.nearest_centre) and, for a grown map, whether any is within the spacing
+            # metanav.standin.arena.nearest_centre) and, for a grown map, whether any is within the
+            # spacing
             d2 = ((pts[:, None, :] - self.centres[None, :, :]) ** 2).sum(axis=2)
             moved = np.flatnonzero(d2.argmin(axis=1) != state)
             first_hit = int(hit[0]) if hit.size else _BLOCK

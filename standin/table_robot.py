@@ -4,10 +4,10 @@
 decision layer's topics, the bag, ``metanav trials`` and the report are the same as for the
 physical stand-in, but each action's outcome is drawn from the table the simulator samples,
 ``P(s'|s, a) = n(s, a, s') / n(s, a)`` (an untried pair leaves the robot in place, as in
-:class:`sim.world.World`). The robot then stands at the centre of the state drawn: a pose jump,
-recorded as the experimenter's hand is (:meth:`standin.robot.Robot.place`), which segmentation
-reads as a state change; an outcome in the same state is an action that ends, as on the robot,
-with a bump: the bumper is pressed and released where the robot stands.
+:class:`metanav.sim.world.World`). The robot then stands at the centre of the state drawn: a pose
+jump, recorded as the experimenter's hand is (:meth:`metanav.standin.robot.Robot.place`), which
+segmentation reads as a state change; an outcome in the same state is an action that ends, as on the
+robot, with a bump: the bumper is pressed and released where the robot stands.
 
 So the trials are samples of the simulator's own process: a report that finds a reward gap or
 flags pairs beyond the FDR on them finds it in the trial loop, the recording or the reading, not
@@ -28,10 +28,10 @@ from numpy.typing import NDArray
 
 from metanav.core.provenance import InputFile
 from metanav.core.table import TABLE_FILE, TransitionTable
-from standin.arena import Arena
-from standin.errors import StandinError, StandinOptionError
-from standin.robot import BUMPER_CENTER, EPOCH_NS, Outcome, RobotParams
-from standin.trials import RobotFactory, TrialRobot
+from metanav.standin.arena import Arena
+from metanav.standin.errors import StandinError, StandinOptionError
+from metanav.standin.robot import BUMPER_CENTER, EPOCH_NS, Outcome, RobotParams
+from metanav.standin.trials import RobotFactory, TrialRobot
 
 __all__ = ["ACTION_SECONDS", "TableRobot", "trial_robot"]
 
@@ -39,8 +39,8 @@ ACTION_SECONDS = 1.0  #: the duration of one table-driven action (half before th
 
 
 class TableRobot(TrialRobot):
-    """:class:`standin.trials.TrialRobot` whose actions sample ``counts`` (S, A, S); give
-    ``functools.partial(TableRobot, counts=...)`` to :func:`standin.trials.synth_trials`."""
+    """:class:`metanav.standin.trials.TrialRobot` whose actions sample ``counts`` (S, A, S); give
+    ``functools.partial(TableRobot, counts=...)`` to :func:`metanav.standin.trials.synth_trials`."""
 
     def __init__(
         self,
@@ -64,7 +64,7 @@ class TableRobot(TrialRobot):
             raise StandinError(msg)
         untried = counts.sum(axis=2) == 0
         s_idx, a_idx = np.nonzero(untried)
-        counts[s_idx, a_idx, s_idx] = 1  # as sim.world: an untried pair stays in place
+        counts[s_idx, a_idx, s_idx] = 1  # as metanav.sim.world: an untried pair stays in place
         self._cumulative = np.cumsum(counts, axis=2)
 
     def execute(self, action: int) -> Outcome:

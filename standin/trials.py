@@ -3,11 +3,11 @@
 The real-robot experiment of Dromnelle et al. (2020, section 5 and figure 4): the agent decides
 from the state on the map built during exploration, the robot executes the action in the arena,
 and the decision layer logs the reward, the winning expert and the inference time. Here the
-agent is any of the registry's (:data:`agents.registry.AGENTS`; the DQNs where PyTorch is
+agent is any of the registry's (:data:`metanav.agents.registry.AGENTS`; the DQNs where PyTorch is
 installed), driven by the *same* loop as the replications
-(:func:`sim.loop.run_agent_in`), with the stand-in robot (:mod:`standin.robot`) in place of the
-table-driven world: the continuous dynamics differ from the table's, so the trials have a
-genuine reality gap.
+(:func:`metanav.sim.loop.run_agent_in`), with the stand-in robot (:mod:`metanav.standin.robot`) in
+place of the table-driven world: the continuous dynamics differ from the table's, so the trials have
+a genuine reality gap.
 
 - States are the exploration map's (``--map``, the ``states.parquet`` of ``metanav
   transitions``): the robot's action ends when the nearest of *those* centres changes (or on a
@@ -21,9 +21,9 @@ genuine reality gap.
 - ``--block S1,S2``: a wall across the passage between the centres of S1 and S2 (an axis-aligned
   slab through their midpoint, perpendicular to the main axis between them, wall to wall), from
   the first step. ``--move-goal S`` (with ``--change-at``): the reward moves to S.
-- Each trial is recorded with the exploration's topics (:data:`standin.recorder.TOPICS`) plus the
-  decision layer's: ``/decision/reward`` (std_msgs/Float64, at the end of each action that pays),
-  ``/decision/expert`` (std_msgs/String "MF"/"MB"/"DQN") and ``/decision/inference_ns``
+- Each trial is recorded with the exploration's topics (:data:`metanav.standin.recorder.TOPICS`)
+  plus the decision layer's: ``/decision/reward`` (std_msgs/Float64, at the end of each action that
+  pays), ``/decision/expert`` (std_msgs/String "MF"/"MB"/"DQN") and ``/decision/inference_ns``
   (std_msgs/Int64), both published just before the action command they decided.
 
 Seeds: trial ``i`` uses ``SeedSequence(seed, spawn_key=(i, k))`` for k = 0 physics, 1 agent
@@ -42,19 +42,19 @@ from typing import Any, NamedTuple
 import numpy as np
 from numpy.typing import NDArray
 
-from agents.params import Preset
+from metanav.agents.params import Preset
 from metanav.core import topics
 from metanav.core.atomic import atomic_output, staged_output, write_json_atomic
 from metanav.core.provenance import Provenance, describe_inputs, json_safe
 from metanav.core.states import read_states
-from sim.loop import run_agent_in, seed_experts
-from sim.resolve import agent_setup, resolve_agent, resolve_preset
-from sim.task import Change, Task, task_toml
-from sim.world import Step
-from standin.arena import Arena, Rect, default_arena, nearest_centre
-from standin.errors import StandinError, StandinOptionError
-from standin.options import parse_pair
-from standin.recorder import (
+from metanav.sim.loop import run_agent_in, seed_experts
+from metanav.sim.resolve import agent_setup, resolve_agent, resolve_preset
+from metanav.sim.task import Change, Task, task_toml
+from metanav.sim.world import Step
+from metanav.standin.arena import Arena, Rect, default_arena, nearest_centre
+from metanav.standin.errors import StandinError, StandinOptionError
+from metanav.standin.options import parse_pair
+from metanav.standin.recorder import (
     CALLERIDS,
     Extra,
     Messages,
@@ -64,7 +64,7 @@ from standin.recorder import (
     ros_version,
     write_bag,
 )
-from standin.robot import EPOCH_NS, N_ACTIONS, Outcome, Robot, RobotParams
+from metanav.standin.robot import EPOCH_NS, N_ACTIONS, Outcome, Robot, RobotParams
 
 __all__ = [
     "DECISION_TOPICS",
@@ -140,8 +140,8 @@ class TrialRobot(Robot):
         self, action: int, state: int, tick_start: int, *, bumper: int = -1
     ) -> Outcome:
         """Record the action begun at ``tick_start`` in ``state`` that ends now, the robot put
-        where it stands by hand (or by a table's draw: :mod:`standin.table_robot`), not driven:
-        no distance, no back-off; ``bumper`` the side it bumped on, -1 for none."""
+        where it stands by hand (or by a table's draw: :mod:`metanav.standin.table_robot`), not
+        driven: no distance, no back-off; ``bumper`` the side it bumped on, -1 for none."""
         outcome = Outcome(
             action=action,
             state=state,
@@ -292,7 +292,7 @@ def _stream(seed: int, trial: int, k: int) -> np.random.SeedSequence:
 
 
 #: What makes a trial's robot: :class:`TrialRobot`'s signature (the physical stand-in), or
-#: another's (the table-driven one, :class:`standin.table_robot.TableRobot`).
+#: another's (the table-driven one, :class:`metanav.standin.table_robot.TableRobot`).
 RobotFactory = Callable[..., TrialRobot]
 
 

@@ -20,9 +20,9 @@ import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
 
-from sim.resolve import resolve_preset
-from standin.arena import default_arena
-from standin.trials import TrialsConfig, default_task, read_centres, run_trial
+from metanav.sim.resolve import resolve_preset
+from metanav.standin.arena import default_arena
+from metanav.standin.trials import TrialsConfig, default_task, read_centres, run_trial
 
 PANELS = ((21, 24, "gate state 21, toward the goal 24"),)
 

@@ -10,7 +10,7 @@ import typer
 from metanav.cli._app import app, say
 from metanav.cli._conduct import on_interrupt
 from metanav.cli._options import SALVAGE, TYPESTORE
-from pipeline.errors import TrialsError
+from metanav.pipeline.errors import TrialsError
 
 
 def _g(value: float | None) -> str:
@@ -75,9 +75,9 @@ def gap_command(
     metrics.json."""
     # Imported here: matplotlib and scipy.stats are not needed by the other commands.
     from metanav.core.outfolder import output_folder
-    from pipeline.gap.compare import GapOptions, compute_gap, load_inputs
-    from pipeline.gap.report import FIGURES, write_report
-    from pipeline.gap.stats import DynamicsOptions
+    from metanav.pipeline.gap.compare import GapOptions, compute_gap, load_inputs
+    from metanav.pipeline.gap.report import FIGURES, write_report
+    from metanav.pipeline.gap.stats import DynamicsOptions
 
     options = GapOptions(
         agent=agent,
@@ -177,8 +177,13 @@ def trial_traces_command(
     salvage: Annotated[bool, SALVAGE] = False,
 ) -> None:
     """Map real trials onto the exploration's states: OUT/trials.parquet, in the traces schema."""
-    from pipeline.gap.trials import TrialsOptions, is_public_log, trials_from_bags, trials_from_logs
-    from pipeline.ingest.options import IngestOptions
+    from metanav.pipeline.gap.trials import (
+        TrialsOptions,
+        is_public_log,
+        trials_from_bags,
+        trials_from_logs,
+    )
+    from metanav.pipeline.ingest.options import IngestOptions
 
     if input_format not in ("auto", "bags", "logs"):
         msg = f"unknown --format {input_format!r}; choose 'auto', 'bags' or 'logs'"

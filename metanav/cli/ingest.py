@@ -18,7 +18,7 @@ from metanav.cli._options import (
     STATE_TOPIC,
     TYPESTORE,
 )
-from pipeline.ingest.options import IngestOptions
+from metanav.pipeline.ingest.options import IngestOptions
 
 _DEFAULTS = IngestOptions()
 
@@ -66,7 +66,7 @@ def ingest_command(  # noqa: PLR0917 - typer reads the parameters
 ) -> None:
     """Read recordings into OUT/poses.parquet and OUT/events.parquet."""
     # Here, not at the top: the readers import pandas and pyarrow, which the help does not need.
-    from pipeline.ingest.read import ingest
+    from metanav.pipeline.ingest.read import ingest
 
     options = IngestOptions(
         pose_topic=pose_topic,

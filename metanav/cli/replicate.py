@@ -7,12 +7,13 @@ from typing import Annotated
 
 import typer
 
-# The registry's names alone: building the CLI imports neither numba nor torch (agents.registry).
-from agents.registry import AGENTS, PAPER_AGENTS
+# The registry's names alone: building the CLI imports neither numba nor torch
+# (metanav.agents.registry).
+from metanav.agents.registry import AGENTS, PAPER_AGENTS
 from metanav.cli._app import app, say
 from metanav.cli._conduct import on_interrupt
 from metanav.cli._options import PRESET, ROOT_SEED, RUN_STEPS, SCHEDULER, WORKERS
-from sim.phase_options import HOLD, WINDOW, check_phase_options
+from metanav.sim.phase_options import HOLD, WINDOW, check_phase_options
 
 #: What a replication's folder holds; anything else in ``-o`` is refused rather than deleted.
 RESULT_CONTENTS = ("traces.parquet", "summary.json", "summary.md", "figures")
@@ -89,8 +90,8 @@ def replicate_command(  # noqa: PLR0917 - typer reads the parameters
     writing is refused.
     """
     from metanav.core.outfolder import output_folder
-    from sim.replicate import replicate
-    from sim.summary import summary_from_traces  # scipy.stats: only when summarising
+    from metanav.sim.replicate import replicate
+    from metanav.sim.summary import summary_from_traces  # scipy.stats: only when summarising
 
     # Interrupted before the swap (the block's end), the folder keeps what it held.
     untouched = f"{str(out)!r} is as it was before the run"
@@ -127,7 +128,7 @@ def replicate_command(  # noqa: PLR0917 - typer reads the parameters
         summary = summary_from_traces(staging, window=window, hold=hold)
         for name, entry in summary["agents"].items():
             reward, ratio = entry["reward"]["end"], entry["ratio_to_MB"]
-            # the DQN counts multiply-accumulates, MB backups (sim.summary.ops_unit)
+            # the DQN counts multiply-accumulates, MB backups (metanav.sim.summary.ops_unit)
             ops = "backups/MB" if entry["ops_unit"] == "backups" else "MACs/MB's backups"
             say(
                 f"  {name:7s} reward {reward['mean']:.1f} ± {_sd(reward['sd'])}"
@@ -135,7 +136,7 @@ def replicate_command(  # noqa: PLR0917 - typer reads the parameters
                 f"   {ops} {_ratio(ratio['cost_ops'])}"
             )
         if draw:
-            from sim.figures import figures_from_traces  # matplotlib: only when drawing
+            from metanav.sim.figures import figures_from_traces  # matplotlib: only when drawing
 
             written = figures_from_traces(staging, window=window)
     if not draw:
@@ -166,8 +167,8 @@ def figures_command(
     ] = HOLD,
 ) -> None:
     """Redraw the figures of a replication from its traces."""
-    from sim.figures import figures_from_traces  # matplotlib: only when drawing
-    from sim.summary import summary_from_traces  # scipy.stats: only when summarising
+    from metanav.sim.figures import figures_from_traces  # matplotlib: only when drawing
+    from metanav.sim.summary import summary_from_traces  # scipy.stats: only when summarising
 
     check_phase_options(window=window, hold=hold)
     if summary:

@@ -6,8 +6,9 @@ from typing import Annotated
 
 import typer
 
-# The registry's names alone: building the CLI imports neither numba nor torch (agents.registry).
-from agents.registry import AGENTS
+# The registry's names alone: building the CLI imports neither numba nor torch
+# (metanav.agents.registry).
+from metanav.agents.registry import AGENTS
 from metanav.cli._app import app, say
 from metanav.cli._conduct import on_interrupt
 from metanav.cli._options import PRESET, ROOT_SEED, RUN_STEPS, SCHEDULER, WORKERS
@@ -79,7 +80,7 @@ def sweep_command(  # noqa: PLR0917 - typer reads the parameters
 ) -> None:
     """Sweep criteria's parameters on TABLE and TASK: every point RUNS seeded runs, its reward
     and cost as ratios to MB only's, the Pareto front and its figure. Resumable."""
-    from sim.sweep import sweep  # numba and matplotlib: only when sweeping
+    from metanav.sim.sweep import sweep  # numba and matplotlib: only when sweeping
 
     kept = f"the finished points are kept in {str(out / 'points')!r}: run it again to resume"
     with on_interrupt(kept):

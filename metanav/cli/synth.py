@@ -8,7 +8,7 @@ import typer
 
 from metanav.cli._app import app, say
 from metanav.cli._conduct import MetanavGroup
-from standin.options import FORMATS, ExploreConfig
+from metanav.standin.options import FORMATS, ExploreConfig
 
 synth = typer.Typer(
     cls=MetanavGroup,
@@ -72,7 +72,7 @@ def explore_command(  # noqa: PLR0917 - typer reads the parameters
     """Explore the arena with random actions and record it as a ROS bag, with ground truth."""
     # Here, not at the top: the stand-in imports scipy, pyarrow and rosbags, which the help does
     # not need.
-    from standin.explore import synth_explore
+    from metanav.standin.explore import synth_explore
 
     config = ExploreConfig(
         hours=hours,

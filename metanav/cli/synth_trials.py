@@ -9,7 +9,7 @@ from typing import Annotated
 
 import typer
 
-from agents.registry import AGENTS
+from metanav.agents.registry import AGENTS
 from metanav.cli._app import say
 from metanav.cli.synth import synth
 
@@ -76,9 +76,9 @@ def record_trials_command(
     """Run an agent closed-loop on the stand-in robot and record each trial as a bag."""
     # Imported here: the agents and the robot are not needed by the other commands.
     from metanav.core.progress import progress_bar
-    from sim.task import load_task
-    from standin.table_robot import trial_robot
-    from standin.trials import TrialsConfig, parse_pair, read_centres, synth_trials
+    from metanav.sim.task import load_task
+    from metanav.standin.table_robot import trial_robot
+    from metanav.standin.trials import TrialsConfig, parse_pair, read_centres, synth_trials
 
     config = TrialsConfig(
         agent=agent,

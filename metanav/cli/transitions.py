@@ -18,11 +18,11 @@ from metanav.cli._options import (
     STATE_TOPIC,
     TYPESTORE,
 )
-from pipeline.ingest.options import IngestOptions
-from pipeline.transitions.options import DEFAULT_SPACING, SegmentOptions
+from metanav.pipeline.ingest.options import IngestOptions
+from metanav.pipeline.transitions.options import DEFAULT_SPACING, SegmentOptions
 
 if TYPE_CHECKING:
-    from pipeline.transitions.estimate import MapOptions
+    from metanav.pipeline.transitions.estimate import MapOptions
 
 # The help's defaults come from light option modules above; each command imports its stages
 # (pandas, pyarrow, scipy) when it runs.
@@ -100,7 +100,7 @@ _INGEST = IngestOptions()
 def _options(
     method: str, spacing: float, states: int | None, seed: int, map_path: Path | None
 ) -> "MapOptions":
-    from pipeline.transitions.estimate import MapOptions
+    from metanav.pipeline.transitions.estimate import MapOptions
 
     return MapOptions(method=method, spacing=spacing, states=states, seed=seed, map_path=map_path)
 
@@ -117,7 +117,7 @@ def map_command(  # noqa: PLR0917 - typer reads the parameters
     """Build the topological map of a pose stream: OUT/states.parquet."""
     from metanav.core.provenance import Provenance, describe_inputs
     from metanav.core.schemas import STATES
-    from pipeline.transitions.estimate import build_map
+    from metanav.pipeline.transitions.estimate import build_map
 
     state_map = build_map(poses, _options(method, spacing, states, seed, None))
     provenance = Provenance(STATES.name, STATES.version, inputs=describe_inputs([poses]))
@@ -152,7 +152,7 @@ def estimate_command(  # noqa: PLR0917 - typer reads the parameters
     dwell_distance: Annotated[float, _DWELL_DISTANCE] = _SEG.dwell_distance,
 ) -> None:
     """Segment poses and events into actions and count the transition table."""
-    from pipeline.transitions.estimate import build_tables
+    from metanav.pipeline.transitions.estimate import build_tables
 
     result = build_tables(
         poses,
@@ -223,8 +223,8 @@ def transitions_command(  # noqa: PLR0917 - typer reads the parameters
     blocks: Annotated[int, _BLOCKS] = 50,
 ) -> None:
     """Ingest recordings and make the map, the steps and the transition table in one go."""
-    from pipeline.transitions.choose import ModelOptions
-    from pipeline.transitions.estimate import transitions_from_bags
+    from metanav.pipeline.transitions.choose import ModelOptions
+    from metanav.pipeline.transitions.estimate import transitions_from_bags
 
     model_options = ModelOptions(model=model, folds=folds, blocks=blocks)
 
@@ -297,8 +297,13 @@ def score_command(  # noqa: PLR0917 - typer reads the parameters
     """How well each transition model predicts the robot: the held-out log-likelihood of the
     next state, in nats per step with a 95 % interval, and the model the selection rule keeps."""
     from metanav.core.atomic import write_json_atomic
-    from pipeline.errors import ModelOptionError
-    from pipeline.transitions.choose import ModelOptions, folded_into, score_folder, score_lines
+    from metanav.pipeline.errors import ModelOptionError
+    from metanav.pipeline.transitions.choose import (
+        ModelOptions,
+        folded_into,
+        score_folder,
+        score_lines,
+    )
 
     if out is not None and (out.is_symlink() or (out.exists() and not out.is_file())):
         msg = (

@@ -41,7 +41,7 @@ def import_command(
     # Imported here, as in every command: pyarrow and pandas are not needed to build the help.
     from metanav.core.provenance import Provenance, describe_inputs
     from metanav.core.schemas import TRANSITIONS
-    from sim.worldfile import import_world
+    from metanav.sim.worldfile import import_world
 
     table = import_world(
         world_file,
@@ -78,7 +78,7 @@ def export_command(
 ) -> None:
     """Write a transition table as a world file of the public implementation's format."""
     from metanav.core.table import TransitionTable
-    from sim.worldfile import export_world
+    from metanav.sim.worldfile import export_world
 
     table = TransitionTable.read(table_dir)
     path = export_world(table, out)
@@ -132,8 +132,8 @@ def tile_command(  # noqa: PLR0917 - typer reads the parameters
     each state keeps the table's statistics. Design: docs/scaling.md. A big
     world is big: 100 copies of 38 states hold ~1 GB of counts.
     """
-    from sim.task import load_task, read_any_table  # here: keeps `metanav --help` fast
-    from sim.tiling import tile_world, write_tiled
+    from metanav.sim.task import load_task, read_any_table  # here: keeps `metanav --help` fast
+    from metanav.sim.tiling import tile_world, write_tiled
 
     table = read_any_table(table_dir)
     task_spec = load_task(task)

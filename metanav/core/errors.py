@@ -39,7 +39,7 @@ class OptionError(MetanavError, ValueError):
 
     ``argument`` is its Python name (``infer_by``); the message names it so, with the value:
     ``infer_by='x' must be one of auto, pauses, state-changes``. Each package derives its own
-    (``pipeline.errors.StepsOptionError`` is an OptionError and a StepsError), so that
+    (``metanav.pipeline.errors.StepsOptionError`` is an OptionError and a StepsError), so that
     ``except OptionError`` catches them all.
     """
 

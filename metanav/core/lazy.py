@@ -20,9 +20,9 @@ def lazy_exports(
 ) -> tuple[Callable[[str], Any], Callable[[], list[str]]]:
     """``__getattr__`` and ``__dir__`` for ``package``; ``exports`` maps a name to its submodule.
 
-    A submodule of the package is reached as usual (``sim.replicate`` is the module even though
-    ``sim`` also exports a function ``replicate`` from it): module attributes are only looked up
-    here when the import system has not already set them.
+    A submodule of the package is reached as usual (``metanav.sim.replicate`` is the module even
+    though ``sim`` also exports a function ``replicate`` from it): module attributes are only looked
+    up here when the import system has not already set them.
     """
 
     def getattr_(name: str) -> Any:

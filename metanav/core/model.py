@@ -1,9 +1,9 @@
 """A learned simulator with a hidden state: ``model.parquet``, its writer and its reader.
 
 The paper's simulator steps on the map's states (:class:`metanav.core.table.TransitionTable`).
-A richer model (:mod:`pipeline.transitions.models`) steps on hidden states h = (context, state)
-and shows the agent only h's state, as the robot shows only where it is on the map. On disk it
-is a long table of the hidden transitions with integer weights (schema
+A richer model (:mod:`metanav.pipeline.transitions.models`) steps on hidden states h = (context,
+state) and shows the agent only h's state, as the robot shows only where it is on the map. On disk
+it is a long table of the hidden transitions with integer weights (schema
 :data:`metanav.core.schemas.MODEL`); hidden states ``0 .. S-1`` are the map's states with no
 context, where a run starts and where a reset puts the robot.
 

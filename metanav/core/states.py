@@ -3,7 +3,7 @@ its one writer and its one reader.
 
 One row per state: ``state`` (0 .. n - 1), the centre ``x``, ``y`` in the map's frame, and
 ``samples``, the poses that fell nearest to it. The frame and how the map was made live in the
-provenance (:mod:`pipeline.transitions.topology` builds maps; the stand-in writes its own
+provenance (:mod:`metanav.pipeline.transitions.topology` builds maps; the stand-in writes its own
 centres in the same schema). :func:`read_states` refuses another schema or a newer version, a
 file without these columns, a map without states, and states not numbered 0 .. n - 1 once each.
 """

@@ -27,8 +27,8 @@ if TYPE_CHECKING:
     import pyarrow.dataset as ds
 
 # pyarrow.dataset (which imports pandas) and pandas are imported by the readers that need them:
-# writing a replication and summarising it (sim.curves reads the partition files directly) do
-# without both, ~0.5 s of a short run's start.
+# writing a replication and summarising it (metanav.sim.curves reads the partition files directly)
+# do without both, ~0.5 s of a short run's start.
 
 __all__ = [
     "FILE_SCHEMA",

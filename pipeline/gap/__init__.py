@@ -8,7 +8,7 @@ from typing import TYPE_CHECKING
 from metanav.core.lazy import lazy_exports
 
 if TYPE_CHECKING:
-    from pipeline.gap.trials import TrialsOptions, trials_from_bags, trials_from_logs
+    from metanav.pipeline.gap.trials import TrialsOptions, trials_from_bags, trials_from_logs
 
 _EXPORTS = {
     "TrialsOptions": "trials",

@@ -7,11 +7,11 @@ simulated runs of one agent are split at random, many times, into a "real" group
 - the bootstrap CI of the real-minus-simulated difference of the final cumulative reward (and
   of the cost) should cover 0 — over the repetitions, at the nominal level;
 - the Mann–Whitney and the occupancy permutation tests should reject at about their level;
-- the dynamics test (:func:`pipeline.gap.stats.compare_dynamics`) should flag, over all pairs
-  tested, no more than the FDR: under the complete null Benjamini–Hochberg keeps the chance of
+- the dynamics test (:func:`metanav.pipeline.gap.stats.compare_dynamics`) should flag, over all
+  pairs tested, no more than the FDR: under the complete null Benjamini–Hochberg keeps the chance of
   *any* false flag at or below the FDR, and so the share of flagged pairs too.
 
-These are the statistics the report computes (:mod:`pipeline.gap.compare`, at the end of the
+These are the statistics the report computes (:mod:`metanav.pipeline.gap.compare`, at the end of the
 runs), on the same steps (resets and resets rows left out). The dynamics of the "real" group
 are set against the transitions of the "simulated" group itself, taken as the exploration:
 two samples of one world (against the table that generated the runs, the test would be
@@ -32,9 +32,9 @@ from numpy.typing import NDArray
 from scipy import stats
 
 from metanav.core.table import TransitionTable
-from pipeline.errors import GapOptionError
-from pipeline.gap.compare import dynamics_steps, transition_counts
-from pipeline.gap.stats import (
+from metanav.pipeline.errors import GapOptionError
+from metanav.pipeline.gap.compare import dynamics_steps, transition_counts
+from metanav.pipeline.gap.stats import (
     DynamicsOptions,
     bootstrap_difference,
     compare_dynamics,

@@ -12,12 +12,12 @@ about 300 actions later). Three comparisons, each saying how many runs and steps
    Mann–Whitney rank test across runs; the fraction of steps at which the real mean lies in
    each band.
 2. Expert selection — the real and simulated probability that MB wins a step, and the phases
-   of :func:`sim.phases.phase_timing` in each segment (before / after the change), the rule of
-   the replications' summary: the delay of MF's takeover on the robot, with a bootstrap CI over
+   of :func:`metanav.sim.phases.phase_timing` in each segment (before / after the change), the rule
+   of the replications' summary: the delay of MF's takeover on the robot, with a bootstrap CI over
    runs.
 3. Dynamics — every (s, a) of the trials against the exploration table
-   (:func:`pipeline.gap.stats.compare_dynamics`), and the state occupancy of the real runs
-   against the simulated ones (:func:`pipeline.gap.stats.compare_visitation`).
+   (:func:`metanav.pipeline.gap.stats.compare_dynamics`), and the state occupancy of the real runs
+   against the simulated ones (:func:`metanav.pipeline.gap.stats.compare_visitation`).
 
 Steps that cannot be compared are left out and counted: the reset after a paid arrival (the
 agent is carried back to a start state, SPEC "World and task"), steps without a recorded action,
@@ -43,11 +43,18 @@ from scipy import stats
 from metanav.core.provenance import InputFile, Provenance, read_provenance
 from metanav.core.schemas import TRANSITIONS
 from metanav.core.table import TABLE_FILE, TransitionTable
-from pipeline.gap.entry import STEPS_FILE, entry_effects, read_exploration_steps
-from pipeline.gap.heldout import heldout_folds
-from pipeline.gap.inputs import RECORDED, GapInputs, GapOptions, Runs, load_inputs, traces_path
-from pipeline.gap.predict import prediction_metrics, reward_ratio
-from pipeline.gap.stats import (
+from metanav.pipeline.gap.entry import STEPS_FILE, entry_effects, read_exploration_steps
+from metanav.pipeline.gap.heldout import heldout_folds
+from metanav.pipeline.gap.inputs import (
+    RECORDED,
+    GapInputs,
+    GapOptions,
+    Runs,
+    load_inputs,
+    traces_path,
+)
+from metanav.pipeline.gap.predict import prediction_metrics, reward_ratio
+from metanav.pipeline.gap.stats import (
     DynamicsComparison,
     VisitationComparison,
     bootstrap_difference,
@@ -55,7 +62,7 @@ from pipeline.gap.stats import (
     compare_visitation,
     mean_band,
 )
-from sim.phases import THRESHOLD, Phases, phase_timing, rule_text
+from metanav.sim.phases import THRESHOLD, Phases, phase_timing, rule_text
 
 __all__ = ["GapInputs", "GapOptions", "GapResult", "Runs", "compute_gap", "load_inputs"]
 
@@ -72,7 +79,8 @@ class GapResult:
     visitation: VisitationComparison
     bands: dict[str, dict[str, NDArray[np.float64]]]
     #: per divergent pair, outcomes against the exploration pooled and by entry side
-    #: (:mod:`pipeline.gap.entry`); None without the exploration's steps or the trials' actions
+    #: (:mod:`metanav.pipeline.gap.entry`); None without the exploration's steps or the trials'
+    # actions
     entry: pd.DataFrame | None
     change: int | None
     options: GapOptions
@@ -303,7 +311,7 @@ def _dynamics_metrics(
 def _entry(
     inputs: GapInputs, dynamics: DynamicsComparison | None, options: GapOptions
 ) -> tuple[pd.DataFrame | None, dict[str, Any]]:
-    """The most divergent tested pairs, by entry side (:mod:`pipeline.gap.entry`)."""
+    """The most divergent tested pairs, by entry side (:mod:`metanav.pipeline.gap.entry`)."""
     if dynamics is None:
         return None, {"recorded": False, "note": "the trials record no action"}
     exploration = read_exploration_steps(inputs.paths[2])

@@ -29,7 +29,7 @@ import numpy as np
 import pandas as pd
 from numpy.typing import NDArray
 
-from pipeline.gap.stats import total_variation
+from metanav.pipeline.gap.stats import total_variation
 
 __all__ = ["STEPS_FILE", "entered_from", "entry_effects", "read_exploration_steps"]
 
@@ -83,7 +83,7 @@ def entry_effects(
     trials = trials.sort_values(["run", "step"], kind="stable")
     paid_before = trials.groupby("run")["reward"].shift(1).fillna(0.0) > 0
     trials = trials.assign(side=entered_from(trials))
-    # the reset is not dynamics (as pipeline.gap.compare.dynamics_steps), nor a step without
+    # the reset is not dynamics (as metanav.pipeline.gap.compare.dynamics_steps), nor a step without
     # an action
     trials = trials[~paid_before & trials["action"].notna()]
     explored = exploration.assign(side=entered_from(exploration))

@@ -7,7 +7,7 @@ smoothing, or first order) is fitted on the exploration and the *other* folds' t
 replication's agent is run in it (its task, preset and cost model, fresh seeds), and its
 final cumulative reward is set against the held-out fold's. Every trial is held out once, so
 the pooled ratio mean(real) / mean(simulated) uses every trial, none against a simulator that
-saw it (:func:`pipeline.gap.predict.reward_ratio`: a 95 % BCa interval, the groups resampled
+saw it (:func:`metanav.pipeline.gap.predict.reward_ratio`: a 95 % BCa interval, the groups resampled
 apart).
 
 The same is done for the first-order table, so the report shows what folding gives each model.
@@ -27,11 +27,11 @@ from numpy.typing import NDArray
 from metanav.core.model import LatentModel
 from metanav.core.progress import progress_bar
 from metanav.core.table import TransitionTable
-from pipeline.gap.entry import STEPS_FILE
-from pipeline.gap.inputs import GapInputs
-from pipeline.gap.predict import BLOCKS, reward_ratio
-from pipeline.transitions.choose import exploration_chains
-from pipeline.transitions.models import (
+from metanav.pipeline.gap.entry import STEPS_FILE
+from metanav.pipeline.gap.inputs import GapInputs
+from metanav.pipeline.gap.predict import BLOCKS, reward_ratio
+from metanav.pipeline.transitions.choose import exploration_chains
+from metanav.pipeline.transitions.models import (
     CONTEXTS,
     Chains,
     Context,
@@ -39,8 +39,8 @@ from pipeline.transitions.models import (
     fit,
     latent_counts,
 )
-from sim.loop import run_agent
-from sim.task import load_task
+from metanav.sim.loop import run_agent
+from metanav.sim.task import load_task
 
 __all__ = ["heldout_folds", "heldout_lines"]
 
@@ -254,7 +254,8 @@ def heldout_figure(
 ) -> None:
     """The robot's mean cumulative reward against each model's simulation, fitted on the
     exploration alone (dashed) and with the other folds' trials (solid): models_reward.png."""
-    import matplotlib.pyplot as plt  # the report's backend (Agg) is set by pipeline.gap.report
+    # the report's backend (Agg) is set by metanav.pipeline.gap.report
+    import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(8, 4.5))
     steps = np.arange(1, len(real_curve) + 1)

@@ -1,5 +1,5 @@
 """The reality-gap report's inputs: the real trials, the replications and the exploration
-table, read and checked against each other (:mod:`pipeline.gap.compare` computes the report
+table, read and checked against each other (:mod:`metanav.pipeline.gap.compare` computes the report
 from them).
 
 The trials and the replications are traces (schema :data:`metanav.core.schemas.TRACES`): a file, or
@@ -24,11 +24,11 @@ from metanav.core.provenance import InputFile, Provenance
 from metanav.core.states import STATES_FILE
 from metanav.core.table import TABLE_FILE, TransitionTable
 from metanav.core.traces import read_traces_provenance, traces_dataset, traces_files
-from pipeline.errors import GapError, GapOptionError
-from pipeline.gap.stats import DynamicsOptions
-from pipeline.transitions.fold import same_centres
-from sim.curves import RunGrid, winner_mb
-from sim.phases import HOLD, WINDOW
+from metanav.pipeline.errors import GapError, GapOptionError
+from metanav.pipeline.gap.stats import DynamicsOptions
+from metanav.pipeline.transitions.fold import same_centres
+from metanav.sim.curves import RunGrid, winner_mb
+from metanav.sim.phases import HOLD, WINDOW
 
 __all__ = ["RECORDED", "GapInputs", "GapOptions", "Runs", "load_inputs", "traces_path"]
 
@@ -48,8 +48,8 @@ class GapOptions:
     band_resamples: int = 2000  #: resamples for the band of the mean of n simulated runs
     selection_resamples: int = 1000  #: bootstrap resamples for the takeover delay
     level: float = 0.95
-    window: int = WINDOW  #: moving average of the MB share, steps (sim.phases)
-    hold: int = HOLD  #: steps a selection phase must last (sim.phases)
+    window: int = WINDOW  #: moving average of the MB share, steps (metanav.sim.phases)
+    hold: int = HOLD  #: steps a selection phase must last (metanav.sim.phases)
     visitation_resamples: int = 9999
     seed: int = 0
     top: int = 20  #: pairs listed in the report
@@ -74,7 +74,8 @@ class GapOptions:
 
 class Runs:
     """One agent's traces as (runs, steps) arrays over the first ``steps`` steps of every run
-    (:class:`sim.curves.RunGrid`, as the replications' curves); NaN where a run lacks a step."""
+    (:class:`metanav.sim.curves.RunGrid`, as the replications' curves); NaN where a run lacks a
+    step."""
 
     def __init__(self, frame: pd.DataFrame, steps: int) -> None:
         frame = frame[frame["step"] < steps].sort_values(["run", "step"], kind="stable")

@@ -4,8 +4,8 @@ Two figures of the reality-gap report (issue 20) that say whether the learned si
 the robot:
 
 - the held-out log-likelihood of the trials' next states under each candidate model
-  (:mod:`pipeline.transitions.models`), fitted on the whole exploration beside the table: the
-  trials are recordings no model saw, each one a resampling block of the 95 % interval;
+  (:mod:`metanav.pipeline.transitions.models`), fitted on the whole exploration beside the table:
+  the trials are recordings no model saw, each one a resampling block of the 95 % interval;
 - the robot/simulation ratio of the mean cumulative reward, with a 95 % BCa bootstrap interval
   (:func:`scipy.stats.bootstrap`, the real and simulated runs resampled apart; the percentile
   interval where BCa's jackknife has no spread): a ratio whose
@@ -24,12 +24,12 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy import stats
 
-from pipeline.errors import ModelsError
-from pipeline.gap.entry import STEPS_FILE
-from pipeline.gap.inputs import GapInputs
-from pipeline.transitions.choose import exploration_chains
-from pipeline.transitions.models import chains_from_trials
-from pipeline.transitions.scoring import score_models
+from metanav.pipeline.errors import ModelsError
+from metanav.pipeline.gap.entry import STEPS_FILE
+from metanav.pipeline.gap.inputs import GapInputs
+from metanav.pipeline.transitions.choose import exploration_chains
+from metanav.pipeline.transitions.models import chains_from_trials
+from metanav.pipeline.transitions.scoring import score_models
 
 __all__ = [
     "BLOCKS",
@@ -163,7 +163,8 @@ def prediction_lines(metrics: dict[str, Any]) -> list[str]:
 
 def models_figure(metrics: dict[str, Any], path: Any) -> None:
     """Held-out nats per step of each model, with its 95 % interval (the report's models.png)."""
-    import matplotlib.pyplot as plt  # the report's backend (Agg) is set by pipeline.gap.report
+    # the report's backend (Agg) is set by metanav.pipeline.gap.report
+    import matplotlib.pyplot as plt
 
     candidates = metrics["candidates"]
     names = [c["model"] for c in candidates]

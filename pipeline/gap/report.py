@@ -18,14 +18,19 @@ import numpy as np
 
 from metanav.core.atomic import atomic_output, write_json_atomic
 from metanav.core.provenance import json_safe
-from pipeline.gap.heldout import heldout_figure, heldout_lines
-from pipeline.gap.predict import model_headline, models_figure, prediction_lines, warning_lines
-from sim.phases import smoothed_share
+from metanav.pipeline.gap.heldout import heldout_figure, heldout_lines
+from metanav.pipeline.gap.predict import (
+    model_headline,
+    models_figure,
+    prediction_lines,
+    warning_lines,
+)
+from metanav.sim.phases import smoothed_share
 
 if TYPE_CHECKING:
     from matplotlib.axes import Axes
 
-    from pipeline.gap.compare import GapResult
+    from metanav.pipeline.gap.compare import GapResult
 
 __all__ = ["FIGURES", "entry_sentences", "report_markdown", "write_report"]
 

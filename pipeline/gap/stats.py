@@ -1,8 +1,9 @@
 """The statistics of the reality-gap report: distances, small-count tests, FDR, bootstrap.
 
-The report (:mod:`pipeline.gap.compare`) sets real trials against the exploration table and the
-simulated replications (SPEC, "Replications, figures, reality gap"; the paper's figure 4 compares 10
-real runs with 100 simulated ones). Everything here is a pure function of arrays and a seed:
+The report (:mod:`metanav.pipeline.gap.compare`) sets real trials against the exploration table and
+the simulated replications (SPEC, "Replications, figures, reality gap"; the paper's figure 4
+compares 10 real runs with 100 simulated ones). Everything here is a pure function of arrays and a
+seed:
 
 - :func:`total_variation` and :func:`jensen_shannon` (the JS *distance*, base 2, in [0, 1]);
 - :func:`mc_homogeneity` — is a pair's next-state histogram in the trials drawn from the same
@@ -17,7 +18,7 @@ real runs with 100 simulated ones). Everything here is a pure function of arrays
 - :func:`compare_visitation` — state occupancy, real against simulated runs, with a run-level
   permutation test (steps within a run are not independent, runs are);
 - :func:`bootstrap_difference` (studentized) and :func:`mean_band` for the curves (the phases of
-  expert selection are the simulator's rule, :func:`sim.phases.phase_timing`).
+  expert selection are the simulator's rule, :func:`metanav.sim.phases.phase_timing`).
 
 Monte Carlo p-values are ``(1 + #{T_b >= T_obs}) / (B + 1)``, valid at any count; a pair's draws
 come from ``SeedSequence(seed, spawn_key=(s, a))`` so that its p-value does not depend on which
@@ -36,7 +37,7 @@ from numpy.typing import ArrayLike, NDArray
 from scipy import stats
 from scipy.spatial.distance import jensenshannon
 
-from pipeline.errors import GapError, GapOptionError
+from metanav.pipeline.errors import GapError, GapOptionError
 
 __all__ = [
     "DynamicsComparison",
@@ -457,7 +458,7 @@ def bootstrap_difference(
     Studentized, not percentile: with the paper's 10 real runs the percentile interval is too
     narrow (its spread is the plug-in one, sqrt((n-1)/n) of the sample's, and it ignores the
     t quantiles); on two samples of one process it covered the true difference of 0 at 91 % for
-    a nominal 95 %, the bootstrap-t at 95 % (:mod:`pipeline.gap.calibrate`). Each resample's
+    a nominal 95 %, the bootstrap-t at 95 % (:mod:`metanav.pipeline.gap.calibrate`). Each resample's
     difference is scaled by its own Welch standard error; resamples whose error is 0 (a group
     drawn as one repeated value) carry no scale and are left out. A group of one run, or no
     usable resample, falls back to the percentile interval.

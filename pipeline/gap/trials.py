@@ -2,12 +2,12 @@
 
 ``metanav trials BAG... --map STATES.parquet -o OUT_DIR`` writes ``OUT_DIR/trials.parquet`` in
 the schema of the replications' traces (:data:`metanav.core.schemas.TRACES`), one run per recording,
-so that :mod:`pipeline.gap.compare` can set real runs against simulated ones (SPEC, "Replications,
-figures, reality gap").
+so that :mod:`metanav.pipeline.gap.compare` can set real runs against simulated ones (SPEC,
+"Replications, figures, reality gap").
 
-From bags. Each bag goes through the same ingest (:func:`pipeline.ingest.read.ingest`), the
+From bags. Each bag goes through the same ingest (:func:`metanav.pipeline.ingest.read.ingest`), the
 exploration's map (``--map``: the states are the exploration's, never rebuilt) and the same
-segmentation (:func:`pipeline.transitions.segment.segment`) as the exploration. The decision
+segmentation (:func:`metanav.pipeline.transitions.segment.segment`) as the exploration. The decision
 layer's own topics give the rest of a step's row (ingest's events of kinds ``reward``, ``expert``,
 ``inference_ns``, ``inference_ops``):
 
@@ -58,10 +58,10 @@ from metanav.core.provenance import (
 )
 from metanav.core.schemas import POSES, TRACES
 from metanav.core.traces import write_traces
-from pipeline.errors import TrialsError
-from pipeline.ingest.read import IngestOptions, ingest
-from pipeline.transitions.segment import segment
-from pipeline.transitions.topology import StateMap
+from metanav.pipeline.errors import TrialsError
+from metanav.pipeline.ingest.read import IngestOptions, ingest
+from metanav.pipeline.transitions.segment import segment
+from metanav.pipeline.transitions.topology import StateMap
 
 __all__ = [
     "EXPERT_CODES",

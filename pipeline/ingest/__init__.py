@@ -7,8 +7,8 @@ from typing import TYPE_CHECKING
 from metanav.core.lazy import lazy_exports
 
 if TYPE_CHECKING:
-    from pipeline.ingest.options import IngestOptions
-    from pipeline.ingest.read import IngestSummary, ingest
+    from metanav.pipeline.ingest.options import IngestOptions
+    from metanav.pipeline.ingest.read import IngestSummary, ingest
 
 _EXPORTS = {
     "IngestOptions": "options",

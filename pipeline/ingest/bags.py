@@ -2,17 +2,18 @@
 ``.mcap`` files) or a bare ``.mcap``, and stream its raw messages.
 
 The format is told by the file's magic bytes, not its name. ROS 2 bags and MCAP files are
-opened with rosbags' readers; their chunks are then read whole by :mod:`pipeline.ingest.chunks`
-where the MCAP message indexes allow it (else through rosbags, message by message). A ROS 1 bag's
-connections and chunk infos are read from its index section here, and its chunks by
-:mod:`pipeline.ingest.chunks` too: rosbags' ROS 1 reader loads the whole per-message index into
-memory (it is used only for a bag whose chunks overlap in time). A bare MCAP that rosbags refuses
-(another profile, or no ``.mcap`` suffix) and damaged files under ``salvage`` go through a
-sequential scan instead (:mod:`pipeline.ingest.salvage`: the ``mcap`` library's stream reader, or a
-scan of the ROS 1 records), which keeps whatever is readable and records the stretches it lost.
+opened with rosbags' readers; their chunks are then read whole by
+:mod:`metanav.pipeline.ingest.chunks` where the MCAP message indexes allow it (else through rosbags,
+message by message). A ROS 1 bag's connections and chunk infos are read from its index section here,
+and its chunks by :mod:`metanav.pipeline.ingest.chunks` too: rosbags' ROS 1 reader loads the whole
+per-message index into memory (it is used only for a bag whose chunks overlap in time). A bare MCAP
+that rosbags refuses (another profile, or no ``.mcap`` suffix) and damaged files under ``salvage``
+go through a sequential scan instead (:mod:`metanav.pipeline.ingest.salvage`: the ``mcap`` library's
+stream reader, or a scan of the ROS 1 records), which keeps whatever is readable and records the
+stretches it lost.
 
 Message definitions come from the bag itself, then from ``msg_dir``, then from a standard
-typestore (:mod:`pipeline.ingest.typestores`).
+typestore (:mod:`metanav.pipeline.ingest.typestores`).
 """
 
 from __future__ import annotations
@@ -34,8 +35,8 @@ from rosbags.rosbag2 import ReaderError as ReaderError2
 from rosbags.serde import SerdeError
 from rosbags.typesys import TypesysError
 
-from pipeline.errors import BagError
-from pipeline.ingest.chunks import (
+from metanav.pipeline.errors import BagError
+from metanav.pipeline.ingest.chunks import (
     ChunkPlan,
     LostRange,
     mcap_plan,
@@ -43,15 +44,15 @@ from pipeline.ingest.chunks import (
     ros1_connections,
     ros1_plan,
 )
-from pipeline.ingest.recording import (
+from metanav.pipeline.ingest.recording import (
     RawMessage,
     Recording,
     TopicInfo,
     nothing_to_close,
     ros1_catalogue,
 )
-from pipeline.ingest.salvage import open_mcap_stream, open_ros1_salvage
-from pipeline.ingest.typestores import (
+from metanav.pipeline.ingest.salvage import open_mcap_stream, open_ros1_salvage
+from metanav.pipeline.ingest.typestores import (
     Encoding,
     build_typestore,
     fallback_store,

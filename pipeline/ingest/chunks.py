@@ -5,7 +5,7 @@ A ROS 1 bag's chunk is followed by one index record per connection, listing each
 and offset inside the decompressed chunk; an MCAP chunk has one MessageIndex record per channel,
 listing (log time, offset). Both are read with ``numpy.frombuffer`` and give the offsets of the
 message payloads in the chunk: :class:`Block` holds a run of chunks and these offsets, and
-:func:`pipeline.ingest.posemsgs.decode_pose_block` decodes the poses from it directly.
+:func:`metanav.pipeline.ingest.posemsgs.decode_pose_block` decodes the poses from it directly.
 
 Used when every chunk holds messages in time order one after the other (no two chunks overlap
 in time) and the index records are there; otherwise :func:`ros1_plan`/:func:`mcap_plan` return
@@ -28,8 +28,8 @@ import lz4.frame  # type: ignore[import-untyped]
 import numpy as np
 from numpy.typing import NDArray
 
-from pipeline.errors import BagError
-from pipeline.ingest.posemsgs import words
+from metanav.pipeline.errors import BagError
+from metanav.pipeline.ingest.posemsgs import words
 
 __all__ = [
     "Block",

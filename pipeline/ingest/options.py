@@ -1,4 +1,4 @@
-"""The options of an ingest run (:func:`pipeline.ingest.read.ingest`)."""
+"""The options of an ingest run (:func:`metanav.pipeline.ingest.read.ingest`)."""
 
 from __future__ import annotations
 
@@ -7,11 +7,11 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from metanav.core import topics
-from pipeline.errors import IngestOptionError
+from metanav.pipeline.errors import IngestOptionError
 
 __all__ = ["DEFAULT_MAX_SPEED", "STAMPS", "IngestOptions"]
 
-#: m/s: a pose reached faster is a jump (:mod:`pipeline.ingest.plausible`): faster than any
+#: m/s: a pose reached faster is a jump (:mod:`metanav.pipeline.ingest.plausible`): faster than any
 #: ground robot this is meant for (a TurtleBot 2 drives at 0.7, a Jackal at 2, a Husky at 1).
 #: Defined here, where numpy is not imported, for the command line's help.
 DEFAULT_MAX_SPEED = 5.0

@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from pipeline.ingest.options import DEFAULT_MAX_SPEED  # re-exported: was defined here
+from metanav.pipeline.ingest.options import DEFAULT_MAX_SPEED  # re-exported: was defined here
 
 __all__ = ["DEFAULT_MAX_SPEED", "TOLERANCE", "JumpCheck"]
 

@@ -1,6 +1,6 @@
 """Pose messages: nav_msgs/Odometry, geometry_msgs/PoseStamped and
 geometry_msgs/PoseWithCovarianceStamped (amcl), decoded in batches (tf chains:
-:mod:`pipeline.ingest.tf`).
+:mod:`metanav.pipeline.ingest.tf`).
 
 Only the fields a pose needs are decoded: the stamp, the frame id, the position and the
 orientation. They sit at known offsets once the variable-length frame id strings are skipped,
@@ -25,7 +25,7 @@ if TYPE_CHECKING:
     from numpy.typing import NDArray
     from rosbags.typesys.store import Typestore
 
-    from pipeline.ingest.typestores import Encoding
+    from metanav.pipeline.ingest.typestores import Encoding
 
 __all__ = [
     "DECODE_ERRORS",

@@ -9,12 +9,13 @@ map→…→base), then a PoseStamped topic, then an Odometry topic, then the tf
 Times. A pose's ``t`` is its header stamp, unless the source's stamps are unusable (zero, or
 coarser than the message rate so that many repeat: either more than 5 % of the first batch), in
 which case the log (receive) time is used for the whole source and a warning says so; a few zero
-stamps are outliers instead, dropped by the time-order rule (:mod:`pipeline.ingest.timeorder`).
-Events carry no header (std_msgs, kobuki_msgs/BumperEvent): their ``t`` is the log time. Poses
-with a NaN or infinite coordinate, an isolated outlier stamp (``outlier_stamp``), or whose time
-repeats (``duplicate_stamp``) or goes back (``out_of_order``) against the last kept pose, are
-dropped and counted. Each bag's topics read are reconciled with the bag's own counts
-(:mod:`pipeline.ingest.reconcile`); a bag of several that gives no pose is named in a warning.
+stamps are outliers instead, dropped by the time-order rule
+(:mod:`metanav.pipeline.ingest.timeorder`). Events carry no header (std_msgs,
+kobuki_msgs/BumperEvent): their ``t`` is the log time. Poses with a NaN or infinite coordinate, an
+isolated outlier stamp (``outlier_stamp``), or whose time repeats (``duplicate_stamp``) or goes back
+(``out_of_order``) against the last kept pose, are dropped and counted. Each bag's topics read are
+reconciled with the bag's own counts (:mod:`metanav.pipeline.ingest.reconcile`); a bag of several
+that gives no pose is named in a warning.
 
 Several bags are read as one stream in log-time order. Bags that make one recording -- split
 into parts that follow one another within :data:`SPLIT_GAP_NS`, or with its topics written to
@@ -47,17 +48,17 @@ from metanav.core.poses import POSES_FILE, poses_stream
 from metanav.core.progress import progress_bar
 from metanav.core.provenance import Provenance, describe_inputs, json_safe
 from metanav.core.schemas import EVENTS, POSES
-from pipeline.errors import NoPoseSourceError, TopicError
-from pipeline.ingest.bags import merged_messages, open_recording
-from pipeline.ingest.chunks import ChunkPlan, LostRange, read_blocks
-from pipeline.ingest.options import IngestOptions
-from pipeline.ingest.plausible import TOLERANCE
-from pipeline.ingest.posemsgs import decode_pose_block, standard_layout
-from pipeline.ingest.reconcile import Reconciliation, reconcile
-from pipeline.ingest.recording import Recording
-from pipeline.ingest.run import IngestRun
-from pipeline.ingest.sources import PoseSource, carries, choose_pose_source
-from pipeline.ingest.tf import decode_tf_block
+from metanav.pipeline.errors import NoPoseSourceError, TopicError
+from metanav.pipeline.ingest.bags import merged_messages, open_recording
+from metanav.pipeline.ingest.chunks import ChunkPlan, LostRange, read_blocks
+from metanav.pipeline.ingest.options import IngestOptions
+from metanav.pipeline.ingest.plausible import TOLERANCE
+from metanav.pipeline.ingest.posemsgs import decode_pose_block, standard_layout
+from metanav.pipeline.ingest.reconcile import Reconciliation, reconcile
+from metanav.pipeline.ingest.recording import Recording
+from metanav.pipeline.ingest.run import IngestRun
+from metanav.pipeline.ingest.sources import PoseSource, carries, choose_pose_source
+from metanav.pipeline.ingest.tf import decode_tf_block
 
 __all__ = ["SPLIT_GAP_NS", "BagCount", "IngestOptions", "IngestSummary", "ingest"]
 
@@ -97,7 +98,7 @@ class IngestSummary:
     bags on overlapping clocks that only together hold the pose source and the events."""
     reconciliation: tuple[Reconciliation, ...] = ()
     """Each bag's topics read: counted by the bag = read + lost by cause
-    (:mod:`pipeline.ingest.reconcile`)."""
+    (:mod:`metanav.pipeline.ingest.reconcile`)."""
     jumps: int = 0
     """Poses that jumped faster than ``max_speed`` (kept and warned of, or dropped and counted
     under ``dropped["implausible_jump"]``)."""
@@ -121,8 +122,8 @@ def ingest(
 ) -> IngestSummary:
     """Read ``bags`` (in time order) into ``out_dir/poses.parquet`` and ``out_dir/events.parquet``.
 
-    Raises :class:`pipeline.errors.IngestError` (one line naming the file and the cause) for a
-    missing, foreign or damaged bag (unless ``options.salvage``), a missing topic, no pose
+    Raises :class:`metanav.pipeline.errors.IngestError` (one line naming the file and the cause) for
+    a missing, foreign or damaged bag (unless ``options.salvage``), a missing topic, no pose
     source, or a type without definition; nothing is written then.
     """
     if not bags:

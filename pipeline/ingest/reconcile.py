@@ -21,7 +21,7 @@ from __future__ import annotations
 from collections.abc import Iterable
 from typing import NamedTuple
 
-from pipeline.ingest.chunks import LostRange
+from metanav.pipeline.ingest.chunks import LostRange
 
 __all__ = ["Reconciliation", "reconcile"]
 

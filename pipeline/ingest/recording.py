@@ -1,6 +1,6 @@
 """An open recording, whatever its format: its topics, its typestore and a stream of its raw
-messages (:mod:`pipeline.ingest.bags` opens one; :mod:`pipeline.ingest.salvage` opens a damaged
-one), and the catalogue of a ROS 1 bag's connections that both build it from.
+messages (:mod:`metanav.pipeline.ingest.bags` opens one; :mod:`metanav.pipeline.ingest.salvage`
+opens a damaged one), and the catalogue of a ROS 1 bag's connections that both build it from.
 """
 
 from __future__ import annotations
@@ -9,9 +9,9 @@ from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, NamedTuple
 
-from pipeline.errors import BagError, UnknownTypeError
-from pipeline.ingest.chunks import ChunkPlan, LostRange
-from pipeline.ingest.typestores import Encoding, build_typestore, full_msgtype
+from metanav.pipeline.errors import BagError, UnknownTypeError
+from metanav.pipeline.ingest.chunks import ChunkPlan, LostRange
+from metanav.pipeline.ingest.typestores import Encoding, build_typestore, full_msgtype
 
 if TYPE_CHECKING:
     from rosbags.interfaces.typing import Typesdict
@@ -74,7 +74,8 @@ class Recording:
         self._planner = planner
 
     def chunk_plan(self, topics: set[str]) -> ChunkPlan | None:
-        """How to read ``topics`` chunk by chunk (:mod:`pipeline.ingest.chunks`), or None."""
+        """How to read ``topics`` chunk by chunk (:mod:`metanav.pipeline.ingest.chunks`), or
+        None."""
         return self._planner(topics) if self._planner is not None else None
 
     def __enter__(self) -> Recording:

@@ -1,9 +1,9 @@
 """The state of one ingest run: pose cleaning, the time basis, events, and the rows it writes.
 
-:mod:`pipeline.ingest.read` reads the bags and feeds this: pose messages are gathered per bag and
-decoded per batch (or composed through the tf chain), cleaned (:class:`Cleaner`: NaN,
+:mod:`metanav.pipeline.ingest.read` reads the bags and feeds this: pose messages are gathered per
+bag and decoded per batch (or composed through the tf chain), cleaned (:class:`Cleaner`: NaN,
 isolated outlier, duplicate and out-of-order stamps dropped and counted; jumps faster than a
-ground robot flagged, or dropped: :mod:`pipeline.ingest.plausible`) and turned into rows of
+ground robot flagged, or dropped: :mod:`metanav.pipeline.ingest.plausible`) and turned into rows of
 the ``poses`` schema; event messages are decoded one by one into rows of the ``events`` schema.
 """
 
@@ -17,15 +17,15 @@ import numpy as np
 import pyarrow as pa
 
 from metanav.core.schemas import POSES
-from pipeline.ingest.plausible import JumpCheck
-from pipeline.ingest.posemsgs import PoseBatch, decode_poses, standard_layout
-from pipeline.ingest.recording import Recording
-from pipeline.ingest.sources import PoseSource
-from pipeline.ingest.tf import TfBatch, TfChain, decode_tf
-from pipeline.ingest.timeorder import StampOutliers
+from metanav.pipeline.ingest.plausible import JumpCheck
+from metanav.pipeline.ingest.posemsgs import PoseBatch, decode_poses, standard_layout
+from metanav.pipeline.ingest.recording import Recording
+from metanav.pipeline.ingest.sources import PoseSource
+from metanav.pipeline.ingest.tf import TfBatch, TfChain, decode_tf
+from metanav.pipeline.ingest.timeorder import StampOutliers
 
 if TYPE_CHECKING:
-    from pipeline.ingest.options import IngestOptions
+    from metanav.pipeline.ingest.options import IngestOptions
 
 __all__ = ["Cleaner", "IngestRun"]
 
@@ -37,7 +37,7 @@ _NEVER = -(2**63)
 
 @dataclass
 class Cleaner:
-    """Drops NaN poses, isolated outlier stamps (:mod:`pipeline.ingest.timeorder`), then
+    """Drops NaN poses, isolated outlier stamps (:mod:`metanav.pipeline.ingest.timeorder`), then
     duplicate and out-of-order ones, keeping its state across batches."""
 
     basis: str

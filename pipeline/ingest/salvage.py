@@ -15,10 +15,10 @@ from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import IO, TYPE_CHECKING, Any
 
-from pipeline.errors import BagError
-from pipeline.ingest.chunks import LostRange, decompress_chunk, header_fields
-from pipeline.ingest.recording import RawMessage, Recording, TopicInfo, ros1_catalogue
-from pipeline.ingest.typestores import Encoding, build_typestore, full_msgtype
+from metanav.pipeline.errors import BagError
+from metanav.pipeline.ingest.chunks import LostRange, decompress_chunk, header_fields
+from metanav.pipeline.ingest.recording import RawMessage, Recording, TopicInfo, ros1_catalogue
+from metanav.pipeline.ingest.typestores import Encoding, build_typestore, full_msgtype
 
 if TYPE_CHECKING:
     from rosbags.interfaces.typing import Typesdict

@@ -17,14 +17,14 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from pipeline.errors import NoPoseSourceError, TopicError
-from pipeline.ingest.posemsgs import POSE_TYPES, standard_layout
-from pipeline.ingest.tf import STATIC_TF_TOPICS, TF_TOPICS, TF_TYPES, decode_tf, find_chain
+from metanav.pipeline.errors import NoPoseSourceError, TopicError
+from metanav.pipeline.ingest.posemsgs import POSE_TYPES, standard_layout
+from metanav.pipeline.ingest.tf import STATIC_TF_TOPICS, TF_TOPICS, TF_TYPES, decode_tf, find_chain
 
 if TYPE_CHECKING:
     from numpy.typing import NDArray
 
-    from pipeline.ingest.recording import Recording
+    from metanav.pipeline.ingest.recording import Recording
 
 __all__ = ["TF_SCAN", "PoseSource", "carries", "choose_pose_source"]
 

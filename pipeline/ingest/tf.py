@@ -8,7 +8,7 @@ as last received before it in the bag; static transforms (``/tf_static``) are ti
 before every edge has been seen once are dropped and counted (``tf_chain_incomplete``).
 
 A message holding one transform (the usual case) is decoded in batches with numpy, like the pose
-messages of :mod:`pipeline.ingest.posemsgs`; others are read one by one with ``struct``.
+messages of :mod:`metanav.pipeline.ingest.posemsgs`; others are read one by one with ``struct``.
 """
 
 from __future__ import annotations
@@ -19,12 +19,19 @@ from typing import TYPE_CHECKING, Any, NamedTuple
 
 import numpy as np
 
-from pipeline.ingest.posemsgs import DECODE_ERRORS, PoseBatch, frame_names, u32, words, yaw_of
+from metanav.pipeline.ingest.posemsgs import (
+    DECODE_ERRORS,
+    PoseBatch,
+    frame_names,
+    u32,
+    words,
+    yaw_of,
+)
 
 if TYPE_CHECKING:
     from numpy.typing import NDArray
 
-    from pipeline.ingest.typestores import Encoding
+    from metanav.pipeline.ingest.typestores import Encoding
 
 __all__ = [
     "STATIC_TF_TOPICS",

@@ -1,4 +1,4 @@
-"""The typestores that decode a recording's messages (see :mod:`pipeline.ingest.bags`).
+"""The typestores that decode a recording's messages (see :mod:`metanav.pipeline.ingest.bags`).
 
 Definitions come from the bag itself (ROS 1 connection headers, MCAP schemas, rosbag2
 ``message_definitions``); a type the bag does not define is taken from a ``msg_dir`` folder of
@@ -16,7 +16,7 @@ from typing import TYPE_CHECKING, Literal
 from rosbags.typesys import Stores, TypesysError, get_types_from_idl, get_types_from_msg
 from rosbags.typesys import get_typestore as _get_typestore
 
-from pipeline.errors import BagError, IngestOptionError
+from metanav.pipeline.errors import BagError, IngestOptionError
 
 if TYPE_CHECKING:
     from rosbags.interfaces.typing import Typesdict
@@ -90,8 +90,9 @@ def build_typestore(
 
     Such a definition (damaged, or of a type no reader here needs, such as a service event) is
     left out, not raised: it matters only if its topic is read, and
-    :meth:`pipeline.ingest.recording.Recording.require_type` then names it. Nor is it replaced
-    from the fallback store: a damaged definition is not silently swapped for a standard one.
+    :meth:`metanav.pipeline.ingest.recording.Recording.require_type` then names it. Nor is it
+    replaced from the fallback store: a damaged definition is not silently swapped for a standard
+    one.
     """
     store = _get_typestore(Stores.EMPTY)
     unparsed: dict[str, str] = {}

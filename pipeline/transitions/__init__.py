@@ -8,9 +8,13 @@ from typing import TYPE_CHECKING
 from metanav.core.lazy import lazy_exports
 
 if TYPE_CHECKING:
-    from pipeline.transitions.estimate import MapOptions, build_tables, transitions_from_bags
-    from pipeline.transitions.steps import SegmentOptions
-    from pipeline.transitions.topology import StateMap
+    from metanav.pipeline.transitions.estimate import (
+        MapOptions,
+        build_tables,
+        transitions_from_bags,
+    )
+    from metanav.pipeline.transitions.steps import SegmentOptions
+    from metanav.pipeline.transitions.topology import StateMap
 
 _EXPORTS = {
     "MapOptions": "estimate",

@@ -1,7 +1,7 @@
 """The model stage: score the candidate transition models and write the chosen one.
 
 ``metanav transitions ... --model auto`` (after the table) and ``metanav score`` come here.
-The candidates and their score are :mod:`pipeline.transitions.models`; this module reads the
+The candidates and their score are :mod:`metanav.pipeline.transitions.models`; this module reads the
 recordings (the exploration's ``steps.parquet``, trial traces), checks they are of the table's
 map, and writes ``model.parquet`` (:mod:`metanav.core.model`) beside the table, with every
 candidate's score in its provenance and in ``scores.json``.
@@ -27,10 +27,10 @@ from metanav.core.provenance import InputFile, Provenance, json_safe, read_prove
 from metanav.core.schemas import TRANSITIONS
 from metanav.core.states import STATES_FILE, read_states
 from metanav.core.table import TABLE_FILE, TransitionTable
-from pipeline.errors import ModelOptionError, ModelsError
-from pipeline.transitions.finer import Partition, partition_steps
-from pipeline.transitions.fold import read_trials_of
-from pipeline.transitions.models import (
+from metanav.pipeline.errors import ModelOptionError, ModelsError
+from metanav.pipeline.transitions.finer import Partition, partition_steps
+from metanav.pipeline.transitions.fold import read_trials_of
+from metanav.pipeline.transitions.models import (
     CONTEXTS,
     Chains,
     Context,
@@ -39,8 +39,8 @@ from pipeline.transitions.models import (
     fit,
     latent_counts,
 )
-from pipeline.transitions.scoring import ModelScore, Scores, score_models
-from pipeline.transitions.steps import STEPS_FILE
+from metanav.pipeline.transitions.scoring import ModelScore, Scores, score_models
+from metanav.pipeline.transitions.steps import STEPS_FILE
 
 __all__ = [
     "MODELS",
@@ -154,7 +154,7 @@ def _exploration(table_dir: Path) -> pd.DataFrame:
 
 def read_trial_steps(path: Path, table_dir: Path, table: TransitionTable) -> pd.DataFrame:
     """A trials file of ``metanav trials`` on the table's map, checked
-    (:func:`pipeline.transitions.fold.read_trials_of`)."""
+    (:func:`metanav.pipeline.transitions.fold.read_trials_of`)."""
     return read_trials_of(path, table_dir, table.n_states)
 
 
@@ -229,7 +229,7 @@ def folded_into(table_dir: Path) -> list[Path]:
 
 def build_model(table_dir: Path, options: ModelOptions, folded: Sequence[Path] = ()) -> ModelResult:
     """Score and write the model ``options`` asks for beside ``table_dir``'s table; ``folded``:
-    the trials folded into the table (:func:`pipeline.transitions.fold.fold_trials`), which
+    the trials folded into the table (:func:`metanav.pipeline.transitions.fold.fold_trials`), which
     the model is fitted on too.
 
     Both files are always written, so that a folder made in one staging swap never keeps an

@@ -32,14 +32,14 @@ from metanav.core.provenance import (
 )
 from metanav.core.schemas import POSES, STATES, STEPS, TRANSITIONS
 from metanav.core.table import TransitionTable
-from pipeline.errors import MapOptionError, StepsError
-from pipeline.ingest.read import IngestOptions, IngestSummary, ingest
-from pipeline.transitions.segment import by_session, segment
-from pipeline.transitions.steps import SegmentOptions, SegmentSummary, write_steps
-from pipeline.transitions.topology import DEFAULT_SPACING, StateMap, make_builder
+from metanav.pipeline.errors import MapOptionError, StepsError
+from metanav.pipeline.ingest.read import IngestOptions, IngestSummary, ingest
+from metanav.pipeline.transitions.segment import by_session, segment
+from metanav.pipeline.transitions.steps import SegmentOptions, SegmentSummary, write_steps
+from metanav.pipeline.transitions.topology import DEFAULT_SPACING, StateMap, make_builder
 
 if TYPE_CHECKING:
-    from pipeline.transitions.choose import ModelOptions, ModelResult
+    from metanav.pipeline.transitions.choose import ModelOptions, ModelResult
 
 __all__ = [
     "LabelAgreement",
@@ -332,15 +332,16 @@ def transitions_from_bags(
     model_options: ModelOptions | None = None,
 ) -> tuple[IngestSummary, TablesResult]:
     """Ingest ``bags``, then map, segment and estimate: the five tables in ``out_dir``; then
-    the trials ``fold`` folded into the table (:func:`pipeline.transitions.fold.fold_trials`)
-    and the transition model (:func:`pipeline.transitions.choose.build_model`: ``model.parquet``
-    and ``scores.json``, first order by default).
+    the trials ``fold`` folded into the table
+    (:func:`metanav.pipeline.transitions.fold.fold_trials`) and the transition model
+    (:func:`metanav.pipeline.transitions.choose.build_model`: ``model.parquet`` and ``scores.json``,
+    first order by default).
 
     Everything is made in a hidden folder inside ``out_dir`` and moved into place only once all
     of it succeeded, so a failure (or a kill) at any stage leaves ``out_dir`` as it was.
     """
-    from pipeline.transitions.choose import ModelOptions, build_model
-    from pipeline.transitions.fold import fold_trials
+    from metanav.pipeline.transitions.choose import ModelOptions, build_model
+    from metanav.pipeline.transitions.fold import fold_trials
 
     ingest_options = ingest_options or IngestOptions()
     options = options or MapOptions()  # checked on creation: before the ingest and the map read

@@ -1,7 +1,7 @@
 """A finer partition of the poses: where in its state each action started.
 
-The ``fine`` model (:mod:`pipeline.transitions.models`) steps on cells: each state of the map is
-cut into :data:`~pipeline.transitions.models.CELLS` cells by k-means
+The ``fine`` model (:mod:`metanav.pipeline.transitions.models`) steps on cells: each state of the
+map is cut into :data:`~metanav.pipeline.transitions.models.CELLS` cells by k-means
 (:func:`scipy.cluster.vq.kmeans2`, seeded) over the positions from which the exploration's
 actions started in it, and a step's cell is the nearest of its state's cell centres to the pose
 at its command (the last pose at or before it). The agents still see the state; the simulator
@@ -28,7 +28,7 @@ from numpy.typing import NDArray
 from scipy.cluster.vq import kmeans2
 
 from metanav.core.poses import Poses
-from pipeline.transitions.models import CELLS
+from metanav.pipeline.transitions.models import CELLS
 
 __all__ = ["Partition", "partition_steps"]
 

@@ -3,8 +3,8 @@
 ``metanav transitions BAG... --map STATES --fold-trials TRIALS.parquet -o OUT`` (issue 15): the
 trials' transitions (``metanav trials``' traces, mapped on the same ``states.parquet``) are
 added to the exploration's counts as further experience. What is added is what the reality-gap
-report compares (:func:`pipeline.gap.compare.dynamics_steps`): not the reset after a paid step
-(the experimenter's hand is not dynamics), not a step without an action, not a state whose
+report compares (:func:`metanav.pipeline.gap.compare.dynamics_steps`): not the reset after a paid
+step (the experimenter's hand is not dynamics), not a step without an action, not a state whose
 table row encodes a reset. The table's provenance lists each trials file among its inputs (with
 its sha256) and the count added from it (``parameters["folded_trials"]``).
 
@@ -26,7 +26,7 @@ from metanav.core.schemas import TRANSITIONS
 from metanav.core.states import STATES_FILE, read_states
 from metanav.core.table import TABLE_FILE, TransitionTable
 from metanav.core.traces import read_traces_provenance, traces_dataset, traces_files
-from pipeline.errors import TrialsError
+from metanav.pipeline.errors import TrialsError
 
 __all__ = ["fold_trials", "read_trials_of", "same_centres", "trial_counts"]
 

@@ -1,5 +1,5 @@
 """Actions inferred from the motion, where no action topic was recorded (see
-:mod:`pipeline.transitions.segment`, whose machinery this builds on).
+:mod:`metanav.pipeline.transitions.segment`, whose machinery this builds on).
 
 Two ways to cut the pose stream, chosen per bag (``SegmentOptions.infer_by``):
 
@@ -24,7 +24,7 @@ import numpy as np
 import pandas as pd
 from numpy.typing import NDArray
 
-from pipeline.transitions.steps import (
+from metanav.pipeline.transitions.steps import (
     NEVER,
     NS,
     Bag,
@@ -35,7 +35,7 @@ from pipeline.transitions.steps import (
     states_around,
     steps_frame,
 )
-from pipeline.transitions.topology import StateMap
+from metanav.pipeline.transitions.topology import StateMap
 
 __all__ = ["CHANGES_PER_STRETCH", "infer_actions"]
 

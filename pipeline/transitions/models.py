@@ -11,7 +11,7 @@ richer hidden state h = (c, s), with c a *context* read off the recent history:
 - ``entry``: the state the robot entered s from (kept through bumps that stay in s);
 - ``prev-state``: the previous step's state, P(s'|s_prev, s, a), the issue's second order;
 - ``fine``: the cell of the state the action started in, a finer partition of the poses
-  (:mod:`pipeline.transitions.finer`); its next context is drawn, not read off the history.
+  (:mod:`metanav.pipeline.transitions.finer`); its next context is drawn, not read off the history.
 
 Each context model backs off to first order with a Dirichlet prior of strength ``kappa`` centred
 on the first-order row (the interpolated form of Katz back-off, MacKay & Peto 1995)::
@@ -25,7 +25,7 @@ weights (numerator and denominator times n(s, a)), so the hidden model is an ord
 table over the hidden states (:func:`latent_counts`) that the engine samples as it samples the
 paper's.
 
-Their held-out score and the choice among them: :mod:`pipeline.transitions.scoring`.
+Their held-out score and the choice among them: :mod:`metanav.pipeline.transitions.scoring`.
 
 ``fine`` needs the poses: it is a candidate only where the scored steps carry their cells
 (docs/learned-simulator.md).
@@ -41,7 +41,7 @@ import numpy as np
 import pandas as pd
 from numpy.typing import NDArray
 
-from pipeline.errors import ModelOptionError, ModelsError
+from metanav.pipeline.errors import ModelOptionError, ModelsError
 
 __all__ = [
     "BETAS",
@@ -86,7 +86,7 @@ class Chains:
     step after a reset, a gap in the chain: the previous next state is not this state).
     ``block[i]`` is the resampling block the step belongs to (a stretch of time or a trial).
     ``cell[i]``: where in its state the step started, the cell of the finer partition
-    (:mod:`pipeline.transitions.finer`), :data:`NONE` where the poses are not known.
+    (:mod:`metanav.pipeline.transitions.finer`), :data:`NONE` where the poses are not known.
     """
 
     state: NDArray[np.int64]
@@ -426,7 +426,7 @@ def _fine_counts(
     model: Fit,
 ) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.int64]]:
     """:func:`latent_counts` of ``fine``: the hidden state is (cell, state), where the cell is
-    where in the state the robot stands (:mod:`pipeline.transitions.finer`).
+    where in the state the robot stands (:mod:`metanav.pipeline.transitions.finer`).
 
     Hidden states 0..S-1 are the states as a reset leaves the robot (at the centre: the row of
     the centre's cell); S + s * CELLS + k is cell k of state s. From (k, s) under a: the next

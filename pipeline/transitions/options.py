@@ -1,7 +1,7 @@
 """The options of stage 2 that the command line shows in its help, in a module that imports only
 the standard library: :class:`SegmentOptions` (how the pose stream is cut into actions,
-:mod:`pipeline.transitions.steps`) and :data:`DEFAULT_SPACING` (the map's,
-:mod:`pipeline.transitions.topology`). Both are re-exported where they are used.
+:mod:`metanav.pipeline.transitions.steps`) and :data:`DEFAULT_SPACING` (the map's,
+:mod:`metanav.pipeline.transitions.topology`). Both are re-exported where they are used.
 
 Building ``metanav --help`` imports every command module; were these defaults read from the
 modules that use them, the help would import pandas, pyarrow and scipy first.
@@ -12,11 +12,12 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from pipeline.errors import StepsOptionError
+from metanav.pipeline.errors import StepsOptionError
 
 __all__ = ["DEFAULT_SPACING", "INFER_BY", "SegmentOptions"]
 
-#: Metres between centres by default (see :mod:`pipeline.transitions.topology` for the choice).
+#: Metres between centres by default (see :mod:`metanav.pipeline.transitions.topology` for the
+# choice).
 DEFAULT_SPACING = 0.7
 #: What may delimit inferred actions (``SegmentOptions.infer_by``).
 INFER_BY = ("auto", "pauses", "state-changes")
@@ -24,7 +25,7 @@ INFER_BY = ("auto", "pauses", "state-changes")
 
 @dataclass(frozen=True)
 class SegmentOptions:
-    """How the pose stream is cut into actions (see :mod:`pipeline.transitions.steps`)."""
+    """How the pose stream is cut into actions (see :mod:`metanav.pipeline.transitions.steps`)."""
 
     infer: bool = False
     """Ignore recorded action commands; infer every action from the displacement."""

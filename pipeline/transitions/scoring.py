@@ -1,6 +1,6 @@
 """The held-out score of the transition models, and the choice among them.
 
-The candidates are those of :mod:`pipeline.transitions.models`.
+The candidates are those of :mod:`metanav.pipeline.transitions.models`.
 
 Score (:func:`score_models`): the mean log-probability, in nats per step, that a model fitted on
 other data gives the next state actually reached. Folds are whole stretches (k contiguous time
@@ -25,8 +25,8 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy import stats
 
-from pipeline.errors import ModelOptionError, ModelsError
-from pipeline.transitions.models import (
+from metanav.pipeline.errors import ModelOptionError, ModelsError
+from metanav.pipeline.transitions.models import (
     BETAS,
     CELLS,
     CONTEXTS,

@@ -1,8 +1,9 @@
 """Segmentation: a recording's pose stream and events -> its completed actions (the STEPS rows).
 
-A bag with action commands is cut at them (the recorded path, :mod:`pipeline.transitions.steps`);
-a bag without is cut by :mod:`pipeline.transitions.inferred`. Both share the options, the events
-and the steps' rows of :mod:`pipeline.transitions.steps`.
+A bag with action commands is cut at them (the recorded path,
+:mod:`metanav.pipeline.transitions.steps`); a bag without is cut by
+:mod:`metanav.pipeline.transitions.inferred`. Both share the options, the events and the steps' rows
+of :mod:`metanav.pipeline.transitions.steps`.
 """
 
 from __future__ import annotations
@@ -16,8 +17,8 @@ from numpy.typing import NDArray
 
 from metanav.core.events import Events
 from metanav.core.poses import Poses
-from pipeline.transitions.inferred import infer_actions
-from pipeline.transitions.steps import (
+from metanav.pipeline.transitions.inferred import infer_actions
+from metanav.pipeline.transitions.steps import (
     Bag,
     SegmentOptions,
     SegmentSummary,
@@ -26,7 +27,7 @@ from pipeline.transitions.steps import (
     recorded_actions,
     steps_frame,
 )
-from pipeline.transitions.topology import StateMap
+from metanav.pipeline.transitions.topology import StateMap
 
 __all__ = ["by_session", "segment"]
 

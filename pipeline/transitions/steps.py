@@ -22,8 +22,8 @@ positions smoothed by a centred moving average of ``smooth`` seconds. ``settle =
 gives the literal read (the state of the single pose at each instant).
 
 Without an action topic, actions are inferred from the motion
-(:mod:`pipeline.transitions.inferred`): cut at the decision layer's pauses, or, for a robot that
-drives on, at its state changes; such steps are marked ``inferred``.
+(:mod:`metanav.pipeline.transitions.inferred`): cut at the decision layer's pauses, or, for a robot
+that drives on, at its state changes; such steps are marked ``inferred``.
 
 The robot's own state labels (events of kind ``state``), where recorded, are kept beside the
 map's: ``robot_state`` is the last label at or before the command, ``robot_next_state`` the last
@@ -47,8 +47,11 @@ from numpy.typing import NDArray
 from metanav.core.atomic import write_parquet_atomic
 from metanav.core.provenance import Provenance
 from metanav.core.schemas import STEPS
-from pipeline.transitions.options import INFER_BY, SegmentOptions  # re-exported: were defined here
-from pipeline.transitions.topology import StateMap
+from metanav.pipeline.transitions.options import (  # re-exported: were defined here
+    INFER_BY,
+    SegmentOptions,
+)
+from metanav.pipeline.transitions.topology import StateMap
 
 __all__ = [
     "INFER_BY",

@@ -37,8 +37,8 @@ from scipy.spatial import cKDTree
 from metanav.core.poses import Poses
 from metanav.core.provenance import Provenance
 from metanav.core.states import STATES_FILE, read_states, write_states
-from pipeline.errors import MapError, MapOptionError
-from pipeline.transitions.options import DEFAULT_SPACING  # the choice: see the docstring
+from metanav.pipeline.errors import MapError, MapOptionError
+from metanav.pipeline.transitions.options import DEFAULT_SPACING  # the choice: see the docstring
 
 __all__ = [
     "DEFAULT_SPACING",
@@ -123,8 +123,8 @@ class EvenMap:
     :class:`IncrementalMap` lays centres in visiting order, so where they fall depends on the
     walk. This builder applies the same rule -- a new centre wherever a point lies farther than
     ``spacing`` from every centre -- to the explored space taken widest-first, as the stand-in
-    places its centres over its free space (:func:`standin.arena.even_centres`): a row of centres
-    down each lane's middle, open areas filled from their middle.
+    places its centres over its free space (:func:`metanav.standin.arena.even_centres`): a row of
+    centres down each lane's middle, open areas filled from their middle.
 
     Poses are rasterised onto ``cell`` m cells (explored if a pose fell in one), closed by a disk
     of ``closing`` m to bridge gaps between paths without growing the explored space; holes

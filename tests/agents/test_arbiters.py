@@ -1,4 +1,5 @@
-"""The criteria from the literature (agents.arbiters): their values on small cases, by hand."""
+"""The criteria from the literature (metanav.agents.arbiters): their values on small cases, by
+hand."""
 
 from __future__ import annotations
 
@@ -7,13 +8,19 @@ import math
 import numpy as np
 import pytest
 
-from agents.arbiters import EntropyGate, Reliability, ValueOfInformation, Watched, information_value
-from agents.base import Criterion, Transition, softmax
-from agents.mb import ModelBased
-from agents.metacontroller import MetaController
-from agents.mf import ModelFree
-from agents.params import PRESETS, GateParams, ReliabilityParams, VOIParams, preset
-from agents.registry import AGENTS, build_agent
+from metanav.agents.arbiters import (
+    EntropyGate,
+    Reliability,
+    ValueOfInformation,
+    Watched,
+    information_value,
+)
+from metanav.agents.base import Criterion, Transition, softmax
+from metanav.agents.mb import ModelBased
+from metanav.agents.metacontroller import MetaController
+from metanav.agents.mf import ModelFree
+from metanav.agents.params import PRESETS, GateParams, ReliabilityParams, VOIParams, preset
+from metanav.agents.registry import AGENTS, build_agent
 
 
 class _Errors:

@@ -11,8 +11,8 @@ from typing import Any
 import numpy as np
 import pytest
 
-from agents.base import Transition
-from agents.dqn import INSTALL_HINT, DQNExpert, DQNParams, TorchMissingError, import_torch
+from metanav.agents.base import Transition
+from metanav.agents.dqn import INSTALL_HINT, DQNExpert, DQNParams, TorchMissingError, import_torch
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -189,8 +189,8 @@ def test_without_torch_a_one_line_error_says_how_to_install(
 def test_the_agents_package_imports_without_torch() -> None:
     code = (
         "import sys; sys.modules['torch'] = None\n"
-        "import agents, agents.dqn\n"
-        "print(agents.dqn.DQNParams().hidden)\n"
+        "import agents, metanav.agents.dqn\n"
+        "print(metanav.agents.dqn.DQNParams().hidden)\n"
     )
     done = subprocess.run(
         [sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, check=False
@@ -220,8 +220,8 @@ def _chain_table(n: int = 6) -> Any:
 
 
 def test_run_loop_same_seed_same_trace(torch: Any) -> None:
-    from sim.loop import COLUMNS, NOT_MEASURED, run_agent
-    from sim.task import Change, Task
+    from metanav.sim.loop import COLUMNS, NOT_MEASURED, run_agent
+    from metanav.sim.task import Change, Task
 
     task = Task(
         steps=300, initial_states=(0,), reward_state=5, changes=(Change(150, move_reward=3),)
@@ -244,8 +244,8 @@ def test_run_loop_same_seed_same_trace(torch: Any) -> None:
 
 
 def test_registered_agents(torch: Any) -> None:
-    from agents.params import PRESETS
-    from agents.registry import agent_names, build_agent
+    from metanav.agents.params import PRESETS
+    from metanav.agents.registry import agent_names, build_agent
 
     assert {"DQN", "DQN-Adam"} <= set(agent_names())
     for name, optimizer, rate in (("DQN", "sgd", 0.1), ("DQN-Adam", "adam", 1e-3)):
@@ -258,9 +258,9 @@ def test_registered_agents(torch: Any) -> None:
 
 
 def test_run_loop_without_torch_is_a_one_line_sim_error(monkeypatch: pytest.MonkeyPatch) -> None:
-    from sim.errors import SimError
-    from sim.loop import run_agent
-    from sim.task import Task
+    from metanav.sim.errors import SimError
+    from metanav.sim.loop import run_agent
+    from metanav.sim.task import Task
 
     monkeypatch.setitem(sys.modules, "torch", None)
     task = Task(steps=10, initial_states=(0,), reward_state=5)

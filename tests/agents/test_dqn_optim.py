@@ -1,5 +1,6 @@
-"""The DQN's SGD and Adam (agents.dqn_optim) against torch.optim's own: the same weights, bit for
-bit, step after step (they exist only so that a DQN run does not import torch's compiler)."""
+"""The DQN's SGD and Adam (metanav.agents.dqn_optim) against torch.optim's own: the same weights,
+bit for bit, step after step (they exist only so that a DQN run does not import torch's
+compiler)."""
 
 from __future__ import annotations
 
@@ -7,7 +8,7 @@ from typing import Any
 
 import pytest
 
-from agents.dqn_optim import SGD, Adam
+from metanav.agents.dqn_optim import SGD, Adam
 
 
 @pytest.fixture

@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from agents.base import Transition
-from agents.mb import ModelBased, value_iteration
-from agents.params import PRESETS, MBParams
+from metanav.agents.base import Transition
+from metanav.agents.mb import ModelBased, value_iteration
+from metanav.agents.params import PRESETS, MBParams
 
 GAMMA = 0.95
 

@@ -7,10 +7,17 @@ import math
 import numpy as np
 import pytest
 
-from agents.base import Criterion
-from agents.criteria import EntropyAndCost, EntropyOnly, Random, SingleExpert, entropy_bits, kappa
-from agents.metacontroller import MetaController
-from agents.params import PRESETS, MCParams
+from metanav.agents.base import Criterion
+from metanav.agents.criteria import (
+    EntropyAndCost,
+    EntropyOnly,
+    Random,
+    SingleExpert,
+    entropy_bits,
+    kappa,
+)
+from metanav.agents.metacontroller import MetaController
+from metanav.agents.params import PRESETS, MCParams
 
 
 def test_entropy_in_bits_of_known_distributions() -> None:

@@ -7,9 +7,9 @@ import math
 import numpy as np
 import pytest
 
-from agents.base import Expert, Transition
-from agents.mf import ModelFree
-from agents.params import PRESETS, MFParams
+from metanav.agents.base import Expert, Transition
+from metanav.agents.mf import ModelFree
+from metanav.agents.params import PRESETS, MFParams
 
 
 def test_q_learning_update_by_hand() -> None:

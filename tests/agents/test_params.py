@@ -13,9 +13,9 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from agents.arbiters import Reliability
-from agents.base import Transition
-from agents.params import (
+from metanav.agents.arbiters import Reliability
+from metanav.agents.base import Transition
+from metanav.agents.params import (
     EXP_LIMIT,
     PRESETS,
     GateParams,

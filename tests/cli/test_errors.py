@@ -8,8 +8,8 @@ import pytest
 
 from metanav.cli._flags import flags_of, in_flags
 from metanav.core.errors import OptionError
-from pipeline.errors import StepsError, StepsOptionError
-from pipeline.transitions.steps import SegmentOptions
+from metanav.pipeline.errors import StepsError, StepsOptionError
+from metanav.pipeline.transitions.steps import SegmentOptions
 
 
 def test_an_option_error_is_its_stage_error_and_survives_a_worker() -> None:

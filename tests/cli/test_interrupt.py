@@ -45,9 +45,9 @@ def _staging(out: Path) -> list[Path]:
 def test_replicate_interrupted_says_its_folder_is_as_it_was(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    import sim.replicate
+    import metanav.sim.replicate
 
-    monkeypatch.setattr(sim.replicate, "replicate", _ctrl_c)
+    monkeypatch.setattr(metanav.sim.replicate, "replicate", _ctrl_c)
     out = tmp_path / "out"
     assert main(_replicate(out, "--runs", "1", "--workers", "1")) == 130
     assert capsys.readouterr().err == (
@@ -60,9 +60,9 @@ def test_replicate_interrupted_says_its_folder_is_as_it_was(
 def test_sweep_interrupted_says_its_finished_points_are_kept(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    import sim.sweep
+    import metanav.sim.sweep
 
-    monkeypatch.setattr(sim.sweep, "sweep", _ctrl_c)
+    monkeypatch.setattr(metanav.sim.sweep, "sweep", _ctrl_c)
     out = tmp_path / "sweep"
     argv = ["sweep", str(TABLE), "--task", str(TASK), "-o", str(out), "--agents", "MC-EC"]
     assert main(argv) == 130
@@ -75,9 +75,9 @@ def test_sweep_interrupted_says_its_finished_points_are_kept(
 def test_a_command_that_keeps_nothing_says_interrupted_alone(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    import sim.figures
+    import metanav.sim.figures
 
-    monkeypatch.setattr(sim.figures, "figures_from_traces", _ctrl_c)
+    monkeypatch.setattr(metanav.sim.figures, "figures_from_traces", _ctrl_c)
     assert main(["figures", str(tmp_path)]) == 130
     assert capsys.readouterr() == ("", "error: interrupted\n")
     # asked for, the traceback is the interrupt's own

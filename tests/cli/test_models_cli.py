@@ -14,7 +14,7 @@ from metanav.cli import main
 from metanav.core.model import MODEL_FILE, read_model
 from metanav.core.provenance import InputFile, read_provenance
 from metanav.core.traces import read_traces_provenance
-from standin.explore import ExploreConfig, synth_explore
+from metanav.standin.explore import ExploreConfig, synth_explore
 
 
 class Explored(NamedTuple):
@@ -192,8 +192,8 @@ def test_a_refused_model_leaves_the_folder_as_it_was_and_gap_options_are_checked
     # a folder is not a JSON file to write the scores to
     assert main(["score", str(out), "-o", str(tmp_path)]) == 1
     assert "is not a regular file" in capsys.readouterr().err
-    from pipeline.errors import GapOptionError
-    from pipeline.gap.inputs import GapOptions
+    from metanav.pipeline.errors import GapOptionError
+    from metanav.pipeline.gap.inputs import GapOptions
 
     for bad, match in (({"folds": -2}, "folds=-2 must be 0"), ({"folds": 1}, "holds out nothing"),
                        ({"fold_runs": 0}, "fold_runs=0 must be an integer >= 2")):  # fmt: skip

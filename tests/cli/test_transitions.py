@@ -27,8 +27,8 @@ from metanav.cli import main
 from metanav.core.atomic import write_parquet_atomic
 from metanav.core.provenance import Provenance, read_provenance
 from metanav.core.schemas import EVENTS, POSES, STATES, TRANSITIONS
-from pipeline.ingest.read import IngestOptions, ingest
-from standin.explore import ExploreConfig, synth_explore
+from metanav.pipeline.ingest.read import IngestOptions, ingest
+from metanav.standin.explore import ExploreConfig, synth_explore
 
 SECOND = 1_000_000_000
 

@@ -15,7 +15,7 @@ from metanav.core.events import events_stream, read_events
 from metanav.core.provenance import Provenance, read_provenance
 from metanav.core.schemas import EVENTS, STATES
 from metanav.core.states import read_states, write_states
-from sim.curves import RunGrid
+from metanav.sim.curves import RunGrid
 
 
 def test_states_round_trip_in_state_order(tmp_path: Path) -> None:

@@ -19,7 +19,7 @@ from metanav.core.errors import SchemaError
 from metanav.core.provenance import METADATA_KEY, InputFile, Provenance, read_provenance
 from metanav.core.schemas import POSES
 from metanav.core.table import TransitionTable
-from sim.errors import TableError
+from metanav.sim.errors import TableError
 
 
 def test_input_file_hashes_content(tmp_path: Path) -> None:

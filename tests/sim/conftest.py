@@ -8,13 +8,13 @@ from typing import Any
 import numpy as np
 import pytest
 
-from agents.params import PRESETS
-from agents.registry import build_agent
+from metanav.agents.params import PRESETS
+from metanav.agents.registry import build_agent
 from metanav.core.table import TransitionTable
-from sim import loop
-from sim.engine import ENGINE_ENV, compiled_run
-from sim.loop import run_agent
-from sim.task import Task
+from metanav.sim import loop
+from metanav.sim.engine import ENGINE_ENV, compiled_run
+from metanav.sim.loop import run_agent
+from metanav.sim.task import Task
 
 
 def random_table(seed: int, n_states: int = 12, n_actions: int = 4) -> TransitionTable:
@@ -38,8 +38,8 @@ def random_tables() -> Callable[..., TransitionTable]:
 
 
 class FakeClock:
-    """The kernel's fake clock (``sim.kernel``, ``FAKE``) for the Python loop: the i-th reading
-    advances by tick * (1 + i % 7) ns, so that both engines see the same readings."""
+    """The kernel's fake clock (``metanav.sim.kernel``, ``FAKE``) for the Python loop: the i-th
+    reading advances by tick * (1 + i % 7) ns, so that both engines see the same readings."""
 
     def __init__(self, tick: int) -> None:
         self.tick, self.calls, self.now = tick, 0, 0

@@ -8,20 +8,20 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from agents.params import preset
+from metanav.agents.params import preset
 from metanav.cli import main
 from metanav.core.provenance import Provenance
 from metanav.core.table import TransitionTable
 from metanav.core.traces import read_traces
-from sim.env import TableEnv
-from sim.loop import run_agent_in
-from sim.replicate import replicate
-from sim.resolve import agent_setup
-from sim.task import Task
-from sim.world import Step
-from standin.arena import default_arena, even_centres
-from standin.robot import RobotParams
-from standin.trials import TrialsConfig, default_task, run_trial
+from metanav.sim.env import TableEnv
+from metanav.sim.loop import run_agent_in
+from metanav.sim.replicate import replicate
+from metanav.sim.resolve import agent_setup
+from metanav.sim.task import Task
+from metanav.sim.world import Step
+from metanav.standin.arena import default_arena, even_centres
+from metanav.standin.robot import RobotParams
+from metanav.standin.trials import TrialsConfig, default_task, run_trial
 
 NEW = ("MC-Rel", "MC-VOI", "MC-Gate")
 

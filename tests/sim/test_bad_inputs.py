@@ -19,8 +19,8 @@ from metanav.cli import main
 from metanav.core.errors import TableError
 from metanav.core.provenance import Provenance
 from metanav.core.table import TABLE_FILE, TransitionTable
-from sim.reach import reach_warnings
-from sim.task import Change, Task
+from metanav.sim.reach import reach_warnings
+from metanav.sim.task import Change, Task
 
 TASK = "steps = 100\ninitial_states = [0, 1]\n[reward]\nstate = 3\nvalue = 1.0\n"
 

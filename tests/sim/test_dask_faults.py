@@ -15,11 +15,11 @@ from typing import Any
 import pytest
 
 from metanav.cli import main
-from sim.errors import SimError
-from sim.replicate import replicate
+from metanav.sim.errors import SimError
+from metanav.sim.replicate import replicate
 
 distributed = pytest.importorskip("distributed")
-replicate_module = importlib.import_module("sim.replicate")
+replicate_module = importlib.import_module("metanav.sim.replicate")
 
 
 @pytest.fixture(scope="module")

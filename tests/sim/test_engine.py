@@ -11,19 +11,19 @@ import numpy as np
 import pytest
 from numba import njit
 
-from agents.base import AgentSetup
-from agents.criteria import EntropyAndCost, SingleExpert
-from agents.mb import ModelBased
-from agents.mf import ModelFree
-from agents.params import PRESETS, MCParams, preset
-from agents.registry import AGENTS, build_agent
+from metanav.agents.base import AgentSetup
+from metanav.agents.criteria import EntropyAndCost, SingleExpert
+from metanav.agents.mb import ModelBased
+from metanav.agents.mf import ModelFree
+from metanav.agents.params import PRESETS, MCParams, preset
+from metanav.agents.registry import AGENTS, build_agent
 from metanav.core.provenance import Provenance
 from metanav.core.table import TransitionTable
-from sim import kernel
-from sim.engine import ENGINE_ENV, compiled_run, parameters
-from sim.loop import COLUMNS, NOT_MEASURED, run_agent
-from sim.native import log_loop, ufunc_log
-from sim.task import Change, Task, load_task, read_any_table
+from metanav.sim import kernel
+from metanav.sim.engine import ENGINE_ENV, compiled_run, parameters
+from metanav.sim.loop import COLUMNS, NOT_MEASURED, run_agent
+from metanav.sim.native import log_loop, ufunc_log
+from metanav.sim.task import Change, Task, load_task, read_any_table
 
 #: The paper's five tabular agents: what the compiled engine runs.
 TABULAR = tuple(a for a in AGENTS if not a.startswith("DQN"))
@@ -125,7 +125,7 @@ def test_interpreted_planner_gives_the_compiled_traces(
 
 def test_interpreted_sweeps_equal_the_compiled_ones() -> None:
     """Value iteration on random rows, both sweep orders: the same Q and backups."""
-    from agents.mb import _sweeps, compiled_sweeps
+    from metanav.agents.mb import _sweeps, compiled_sweeps
 
     rng = np.random.default_rng(11)
     for trial in range(40):

@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from sim.engine_cache import ENGINE_SOURCES, PREFIX, source_digest
+from metanav.sim.engine_cache import ENGINE_SOURCES, PREFIX, source_digest
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -34,8 +34,8 @@ def test_an_edit_to_any_engine_source_changes_the_key(tmp_path: Path) -> None:
 
 def test_the_kernel_is_cached_in_the_folder_of_its_sources_key() -> None:
     from metanav.core.table import TransitionTable
-    from sim.loop import run_agent
-    from sim.task import Task
+    from metanav.sim.loop import run_agent
+    from metanav.sim.task import Task
 
     table = TransitionTable(np.ones((4, 2, 4), dtype=np.int64))
     task = Task(steps=20, initial_states=(0,), reward_state=3)
@@ -46,7 +46,7 @@ def test_the_kernel_is_cached_in_the_folder_of_its_sources_key() -> None:
     folder = base / f"{PREFIX}{source_digest()[:16]}"
     cached = [p.name for p in folder.rglob("kernel.run_kernel-*.nbi")]
     assert cached, f"no cached kernel under {folder}"
-    from sim.engine_cache import engine_cached, keyed_folder
+    from metanav.sim.engine_cache import engine_cached, keyed_folder
 
     assert engine_cached() and keyed_folder(str(config.CACHE_DIR or "")) == folder
     assert not config.CACHE_DIR or Path(config.CACHE_DIR) == base  # the setting was restored
@@ -55,8 +55,8 @@ def test_the_kernel_is_cached_in_the_folder_of_its_sources_key() -> None:
 _RUN = """
 import numpy as np
 from metanav.core.table import TransitionTable
-from sim.loop import run_agent
-from sim.task import Task
+from metanav.sim.loop import run_agent
+from metanav.sim.task import Task
 counts = np.zeros((5, 2, 5), dtype=np.int64)
 for s in range(5):
     counts[s, 0, min(s + 1, 4)] = 3; counts[s, 0, s] = 1; counts[s, 1, max(s - 1, 0)] = 4
@@ -94,22 +94,22 @@ def test_an_edit_to_mb_changes_the_next_runs_trace(tmp_path: Path) -> None:
 def test_a_replication_says_when_it_will_compile_the_engine_first(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    import sim.engine_cache
+    import metanav.sim.engine_cache
     from metanav.core.provenance import Provenance
     from metanav.core.table import TransitionTable
-    from sim.replicate import replicate
+    from metanav.sim.replicate import replicate
 
     table = TransitionTable(np.ones((3, 2, 3), dtype=np.int64))
     table.write(tmp_path / "t", Provenance("transitions", 1))
     task = tmp_path / "task.toml"
     task.write_text("steps = 20\ninitial_states = [0]\n\n[reward]\nstate = 2\nvalue = 1.0\n")
     said: list[str] = []
-    monkeypatch.setattr(sim.engine_cache, "engine_cached", lambda: False)
+    monkeypatch.setattr(metanav.sim.engine_cache, "engine_cached", lambda: False)
     replicate(tmp_path / "t", task, tmp_path / "rep", agents="MC-EC", runs=1, cost="ops",
               workers=1, planner="compiled", on_warning=said.append)  # fmt: skip
     assert any("compiled first (about 20 s, once" in s for s in said)
     said.clear()
-    monkeypatch.setattr(sim.engine_cache, "engine_cached", lambda: True)
+    monkeypatch.setattr(metanav.sim.engine_cache, "engine_cached", lambda: True)
     replicate(tmp_path / "t", task, tmp_path / "rep2", agents="MC-EC", runs=1, cost="ops",
               workers=1, planner="compiled", on_warning=said.append)  # fmt: skip
     assert not any("compiled first" in s for s in said)

@@ -1,4 +1,5 @@
-"""The compiled engine's MC-Rel, MC-VOI and MC-Gate (agents.arbiters) against the reference loop.
+"""The compiled engine's MC-Rel, MC-VOI and MC-Gate (metanav.agents.arbiters) against the reference
+loop.
 
 test_engine.py compares every tabular agent (these three included) over 20 seeds with the
 presets' parameters; here: the same with every parameter of the criteria's records moved off
@@ -20,17 +21,17 @@ import numpy as np
 import pytest
 from numba import njit
 
-from agents.arbiters import Reliability, ValueOfInformation, Watched, information_value
-from agents.base import AgentSetup
-from agents.mb import ModelBased
-from agents.mf import ModelFree
-from agents.params import PRESETS, GateParams, Preset, ReliabilityParams, VOIParams, preset
-from agents.registry import build_agent
+from metanav.agents.arbiters import Reliability, ValueOfInformation, Watched, information_value
+from metanav.agents.base import AgentSetup
+from metanav.agents.mb import ModelBased
+from metanav.agents.mf import ModelFree
+from metanav.agents.params import PRESETS, GateParams, Preset, ReliabilityParams, VOIParams, preset
+from metanav.agents.registry import build_agent
 from metanav.core.table import TransitionTable
-from sim import kernel
-from sim.engine import ENGINE_ENV, parameters
-from sim.loop import COLUMNS, run_agent
-from sim.task import Change, Task, load_task, read_any_table
+from metanav.sim import kernel
+from metanav.sim.engine import ENGINE_ENV, parameters
+from metanav.sim.loop import COLUMNS, run_agent
+from metanav.sim.task import Change, Task, load_task, read_any_table
 
 CRITERIA = ("MC-Rel", "MC-VOI", "MC-Gate")
 

@@ -7,12 +7,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from agents.params import PRESETS
+from metanav.agents.params import PRESETS
 from metanav.core.provenance import Provenance
 from metanav.core.table import TransitionTable
-from sim.engine import ENGINE_ENV, _World
-from sim.loop import COLUMNS, run_agent
-from sim.task import Change, Task, block_counts
+from metanav.sim.engine import ENGINE_ENV, _World
+from metanav.sim.loop import COLUMNS, run_agent
+from metanav.sim.task import Change, Task, block_counts
 
 
 def _dense_world(table: TransitionTable, task: Task) -> dict[str, np.ndarray]:

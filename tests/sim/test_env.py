@@ -7,11 +7,11 @@ import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
 
-from agents.params import preset
+from metanav.agents.params import preset
 from metanav.core.table import TransitionTable
-from sim.env import ENV_ID, MAX_EPISODE_STEPS, TableEnv
-from sim.errors import SimError
-from sim.task import Change, Task
+from metanav.sim.env import ENV_ID, MAX_EPISODE_STEPS, TableEnv
+from metanav.sim.errors import SimError
+from metanav.sim.task import Change, Task
 
 
 def _chain() -> TransitionTable:

@@ -15,11 +15,11 @@ import pandas as pd
 import pytest
 from matplotlib.figure import Figure
 
-from sim.curves import AgentCurves, load_curves
-from sim.figure_curves import FigureCurves, StateVisits, figure_curves
-from sim.replicate import replicate
+from metanav.sim.curves import AgentCurves, load_curves
+from metanav.sim.figure_curves import FigureCurves, StateVisits, figure_curves
+from metanav.sim.replicate import replicate
 
-figures_module = importlib.import_module("sim.figures")
+figures_module = importlib.import_module("metanav.sim.figures")
 
 
 def _synthetic(runs: int = 7, steps: int = 30) -> AgentCurves:

@@ -11,15 +11,15 @@ import pandas as pd
 import pytest
 
 from metanav.core.table import TransitionTable
-from sim.curves import AgentCurves
-from sim.figures import (
+from metanav.sim.curves import AgentCurves
+from metanav.sim.figures import (
     draw_figures,
     layout_from_directions,
     plot_cost,
     plot_reward,
     plot_selection,
 )
-from sim.summary import summarize
+from metanav.sim.summary import summarize
 
 
 def _curves(agent: str, reward: list[list[float]], mb: list[list[float]]) -> AgentCurves:

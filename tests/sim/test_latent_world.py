@@ -12,12 +12,12 @@ from metanav.core.errors import ModelError, SchemaError
 from metanav.core.model import MODEL_FILE, LatentModel, read_model
 from metanav.core.provenance import InputFile, Provenance
 from metanav.core.table import TABLE_FILE, TransitionTable
-from pipeline.transitions.models import Chains, fit, latent_counts
-from sim.engine import ENGINE_ENV
-from sim.errors import SimError
-from sim.loop import run_agent
-from sim.task import Change, Task
-from sim.world import World
+from metanav.pipeline.transitions.models import Chains, fit, latent_counts
+from metanav.sim.engine import ENGINE_ENV
+from metanav.sim.errors import SimError
+from metanav.sim.loop import run_agent
+from metanav.sim.task import Change, Task
+from metanav.sim.world import World
 
 
 def _corridor() -> tuple[TransitionTable, LatentModel]:

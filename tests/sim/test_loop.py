@@ -7,17 +7,17 @@ from typing import ClassVar
 import numpy as np
 import pytest
 
-from agents.base import AgentSetup, Decision, Inference, Transition
-from agents.criteria import SingleExpert
-from agents.mf import ModelFree
-from agents.params import MCParams, Preset, RunRules, preset
-from agents.registry import AGENTS, agent_names, register_agent
+from metanav.agents.base import AgentSetup, Decision, Inference, Transition
+from metanav.agents.criteria import SingleExpert
+from metanav.agents.mf import ModelFree
+from metanav.agents.params import MCParams, Preset, RunRules, preset
+from metanav.agents.registry import AGENTS, agent_names, register_agent
 from metanav.core.schemas import TRACES
 from metanav.core.table import TransitionTable
-from sim.engine import ENGINE_ENV
-from sim.errors import SimError, SimOptionError
-from sim.loop import COLUMNS, NOT_MEASURED, run_agent
-from sim.task import Change, Task
+from metanav.sim.engine import ENGINE_ENV
+from metanav.sim.errors import SimError, SimOptionError
+from metanav.sim.loop import COLUMNS, NOT_MEASURED, run_agent
+from metanav.sim.task import Change, Task
 
 
 def _corridor(n: int = 8) -> TransitionTable:
@@ -235,7 +235,7 @@ def test_what_the_experts_are_taught_around_the_move(name: str) -> None:
 
 
 def test_seed_experts_gives_each_seeded_expert_its_own_stream() -> None:
-    from sim.loop import seed_experts
+    from metanav.sim.loop import seed_experts
 
     class Seeded:
         def __init__(self) -> None:

@@ -1,5 +1,5 @@
 """A script that calls replicate(workers=2) outside ``if __name__ == "__main__":`` is refused
-with a clear error instead of hanging (sim.main_guard)."""
+with a clear error instead of hanging (metanav.sim.main_guard)."""
 
 from __future__ import annotations
 
@@ -35,7 +35,7 @@ def _script(tmp_path: Path, guarded: bool) -> Path:
         call = 'if __name__ == "__main__":\n' + textwrap.indent(call, "    ")
     script = tmp_path / "study.py"
     script.write_text(
-        "from pathlib import Path\nfrom sim.replicate import replicate\n"
+        "from pathlib import Path\nfrom metanav.sim.replicate import replicate\n"
         f"HERE = Path({str(tmp_path)!r})\n{call}\n"
     )
     return script
@@ -59,7 +59,9 @@ def test_an_unguarded_script_with_workers_is_refused_not_hung(tmp_path: Path) ->
     assert done.returncode == 1
     assert "replicated" not in done.stdout
     last = done.stderr.strip().splitlines()[-1]
-    assert last.startswith("sim.errors.SimError: a local worker process ended before its runs")
+    assert last.startswith(
+        "metanav.sim.errors.SimError: a local worker process ended before its runs"
+    )
     assert 'under `if __name__ == "__main__":`' in last
     # the worker said why, naming the script it was re-importing
     assert f"replicate() was called while a worker re-imported {str(tmp_path / 'study.py')!r}" in (

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from sim.moments import StepMoments
+from metanav.sim.moments import StepMoments
 
 
 def _streamed(values: np.ndarray, size: int) -> StepMoments:

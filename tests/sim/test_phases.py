@@ -1,11 +1,11 @@
-"""The one phase rule of expert selection (sim.phases), on curves whose phases are known."""
+"""The one phase rule of expert selection (metanav.sim.phases), on curves whose phases are known."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from sim.phases import (
+from metanav.sim.phases import (
     HOLD,
     THRESHOLD,
     WINDOW,

@@ -11,8 +11,8 @@ import pytest
 from metanav.core.provenance import InputFile, read_provenance
 from metanav.core.schemas import TRANSITIONS
 from metanav.core.table import TransitionTable
-from sim.task import load_task
-from sim.worldfile import import_world
+from metanav.sim.task import load_task
+from metanav.sim.worldfile import import_world
 
 REPO = Path(__file__).resolve().parents[2]
 ARENA = REPO / "data" / "real-arena"

@@ -23,11 +23,11 @@ from metanav.core.provenance import InputFile, Provenance
 from metanav.core.schemas import TRACES
 from metanav.core.table import TransitionTable
 from metanav.core.traces import read_traces, read_traces_provenance
-from sim.errors import SimError
-from sim.replicate import replicate, run_seed
+from metanav.sim.errors import SimError
+from metanav.sim.replicate import replicate, run_seed
 
 # `sim` re-exports the function `replicate`, which hides the submodule of the same name.
-replicate_module = importlib.import_module("sim.replicate")
+replicate_module = importlib.import_module("metanav.sim.replicate")
 
 STEPS = 150
 
@@ -150,7 +150,7 @@ def test_provenance_names_inputs_parameters_and_seed_scheme(
 def test_a_short_replication_imports_no_numba(arena: tuple[Path, Path], tmp_path: Path) -> None:
     table, task = arena
     code = (
-        "import sys; from pathlib import Path; from sim.replicate import replicate\n"
+        "import sys; from pathlib import Path; from metanav.sim.replicate import replicate\n"
         f"replicate(Path({str(table)!r}), Path({str(task)!r}), Path({str(tmp_path)!r}),"
         " agents='MF,MB,MC-EC', runs=1, steps=100, cost='ops', progress=False)\n"
         "print('numba' in sys.modules)"
@@ -326,7 +326,7 @@ def test_cli_figures_without_traces(tmp_path: Path, capsys: pytest.CaptureFixtur
 
 
 def test_cli_default_agents_are_the_papers_four() -> None:
-    from agents.registry import PAPER_AGENTS
+    from metanav.agents.registry import PAPER_AGENTS
     from metanav.cli import replicate as cli_replicate
 
     default = inspect.signature(cli_replicate.replicate_command).parameters["agents"].default
@@ -382,7 +382,8 @@ def test_a_worker_whose_parent_is_already_gone_ends_at_once() -> None:
 
     def worker(parent: str) -> subprocess.CompletedProcess[str]:
         code = (
-            f"import os\nfrom sim.replicate import _die_with_parent\n_die_with_parent({parent})\n"
+            "import os\nfrom metanav.sim.replicate import _die_with_parent\n"
+            f"_die_with_parent({parent})\n"
         )
         return subprocess.run([sys.executable, "-c", code + "print('alive')\n"], check=False,
                               capture_output=True, text=True, timeout=60,

@@ -16,12 +16,12 @@ import pytest
 
 from metanav.core.provenance import Provenance
 from metanav.core.traces import read_traces, read_traces_table, write_traces
-from sim.curves import curve_chunks, load_curves
-from sim.replicate import replicate
-from sim.summary import summarize, summary_from_traces
+from metanav.sim.curves import curve_chunks, load_curves
+from metanav.sim.replicate import replicate
+from metanav.sim.summary import summarize, summary_from_traces
 
-replicate_module = importlib.import_module("sim.replicate")
-summary_module = importlib.import_module("sim.summary")
+replicate_module = importlib.import_module("metanav.sim.replicate")
+summary_module = importlib.import_module("metanav.sim.summary")
 
 RUNS = 7
 AGENTS = ("MF", "MB", "MC-EC", "MC-Rnd")
@@ -114,7 +114,7 @@ def test_the_summary_in_chunks_is_the_summary_of_all_runs(
 
 
 def test_winner_mb_from_strings_and_from_a_dictionary() -> None:
-    from sim.curves import winner_mb
+    from metanav.sim.curves import winner_mb
 
     names = pa.array(["MB", "MF", None, "MB", "DQN"])
     expected = [1.0, 0.0, np.nan, 1.0, 0.0]

@@ -8,9 +8,9 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from sim.curves import curves_from_frame
-from sim.errors import SimError
-from sim.summary import summarize, summary_markdown, write_summary
+from metanav.sim.curves import curves_from_frame
+from metanav.sim.errors import SimError
+from metanav.sim.summary import summarize, summary_markdown, write_summary
 
 T_975_2 = 4.302652729911275  # Student's t, 97.5 % quantile, 2 degrees of freedom (tables)
 

@@ -12,8 +12,8 @@ import numpy as np
 from metanav import __version__
 from metanav.core.provenance import InputFile, Provenance
 from metanav.core.table import TABLE_FILE, TransitionTable
-from sim.replicate import replicate
-from sim.summary import summary_from_traces
+from metanav.sim.replicate import replicate
+from metanav.sim.summary import summary_from_traces
 
 
 def test_summary_json_has_the_traces_provenance(tmp_path: Path) -> None:

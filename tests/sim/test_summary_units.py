@@ -12,8 +12,8 @@ import pandas as pd
 import pytest
 
 from metanav.cli import main
-from sim.curves import curves_from_frame
-from sim.summary import arbitrates, ops_unit, summarize, summary_markdown
+from metanav.sim.curves import curves_from_frame
+from metanav.sim.summary import arbitrates, ops_unit, summarize, summary_markdown
 
 
 def _frame() -> pd.DataFrame:

@@ -15,14 +15,14 @@ import numpy as np
 import pyarrow.parquet as pq
 import pytest
 
-from agents.params import preset
+from metanav.agents.params import preset
 from metanav.cli import main
 from metanav.core.errors import OutputError
 from metanav.core.outfolder import folder_lock
 from metanav.core.provenance import Provenance
 from metanav.core.table import TransitionTable
-from sim.errors import SimOptionError, TaskError
-from sim.sweep import (
+from metanav.sim.errors import SimOptionError, TaskError
+from metanav.sim.sweep import (
     Axis,
     apply_point,
     grid,

@@ -15,13 +15,13 @@ from typing import Any
 import pyarrow.parquet as pq
 import pytest
 
-import sim.sweep
-from agents.params import preset
+import metanav.sim.sweep
+from metanav.agents.params import preset
 from metanav.cli import main
 from metanav.core.provenance import METADATA_KEY
-from sim.errors import SimOptionError
-from sim.replicate import replicate
-from sim.sweep import apply_point, parse_axis, sweep
+from metanav.sim.errors import SimOptionError
+from metanav.sim.replicate import replicate
+from metanav.sim.sweep import apply_point, parse_axis, sweep
 
 Arena = Callable[[int], tuple[Path, Path]]
 
@@ -125,13 +125,13 @@ def test_a_failed_sweep_leaves_only_its_finished_points(
 
         return run
 
-    monkeypatch.setattr(sim.sweep, "replicate", failing_after(0))
+    monkeypatch.setattr(metanav.sim.sweep, "replicate", failing_after(0))
     out = tmp_path / "new" / "s"
     with pytest.raises(RuntimeError, match="a run failed"):
         sweep(table, task, out, agents="MC-EC", **_quick())
     assert not out.exists()  # the first point failed: nothing of this sweep remains
     calls.clear()
-    monkeypatch.setattr(sim.sweep, "replicate", failing_after(1))
+    monkeypatch.setattr(metanav.sim.sweep, "replicate", failing_after(1))
     with pytest.raises(RuntimeError, match="a run failed"):
         sweep(table, task, out, agents="MC-EC", **_quick())
     # MB only finished (kept for the resume); MC-EC's unfinished folder is gone
@@ -196,7 +196,7 @@ def test_the_nsga2_bar_ends_at_its_total_and_a_killed_trial_is_failed_on_resume(
         bars.append(_Bar())
         yield bars[-1]
 
-    monkeypatch.setattr(sim.sweep, "progress_bar", recording)
+    monkeypatch.setattr(metanav.sim.sweep, "progress_bar", recording)
     options = _quick(runs=2, steps=120, search="nsga2", agents="MC-Gate",
                      params=["gate.on_bits=1.5,2,2.5,2.9", "gate.off_bits=0.25,0.5"])  # fmt: skip
     out = tmp_path / "search"
@@ -274,7 +274,7 @@ def test_the_study_stays_in_an_oddly_named_output_folder(tmp_path: Path) -> None
     import optuna
     from sqlalchemy.engine import make_url
 
-    from sim.sweep_search import storage_url
+    from metanav.sim.sweep_search import storage_url
 
     for name in ("q?x=1", "a%2Fb", "m?mode=memory&cache=shared", "h#t"):
         folder = tmp_path / name

@@ -9,9 +9,9 @@ import pytest
 
 from metanav.core.provenance import Provenance
 from metanav.core.table import TransitionTable
-from sim.errors import TaskError
-from sim.task import Change, load_task, read_any_table, validate
-from sim.worldfile import export_world
+from metanav.sim.errors import TaskError
+from metanav.sim.task import Change, load_task, read_any_table, validate
+from metanav.sim.worldfile import export_world
 
 REPO = Path(__file__).resolve().parents[2]
 BASE = """steps = 100

@@ -1,5 +1,5 @@
-"""The tiled worlds of sim.tiling and `metanav world tile`: a hand-checked tiling of a 4-state
-table (counts, indices, corridors, reset rows, the task), the one-copy identity on the real
+"""The tiled worlds of metanav.sim.tiling and `metanav world tile`: a hand-checked tiling of a
+4-state table (counts, indices, corridors, reset rows, the task), the one-copy identity on the real
 arena, and the command's one-line errors."""
 
 from __future__ import annotations
@@ -13,9 +13,9 @@ import pytest
 from metanav.cli import main
 from metanav.core.provenance import Provenance, read_provenance
 from metanav.core.table import TransitionTable
-from sim.errors import SimOptionError
-from sim.task import load_task, validate
-from sim.tiling import TASK_FILE, Corridor, tile_world, write_tiled
+from metanav.sim.errors import SimOptionError
+from metanav.sim.task import load_task, validate
+from metanav.sim.tiling import TASK_FILE, Corridor, tile_world, write_tiled
 
 ROOT = Path(__file__).resolve().parents[2]
 

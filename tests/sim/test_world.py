@@ -8,11 +8,11 @@ import numpy as np
 import pytest
 from scipy.stats import chisquare
 
-from agents.params import PRESETS
+from metanav.agents.params import PRESETS
 from metanav.core.provenance import Provenance
 from metanav.core.table import TransitionTable
-from sim.task import Change, Task
-from sim.world import World
+from metanav.sim.task import Change, Task
+from metanav.sim.world import World
 
 PAPER, PUBLIC = PRESETS["paper"].run, PRESETS["public-code"].run
 
@@ -49,7 +49,7 @@ def test_sampling_frequencies_match_the_table() -> None:
 
 
 def test_real_arena_row_frequencies(shared_data: Path) -> None:
-    from sim.task import read_any_table
+    from metanav.sim.task import read_any_table
 
     table = read_any_table(shared_data / "realisticNavWorld.json")
     world = World(table, _task(reward=18, initial=(0, 32)), np.random.default_rng(5))

@@ -12,8 +12,8 @@ import pytest
 
 from metanav.cli import main
 from metanav.core.table import TransitionTable
-from sim.errors import WorldFileError
-from sim.worldfile import detect_reset_rows, export_world, import_world
+from metanav.sim.errors import WorldFileError
+from metanav.sim.worldfile import detect_reset_rows, export_world, import_world
 
 # A small world of the public format: state 2 is the goal, its row the reset to 0 and 1.
 SMALL: dict[str, Any] = {

@@ -17,10 +17,10 @@ from rosbags.typesys import Stores, get_typestore
 from metanav.cli import main
 from metanav.core.errors import OptionError, OutputError
 from metanav.core.provenance import read_provenance
-from standin.arena import DEFAULT_SPACING, default_arena, even_centres, nearest_centre
-from standin.errors import StandinError
-from standin.explore import ExploreConfig, synth_explore, truth_path
-from standin.recorder import (
+from metanav.standin.arena import DEFAULT_SPACING, default_arena, even_centres, nearest_centre
+from metanav.standin.errors import StandinError
+from metanav.standin.explore import ExploreConfig, synth_explore, truth_path
+from metanav.standin.recorder import (
     BUMPER_MSG,
     BUMPER_TYPE,
     FORMATS,
@@ -32,7 +32,7 @@ from standin.recorder import (
     odometry,
     write_bag,
 )
-from standin.robot import (
+from metanav.standin.robot import (
     BUMPER_CENTER,
     EPOCH_NS,
     Robot,
@@ -508,7 +508,7 @@ def test_a_failed_write_leaves_nothing(tmp_path: Path, monkeypatch: pytest.Monke
         path.write_bytes(b"#ROSBAG V2.0\n half")
         raise OutputError("disk full")
 
-    monkeypatch.setattr("standin.explore.write_bag", broken)
+    monkeypatch.setattr("metanav.standin.explore.write_bag", broken)
     with pytest.raises(OutputError, match="disk full"):
         synth_explore(tmp_path / "x.bag", ExploreConfig(hours=1 / 60))
     assert list(tmp_path.iterdir()) == []

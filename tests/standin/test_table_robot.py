@@ -17,16 +17,16 @@ from metanav.core.atomic import write_parquet_atomic
 from metanav.core.provenance import Provenance
 from metanav.core.schemas import STATES
 from metanav.core.table import TransitionTable
-from pipeline.gap.compare import dynamics_steps, transition_counts
-from pipeline.gap.stats import DynamicsOptions, bootstrap_difference, compare_dynamics
-from pipeline.gap.trials import TrialsOptions, trials_from_bags
-from sim.loop import run_agent
-from sim.task import Task
-from standin.arena import default_arena, even_centres
-from standin.errors import StandinError, StandinOptionError
-from standin.robot import RobotParams
-from standin.table_robot import TableRobot, trial_robot
-from standin.trials import TrialsConfig, synth_trials
+from metanav.pipeline.gap.compare import dynamics_steps, transition_counts
+from metanav.pipeline.gap.stats import DynamicsOptions, bootstrap_difference, compare_dynamics
+from metanav.pipeline.gap.trials import TrialsOptions, trials_from_bags
+from metanav.sim.loop import run_agent
+from metanav.sim.task import Task
+from metanav.standin.arena import default_arena, even_centres
+from metanav.standin.errors import StandinError, StandinOptionError
+from metanav.standin.robot import RobotParams
+from metanav.standin.table_robot import TableRobot, trial_robot
+from metanav.standin.trials import TrialsConfig, synth_trials
 
 TASK = Task(steps=200, initial_states=(0,), reward_state=5)
 

@@ -14,13 +14,13 @@ from metanav.cli import main
 from metanav.core.atomic import write_parquet_atomic
 from metanav.core.provenance import Provenance
 from metanav.core.schemas import STATES
-from sim.errors import SimError
-from sim.task import load_task
-from standin.arena import default_arena, even_centres
-from standin.errors import StandinError
-from standin.recorder import OdometryModel, odometry
-from standin.robot import RobotParams
-from standin.trials import TrialsConfig, default_task, run_trial, synth_trials
+from metanav.sim.errors import SimError
+from metanav.sim.task import load_task
+from metanav.standin.arena import default_arena, even_centres
+from metanav.standin.errors import StandinError
+from metanav.standin.recorder import OdometryModel, odometry
+from metanav.standin.robot import RobotParams
+from metanav.standin.trials import TrialsConfig, default_task, run_trial, synth_trials
 
 
 @pytest.fixture
@@ -121,7 +121,7 @@ def test_synth_trials_refuses_table_changes_and_unknown_states(
     )
     assert main([*base, "--trials", "0"]) == 1
     assert capsys.readouterr().err == "error: --trials 0 must be at least 1\n"
-    from standin.trials import synth_trials
+    from metanav.standin.trials import synth_trials
 
     with pytest.raises(StandinError, match=r"'block' change of the table; on the robot, .* block="):
         synth_trials(tmp_path / "o", np.zeros((38, 2)), TrialsConfig(), load_task(task))
@@ -130,7 +130,7 @@ def test_synth_trials_refuses_table_changes_and_unknown_states(
     with pytest.raises(StandinError, match=r"^move_goal=38 names no state of the map \(0\.\.37\)$"):
         synth_trials(tmp_path / "o", np.zeros((38, 2)), TrialsConfig(move_goal=38))
     with pytest.raises(StandinError, match=r"^block='x' must be two states S1,S2$"):
-        from standin.trials import parse_pair
+        from metanav.standin.trials import parse_pair
 
         parse_pair("x")
 
@@ -186,7 +186,7 @@ def test_a_trial_bag_is_replaced_only_once_the_new_one_is_whole(
     from dataclasses import replace
 
     from metanav.core.errors import OutputError
-    from standin.trials import synth_trials
+    from metanav.standin.trials import synth_trials
 
     centres = even_centres(default_arena(), 0.75, RobotParams().radius)
     config = TrialsConfig(agent="MF", trials=1, steps=5, cost="ops", fmt="ros2-sqlite3")
@@ -200,7 +200,7 @@ def test_a_trial_bag_is_replaced_only_once_the_new_one_is_whole(
         (path / "metadata.yaml").write_text("half")
         raise OutputError("disk full")
 
-    monkeypatch.setattr("standin.trials.write_bag", broken)
+    monkeypatch.setattr("metanav.standin.trials.write_bag", broken)
     with pytest.raises(OutputError, match="disk full"):
         synth_trials(out, centres, config)
     assert {p.name: p.read_bytes() for p in bag.iterdir()} == before  # the old bag, whole

@@ -23,11 +23,11 @@ import pandas as pd
 import pytest
 
 from metanav.core.table import TransitionTable
-from pipeline.gap.compare import dynamics_steps, transition_counts
-from pipeline.gap.stats import DynamicsOptions, compare_dynamics
-from standin.arena import default_arena, even_centres
-from standin.robot import Robot, RobotParams, explore
-from standin.trials import (
+from metanav.pipeline.gap.compare import dynamics_steps, transition_counts
+from metanav.pipeline.gap.stats import DynamicsOptions, compare_dynamics
+from metanav.standin.arena import default_arena, even_centres
+from metanav.standin.robot import Robot, RobotParams, explore
+from metanav.standin.trials import (
     TrialsConfig,
     block_wall,
     default_task,

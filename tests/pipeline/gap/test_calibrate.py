@@ -7,11 +7,11 @@ import pandas as pd
 import pytest
 
 from metanav.core.table import TransitionTable
-from pipeline.errors import GapOptionError
-from pipeline.gap.calibrate import CalibrationOptions, null_calibration
-from pipeline.gap.stats import DynamicsOptions
-from sim.loop import run_agent
-from sim.task import Task
+from metanav.pipeline.errors import GapOptionError
+from metanav.pipeline.gap.calibrate import CalibrationOptions, null_calibration
+from metanav.pipeline.gap.stats import DynamicsOptions
+from metanav.sim.loop import run_agent
+from metanav.sim.task import Task
 
 # A 3 x 3 room, the paper's 8 allocentric actions: a move succeeds 3 times in 4 (else the robot
 # bumps and stays); toward a wall it always stays. Start in a corner, reward in the other.

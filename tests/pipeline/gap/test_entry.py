@@ -6,7 +6,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from pipeline.gap.entry import NOWHERE, entered_from, entry_effects
+from metanav.pipeline.gap.entry import NOWHERE, entered_from, entry_effects
 
 
 def _frame(states: list[int], rewards: list[float] | None = None, run: int = 0) -> pd.DataFrame:

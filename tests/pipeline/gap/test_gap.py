@@ -15,11 +15,11 @@ from metanav.core.atomic import write_parquet_atomic
 from metanav.core.provenance import Provenance, describe_inputs
 from metanav.core.schemas import TRACES
 from metanav.core.table import TransitionTable
-from pipeline.errors import GapError
-from pipeline.gap.compare import GapOptions, compute_gap, load_inputs
-from pipeline.gap.stats import DynamicsOptions
-from sim.curves import load_curves
-from sim.summary import summarize, summary_markdown
+from metanav.pipeline.errors import GapError
+from metanav.pipeline.gap.compare import GapOptions, compute_gap, load_inputs
+from metanav.pipeline.gap.stats import DynamicsOptions
+from metanav.sim.curves import load_curves
+from metanav.sim.summary import summarize, summary_markdown
 
 N_STATES, N_ACTIONS, GOAL = 5, 2, 4
 # A corridor 0-1-2-3-4: action 0 moves right (mostly), action 1 left (mostly).
@@ -167,7 +167,7 @@ def test_gap_finds_the_blocked_passage_and_the_lost_reward(inputs: dict[str, Pat
 
 
 def test_the_gap_times_the_phases_as_the_replication_summary(tmp_path: Path) -> None:
-    # One rule (sim.phases) in both reports. MB wins a brief 30-step excursion while MF
+    # One rule (metanav.sim.phases) in both reports. MB wins a brief 30-step excursion while MF
     # explores, then from step 120 to the change; after it MF, then MB from 330.
     frame = _runs(40, 400, seed=2, probs=PROBS)
     step = frame["step"]
@@ -231,7 +231,7 @@ def test_gap_says_what_the_robot_did_not_record(inputs: dict[str, Path], tmp_pat
         "note": "the robot did not record the winning expert",
     }
     assert result.metrics["performance"]["cost"]["recorded"] is False
-    from pipeline.gap.report import report_markdown
+    from metanav.pipeline.gap.report import report_markdown
 
     text = report_markdown(result)
     assert (
@@ -354,7 +354,7 @@ def test_gap_on_trials_without_an_action_column(inputs: dict[str, Path], tmp_pat
 
 
 def test_gap_says_why_no_pair_can_be_compared() -> None:
-    from pipeline.gap.stats import compare_dynamics
+    from metanav.pipeline.gap.stats import compare_dynamics
 
     trial = np.zeros((N_STATES, N_ACTIONS, N_STATES), dtype=np.int64)
     explored = np.zeros_like(trial)

@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from metanav.core.errors import OptionError
-from pipeline.errors import GapError
-from pipeline.gap.stats import (
+from metanav.pipeline.errors import GapError
+from metanav.pipeline.gap.stats import (
     DynamicsOptions,
     benjamini_hochberg,
     bootstrap_difference,
@@ -258,7 +258,7 @@ def test_bad_dynamics_options_name_the_argument(options: dict[str, object], mess
 
 
 def test_samples_to_resolve_a_divergence() -> None:
-    from pipeline.gap.stats import samples_to_resolve
+    from metanav.pipeline.gap.stats import samples_to_resolve
 
     # pooled (4 + 4) / 16 = 1/2 on two next states: sum sqrt(p (1 - p)) = 1; tv 0.5 ->
     # n = 1 / (2 pi 0.25^2) = 2.55 -> 3 tries
@@ -269,7 +269,7 @@ def test_samples_to_resolve_a_divergence() -> None:
 
 
 def test_reward_ratio_is_the_ratio_of_means_with_an_interval_around_it() -> None:
-    from pipeline.gap.predict import reward_ratio
+    from metanav.pipeline.gap.predict import reward_ratio
 
     real = np.array([2.0, 4.0, 3.0, 5.0, 1.0])
     sim = np.array([1.0, 3.0, 2.0, 2.0])

@@ -14,8 +14,8 @@ from rosbags.typesys import Stores, get_typestore
 from metanav.cli import main
 from metanav.core.events import Events
 from metanav.core.provenance import Provenance, read_provenance
-from pipeline.errors import TrialsError
-from pipeline.gap.trials import (
+from metanav.pipeline.errors import TrialsError
+from metanav.pipeline.gap.trials import (
     decision_columns,
     is_public_log,
     read_public_log,

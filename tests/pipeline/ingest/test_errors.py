@@ -12,14 +12,14 @@ import pytest
 
 from metanav.cli import main
 from metanav.core.errors import OptionError
-from pipeline.errors import (
+from metanav.pipeline.errors import (
     BagError,
     IngestOptionError,
     NoPoseSourceError,
     TopicError,
     UnknownTypeError,
 )
-from pipeline.ingest.read import IngestOptions, ingest
+from metanav.pipeline.ingest.read import IngestOptions, ingest
 
 if TYPE_CHECKING:
     from conftest import BagFactory  # the `bags` fixture's type (tests/pipeline/ingest/conftest.py)
@@ -91,7 +91,7 @@ def test_truncated_bag_fails_then_salvages(
 def test_corrupt_chunk_fails_with_position_then_salvages(
     bags: BagFactory, tmp_path: Path, fmt: str
 ) -> None:
-    from pipeline.ingest.bags import open_recording
+    from metanav.pipeline.ingest.bags import open_recording
 
     bag = _odom_bag(bags, tmp_path, fmt, n=6000)
     with open_recording(bag) as recording:

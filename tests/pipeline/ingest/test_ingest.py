@@ -11,7 +11,7 @@ import pyarrow.parquet as pq
 import pytest
 
 from metanav.core.provenance import read_provenance
-from pipeline.ingest.read import IngestOptions, ingest
+from metanav.pipeline.ingest.read import IngestOptions, ingest
 
 if TYPE_CHECKING:
     from conftest import BagFactory  # the `bags` fixture's type (tests/pipeline/ingest/conftest.py)

@@ -11,9 +11,9 @@ import pyarrow.parquet as pq
 import pytest
 
 from metanav.cli import main
-from pipeline.errors import IngestOptionError
-from pipeline.ingest.plausible import TOLERANCE, JumpCheck
-from pipeline.ingest.read import IngestOptions, ingest
+from metanav.pipeline.errors import IngestOptionError
+from metanav.pipeline.ingest.plausible import TOLERANCE, JumpCheck
+from metanav.pipeline.ingest.read import IngestOptions, ingest
 
 if TYPE_CHECKING:
     from conftest import BagFactory  # the `bags` fixture's type (tests/pipeline/ingest/conftest.py)

@@ -10,9 +10,9 @@ import numpy as np
 import pyarrow.parquet as pq
 import pytest
 
-from pipeline.errors import NoPoseSourceError
-from pipeline.ingest.read import IngestOptions, ingest
-from pipeline.ingest.tf import TfBatch, TfChain
+from metanav.pipeline.errors import NoPoseSourceError
+from metanav.pipeline.ingest.read import IngestOptions, ingest
+from metanav.pipeline.ingest.tf import TfBatch, TfChain
 
 if TYPE_CHECKING:
     from conftest import BagFactory  # the `bags` fixture's type (tests/pipeline/ingest/conftest.py)
@@ -199,7 +199,7 @@ def test_bags_of_separate_sessions_on_the_same_clock_are_read_apart(
     tmp_path: Path, fmt: str, pose_topic: str | None
 ) -> None:
     # two stand-in recordings: both start at the same instant, so their clocks overlap entirely
-    from standin.explore import ExploreConfig, synth_explore
+    from metanav.standin.explore import ExploreConfig, synth_explore
 
     suffix = ".bag" if fmt == "ros1" else ""
     bags = [
@@ -229,7 +229,7 @@ def test_bags_of_separate_sessions_on_the_same_clock_are_read_apart(
 
 
 def test_standin_recording(tmp_path: Path) -> None:
-    from standin.explore import ExploreConfig, synth_explore
+    from metanav.standin.explore import ExploreConfig, synth_explore
 
     made = synth_explore(
         tmp_path / "e.mcap", ExploreConfig(hours=0.02, fmt="mcap"), show_progress=False

@@ -14,9 +14,9 @@ import pytest
 from rosbags.rosbag1 import Writer as Writer1
 
 from metanav.cli import main
-from pipeline.errors import BagError, UnknownTypeError
-from pipeline.ingest.bags import open_recording
-from pipeline.ingest.read import IngestOptions, ingest
+from metanav.pipeline.errors import BagError, UnknownTypeError
+from metanav.pipeline.ingest.bags import open_recording
+from metanav.pipeline.ingest.read import IngestOptions, ingest
 
 if TYPE_CHECKING:
     from conftest import BagFactory  # the `bags` fixture's type (tests/pipeline/ingest/conftest.py)

@@ -9,10 +9,10 @@ import numpy as np
 import pytest
 
 from metanav.core.poses import Poses
-from pipeline.errors import StepsError
-from pipeline.transitions.segment import segment
-from pipeline.transitions.steps import SegmentOptions
-from pipeline.transitions.topology import StateMap
+from metanav.pipeline.errors import StepsError
+from metanav.pipeline.transitions.segment import segment
+from metanav.pipeline.transitions.steps import SegmentOptions
+from metanav.pipeline.transitions.topology import StateMap
 
 MS = 1_000_000
 # Ten states on a line, 0.7 m apart: centres at x = 0, 0.7, ..., 6.3; boundaries at 0.35 + 0.7 k.

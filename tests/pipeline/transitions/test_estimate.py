@@ -14,9 +14,9 @@ from metanav.core.atomic import write_parquet_atomic
 from metanav.core.provenance import Provenance, read_provenance
 from metanav.core.schemas import EVENTS, POSES, TRANSITIONS
 from metanav.core.table import TransitionTable
-from pipeline.errors import StepsError
-from pipeline.transitions.estimate import MapOptions, build_tables, compare_labels, estimate
-from pipeline.transitions.steps import SegmentOptions
+from metanav.pipeline.errors import StepsError
+from metanav.pipeline.transitions.estimate import MapOptions, build_tables, compare_labels, estimate
+from metanav.pipeline.transitions.steps import SegmentOptions
 
 MS = 1_000_000
 

@@ -6,7 +6,7 @@ import numpy as np
 import pandas as pd
 
 from metanav.core.poses import Poses
-from pipeline.transitions.finer import partition_steps
+from metanav.pipeline.transitions.finer import partition_steps
 
 
 def test_cells_are_the_clusters_of_the_start_positions() -> None:

@@ -14,8 +14,8 @@ from metanav.core.atomic import write_parquet_atomic
 from metanav.core.provenance import InputFile, Provenance, read_provenance
 from metanav.core.schemas import STATES, TRACES, TRANSITIONS
 from metanav.core.table import TABLE_FILE, TransitionTable
-from pipeline.errors import TrialsError
-from pipeline.transitions.fold import fold_trials
+from metanav.pipeline.errors import TrialsError
+from metanav.pipeline.transitions.fold import fold_trials
 
 
 def _trials(path: Path, rows: list[tuple[int, int, int, float | None, int]], n_states: int) -> Path:
@@ -115,7 +115,7 @@ def test_fold_takes_a_reused_map_and_refuses_another(table_dir: Path, tmp_path: 
 def test_trials_of_another_map_are_refused_for_scoring_too(table_dir: Path, tmp_path: Path) -> None:
     """Issue 20's bad input: `metanav score --trials` (and the model's fit) read trials with
     the folding's checks: trials mapped on another map are one-line refusals."""
-    from pipeline.transitions.choose import read_trial_steps
+    from metanav.pipeline.transitions.choose import read_trial_steps
 
     other = _trials(tmp_path / "other.parquet", [(0, 0, 1, 0.0, 0)], n_states=5)
     with pytest.raises(TrialsError, match=r"were mapped on 5 states, the table has 3"):

@@ -9,8 +9,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from pipeline.errors import ModelOptionError
-from pipeline.transitions.models import (
+from metanav.pipeline.errors import ModelOptionError
+from metanav.pipeline.transitions.models import (
     FLOOR,
     NONE,
     Chains,
@@ -21,7 +21,7 @@ from pipeline.transitions.models import (
     latent_counts,
     log_likelihood,
 )
-from pipeline.transitions.scoring import score_models
+from metanav.pipeline.transitions.scoring import score_models
 
 
 def _chain(states: list[int], actions: list[int], fresh: list[int] | None = None) -> Chains:
@@ -212,7 +212,7 @@ def _fine_chain() -> Chains:
 def test_the_fine_model_conditions_on_the_cell_and_its_table_agrees() -> None:
     from dataclasses import replace
 
-    from pipeline.transitions.models import CELLS, LANDING_SCALE
+    from metanav.pipeline.transitions.models import CELLS, LANDING_SCALE
 
     chain = _fine_chain()
     model = replace(fit(chain, "fine", 3, 1, kappa=1), centre_cell=np.array([1, 1, 1]))

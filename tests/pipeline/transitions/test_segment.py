@@ -14,10 +14,10 @@ from metanav.core.events import Events, read_events
 from metanav.core.poses import Poses
 from metanav.core.provenance import Provenance
 from metanav.core.schemas import STEPS
-from pipeline.errors import StepsError
-from pipeline.transitions.segment import segment
-from pipeline.transitions.steps import SegmentOptions, sector, write_steps
-from pipeline.transitions.topology import StateMap
+from metanav.pipeline.errors import StepsError
+from metanav.pipeline.transitions.segment import segment
+from metanav.pipeline.transitions.steps import SegmentOptions, sector, write_steps
+from metanav.pipeline.transitions.topology import StateMap
 
 MS = 1_000_000
 # Two states: centres at x = 0 and x = 1, the boundary at x = 0.5.

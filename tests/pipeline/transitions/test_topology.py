@@ -14,8 +14,8 @@ from metanav.core.errors import OptionError, PosesError, SchemaError, StatesErro
 from metanav.core.poses import Poses, read_poses
 from metanav.core.provenance import Provenance
 from metanav.core.schemas import POSES, STATES
-from pipeline.errors import MapError
-from pipeline.transitions.topology import (
+from metanav.pipeline.errors import MapError
+from metanav.pipeline.transitions.topology import (
     DEFAULT_SPACING,
     EvenMap,
     GridMap,
@@ -24,7 +24,7 @@ from pipeline.transitions.topology import (
     StateMap,
     make_builder,
 )
-from standin.arena import default_arena, even_centres
+from metanav.standin.arena import default_arena, even_centres
 
 
 def _poses(xy: np.ndarray, frame: str = "map") -> Poses:
