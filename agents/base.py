@@ -23,6 +23,8 @@ from typing import TYPE_CHECKING, NamedTuple, Protocol, runtime_checkable
 
 import numpy as np
 
+from metanav.agents.errors import AgentOptionError
+
 if TYPE_CHECKING:
     from numpy.typing import NDArray
 
@@ -148,7 +150,7 @@ class RewardedStates:
     def __init__(self, n_states: int, memory: str = "latest") -> None:
         if memory not in ("latest", "single"):
             msg = f"unknown goal memory {memory!r}; choose 'latest' or 'single'"
-            raise ValueError(msg)
+            raise AgentOptionError("memory", msg)
         self.memory = memory
         self.rewarded = np.zeros(n_states, dtype=bool)
 

@@ -20,8 +20,9 @@ The algorithm (Mnih et al. 2015, Algorithm 1), one executed transition at a time
 
 Choices where the paper is silent (each a field of :class:`DQNParams`):
 
-- Optimiser: plain SGD, learning rate 0.1 (SGD and Adam are torch.optim's arithmetic, written out
-  in :mod:`metanav.agents.dqn_optim` so that a run does not import torch's compiler). The paper's
+- Optimiser: plain SGD, learning rate 0.1 (``torch.optim.SGD``; Adam is ``torch.optim.Adam``).
+  Building the first of them imports ``torch._dynamo``, 1.3-1.7 s once per process, against
+  ~35 s of training per run: paid once per worker, so it is torch's own. The paper's
   alpha = 0.1 is a learning rate; the public implementation passed it to Adam, but Adam's steps
   are about lr per weight whatever the gradient, so 0.1 moves each weight by up to 0.1 per
   minibatch, two orders above Adam's usual 1e-3; for SGD on targets in [0, 1], 0.1 is an
@@ -92,7 +93,7 @@ from metanav.agents.base import (
     softmax,
 )
 from metanav.agents.criteria import SingleExpert
-from metanav.agents.dqn_optim import SGD, Adam
+from metanav.agents.errors import AgentOptionError
 
 if TYPE_CHECKING:
     from types import ModuleType
@@ -160,13 +161,13 @@ class DQNParams:
         for name in ("hidden", "replay_capacity", "batch_size", "train_every"):
             if getattr(self, name) < 1:
                 msg = f"DQN parameter {name} must be >= 1, got {getattr(self, name)!r}"
-                raise ValueError(msg)
+                raise AgentOptionError(name, msg)
         if self.learning_starts > self.replay_capacity:
             msg = (
                 f"DQN learning_starts {self.learning_starts!r} exceeds replay_capacity "
                 f"{self.replay_capacity!r}; training would never start"
             )
-            raise ValueError(msg)
+            raise AgentOptionError("learning_starts", msg)
 
 
 class QNetwork:
@@ -304,12 +305,9 @@ class DQNExpert:
         self.online = QNetwork(n_states, n_actions, p.hidden, self.generator)
         self.target = QNetwork(n_states, n_actions, p.hidden, self.generator)
         self.target.load(self.online)
-        # torch.optim's arithmetic, without torch.optim's import of the compiler
-        # (metanav.agents.dqn_optim)
-        if p.optimizer == "sgd":
-            self.optimizer: SGD | Adam = SGD(self.online.parameters, lr=p.learning_rate)
-        else:
-            self.optimizer = Adam(self.online.parameters, lr=p.learning_rate)
+        # torch's optimisers: no momentum, no weight decay; Adam with torch's defaults
+        chosen = th.optim.SGD if p.optimizer == "sgd" else th.optim.Adam
+        self.optimizer: torch.optim.Optimizer = chosen(self.online.parameters, lr=p.learning_rate)
         self.replay = ReplayBuffer(p.replay_capacity)
         # The values of the latest inference in each state: what policy() reads.
         self._values = np.zeros((n_states, n_actions), dtype=np.float64)

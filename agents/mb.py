@@ -52,6 +52,7 @@ from metanav.agents.base import (
     softmax,
     softmax_decision,
 )
+from metanav.agents.errors import AgentOptionError
 from metanav.agents.params import MBParams
 
 __all__ = ["ModelBased", "Planner", "compiled_sweeps", "value_iteration"]
@@ -229,7 +230,7 @@ class ModelBased:
         p = self.params
         if p.window_kind == "binary-history" and p.window > 16:
             msg = f"a binary-history window holds at most 16 executions, not {p.window!r}"
-            raise ValueError(msg)
+            raise AgentOptionError("window", msg)
         self.n_states, self.n_actions = n_states, n_actions
         pairs = n_states * n_actions
         self.q = np.full((n_states, n_actions), p.q_init, dtype=np.float64)

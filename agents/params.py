@@ -15,6 +15,8 @@ import typing
 from dataclasses import dataclass, field, fields, replace
 from typing import Literal
 
+from metanav.agents.errors import AgentOptionError
+
 __all__ = [
     "PRESETS",
     "GateParams",
@@ -61,14 +63,14 @@ def _check_choices(record: object) -> None:
         if value not in choices:
             listed = ", ".join(repr(c) for c in choices)
             msg = f"{name}={value!r} must be one of {listed}"
-            raise ValueError(msg)
+            raise AgentOptionError(name, msg)
 
 
 def _require(ok: bool, name: str, value: object, domain: str) -> None:
     """Refuse ``name=value`` outside ``domain`` (written out, with the formula that needs it)."""
     if not ok:
         msg = f"{name}={value!r} must be {domain}"
-        raise ValueError(msg)
+        raise AgentOptionError(name, msg)
 
 
 def _rate(name: str, value: float) -> None:
@@ -315,7 +317,7 @@ class GateParams:
                 f"off_bits={self.off_bits!r} must lie between 0 and on_bits={self.on_bits!r} "
                 "(MF takes a state back at a lower entropy than MB takes it over)"
             )
-            raise ValueError(msg)
+            raise AgentOptionError("off_bits", msg)
 
 
 @dataclass(frozen=True)
@@ -373,5 +375,5 @@ def preset(name: str, **overrides: object) -> Preset:
         chosen = PRESETS[name]
     except KeyError:
         msg = f"preset={name!r} must be one of {', '.join(PRESETS)}"
-        raise ValueError(msg) from None
+        raise AgentOptionError("preset", msg) from None
     return replace(chosen, **overrides) if overrides else chosen  # type: ignore[arg-type]

@@ -11,8 +11,8 @@ Every built-in is named ``"module:function"`` and imported on its first build, s
 the names (the command line does, to build its help and defaults) imports neither numba (MB's
 compiled value iteration) nor torch (the DQN's, an optional extra).
 
-Errors are :class:`ValueError` (this package imports nothing else of metanav); the simulator
-resolves names through :mod:`metanav.sim.resolve`, which gives them as its own errors.
+Errors are :class:`~metanav.agents.errors.AgentOptionError`, which is also a :class:`ValueError`;
+the simulator resolves names through :mod:`metanav.sim.resolve`, which gives them as its own errors.
 """
 
 from __future__ import annotations
@@ -21,6 +21,7 @@ import importlib
 from collections.abc import Callable, Sequence
 from typing import TYPE_CHECKING
 
+from metanav.agents.errors import AgentOptionError
 from metanav.agents.params import Preset
 
 if TYPE_CHECKING:  # metanav.agents.base imports numpy, which reading the names need not
@@ -82,13 +83,13 @@ def check_agents(agents: str | Sequence[str]) -> tuple[str, ...]:
     names = [a for a in names if a]
     if not names:
         msg = f"agents={agents!r} names no agent; choose from {', '.join(agent_names())}"
-        raise ValueError(msg)
+        raise AgentOptionError("agents", msg)
     for name in names:
         if name not in _REGISTRY:
-            raise ValueError(f"agents={agents!r}: {_unknown(name)}")
+            raise AgentOptionError("agents", f"agents={agents!r}: {_unknown(name)}")
     if len(set(names)) != len(names):
         msg = f"agents={agents!r} lists an agent twice; name each agent once"
-        raise ValueError(msg)
+        raise AgentOptionError("agents", msg)
     return tuple(names)
 
 
@@ -106,7 +107,7 @@ def build_agent(name: str, n_states: int, n_actions: int, preset: Preset) -> Age
     try:
         factory = _REGISTRY[name]
     except KeyError:
-        raise ValueError(_unknown(name)) from None
+        raise AgentOptionError("name", _unknown(name)) from None
     if isinstance(factory, str):
         module, _, function = factory.partition(":")
         factory = getattr(importlib.import_module(module), function)

@@ -10,6 +10,12 @@ then diverge at a later draw. So the compiled engine calls numpy's strided float
 through numpy's (experimental, NEP 43) ``ufunc._get_strided_loop``: the same function on the
 same machine, whatever the CPU.
 
+That API is private to numpy, so pyproject bounds numpy to the range it is tested on (numba's own,
+``<2.6``; the call info capsule is named for numpy 1.24, where it appeared), and
+:func:`log_loop` says so in one line if a numpy outside it lacks the call
+(``tests/sim/test_engine.py`` checks the loop's doubles against ``np.log``). There is no fallback
+to the C library's ``log``: it would give other traces, silently.
+
 :func:`log_loop` returns the loop's (function, context, auxdata) addresses as an int64 array, to
 be handed to compiled code as data (not a global, so numba's cache stays valid across
 processes); :func:`ufunc_log` calls it on a contiguous float64 array from compiled code.
@@ -31,6 +37,8 @@ from numba.core import cgutils
 from numba.extending import intrinsic
 from numpy.typing import NDArray
 
+from metanav.sim.errors import SimError
+
 __all__ = ["log_loop", "monotonic_ns", "ufunc_log"]
 
 _CAPSULE = b"numpy_1.24_ufunc_call_info"
@@ -41,8 +49,15 @@ def log_loop() -> NDArray[np.int64]:
     """Addresses of numpy's float64 ``log`` strided loop: [function, context, auxdata]."""
     if _KEEP:
         return np.asarray(_KEEP[1], dtype=np.int64)
-    _dtypes, capsule = np.log._resolve_dtypes_and_context((np.dtype("f8"), None))  # type: ignore[attr-defined]
-    np.log._get_strided_loop(capsule)  # type: ignore[attr-defined]
+    try:
+        _dtypes, capsule = np.log._resolve_dtypes_and_context((np.dtype("f8"), None))  # type: ignore[attr-defined]
+        np.log._get_strided_loop(capsule)  # type: ignore[attr-defined]
+    except (AttributeError, TypeError) as err:
+        msg = (
+            f"numpy {np.__version__} does not give its log loop to compiled code "
+            f"(ufunc._get_strided_loop: {err}); the engine is tested on numpy 1.26 to 2.5"
+        )
+        raise SimError(msg) from err
     get = ctypes.pythonapi.PyCapsule_GetPointer
     get.restype = ctypes.c_void_p
     get.argtypes = [ctypes.py_object, ctypes.c_char_p]
@@ -50,8 +65,8 @@ def log_loop() -> NDArray[np.int64]:
     # struct ufunc_call_info { strided_loop; context; auxdata; ... } (numpy's ufunc_object.c)
     loop, context, auxdata = (ctypes.c_void_p * 3).from_address(address)
     if not loop:
-        msg = "numpy's log loop could not be obtained (np.log._get_strided_loop)"
-        raise RuntimeError(msg)
+        msg = f"numpy {np.__version__}'s log loop could not be obtained (np.log._get_strided_loop)"
+        raise SimError(msg)
     addresses = np.array([loop, context or 0, auxdata or 0], dtype=np.int64)
     _KEEP[:] = [capsule, addresses]
     return addresses.copy()

@@ -31,6 +31,7 @@ from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+from scipy.ndimage import uniform_filter1d
 
 from metanav.sim.phase_options import HOLD, THRESHOLD, WINDOW, check_phase_options  # re-exported
 
@@ -76,29 +77,11 @@ def smoothed_share(winner_mb: ArrayLike, window: int = WINDOW) -> NDArray[np.flo
 
 def moving_average(values: NDArray[np.float64], size: int) -> NDArray[np.float64]:
     """Centred moving average of ``size`` points along the last axis, the edges extended with
-    the nearest value: ``scipy.ndimage.uniform_filter1d(values, size, axis=-1, mode="nearest")``,
-    bit for bit.
-
-    Written out because importing ``scipy.ndimage`` costs ~0.3 s, as much as a short run. The
-    same doubles as scipy's C loop (a test compares them on thousands of random inputs): the
-    first window's sum taken in order, then a running sum that adds the point entering and
-    subtracts the one leaving, each total divided by ``size``. ``np.cumsum`` accumulates in
-    order along its axis, so it is that loop.
-    """
+    the nearest value (``scipy.ndimage.uniform_filter1d``, ``mode="nearest"``)."""
     values = np.asarray(values, dtype=np.float64)
-    n, left = values.shape[-1], size // 2
-    if n == 0:
+    if values.shape[-1] == 0:
         return values.copy()
-    first, last = values[..., :1], values[..., -1:]
-    extended = np.concatenate(
-        [np.repeat(first, left, axis=-1), values, np.repeat(last, size - left - 1, axis=-1)],
-        axis=-1,
-    )
-    steps = np.concatenate(
-        [extended[..., :size], extended[..., size : size + n - 1] - extended[..., : n - 1]],
-        axis=-1,
-    )
-    return np.asarray(np.cumsum(steps, axis=-1)[..., size - 1 :] / size)
+    return np.asarray(uniform_filter1d(values, size, axis=-1, mode="nearest"))
 
 
 def _first_sustained(condition: NDArray[np.bool_], hold: int) -> int | None:

@@ -7,8 +7,9 @@ over the preset's parameters (``gate.on_bits=0.5,1,1.5``: a record of
 only, the reference, run once with the same runs. The objectives of a point are its reward ratio
 (mean total reward over MB-only's) and its cost ratio (mean total inference cost over MB-only's;
 ``cost="ops"`` by default, counted backups, so that a sweep is bit-for-bit repeatable), each
-with a 95 % bootstrap interval. Each agent's default (the preset's own values of the swept
-fields) is run as a point too, so that the figure can mark it.
+with a 95 % BCa bootstrap interval (:func:`metanav.sim.intervals.ratio_interval`). Each agent's
+default (the preset's own values of the swept fields) is run as a point too, so that the figure can
+mark it.
 
 Run seeds are those of a replication (:func:`metanav.sim.replicate.run_seed`: root seed, run,
 agent): every point of one agent runs on the same seeds (common random numbers across the grid).
@@ -67,6 +68,7 @@ from metanav.core.provenance import Provenance, describe_inputs
 from metanav.core.table import TABLE_FILE
 from metanav.core.traces import TRACES_DIR, read_traces
 from metanav.sim.errors import SimOptionError
+from metanav.sim.intervals import RESAMPLES, ratio_interval
 from metanav.sim.main_guard import check_not_importing_main
 from metanav.sim.replicate import COSTS, replicate
 from metanav.sim.resolve import agent_setup, resolve_agents, resolve_preset
@@ -84,7 +86,6 @@ __all__ = [
     "pareto_front",
     "parse_axis",
     "pick",
-    "ratio_interval",
     "sweep",
 ]
 
@@ -98,7 +99,6 @@ POINT_FILE = "point.json"
 STUDY_FILE = "study.db"
 #: "grid": every combination of the axes' values; "nsga2": Optuna's NSGA-II over them.
 SEARCHES = ("grid", "nsga2")
-_BOOTSTRAP = 2000
 
 Value = float | int | str | bool
 
@@ -282,20 +282,6 @@ def _defaults(rules: Preset, paths: Sequence[str]) -> dict[str, Value]:
         record, _, name = path.partition(".")
         point[path] = getattr(getattr(rules, record), name)
     return point
-
-
-def ratio_interval(
-    ours: Sequence[float], reference: Sequence[float], rng: np.random.Generator
-) -> tuple[float, float, float]:
-    """mean(ours) / mean(reference) and its 95 % percentile bootstrap interval (each sample
-    resampled on its own: the two agents' runs are not paired)."""
-    a, b = np.asarray(ours, dtype=float), np.asarray(reference, dtype=float)
-    ratio = float(a.mean() / b.mean()) if b.mean() != 0 else float("nan")
-    boot_a = a[rng.integers(0, len(a), (_BOOTSTRAP, len(a)))].mean(axis=1)
-    boot_b = b[rng.integers(0, len(b), (_BOOTSTRAP, len(b)))].mean(axis=1)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        low, high = np.percentile(boot_a / boot_b, [2.5, 97.5])
-    return ratio, float(low), float(high)
 
 
 def pareto_front(reward: Sequence[float], cost: Sequence[float]) -> list[bool]:
@@ -547,7 +533,7 @@ def sweep(
     results = {k: json.loads((folder / k / POINT_FILE).read_text()) for k in keyed}
     parameters = {**context, "agents": list(names), "params": list(params), "reference": REFERENCE,
                   "search": search, "trials": trials if search == "nsga2" else None,
-                  "workers": workers, "scheduler": scheduler, "bootstrap": _BOOTSTRAP,
+                  "workers": workers, "scheduler": scheduler, "bootstrap": RESAMPLES,
                   "defaults": defaults, "run_steps": run_steps}  # fmt: skip
     table = _table(keyed, results, paths, cost)
     provenance = Provenance(SWEEP_SCHEMA, SWEEP_VERSION, inputs=inputs, parameters=parameters,
@@ -566,7 +552,6 @@ def _table(
     paths: Sequence[str],
     cost: str,
 ) -> pa.Table:
-    rng = np.random.default_rng(0)  # the intervals are part of the result: repeatable too
     cost_column = "cost_ops" if cost == "ops" else "cost_s"
     (reference,) = [k for k, (a, p, _) in keyed.items() if a == REFERENCE and not p]
     ref = results[reference]
@@ -578,8 +563,8 @@ def _table(
     for key, (agent, point, is_default) in keyed.items():
         got = results[key]
         rewards, costs = got["reward"], got[cost_column]
-        reward = ratio_interval(rewards, ref["reward"], rng)
-        spent = ratio_interval(costs, ref[cost_column], rng)
+        reward = ratio_interval(rewards, ref["reward"])  # seeded: repeatable
+        spent = ratio_interval(costs, ref[cost_column])
         total: float | None = None  # null, not NaN, where not measured: tables compare equal
         if cost == "wall":  # inference plus the MC's own work, against MB-only's
             ours = np.add(got["cost_s"], got["mc_s"]).mean()

@@ -138,6 +138,7 @@ def replicate_command(  # noqa: PLR0917 - typer reads the parameters
         if draw:
             from metanav.sim.figures import figures_from_traces  # matplotlib: only when drawing
 
+            say("drawing the figures (about 4 s; --no-figures skips them)")
             written = figures_from_traces(staging, window=window)
     if not draw:
         say(

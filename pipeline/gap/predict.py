@@ -17,12 +17,10 @@ beside them, so a reader sees which model the simulated curves come from.
 
 from __future__ import annotations
 
-import warnings
-from typing import Any, Literal
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy import stats
 
 from metanav.pipeline.errors import ModelsError
 from metanav.pipeline.gap.entry import STEPS_FILE
@@ -30,6 +28,7 @@ from metanav.pipeline.gap.inputs import GapInputs
 from metanav.pipeline.transitions.choose import exploration_chains
 from metanav.pipeline.transitions.models import chains_from_trials
 from metanav.pipeline.transitions.scoring import score_models
+from metanav.sim.intervals import ratio_interval
 
 __all__ = [
     "BLOCKS",
@@ -46,36 +45,14 @@ BLOCKS = 50
 def reward_ratio(
     real: NDArray[np.float64], sim: NDArray[np.float64], level: float = 0.95, seed: int = 0
 ) -> dict[str, float | None]:
-    """mean(real) / mean(sim) with a BCa bootstrap interval (groups resampled apart); None
-    where the simulated mean is 0 or a group has fewer than 2 runs."""
-    real = np.asarray(real, dtype=np.float64)
-    sim = np.asarray(sim, dtype=np.float64)
-    if len(real) < 2 or len(sim) < 2 or sim.mean() == 0:
+    """mean(real) / mean(sim) with a BCa bootstrap interval (groups resampled apart,
+    :func:`metanav.sim.intervals.ratio_interval`); None where the simulated mean is 0 or a group
+    has fewer than 2 runs."""
+    if len(real) < 2 or len(sim) < 2:
         return {"estimate": None, "low": None, "high": None}
-
-    def ratio(x: NDArray[np.float64], y: NDArray[np.float64], axis: int = -1) -> Any:
-        return x.mean(axis=axis) / y.mean(axis=axis)
-
-    def interval(method: Literal["BCa", "percentile"]) -> tuple[float, float]:
-        with np.errstate(divide="ignore", invalid="ignore"), warnings.catch_warnings():
-            warnings.simplefilter("error", stats.DegenerateDataWarning)
-            result = stats.bootstrap(
-                (real, sim),
-                ratio,
-                vectorized=True,
-                n_resamples=9999,
-                confidence_level=level,
-                method=method,
-                random_state=np.random.default_rng(seed),
-            )
-        return float(result.confidence_interval.low), float(result.confidence_interval.high)
-
-    try:
-        low, high = interval("BCa")
-    except stats.DegenerateDataWarning:  # BCa's jackknife has no spread: percentile instead
-        low, high = interval("percentile")
-    clean = [None if not np.isfinite(v) else v for v in (low, high)]
-    return {"estimate": float(real.mean() / sim.mean()), "low": clean[0], "high": clean[1]}
+    got = ratio_interval(real, sim, level=level, seed=seed)
+    estimate, low, high = (None if not np.isfinite(v) else v for v in got)
+    return {"estimate": estimate, "low": low, "high": high}
 
 
 def prediction_metrics(inputs: GapInputs, seed: int = 0) -> dict[str, Any]:

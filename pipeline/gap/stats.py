@@ -462,6 +462,12 @@ def bootstrap_difference(
     difference is scaled by its own Welch standard error; resamples whose error is 0 (a group
     drawn as one repeated value) carry no scale and are left out. A group of one run, or no
     usable resample, falls back to the percentile interval.
+
+    Written here because :func:`scipy.stats.bootstrap` has no studentized method (percentile,
+    basic and BCa only), and its BCa is no better than the percentile here: on 400 pairs of
+    gamma(2, 50) samples of 10 and 100 runs (the same process, so the true difference is 0;
+    2000 resamples each), BCa covered 0 at 90.3 %, the percentile at 90.8 % and this
+    bootstrap-t at 94.3 % (issue 22, 2026-12-22).
     """
     real = np.asarray(real, dtype=np.float64)
     sim = np.asarray(sim, dtype=np.float64)

@@ -103,6 +103,30 @@ def test_one_training_step_lowers_the_loss_on_a_fixed_batch(torch: Any) -> None:
     assert after == pytest.approx(huber, rel=1e-5)
 
 
+@pytest.mark.parametrize("optimizer", ["sgd", "adam"])
+def test_a_training_step_is_the_optimisers_update_by_hand(torch: Any, optimizer: str) -> None:
+    # SGD: w - lr g. Adam's first step (Kingma & Ba 2015, bias-corrected moments m = g,
+    # v = g^2): w - lr g / (|g| + eps), with eps 1e-8 (torch's default)
+    lr = 0.1 if optimizer == "sgd" else 1e-3
+    expert = DQNExpert(4, 2, DQNParams(optimizer=optimizer, learning_rate=lr), seed=3)  # type: ignore[arg-type]
+    batch = (
+        torch.tensor([0, 1, 2, 3]),
+        torch.tensor([0, 1, 0, 1]),
+        torch.tensor([0.0, 1.0, 0.0, 0.0]),
+        torch.tensor([1, 2, 3, 0]),
+        torch.tensor([1.0, 0.0, 1.0, 1.0]),
+    )
+    before = [w.detach().clone().double() for w in expert.online.parameters]
+    expert.optimizer.zero_grad()
+    expert.td_loss(batch).backward()
+    grads = [w.grad.detach().clone().double() for w in expert.online.parameters]
+    expert.optimizer.step()
+    for w, w0, g in zip(expert.online.parameters, before, grads, strict=True):
+        step = g if optimizer == "sgd" else g / (g.abs() + 1e-8)
+        assert np.allclose(w.detach().double().numpy(), (w0 - lr * step).numpy(), atol=1e-6)
+    assert any(float(g.abs().max()) > 0 for g in grads)
+
+
 def test_replay_buffer_overwrites_the_oldest(torch: Any) -> None:
     expert = DQNExpert(4, 2, DQNParams(replay_capacity=3, learning_starts=3, batch_size=2))
     for k in range(4):

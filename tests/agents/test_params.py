@@ -8,6 +8,7 @@ from __future__ import annotations
 import math
 import re
 import sys
+from collections.abc import Callable
 from dataclasses import replace
 
 import numpy as np
@@ -15,6 +16,7 @@ import pytest
 
 from metanav.agents.arbiters import Reliability
 from metanav.agents.base import Transition
+from metanav.agents.errors import AgentOptionError
 from metanav.agents.params import (
     EXP_LIMIT,
     PRESETS,
@@ -26,7 +28,10 @@ from metanav.agents.params import (
     RunRules,
     VOIParams,
     field_choices,
+    preset,
 )
+from metanav.agents.registry import check_agents
+from metanav.core.errors import MetanavError, OptionError
 
 
 @pytest.mark.parametrize(
@@ -129,3 +134,27 @@ def test_the_exp_bound_is_where_the_reference_would_overflow() -> None:
     assert criterion.p_mb == 0.0
     limit = math.sqrt(sys.float_info.max)
     assert np.isfinite(np.full(1, VOIParams(prior_sd=limit).prior_sd ** 2)).all()
+
+
+@pytest.mark.parametrize(
+    ("refuse", "argument", "message"),
+    [
+        (lambda: MFParams(alpha=1.5), "alpha", "alpha=1.5 must be a learning rate in (0, 1]"),
+        (lambda: preset("nope"), "preset", "preset='nope' must be one of paper, public-code"),
+        (lambda: check_agents("MB,MB"), "agents", "agents='MB,MB' lists an agent twice"),
+        (lambda: check_agents("MB,XYZ"), "agents", "agents='MB,XYZ': "),
+    ],
+)
+def test_the_agents_refuse_with_the_projects_option_error(
+    refuse: Callable[[], object], argument: str, message: str
+) -> None:
+    # one line for the command line (a MetanavError), a ValueError for Python users, the argument
+    # named as Python names it
+    with pytest.raises(AgentOptionError) as caught:
+        refuse()
+    assert isinstance(caught.value, OptionError)
+    assert isinstance(caught.value, MetanavError)
+    assert isinstance(caught.value, ValueError)
+    assert caught.value.argument == argument
+    assert str(caught.value).startswith(message)
+    assert "\n" not in str(caught.value)

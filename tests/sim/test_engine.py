@@ -21,6 +21,7 @@ from metanav.core.provenance import Provenance
 from metanav.core.table import TransitionTable
 from metanav.sim import kernel
 from metanav.sim.engine import ENGINE_ENV, compiled_run, parameters
+from metanav.sim.errors import SimError
 from metanav.sim.loop import COLUMNS, NOT_MEASURED, run_agent
 from metanav.sim.native import log_loop, ufunc_log
 from metanav.sim.task import Change, Task, load_task, read_any_table
@@ -251,6 +252,18 @@ def test_numpy_log_loop_is_numpys_log() -> None:
     x = np.random.default_rng(0).random(20_000) ** 5
     for n in (1, 3, 16, 20_000):
         assert np.array_equal(logs(log_loop(), x[:n].copy()), np.log(x[:n]))
+
+
+def test_a_numpy_without_the_log_loop_is_named_in_one_line(monkeypatch: pytest.MonkeyPatch) -> None:
+    from metanav.sim import native
+
+    class NoLoop:  # np.log as a numpy without NEP 43's private calls would have it
+        pass
+
+    monkeypatch.setattr(native, "_KEEP", [])
+    monkeypatch.setattr(native.np, "log", NoLoop())
+    with pytest.raises(SimError, match=r"numpy .* does not give its log loop to compiled code"):
+        native.log_loop()
 
 
 @pytest.mark.parametrize("n", [1, 2, 7, 8, 9, 15, 16, 17, 100, 128, 129, 300])

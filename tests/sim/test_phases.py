@@ -57,22 +57,6 @@ def test_the_defaults_and_the_rule_in_words() -> None:
     assert "stays > 0.5 for 100 steps" in text and "stays < 0.5 as long" in text
 
 
-def test_moving_average_is_scipys_uniform_filter_bit_for_bit() -> None:
-    from scipy.ndimage import uniform_filter1d
-
-    rng = np.random.default_rng(7)
-    for trial in range(2000):
-        n, size = int(rng.integers(1, 300)), int(rng.integers(1, 90))
-        # shares are ratios of small counts (exact ties) or arbitrary doubles
-        values = rng.integers(0, 7, n) / rng.integers(1, 9) if trial % 2 else rng.random(n)
-        expected = uniform_filter1d(values, size=size, mode="nearest")
-        assert np.array_equal(moving_average(values, size), expected), (n, size)
-    # along the last axis of (runs, steps), as the figures smooth
-    rows = rng.random((5, 40))
-    expected = uniform_filter1d(rows, size=7, axis=-1, mode="nearest")
-    assert np.array_equal(moving_average(rows, 7), expected)
-
-
 def test_moving_average_by_hand() -> None:
     # size 3 over [0, 0, 3, 3] with the edges repeated: (0+0+0)/3, (0+0+3)/3, (0+3+3)/3, (3+3+3)/3
     assert moving_average(np.array([0.0, 0.0, 3.0, 3.0]), 3).tolist() == [0.0, 1.0, 2.0, 3.0]

@@ -22,6 +22,7 @@ from metanav.core.outfolder import folder_lock
 from metanav.core.provenance import Provenance
 from metanav.core.table import TransitionTable
 from metanav.sim.errors import SimOptionError, TaskError
+from metanav.sim.intervals import ratio_interval
 from metanav.sim.sweep import (
     Axis,
     apply_point,
@@ -29,7 +30,6 @@ from metanav.sim.sweep import (
     pareto_front,
     parse_axis,
     pick,
-    ratio_interval,
     sweep,
 )
 
@@ -82,10 +82,15 @@ def test_pareto_front_and_ratio_intervals_by_hand() -> None:
     # (reward, cost): b beats a (more reward, less cost); c and b trade off; d ties b exactly
     front = pareto_front([0.8, 0.9, 0.95, 0.9], [0.7, 0.6, 0.8, 0.6])
     assert front == [False, True, True, True]
-    ratio, low, high = ratio_interval([2.0, 4.0], [4.0, 4.0], np.random.default_rng(0))
+    ratio, low, high = ratio_interval([2.0, 4.0], [4.0, 4.0])
     assert ratio == 0.75
-    # the resampled means of [2, 4] are 2, 3 or 4; of [4, 4] always 4
-    assert 0.5 <= low <= ratio <= high <= 1.0
+    # the resampled means of [2, 4] are 2, 3 or 4 (a quarter, a half, a quarter), of [4, 4]
+    # always 4: BCa's jackknife has no spread in the reference, so the percentile interval of
+    # {0.5, 0.75, 1.0} at 95 % is [0.5, 1.0]
+    assert (low, high) == (0.5, 1.0)
+    # one run, or a reference mean of 0: no interval
+    assert np.isnan(ratio_interval([2.0], [4.0, 4.0]).low)
+    assert np.isnan(ratio_interval([2.0, 3.0], [0.0, 0.0]).estimate)
 
 
 def _options(arena: tuple[Path, Path]) -> dict[str, object]:
