@@ -112,6 +112,6 @@ __all__ = [
 def __getattr__(name: str) -> Any:
     module = _LAZY.get(name)
     if module is None:
-        msg = f"module 'agents' has no attribute {name!r}"
+        msg = f"module {__name__!r} has no attribute {name!r}"
         raise AttributeError(msg)
-    return getattr(importlib.import_module(f"agents.{module}"), name)
+    return getattr(importlib.import_module(f"{__name__}.{module}"), name)

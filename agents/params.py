@@ -56,8 +56,29 @@ def field_choices(record: type) -> dict[str, tuple[object, ...]]:
     return _CHOICES[record]
 
 
+_NUMBERS: dict[type, dict[str, type]] = {}
+
+
+def _number_fields(record: type) -> dict[str, type]:
+    """The fields of ``record`` typed ``float`` or ``int``, and their type."""
+    if record not in _NUMBERS:
+        hints = typing.get_type_hints(record)
+        _NUMBERS[record] = {
+            f.name: hints[f.name] for f in fields(record) if hints[f.name] in (float, int)
+        }
+    return _NUMBERS[record]
+
+
 def _check_choices(record: object) -> None:
-    """Refuse a Literal field's value that is not one of its choices."""
+    """Refuse a number field's value that is not a number (``alpha='0.5'``: the domain checks
+    would fail on the comparison instead), and a Literal field's that is not one of its
+    choices."""
+    for name, kind in _number_fields(type(record)).items():
+        value = getattr(record, name)
+        allowed = (int,) if kind is int else (int, float)
+        if isinstance(value, bool) or not isinstance(value, allowed):
+            msg = f"{name}={value!r} must be {'an integer' if kind is int else 'a number'}"
+            raise AgentOptionError(name, msg)
     for name, choices in field_choices(type(record)).items():
         value = getattr(record, name)
         if value not in choices:
@@ -257,6 +278,7 @@ class ReliabilityParams:
     """P(MB) at the start of a run."""
 
     def __post_init__(self) -> None:
+        _check_choices(self)
         _rate("rpe_rate", self.rpe_rate)
         _rate("spe_rate", self.spe_rate)
         _positive("rpe_max", self.rpe_max, "chi_MF divides the filtered |RPE| by it")
@@ -287,6 +309,7 @@ class VOIParams:
     """Steps of reward lost per unit of scaled deliberation time: cost = price R-bar T_MB."""
 
     def __post_init__(self) -> None:
+        _check_choices(self)
         # its square is the prior variance, which must be a finite float
         limit = math.sqrt(sys.float_info.max)
         _require(
@@ -311,6 +334,7 @@ class GateParams:
     """MF takes it back when that entropy falls under this (bits; at most ``on_bits``)."""
 
     def __post_init__(self) -> None:
+        _check_choices(self)
         _require(0.0 <= self.on_bits < math.inf, "on_bits", self.on_bits, "a finite entropy >= 0")
         if not 0.0 <= self.off_bits <= self.on_bits:
             msg = (
@@ -376,4 +400,14 @@ def preset(name: str, **overrides: object) -> Preset:
     except KeyError:
         msg = f"preset={name!r} must be one of {', '.join(PRESETS)}"
         raise AgentOptionError("preset", msg) from None
+    parts = {f.name: f.type for f in fields(Preset)}
+    for part, value in overrides.items():
+        if part not in parts or part == "name":
+            known = ", ".join(p for p in parts if p != "name")
+            msg = f"{part}= is not a part of a preset; its parts are {known}"
+            raise AgentOptionError(part, msg)
+        wanted = type(getattr(chosen, part))
+        if not isinstance(value, wanted):
+            msg = f"{part}={value!r} must be a {wanted.__name__}"
+            raise AgentOptionError(part, msg)
     return replace(chosen, **overrides) if overrides else chosen  # type: ignore[arg-type]

@@ -573,7 +573,8 @@ def replicate(
         if not engine_cached():
             message = (
                 "the compiled engine of these sources is not in numba's cache yet: it is compiled "
-                "first (about 20 s, once; `make install` does it ahead)"
+                "first (about 20 s, once; `python -m metanav.sim.warm` does it ahead, as "
+                "`make install` does)"
             )
             if on_warning is None:
                 warnings.warn(message, stacklevel=2)

@@ -62,7 +62,7 @@ import pyarrow.compute as pc
 
 from metanav.agents.params import Preset, field_choices
 from metanav.core.atomic import write_json_atomic, write_parquet_atomic
-from metanav.core.outfolder import folder_lock
+from metanav.core.outfolder import check_replaceable, folder_lock, output_folder
 from metanav.core.progress import progress_bar
 from metanav.core.provenance import Provenance, describe_inputs
 from metanav.core.table import TABLE_FILE
@@ -95,6 +95,9 @@ PAPER_CLAIM = (1.0 / 3.0, 0.95)
 REFERENCE = "MB"
 SWEEP_SCHEMA, SWEEP_VERSION = "sweep", 1
 POINT_FILE = "point.json"
+#: What a sweep's folder holds: the results, the finished points, the search's storage (and its
+#: SQLite journal while it runs).
+SWEEP_CONTENTS = ("sweep.parquet", "front.parquet", "pareto.png", "points", "study.db*")
 #: The multi-objective search's Optuna storage (SQLite), beside the points.
 STUDY_FILE = "study.db"
 #: "grid": every combination of the axes' values; "nsga2": Optuna's NSGA-II over them.
@@ -481,7 +484,12 @@ def sweep(
     # Made by this sweep: removed again if it fails before leaving anything in them.
     made = [p for p in (Path(out_dir), folder) if not p.exists()]
     # One sweep at a time in a folder: a second would delete the first's points in progress.
-    with folder_lock(Path(out_dir)), _cleaned_up(made, folder), progress_bar(progress) as bar:
+    with (
+        folder_lock(Path(out_dir).absolute()),
+        _cleaned_up(made, folder),
+        progress_bar(progress) as bar,
+    ):
+        check_replaceable(Path(out_dir).absolute(), SWEEP_CONTENTS)  # before any point runs
         # the trials this session runs (a resumed search runs only the rest); the reference,
         # evaluated again for the search, is counted once
         searched = sum(
@@ -530,19 +538,25 @@ def sweep(
                 for point in found:  # earlier sessions' trials too: their points are on disk
                     key = _key(agent, point, context)
                     keyed.setdefault(key, (agent, point, point == default))
-    results = {k: json.loads((folder / k / POINT_FILE).read_text()) for k in keyed}
-    parameters = {**context, "agents": list(names), "params": list(params), "reference": REFERENCE,
-                  "search": search, "trials": trials if search == "nsga2" else None,
-                  "workers": workers, "scheduler": scheduler, "bootstrap": RESAMPLES,
-                  "defaults": defaults, "run_steps": run_steps}  # fmt: skip
-    table = _table(keyed, results, paths, cost)
-    provenance = Provenance(SWEEP_SCHEMA, SWEEP_VERSION, inputs=inputs, parameters=parameters,
-                            summary={"points": len(keyed), "ran": len(ran)})  # fmt: skip
-    out = Path(out_dir)
-    write_parquet_atomic(table, out / "sweep.parquet", provenance)
-    front = table.filter(pc.equal(table["on_front"], True))
-    write_parquet_atomic(front, out / "front.parquet", provenance)
-    figure = pareto_figure(table, out / "pareto.png", cost=cost)
+        results = {k: json.loads((folder / k / POINT_FILE).read_text()) for k in keyed}
+        parameters = {**context, "agents": list(names), "params": list(params),
+                      "reference": REFERENCE, "search": search,
+                      "trials": trials if search == "nsga2" else None, "workers": workers,
+                      "scheduler": scheduler, "bootstrap": RESAMPLES, "defaults": defaults,
+                      "run_steps": run_steps}  # fmt: skip
+        table = _table(keyed, results, paths, cost)
+        provenance = Provenance(SWEEP_SCHEMA, SWEEP_VERSION, inputs=inputs, parameters=parameters,
+                                summary={"points": len(keyed), "ran": len(ran)})  # fmt: skip
+        # The result files are swapped in together with the points (hard links, under the lock
+        # held since the start): the folder is wholly the old sweep's or wholly this one's.
+        out = Path(out_dir)
+        with output_folder(out, contents=SWEEP_CONTENTS, keep=("points", STUDY_FILE),
+                           locked=True) as staged:  # fmt: skip
+            write_parquet_atomic(table, staged.staging / "sweep.parquet", provenance)
+            front = table.filter(pc.equal(table["on_front"], True))
+            write_parquet_atomic(front, staged.staging / "front.parquet", provenance)
+            pareto_figure(table, staged.staging / "pareto.png", cost=cost)
+    figure = out / "pareto.png"
     return SweepResult(out / "sweep.parquet", out / "front.parquet", figure, len(keyed), len(ran))
 
 

@@ -80,3 +80,35 @@ def test_a_users_files_named_like_the_folders_do_not_shadow_metanav(tmp_path: Pa
     cli = subprocess.run([metanav, "--version"], cwd=tmp_path,
                          capture_output=True, text=True, check=False, timeout=60)  # fmt: skip
     assert cli.returncode == 0, cli.stderr
+
+
+def test_every_exported_name_loads_under_metanav_beside_a_users_files(tmp_path: Path) -> None:
+    # the packages' lazy exports import their modules by the package's own name, never by the
+    # bare folder's (which a user's agents.py, or openai-agents', would answer)
+    for name in FOLDERS:
+        (tmp_path / f"{name}.py").write_text(f"raise SystemExit('the user\\'s {name}.py ran')\n")
+    script = (
+        "import importlib, inspect\n"
+        "packages = ['metanav.agents', 'metanav.sim', 'metanav.pipeline.ingest',\n"
+        "            'metanav.pipeline.transitions', 'metanav.pipeline.gap', 'metanav.standin',\n"
+        "            'metanav.core']\n"
+        "count = 0\n"
+        "for package in packages:\n"
+        "    module = importlib.import_module(package)\n"
+        "    for name in module.__all__:\n"
+        "        value = getattr(module, name)\n"
+        "        plain = inspect.isclass(value) or inspect.isfunction(value)\n"
+        "        home = value.__module__ if plain else package\n"
+        "        assert home.startswith('metanav.'), (package, name, home)\n"
+        "        count += 1\n"
+        "import sys\n"
+        "top = ('sim', 'agents', 'pipeline', 'standin')\n"
+        "bare = sorted(m for m in sys.modules if m.split('.')[0] in top)\n"
+        "print(count, bare)\n"
+    )
+    done = subprocess.run([sys.executable, "-c", script], cwd=tmp_path, capture_output=True,
+                          text=True, check=False, timeout=120)  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    count, bare = done.stdout.split(" ", 1)
+    assert int(count) >= 70
+    assert bare.strip() == "[]"

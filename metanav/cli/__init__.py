@@ -21,6 +21,7 @@ evaluating them from strings compiled some 370 expressions at every start, a thi
 
 from __future__ import annotations
 
+import errno
 import importlib
 import os
 import sys
@@ -82,6 +83,14 @@ def main(argv: list[str] | None = None) -> int:
         return 1
     except (Interrupted, KeyboardInterrupt) as stop:
         return _interrupted(stop, debug)
+    except (OSError, MemoryError) as err:
+        if debug or DEBUG["enabled"]:
+            raise
+        said = _resource_error(err)
+        if said is None:
+            return _internal_error(err)
+        sys.stderr.write(f"error: {said}\n")
+        return 1
     except Exception as err:
         # Ctrl-C or SIGTERM while compiled code ran: Python raises it as the call returns, and
         # the call reports "returned a result with an exception set" (SystemError) around it
@@ -90,12 +99,41 @@ def main(argv: list[str] | None = None) -> int:
             return _interrupted(behind, debug)
         if debug or DEBUG["enabled"]:
             raise
-        sys.stderr.write(
-            f"error: internal error {type(err).__name__}: {_one_line(err)} "
-            "(a bug in metanav; run with --debug for the traceback)\n"
-        )
-        return 2
+        return _internal_error(err)
     return code if isinstance(code, int) else 0  # a --help or typer.Exit's code; else None
+
+
+def _internal_error(err: BaseException) -> int:
+    sys.stderr.write(
+        f"error: internal error {type(err).__name__}: {_one_line(err)} "
+        "(a bug in metanav; run with --debug for the traceback)\n"
+    )
+    return 2
+
+
+#: What the machine refused (space, a limit, permissions, memory), not a bug: said in one line.
+_RESOURCE_HINTS = {
+    errno.ENOSPC: "the disk is full: free some space or write elsewhere",
+    errno.EDQUOT: "the disk quota is used up: free some space or write elsewhere",
+    errno.EFBIG: "a file grew past the file-size limit (ulimit -f): raise it or write less",
+    errno.EROFS: "the file system is read-only: write elsewhere",
+    errno.EACCES: "permission denied: write elsewhere, or change the folder's permissions",
+    errno.EPERM: "the operation is not permitted here: write elsewhere",
+    errno.EMFILE: "too many open files (ulimit -n): raise the limit",
+    errno.ENOMEM: "out of memory: use fewer workers or a smaller request",
+}
+
+
+def _resource_error(err: OSError | MemoryError) -> str | None:
+    """One line for an error of the machine's resources (with the file it concerns), or None
+    for any other OSError, which is a bug."""
+    if isinstance(err, MemoryError):
+        return "out of memory: use fewer workers or a smaller request"
+    hint = _RESOURCE_HINTS.get(err.errno or 0)
+    if hint is None:
+        return None
+    where = f" ({err.filename!r})" if err.filename else ""
+    return f"{hint}{where}"
 
 
 def _interrupted(stop: BaseException, debug: bool) -> int:

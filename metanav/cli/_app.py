@@ -1,11 +1,14 @@
 """The typer application every command module registers on."""
 
 # No `from __future__ import annotations` here: see metanav.cli.
+import contextlib
+from collections.abc import Collection, Iterator
+from pathlib import Path
 from typing import Annotated
 
 import typer
 
-from metanav.cli._conduct import MetanavGroup
+from metanav.cli._conduct import MetanavGroup, on_interrupt
 
 app = typer.Typer(
     cls=MetanavGroup,
@@ -51,3 +54,18 @@ def _root(
 def say(message: str) -> None:
     """A line of the run's summary, on stderr so stdout stays for data."""
     typer.echo(message, err=True)
+
+
+@contextlib.contextmanager
+def swapped_folder(out: Path, contents: Collection[str]) -> Iterator[Path]:
+    """A command's output folder as one unit (:func:`metanav.core.outfolder.output_folder`):
+    yields the staging folder to write into; the folder is swapped in whole at the block's end,
+    under its lock. Staging folders of killed runs are removed and named; a Ctrl-C inside says
+    that the folder is as it was."""
+    from metanav.core.outfolder import output_folder  # pyarrow-free, but not for --help
+
+    untouched = f"{str(out)!r} is as it was before the run"
+    with output_folder(out, contents=contents) as folder, on_interrupt(untouched):
+        for path in folder.stale:
+            say(f"warning: removed {str(path)!r}, left by a run that was killed")
+        yield folder.staging

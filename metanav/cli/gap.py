@@ -7,8 +7,7 @@ from typing import Annotated
 
 import typer
 
-from metanav.cli._app import app, say
-from metanav.cli._conduct import on_interrupt
+from metanav.cli._app import app, say, swapped_folder
 from metanav.cli._options import SALVAGE, TYPESTORE
 from metanav.pipeline.errors import TrialsError
 
@@ -74,7 +73,6 @@ def gap_command(
     """Set real trials against the replications and the exploration table: report.md, PNGs and
     metrics.json."""
     # Imported here: matplotlib and scipy.stats are not needed by the other commands.
-    from metanav.core.outfolder import output_folder
     from metanav.pipeline.gap.compare import GapOptions, compute_gap, load_inputs
     from metanav.pipeline.gap.report import FIGURES, write_report
     from metanav.pipeline.gap.stats import DynamicsOptions
@@ -97,12 +95,8 @@ def gap_command(
     inputs = load_inputs(trials, sim, table, options)
     result = compute_gap(inputs, options, progress=None)
     # the report folder is one unit, as replicate's: built beside it, swapped in whole, locked
-    contents = ("report.md", "metrics.json", *FIGURES)
-    untouched = f"{str(out)!r} is as it was before the run"
-    with output_folder(out, contents=contents) as folder, on_interrupt(untouched):
-        for path in folder.stale:
-            say(f"warning: removed {str(path)!r}, left by a run that was killed")
-        made = write_report(result, folder.staging)
+    with swapped_folder(out, ("report.md", "metrics.json", *FIGURES)) as staging:
+        made = write_report(result, staging)
     written = {name: out / path.name for name, path in made.items()}
     m = result.metrics
     end = m["performance"]["reward"]["points"]["end"]
@@ -178,6 +172,7 @@ def trial_traces_command(
 ) -> None:
     """Map real trials onto the exploration's states: OUT/trials.parquet, in the traces schema."""
     from metanav.pipeline.gap.trials import (
+        TRIALS_FILE,
         TrialsOptions,
         is_public_log,
         trials_from_bags,
@@ -198,13 +193,16 @@ def trial_traces_command(
     options = TrialsOptions(
         agent=agent, seed=seed, reward_state=reward_state, ingest=ingest_options
     )
-    if input_format == "logs" or (input_format == "auto" and all(logs)):
-        result = trials_from_logs(inputs, out, options, map_path)
-    else:
-        if map_path is None:
-            msg = "trial bags need the exploration's map: give --map STATES.parquet"
-            raise TrialsError(msg)
-        result = trials_from_bags(inputs, map_path, out, options)
-    say(f"trials: {result.path} ({result.runs} runs, {result.steps} steps)")
+    from_logs = input_format == "logs" or (input_format == "auto" and all(logs))
+    if not from_logs and map_path is None:
+        msg = "trial bags need the exploration's map: give --map STATES.parquet"
+        raise TrialsError(msg)
+    with swapped_folder(out, (TRIALS_FILE,)) as staging:
+        if from_logs:
+            result = trials_from_logs(inputs, staging, options, map_path)
+        else:
+            assert map_path is not None
+            result = trials_from_bags(inputs, map_path, staging, options)
+    say(f"trials: {out / TRIALS_FILE} ({result.runs} runs, {result.steps} steps)")
     if result.not_recorded:
         say(f"not recorded (null): {', '.join(result.not_recorded)}")

@@ -10,8 +10,7 @@ import typer
 # The registry's names alone: building the CLI imports neither numba nor torch
 # (metanav.agents.registry).
 from metanav.agents.registry import AGENTS, PAPER_AGENTS
-from metanav.cli._app import app, say
-from metanav.cli._conduct import on_interrupt
+from metanav.cli._app import app, say, swapped_folder
 from metanav.cli._options import PRESET, ROOT_SEED, RUN_STEPS, SCHEDULER, WORKERS
 from metanav.sim.phase_options import HOLD, WINDOW, check_phase_options
 
@@ -89,16 +88,11 @@ def replicate_command(  # noqa: PLR0917 - typer reads the parameters
     in at the end, so that a killed run leaves the old result whole; a folder another run is
     writing is refused.
     """
-    from metanav.core.outfolder import output_folder
     from metanav.sim.replicate import replicate
     from metanav.sim.summary import summary_from_traces  # scipy.stats: only when summarising
 
     # Interrupted before the swap (the block's end), the folder keeps what it held.
-    untouched = f"{str(out)!r} is as it was before the run"
-    with output_folder(out, contents=RESULT_CONTENTS) as folder, on_interrupt(untouched):
-        for path in folder.stale:
-            say(f"warning: removed {str(path)!r}, left by a run that was killed")
-        staging = folder.staging
+    with swapped_folder(out, RESULT_CONTENTS) as staging:
         result = replicate(
             table,
             task,

@@ -10,8 +10,12 @@ from typing import Annotated
 import typer
 
 from metanav.agents.registry import AGENTS
-from metanav.cli._app import say
+from metanav.cli._app import say, swapped_folder
 from metanav.cli.synth import synth
+
+#: What `metanav synth trials` makes in its folder: the trials' bags (files or ROS 2 folders),
+#: the task and the record.
+TRIALS_CONTENTS = ("trial_*", "task.toml", "trials.json")
 
 
 @synth.command("trials")
@@ -96,10 +100,10 @@ def record_trials_command(
     centres = read_centres(map_path)
     base = load_task(task, steps=steps) if task is not None else None
     factory, described = trial_robot(dynamics, table)
-    with progress_bar() as bar:
+    with swapped_folder(out, TRIALS_CONTENTS) as staging, progress_bar() as bar:
         done = bar.add_task("trials", total=trials)
         record = synth_trials(
-            out,
+            staging,
             centres,
             config,
             base,

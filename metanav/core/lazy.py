@@ -1,7 +1,7 @@
 """Lazy package front doors: a package lists its exports; each is imported on first use.
 
-``import sim`` must stay cheap: the command line imports every command module to build its help,
-and a package that imported all of its submodules up front (the robot stand-in pulls in
+``import metanav.sim`` must stay cheap: the command line imports every command module to build its
+help, and a package that imported all of its submodules up front (the robot stand-in pulls in
 scipy.signal, the figures matplotlib, the agents numba) made every command pay seconds and a few
 hundred MB before doing anything. Type checkers see the real imports under ``TYPE_CHECKING``.
 """

@@ -32,11 +32,12 @@ import stat
 import tempfile
 from collections.abc import Collection, Iterator
 from dataclasses import dataclass, field
+from fnmatch import fnmatchcase
 from pathlib import Path
 
 from metanav.core.errors import OutputError
 
-__all__ = ["OutputFolder", "folder_lock", "output_folder"]
+__all__ = ["OutputFolder", "check_replaceable", "folder_lock", "output_folder"]
 
 _AT_FDCWD = -100
 _RENAME_EXCHANGE = 2
@@ -139,7 +140,7 @@ def _swap_in(staging: Path, target: Path) -> None:
     aside.rename(staging)
 
 
-def _check_replaceable(target: Path, contents: Collection[str] | None) -> None:
+def check_replaceable(target: Path, contents: Collection[str] | None) -> None:
     """Refuse to replace a folder that holds anything but ``contents`` (an earlier result):
     swapping out ``-o .`` or a folder of the user's files would delete them."""
     if contents is None or not target.exists():
@@ -147,7 +148,9 @@ def _check_replaceable(target: Path, contents: Collection[str] | None) -> None:
     if not target.is_dir():
         msg = f"the output {str(target)!r} is a file, not a folder; give a folder to write into"
         raise OutputError(msg)
-    foreign = sorted(p.name for p in target.iterdir() if p.name not in contents)
+    foreign = sorted(
+        p.name for p in target.iterdir() if not any(fnmatchcase(p.name, c) for c in contents)
+    )
     if foreign:
         msg = (
             f"the output folder {str(target)!r} holds {foreign[0]!r}, which this run does not "
@@ -157,20 +160,45 @@ def _check_replaceable(target: Path, contents: Collection[str] | None) -> None:
         raise OutputError(msg)
 
 
+def _link_tree(source: Path, into: Path) -> None:
+    """``source`` (a file or a folder) recreated at ``into`` with hard links to its files (a copy
+    where the file system has none): the same bytes, nothing rewritten."""
+    if source.is_dir() and not source.is_symlink():
+        into.mkdir()
+        for entry in sorted(source.iterdir()):
+            _link_tree(entry, into / entry.name)
+        return
+    try:
+        os.link(source, into, follow_symlinks=False)
+    except OSError as err:
+        if err.errno not in (errno.EXDEV, errno.EPERM, errno.EMLINK, errno.ENOTSUP):
+            raise
+        shutil.copy2(source, into, follow_symlinks=False)
+
+
 @contextlib.contextmanager
 def output_folder(
-    target: Path, *, contents: Collection[str] | None = None
+    target: Path,
+    *,
+    contents: Collection[str] | None = None,
+    keep: Collection[str] = (),
+    locked: bool = False,
 ) -> Iterator[OutputFolder]:
     """Yield an empty staging folder beside ``target``; on success it becomes ``target`` whole.
 
     Refuses at once (:class:`OutputError`) while another run holds ``target``, and, given the
-    names of what a result holds (``contents``), a ``target`` that holds anything else. On
-    failure the staging folder goes and ``target`` is as it was. See the module docstring.
+    names of what a result holds (``contents``, shell patterns allowed: ``trial_*``), a
+    ``target`` that holds anything else. On failure the staging folder goes and ``target`` is
+    as it was. See the module docstring.
+
+    ``keep``: entries of ``target`` that the new result carries over as they are (a sweep's
+    finished points), hard-linked into the staging folder before the block runs. ``locked``:
+    the caller holds ``target``'s lock (:func:`folder_lock`) already.
     """
     target = Path(target).absolute()
-    _check_replaceable(target, contents)
-    with folder_lock(target):
-        _check_replaceable(target, contents)  # again, now that no other run can change it
+    check_replaceable(target, contents)
+    with contextlib.nullcontext() if locked else folder_lock(target):
+        check_replaceable(target, contents)  # again, now that no other run can change it
         stale = sorted(target.parent.glob(f".{target.name}.*.staging"))
         for path in stale:
             _remove(path)
@@ -183,6 +211,9 @@ def output_folder(
             msg = f"cannot write in the output folder {str(target.parent)!r}: {err.strerror}"
             raise OutputError(msg) from err
         try:
+            for name in keep:
+                if (target / name).exists():
+                    _link_tree(target / name, staging / name)
             yield OutputFolder(target, staging, stale)
             _swap_in(staging, target)
         finally:

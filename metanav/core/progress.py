@@ -38,7 +38,7 @@ def progress_bar(enabled: bool | None = None) -> Iterator[Progress]:
     if enabled is None and not sys.stderr.isatty():
         yield LineProgress()
         return
-    show = bool(enabled)
+    show = enabled is None or enabled  # None here: a terminal
     bar = Progress(
         TextColumn("{task.description}"),
         BarColumn(),

@@ -35,6 +35,8 @@ __all__ = [
     "describe_inputs",
     "json_safe",
     "read_provenance",
+    "sibling",
+    "unmatched_siblings",
 ]
 
 METADATA_KEY = b"metanav"
@@ -68,6 +70,34 @@ class InputFile:
 def describe_inputs(paths: Sequence[Path]) -> list[InputFile]:
     """The provenance entries of several inputs, in the order given."""
     return [InputFile.of(Path(p)) for p in paths]
+
+
+def sibling(path: Path) -> InputFile:
+    """The entry of an input that lies beside the output it made (the map and the steps of a
+    table): recorded by its bare name, so that :func:`unmatched_siblings` finds it beside the
+    output wherever the folder goes."""
+    made = InputFile.of(Path(path))
+    return InputFile(Path(path).name, made.size, made.sha256)
+
+
+def unmatched_siblings(path: Path, provenance: Provenance) -> list[tuple[str, str, str]]:
+    """The inputs recorded by :func:`sibling` whose namesake beside ``path`` is another file:
+    (name, recorded sha256, actual sha256). A sibling that is not there is not checked (a table
+    copied alone is still a table)."""
+    found = []
+    for entry in provenance.inputs:
+        if Path(entry.path).name != entry.path:  # a path elsewhere: an ordinary input
+            continue
+        beside = Path(path).parent / entry.path
+        if beside == Path(path) or not beside.exists():
+            continue
+        if beside.stat().st_size != entry.size:
+            found.append((entry.path, entry.sha256, "(another size)"))
+            continue
+        actual = InputFile.of(beside).sha256
+        if actual != entry.sha256:
+            found.append((entry.path, entry.sha256, actual))
+    return found
 
 
 @dataclass

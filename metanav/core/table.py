@@ -14,6 +14,7 @@ encode a reset rather than real dynamics (see SPEC, "The paper's arena files").
 
 from __future__ import annotations
 
+import os
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -26,14 +27,35 @@ from numpy.typing import NDArray
 
 from metanav.core.atomic import write_parquet_atomic
 from metanav.core.errors import TableError
-from metanav.core.provenance import Provenance, read_provenance
+from metanav.core.provenance import Provenance, read_provenance, unmatched_siblings
 from metanav.core.schemas import TRANSITIONS
 from metanav.core.table_check import TableRows, check_table_rows
 
 if TYPE_CHECKING:
     import pandas as pd
 
-__all__ = ["TABLE_FILE", "TransitionTable"]
+__all__ = ["TABLE_FILE", "TransitionTable", "check_dense_size"]
+
+
+def _memory_bytes() -> int:
+    """This machine's physical memory."""
+    return os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+
+
+def check_dense_size(n_states: int, n_actions: int, what: str) -> None:
+    """Refuse a table whose dense counts (n_states x n_actions x n_states int64, as the
+    simulator holds them) would take more than half of this machine's memory, with the figure.
+    """
+    need = n_states * n_actions * n_states * 8
+    have = _memory_bytes()
+    if need > have // 2:
+        msg = (
+            f"{what}: {n_states} states x {n_actions} actions make a dense table of "
+            f"{need / 2**30:.1f} GiB, more than half of this machine's {have / 2**30:.0f} GiB; "
+            "a table of that size is not something metanav can simulate here"
+        )
+        raise TableError(msg)
+
 
 TABLE_FILE = "transitions.parquet"
 
@@ -188,6 +210,15 @@ class TransitionTable:
             )
             raise TableError(msg)
         provenance = read_provenance(path, TRANSITIONS.name, TRANSITIONS.version)
+        mixed = unmatched_siblings(path, provenance)
+        if mixed:
+            name, recorded, actual = mixed[0]
+            msg = (
+                f"{str(path)!r} was made with another {name} than the one beside it (sha256 "
+                f"{recorded[:12]}, not {actual[:12]}): the folder mixes two runs; run "
+                "`metanav transitions` (or `metanav estimate`) into it again"
+            )
+            raise TableError(msg)
         with pq.ParquetFile(path) as file:  # not pq.read_table, which imports pyarrow.dataset
             rows = file.read()
         summary = provenance.summary
@@ -199,6 +230,7 @@ class TransitionTable:
                 raise TableError(msg)
             sizes[key] = value
         n_states, n_actions = sizes["n_states"], sizes["n_actions"]
+        check_dense_size(n_states, n_actions, str(path))
         return cls._from_rows(
             check_table_rows(rows, repr(str(path)), n_states, n_actions),
             n_states,

@@ -46,6 +46,7 @@ import pandas as pd
 import pyarrow as pa
 import pyarrow.compute as pc
 
+from metanav.agents.registry import agent_names
 from metanav.core.events import Events, read_events
 from metanav.core.poses import read_poses
 from metanav.core.progress import progress_bar
@@ -58,7 +59,7 @@ from metanav.core.provenance import (
 )
 from metanav.core.schemas import POSES, TRACES
 from metanav.core.traces import write_traces
-from metanav.pipeline.errors import TrialsError
+from metanav.pipeline.errors import GapOptionError, TrialsError
 from metanav.pipeline.ingest.read import IngestOptions, ingest
 from metanav.pipeline.transitions.segment import segment
 from metanav.pipeline.transitions.topology import StateMap
@@ -94,6 +95,14 @@ class TrialsOptions:
     reward_state: int | None = None
     reward_value: float = 1.0
     ingest: IngestOptions = field(default_factory=IngestOptions)
+
+    def __post_init__(self) -> None:
+        # the agent is matched against the replications': one the registry does not know
+        # would be compared with nothing
+        if self.agent not in agent_names():
+            known = ", ".join(agent_names())
+            msg = f"agent={self.agent!r} is not a known agent; choose from {known}"
+            raise GapOptionError("agent", msg)
 
 
 class TrialsResult(NamedTuple):

@@ -23,7 +23,7 @@ import pandas as pd
 from metanav.core.atomic import write_json_atomic
 from metanav.core.model import LatentModel
 from metanav.core.poses import POSES_FILE, read_poses
-from metanav.core.provenance import InputFile, Provenance, json_safe, read_provenance
+from metanav.core.provenance import InputFile, Provenance, json_safe, read_provenance, sibling
 from metanav.core.schemas import TRANSITIONS
 from metanav.core.states import STATES_FILE, read_states
 from metanav.core.table import TABLE_FILE, TransitionTable
@@ -262,8 +262,8 @@ def build_model(table_dir: Path, options: ModelOptions, folded: Sequence[Path] =
         "model",
         1,
         inputs=[
-            InputFile.of(table_dir / TABLE_FILE),
-            InputFile.of(table_dir / STEPS_FILE),
+            sibling(table_dir / TABLE_FILE),
+            sibling(table_dir / STEPS_FILE),
             *(InputFile.of(Path(p)) for p in folded),
         ],
         parameters=parameters,

@@ -20,8 +20,9 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 import pandas as pd
 
-from metanav.core.atomic import staged_outputs
 from metanav.core.events import EVENTS_FILE, Events, read_events
+from metanav.core.model import MODEL_FILE
+from metanav.core.outfolder import output_folder
 from metanav.core.poses import POSES_FILE, Poses, read_poses
 from metanav.core.provenance import (
     InputFile,
@@ -29,13 +30,21 @@ from metanav.core.provenance import (
     describe_inputs,
     json_safe,
     read_provenance,
+    sibling,
 )
 from metanav.core.schemas import POSES, STATES, STEPS, TRANSITIONS
-from metanav.core.table import TransitionTable
+from metanav.core.states import STATES_FILE
+from metanav.core.table import TABLE_FILE, TransitionTable
 from metanav.pipeline.errors import MapOptionError, StepsError
 from metanav.pipeline.ingest.read import IngestOptions, IngestSummary, ingest
+from metanav.pipeline.transitions.choose import SCORES_FILE
 from metanav.pipeline.transitions.segment import by_session, segment
-from metanav.pipeline.transitions.steps import SegmentOptions, SegmentSummary, write_steps
+from metanav.pipeline.transitions.steps import (
+    STEPS_FILE,
+    SegmentOptions,
+    SegmentSummary,
+    write_steps,
+)
 from metanav.pipeline.transitions.topology import DEFAULT_SPACING, StateMap, make_builder
 
 if TYPE_CHECKING:
@@ -283,12 +292,16 @@ def build_tables(
         return Provenance(schema_name, version, inputs=list(inputs), parameters=dict(params))
 
     states_path = state_map.write(out_dir, provenance(STATES.name, STATES.version))
+    # the steps and the table record the files beside them they were made with, so that a
+    # reader refuses a folder that mixes two runs (metanav.core.provenance.unmatched_siblings)
     steps_provenance = provenance(STEPS.name, STEPS.version)
+    steps_provenance.inputs.append(sibling(states_path))
     steps_provenance.summary.update(segments.as_dict())
     if labels is not None:
         steps_provenance.summary["robot_labels"] = labels.as_dict()
     steps_path = write_steps(steps, out_dir, steps_provenance)
     table_provenance = provenance(TRANSITIONS.name, TRANSITIONS.version)
+    table_provenance.inputs += [sibling(states_path), sibling(steps_path)]
     table_provenance.summary.update(
         {"steps": segments.steps, "recorded": segments.recorded, "inferred": segments.inferred}
     )
@@ -320,6 +333,14 @@ def _check_same_ingest(poses: Poses, events: Events, events_path: Path | None) -
         raise StepsError(msg)
 
 
+#: What ``metanav transitions`` makes in its folder (and the in-folder staging names of older
+#: versions, which a new run removes with the old result).
+TRANSITIONS_CONTENTS = (
+    POSES_FILE, EVENTS_FILE, STATES_FILE, STEPS_FILE, TABLE_FILE, MODEL_FILE, SCORES_FILE,
+    ".staging.*.tmp",
+)  # fmt: skip
+
+
 def transitions_from_bags(
     bags: Sequence[Path],
     out_dir: Path,
@@ -337,8 +358,11 @@ def transitions_from_bags(
     (:func:`metanav.pipeline.transitions.choose.build_model`: ``model.parquet`` and ``scores.json``,
     first order by default).
 
-    Everything is made in a hidden folder inside ``out_dir`` and moved into place only once all
-    of it succeeded, so a failure (or a kill) at any stage leaves ``out_dir`` as it was.
+    Everything is made in a hidden folder beside ``out_dir`` and swapped in whole once all of it
+    succeeded (:func:`metanav.core.outfolder.output_folder`, under the folder's lock), so a
+    failure or a kill at any moment leaves ``out_dir`` wholly as it was or wholly new, and a
+    second run into it at once is refused. ``out_dir`` may hold only what this makes
+    (:data:`TRANSITIONS_CONTENTS`): it is replaced whole.
     """
     from metanav.pipeline.transitions.choose import ModelOptions, build_model
     from metanav.pipeline.transitions.fold import fold_trials
@@ -347,7 +371,8 @@ def transitions_from_bags(
     options = options or MapOptions()  # checked on creation: before the ingest and the map read
     reused = StateMap.read(options.map_path) if options.map_path is not None else None
     out_dir = Path(out_dir)
-    with staged_outputs(out_dir) as staging:
+    with output_folder(out_dir, contents=TRANSITIONS_CONTENTS) as folder:
+        staging = folder.staging
         ingested = ingest(bags, staging, ingest_options, progress)
         poses_path, events_path = staging / POSES_FILE, staging / EVENTS_FILE
         # the bags, as ingest hashed them: no second pass over them

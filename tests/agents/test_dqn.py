@@ -213,7 +213,7 @@ def test_without_torch_a_one_line_error_says_how_to_install(
 def test_the_agents_package_imports_without_torch() -> None:
     code = (
         "import sys; sys.modules['torch'] = None\n"
-        "import agents, metanav.agents.dqn\n"
+        "import metanav.agents, metanav.agents.dqn\n"
         "print(metanav.agents.dqn.DQNParams().hidden)\n"
     )
     done = subprocess.run(

@@ -143,6 +143,9 @@ def test_the_exp_bound_is_where_the_reference_would_overflow() -> None:
         (lambda: preset("nope"), "preset", "preset='nope' must be one of paper, public-code"),
         (lambda: check_agents("MB,MB"), "agents", "agents='MB,MB' lists an agent twice"),
         (lambda: check_agents("MB,XYZ"), "agents", "agents='MB,XYZ': "),
+        (lambda: MFParams(alpha="0.5"), "alpha", "alpha='0.5' must be a number"),  # type: ignore[arg-type]
+        (lambda: preset("paper", nope=1), "nope", "nope= is not a part of a preset; its parts"),
+        (lambda: preset("paper", mf=1), "mf", "mf=1 must be a MFParams"),
     ],
 )
 def test_the_agents_refuse_with_the_projects_option_error(

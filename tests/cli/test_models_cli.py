@@ -131,7 +131,8 @@ def test_bad_model_input_is_one_line_and_nothing_is_overwritten(
     capsys.readouterr()
     assert main(argv) == 1
     err = capsys.readouterr().err
-    assert "was made with another table than" in err and err.count("\n") == 1
+    # the table no longer belongs with the map and steps beside it, nor with its model
+    assert "the folder mixes two runs" in err and err.count("\n") == 1
     assert not rep.exists()
 
 

@@ -333,7 +333,9 @@ def test_transitions_writes_five_plain_tables_and_the_model(
         pd.read_parquet(short.out / "poses.parquet")
     )
     meta = read_provenance(short.out / "transitions.parquet", TRANSITIONS.name, 1)
-    assert [Path(i.path).name for i in meta.inputs] == ["short.bag"]
+    # the bag, then the files beside it that it was made with, by their bare names
+    assert [i.path for i in meta.inputs][1:] == ["states.parquet", "steps.parquet"]
+    assert Path(meta.inputs[0].path).name == "short.bag"
     assert meta.parameters["ingest"]["action_topic"] == "/decision/action"
     assert meta.parameters["spacing"] == 0.7
 
@@ -347,7 +349,8 @@ def test_a_reused_map_is_an_input_and_the_unused_options_are_not_recorded(
     assert main(["transitions", str(short.bag), "-o", str(second), "--map", str(reused)]) == 0
     for name in ("states", "steps", "transitions"):
         meta = read_provenance(second / f"{name}.parquet", name, 1)
-        assert [Path(i.path).name for i in meta.inputs] == ["short.bag", "states.parquet"]
+        recorded = [Path(i.path).name for i in meta.inputs if Path(i.path).name != i.path]
+        assert recorded == ["short.bag", "states.parquet"]  # the bag and the reused map
         assert meta.parameters["map_path"] == str(reused)
     steps_meta = read_provenance(second / "steps.parquet", "steps", 1)
     assert "spacing" not in steps_meta.parameters and "method" not in steps_meta.parameters
@@ -440,3 +443,72 @@ def test_bad_input_is_one_line(
     assert err.startswith("error: ") and err.count("\n") == 1
     assert re.search(message, err), err
     assert not (tmp_path / "out").exists() or not any((tmp_path / "out").iterdir())
+
+
+def _contents(folder: Path) -> dict[str, bytes]:
+    return {p.name: p.read_bytes() for p in sorted(folder.iterdir())}
+
+
+def test_a_failed_run_leaves_the_folder_whole_and_a_second_run_is_refused(
+    short: Short,
+    tmp_path: Path,
+    monkeypatch: pytest.MonkeyPatch,
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    out = tmp_path / "t"
+    assert main(["transitions", str(short.bag), "-o", str(out), "--method", "grid"]) == 0
+    before = _contents(out)
+    capsys.readouterr()
+
+    # the last file fails after the others are made: nothing of the new run shows
+    from metanav.pipeline.transitions import choose
+
+    def broken(*args: object, **kwargs: object) -> None:
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(choose, "build_model", broken)
+    assert main(["transitions", str(short.bag), "-o", str(out)]) == 1
+    assert capsys.readouterr().err.endswith(
+        "error: the disk is full: free some space or write elsewhere\n"
+    )
+    assert _contents(out) == before
+    assert list(tmp_path.glob(".t.*.staging")) == []
+    monkeypatch.undo()
+
+    # a run holding the folder: a second one is refused in one line, the folder untouched
+    from metanav.core.outfolder import folder_lock
+
+    capsys.readouterr()
+    with folder_lock(out.absolute()):
+        assert main(["transitions", str(short.bag), "-o", str(out)]) == 1
+    err = capsys.readouterr().err
+    assert err.startswith("error: the output folder") and "is in use by another run" in err
+    assert _contents(out) == before
+
+    # a folder of the user's own files is not replaced
+    mine = tmp_path / "mine"
+    mine.mkdir()
+    (mine / "notes.txt").write_text("keep me")
+    assert main(["transitions", str(short.bag), "-o", str(mine)]) == 1
+    assert "holds 'notes.txt', which this run does not make" in capsys.readouterr().err
+    assert (mine / "notes.txt").read_text() == "keep me"
+
+
+def test_a_folder_mixing_two_runs_is_refused_by_its_reader(
+    short: Short, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from metanav.core.errors import TableError
+    from metanav.core.table import TransitionTable
+
+    one, two = tmp_path / "one", tmp_path / "two"
+    assert main(["transitions", str(short.bag), "-o", str(one), "--method", "grid"]) == 0
+    assert main(["transitions", str(short.bag), "-o", str(two), "--spacing", "0.9"]) == 0
+    TransitionTable.read(one)  # whole: read
+    (one / "states.parquet").write_bytes((two / "states.parquet").read_bytes())
+    with pytest.raises(TableError, match=r"made with another states.parquet than the one beside"):
+        TransitionTable.read(one)
+    # the table alone, copied elsewhere, is still a table
+    alone = tmp_path / "alone"
+    alone.mkdir()
+    (alone / "transitions.parquet").write_bytes((one / "transitions.parquet").read_bytes())
+    assert TransitionTable.read(alone).n_states > 0

@@ -89,6 +89,18 @@ def test_progress_bar_off_a_terminal_is_lines_and_false_is_silent(
         assert isinstance(bar, LineProgress)
     with progress_bar(False) as bar:
         assert not isinstance(bar, LineProgress)
+        assert bar.disable
+
+
+def test_progress_bar_on_a_terminal_is_shown(monkeypatch: pytest.MonkeyPatch) -> None:
+    class Terminal(io.StringIO):
+        def isatty(self) -> bool:
+            return True
+
+    monkeypatch.setattr(sys, "stderr", Terminal())
+    with progress_bar() as bar:
+        assert not isinstance(bar, LineProgress)
+        assert not bar.disable
 
 
 def _dead_pid() -> int:

@@ -283,3 +283,31 @@ def test_the_study_stays_in_an_oddly_named_output_folder(tmp_path: Path) -> None
         assert make_url(url).database == str((folder / "study.db").resolve())
         optuna.create_study(study_name="s", storage=url)
         assert (folder / "study.db").is_file()
+
+
+def test_the_results_of_a_sweep_change_all_together_or_not_at_all(
+    small_arena: Arena, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    table, task = small_arena(0)
+    out = tmp_path / "s"
+    sweep(table, task, out, agents="MC-EC", params=["MC-EC:mc.eta=1,7"], **_quick())
+    results = ("sweep.parquet", "front.parquet", "pareto.png")
+    before = {name: (out / name).read_bytes() for name in results}
+    points = sorted(p.name for p in (out / "points").iterdir())
+
+    # a new sweep into it fails at its last file: the three results stay the old ones
+    def broken(*args: Any, **kwargs: Any) -> Any:
+        raise OSError(27, "File too large")
+
+    monkeypatch.setattr(metanav.sim.sweep, "pareto_figure", broken)
+    with pytest.raises(OSError, match="File too large"):
+        sweep(table, task, out, agents="MC-EC", params=["MC-EC:mc.eta=1,3,7"], **_quick())
+    assert {name: (out / name).read_bytes() for name in results} == before
+    assert list(tmp_path.glob(".s.*.staging")) == []
+    # its finished points are kept for the next run, beside the earlier ones
+    grown = sorted(p.name for p in (out / "points").iterdir())
+    assert set(points) < set(grown)
+    monkeypatch.undo()
+    sweep(table, task, out, agents="MC-EC", params=["MC-EC:mc.eta=1,3,7"], **_quick())
+    assert {name: (out / name).read_bytes() for name in results} != before
+    assert sorted(p.name for p in (out / "points").iterdir()) == grown

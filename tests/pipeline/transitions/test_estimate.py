@@ -132,7 +132,13 @@ def test_build_tables_writes_three_plain_parquet_tables(tmp_path: Path) -> None:
     ]
     assert table["probability"].tolist() == [1.0, 1.0]
     meta = read_provenance(out / "transitions.parquet", TRANSITIONS.name, TRANSITIONS.version)
-    assert [i.path for i in meta.inputs] == [str(poses), str(events)]
+    # the inputs, then the files beside it that it was made with, by their bare names
+    assert [i.path for i in meta.inputs] == [
+        str(poses),
+        str(events),
+        "states.parquet",
+        "steps.parquet",
+    ]
     assert len(meta.inputs[0].sha256) == 64
     assert meta.summary["untried_pairs"] == [list(p) for p in result.table.untried_pairs()]
     assert meta.parameters["spacing"] == 0.9 and meta.parameters["frame"] == "map"
