@@ -76,6 +76,7 @@ from metanav.core.provenance import Provenance, describe_inputs
 from metanav.core.schemas import TRACES
 from metanav.core.table import TABLE_FILE, TransitionTable
 from metanav.core.traces import FILE_SCHEMA, TRACES_DIR, replication_staging
+from metanav.sim.budget import check_request
 from metanav.sim.errors import SimError, SimOptionError
 from metanav.sim.loop import NOT_MEASURED, run_agent
 from metanav.sim.main_guard import broken_pool_error, check_not_importing_main
@@ -556,6 +557,7 @@ def replicate(
         check_model(latent, table, task)
     n_steps = int(task.steps)
     check_phase_options(window=window, hold=hold, steps=n_steps)
+    check_request(runs, len(names), n_steps, workers or os.cpu_count() or 1, Path(out_dir))
     for message in reach_warnings(task, table):
         if on_warning is None:
             warnings.warn(message, stacklevel=2)

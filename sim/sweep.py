@@ -51,7 +51,8 @@ import hashlib
 import itertools
 import json
 import shutil
-from collections.abc import Iterator, Mapping, Sequence
+import warnings
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import fields, is_dataclass, replace
 from pathlib import Path
 from typing import Any, NamedTuple
@@ -386,6 +387,10 @@ def _cleaned_up(made: Sequence[Path], points: Path) -> Iterator[None]:
         raise
 
 
+def _warn(message: str) -> None:
+    warnings.warn(message, stacklevel=3)
+
+
 def sweep(
     table_dir: Path,
     task_path: Path,
@@ -405,13 +410,15 @@ def sweep(
     defaults: bool = True,
     search: str = "grid",
     trials: int = 40,
+    on_warning: Callable[[str], None] | None = None,
 ) -> SweepResult:
     """Run the grid of ``params`` for each of ``agents``, and MB only; see the module docstring.
 
     ``params`` holds one ``RECORD.FIELD=V1,V2,...`` per axis; with none, each agent's default
     alone is run (``defaults=False`` leaves the defaults out when a grid is given: a
     validation of chosen points). ``keep_traces`` keeps each point's traces.parquet (large)
-    beside its result.
+    beside its result. ``on_warning`` (default :func:`warnings.warn`) hears what the sweep
+    wants said: that a resumed NSGA-II search draws its remaining trials anew.
     """
     check_not_importing_main("sweep()")
     names = resolve_agents(agents)
@@ -492,10 +499,19 @@ def sweep(
         check_replaceable(Path(out_dir).absolute(), SWEEP_CONTENTS)  # before any point runs
         # the trials this session runs (a resumed search runs only the rest); the reference,
         # evaluated again for the search, is counted once
-        searched = sum(
-            trials_to_run(Path(out_dir) / STUDY_FILE, study, trials)
-            for _, _, study in studies.values()
-        )
+        to_run = {
+            agent: trials_to_run(Path(out_dir) / STUDY_FILE, study, trials)
+            for agent, (_, _, study) in studies.items()
+        }
+        searched = sum(to_run.values())
+        for agent, left in to_run.items():
+            if 0 < left < trials:
+                (on_warning or _warn)(
+                    f"resuming {agent}'s NSGA-II search: its {trials - left} finished trials "
+                    f"are kept and the {left} still to run are drawn anew (the sampler starts "
+                    "again from its seed), so its points can differ from those of an "
+                    "uninterrupted search with the same seed"
+                )
         task = bar.add_task(f"{len(keyed) + searched} points × {runs} runs",
                             total=(len(keyed) + searched) * runs)  # fmt: skip
 

@@ -57,6 +57,10 @@ def main(argv: list[str] | None = None) -> int:
     """Run the command line; returns the exit code (the console script exits with it)."""
     args = argv if argv is not None else sys.argv[1:]
     debug = os.environ.get("METANAV_DEBUG", "") not in ("", "0") or "--debug" in args
+    empty = _empty_path(args)
+    if empty is not None:  # Path("") is the current folder: it would be written into
+        sys.stderr.write(f"error: {empty} '' names no path; give the folder to write into\n")
+        return 1
     try:
         with warnings.catch_warnings(), terminate_as_interrupt():
             warnings.showwarning = _show_warning
@@ -101,6 +105,16 @@ def main(argv: list[str] | None = None) -> int:
             raise
         return _internal_error(err)
     return code if isinstance(code, int) else 0  # a --help or typer.Exit's code; else None
+
+
+def _empty_path(args: list[str]) -> str | None:
+    """The output flag given an empty value (``-o ""``), if any."""
+    for i, arg in enumerate(args):
+        if arg in ("-o", "--out") and i + 1 < len(args) and args[i + 1] == "":
+            return arg
+        if arg == "--out=":
+            return "--out"
+    return None
 
 
 def _internal_error(err: BaseException) -> int:

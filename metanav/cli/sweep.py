@@ -101,6 +101,7 @@ def sweep_command(  # noqa: PLR0917 - typer reads the parameters
             defaults=defaults,
             search=search,
             trials=trials,
+            on_warning=lambda message: say(f"warning: {message}"),
         )
     say(
         f"{result.points} points ({result.ran} run now, {result.points - result.ran} "

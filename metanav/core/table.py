@@ -34,10 +34,10 @@ from metanav.core.table_check import TableRows, check_table_rows
 if TYPE_CHECKING:
     import pandas as pd
 
-__all__ = ["TABLE_FILE", "TransitionTable", "check_dense_size"]
+__all__ = ["TABLE_FILE", "TransitionTable", "check_dense_size", "machine_memory"]
 
 
-def _memory_bytes() -> int:
+def machine_memory() -> int:
     """This machine's physical memory."""
     return os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
 
@@ -47,7 +47,7 @@ def check_dense_size(n_states: int, n_actions: int, what: str) -> None:
     simulator holds them) would take more than half of this machine's memory, with the figure.
     """
     need = n_states * n_actions * n_states * 8
-    have = _memory_bytes()
+    have = machine_memory()
     if need > have // 2:
         msg = (
             f"{what}: {n_states} states x {n_actions} actions make a dense table of "

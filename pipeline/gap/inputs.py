@@ -58,6 +58,11 @@ class GapOptions:
     fold_runs: int | None = None  #: simulated runs per fold (default: the replication's)
 
     def __post_init__(self) -> None:
+        if self.change is not None and (
+            isinstance(self.change, bool) or not isinstance(self.change, int) or self.change < 1
+        ):
+            msg = f"change={self.change!r} must be a step >= 1 (the task's change), or left out"
+            raise GapOptionError("change", msg)
         if isinstance(self.folds, bool) or not isinstance(self.folds, int) or self.folds < 0:
             msg = f"folds={self.folds!r} must be 0 (no folded evaluation) or an integer >= 2"
             raise GapOptionError("folds", msg)
@@ -233,6 +238,13 @@ def load_inputs(
     if change is None:
         changes = sim_prov.parameters.get("change_steps") or []
         change = int(changes[0]) if changes else None
+    steps = sim_prov.parameters.get("steps")
+    if options.change is not None and isinstance(steps, int) and options.change >= steps:
+        msg = (
+            f"change={options.change!r} is not within the replications' {steps} steps: give the "
+            "step of the task's change (the replications' own by default)"
+        )
+        raise GapOptionError("change", msg)
     return GapInputs(
         trials=trials[trials["agent"] == agent],
         sim=sim[sim["agent"] == agent],

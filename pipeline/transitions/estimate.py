@@ -12,6 +12,7 @@ the first file is written, so a run that fails leaves nothing behind.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
@@ -34,7 +35,7 @@ from metanav.core.provenance import (
 )
 from metanav.core.schemas import POSES, STATES, STEPS, TRANSITIONS
 from metanav.core.states import STATES_FILE
-from metanav.core.table import TABLE_FILE, TransitionTable
+from metanav.core.table import TABLE_FILE, TransitionTable, machine_memory
 from metanav.pipeline.errors import MapOptionError, StepsError
 from metanav.pipeline.ingest.read import IngestOptions, IngestSummary, ingest
 from metanav.pipeline.transitions.choose import SCORES_FILE
@@ -248,8 +249,52 @@ def _map_of(poses: Poses, options: MapOptions, reused: StateMap | None = None) -
     if options.map_path is not None:
         read = reused if reused is not None else StateMap.read(options.map_path)
         return read.with_samples(poses)
+    _check_map_size(poses, options)
     builder = make_builder(options.method, options.spacing, options.states, options.seed)
     return StateMap.build(poses, builder)
+
+
+#: Dense (S, A, S) float64 arrays the simulator holds at once per process, with a margin: the
+#: table's counts and probabilities, and the experts' models of them.
+DENSE_COPIES = 4
+
+
+def _check_map_size(poses: Poses, options: MapOptions) -> None:
+    """Refuse, before mapping, a spacing (or a K) that would make more states than this
+    machine could simulate (:data:`DENSE_COPIES` dense tables in half its memory), naming the
+    spacing that fits: ``--spacing 1e-6`` made a state of nearly every pose, and mapped for
+    minutes before the table could not be held.
+
+    The states of a spacing are bounded by the cells of that size the poses occupy (centres lie
+    at least a spacing apart, each near a pose), which follows the robot's path, not the
+    bounding box of a long drive."""
+    limit = int(math.sqrt(machine_memory() // 2 // (DENSE_COPIES * 8 * N_ACTIONS)))
+    if options.method == "kmeans":
+        if (options.states or 0) > limit:
+            msg = (
+                f"states={options.states!r} is more than this machine can simulate: give at "
+                f"most {limit}"
+            )
+            raise MapOptionError("states", msg)
+        return
+    xy = poses.xy
+    if len(xy) == 0:
+        return
+
+    def cells(spacing: float) -> int:
+        return len(np.unique(np.floor(xy / spacing).astype(np.int64), axis=0))
+
+    occupied = cells(options.spacing)
+    if occupied > limit:
+        fits = options.spacing
+        while cells(fits) > limit:  # doubling: a few dozen passes over the poses at most
+            fits *= 2
+        msg = (
+            f"spacing={options.spacing!r} would make up to {occupied} states (the cells of that "
+            f"size the poses occupy), more than the {limit} this machine can simulate: give a "
+            f"spacing of at least {fits:.2g} m"
+        )
+        raise MapOptionError("spacing", msg)
 
 
 def build_tables(

@@ -3,9 +3,11 @@
 from __future__ import annotations
 
 import pickle
+from pathlib import Path
 
 import pytest
 
+from metanav.cli import main
 from metanav.cli._flags import flags_of, in_flags
 from metanav.core.errors import OptionError
 from metanav.pipeline.errors import StepsError, StepsOptionError
@@ -81,3 +83,39 @@ def test_a_refused_value_is_a_value_error_too() -> None:
         SegmentOptions(infer_by="x")
     assert isinstance(caught.value, OptionError) and caught.value.argument == "infer_by"
     assert pickle.loads(pickle.dumps(caught.value)).argument == "infer_by"
+
+
+@pytest.mark.parametrize("flag", ["-o", "--out"])
+def test_an_empty_output_path_is_refused_not_the_current_folder(
+    flag: str, tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    monkeypatch.chdir(tmp_path)
+    assert main(["transitions", "x.bag", flag, ""]) == 1
+    assert (
+        capsys.readouterr().err
+        == f"error: {flag} '' names no path; give the folder to write into\n"
+    )
+    assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize(
+    ("code", "says"),
+    [
+        (28, "error: the disk is full: free some space or write elsewhere ('/x/t.parquet')\n"),
+        (27, "error: a file grew past the file-size limit (ulimit -f): raise it or write less "
+             "('/x/t.parquet')\n"),
+        (13, "error: permission denied: write elsewhere, or change the folder's permissions "
+             "('/x/t.parquet')\n"),
+    ],
+)  # fmt: skip
+def test_what_the_machine_refuses_is_one_line_not_a_bug(
+    code: int, says: str, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    import metanav.sim.figures
+
+    def refused(*args: object, **kwargs: object) -> None:
+        raise OSError(code, "refused", "/x/t.parquet")
+
+    monkeypatch.setattr(metanav.sim.figures, "figures_from_traces", refused)
+    assert main(["figures", "somewhere"]) == 1
+    assert capsys.readouterr().err == says

@@ -512,3 +512,24 @@ def test_a_folder_mixing_two_runs_is_refused_by_its_reader(
     alone.mkdir()
     (alone / "transitions.parquet").write_bytes((one / "transitions.parquet").read_bytes())
     assert TransitionTable.read(alone).n_states > 0
+
+
+def test_a_spacing_that_would_make_too_many_states_is_refused_with_the_one_that_fits(
+    short: Short,
+    tmp_path: Path,
+    capsys: pytest.CaptureFixture[str],
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    from metanav.pipeline.transitions import estimate
+
+    # a machine of 1 GiB: sqrt(2^29 / (4 x 8 x 8)) = 1448 states at most
+    monkeypatch.setattr(estimate, "machine_memory", lambda: 2**30)
+    out = tmp_path / "t"
+    assert main(["transitions", str(short.bag), "--spacing", "1e-6", "-o", str(out)]) == 1
+    err = capsys.readouterr().err
+    # at a micrometre nearly every pose is a state of its own
+    said = r"error: --spacing 1e-06 would make up to \d+ states \(the cells of that size"
+    assert re.match(said, err)
+    assert "more than the 1448 this machine can simulate" in err
+    assert re.search(r"give a spacing of at least \S+ m\n$", err)
+    assert err.count("\n") == 1 and not out.exists()

@@ -23,7 +23,7 @@ from metanav.core.provenance import InputFile, Provenance
 from metanav.core.schemas import TRACES
 from metanav.core.table import TransitionTable
 from metanav.core.traces import read_traces, read_traces_provenance
-from metanav.sim.errors import SimError
+from metanav.sim.errors import SimError, SimOptionError
 from metanav.sim.replicate import replicate, run_seed
 
 # `sim` re-exports the function `replicate`, which hides the submodule of the same name.
@@ -393,3 +393,16 @@ def test_a_worker_whose_parent_is_already_gone_ends_at_once() -> None:
     assert gone.returncode == 1 and "alive" not in gone.stdout
     here = worker("os.getppid()")
     assert here.returncode == 0 and "alive" in here.stdout
+
+
+def test_a_request_too_large_for_the_machine_is_refused_before_any_run(tmp_path: Path) -> None:
+    from metanav.sim.budget import TRACE_BYTES_PER_ROW, check_request
+
+    # 10^20 runs of 6400 steps: about 1.2e25 bytes of traces, on no disk
+    with pytest.raises(SimOptionError, match=r"^runs=10{20}: .* of traces, and '.*' has .* free"):
+        check_request(10**20, 1, 6400, 1, tmp_path / "out")
+    # 10^11 steps: 10^11 x 8 bytes x each column, per run: in no machine's half memory
+    with pytest.raises(SimOptionError, match=r"^steps=100000000000: a run of that length holds"):
+        check_request(1, 1, 10**11, 1, tmp_path / "out")
+    check_request(100, 4, 6400, 2, tmp_path / "out")  # make replicate's: fits
+    assert TRACE_BYTES_PER_ROW * 100 * 4 * 6400 < 100e6

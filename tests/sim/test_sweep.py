@@ -217,8 +217,16 @@ def test_nsga2_search_keeps_its_study_and_resumes(arena: tuple[Path, Path], tmp_
     # MB, the default, and the trials' distinct points (a trial may revisit a point)
     assert 3 <= len(rows) <= 5
     assert first.ran == len(rows)
-    more = sweep(table, task, out, workers=1, search="nsga2", trials=5, **options)  # type: ignore[arg-type]
+    said: list[str] = []
+    more = sweep(table, task, out, workers=1, search="nsga2", trials=5, on_warning=said.append,
+                 **options)  # type: ignore[arg-type]  # fmt: skip
     assert more.ran <= 2  # the three finished trials are not run again
+    # said plainly: the rest are new draws, not those an uninterrupted search would have made
+    assert said == [
+        "resuming MC-Gate's NSGA-II search: its 3 finished trials are kept and the 2 still to "
+        "run are drawn anew (the sampler starts again from its seed), so its points can differ "
+        "from those of an uninterrupted search with the same seed"
+    ]
     assert more.points >= len(rows)
     with pytest.raises(SimOptionError, match=r"search='nsga2' needs params to search"):
         sweep(table, task, out, search="nsga2", **{**options, "params": []})  # type: ignore[arg-type]

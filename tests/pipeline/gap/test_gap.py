@@ -388,3 +388,21 @@ def test_the_report_folder_is_swapped_in_whole_and_locked(
     assert main(args) == 1
     assert "notes.txt" in capsys.readouterr().err
     assert (out / "notes.txt").read_text() == "mine\n"
+
+
+def test_a_change_step_outside_the_run_is_refused(
+    inputs: dict[str, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    with pytest.raises(GapError, match=r"^change=-5 must be a step >= 1 \(the task's change\)"):
+        GapOptions(change=-5)
+    frame = pd.read_parquet(inputs["sim"] / "traces.parquet")
+    steps = int(frame["step"].max()) + 1
+    sim = _hive_traces(frame, tmp_path / "sim", {"change_steps": [200], "steps": steps,
+                                                 "agents": ["MB", "MC-EC"]})  # fmt: skip
+    with pytest.raises(GapError, match=rf"^change=99999 is not within the replications' {steps} "):
+        load_inputs(inputs["trials"], sim, inputs["table"], GapOptions(change=99999))
+    argv = ["gap", "--trials", str(inputs["trials"]), "--sim", str(sim), "--table",
+            str(inputs["table"]), "--change", "-5", "-o", str(tmp_path / "r")]  # fmt: skip
+    assert main(argv) == 1
+    assert capsys.readouterr().err.startswith("error: --change -5 must be a step >= 1")
+    assert not (tmp_path / "r").exists()
