@@ -96,7 +96,9 @@ def _has(*names: str) -> Callable[[Path], bool]:
     return complete
 
 
-def _run(argv: list[str], *, limit: int | None = None, timeout: float = 600) -> tuple[int, float]:
+def _run(
+    argv: list[str], *, limit: int | None = None, timeout: float = 600
+) -> tuple[int, float, str]:
     def limited() -> None:
         if limit is not None:
             resource.setrlimit(resource.RLIMIT_FSIZE, (limit, limit))
@@ -104,7 +106,8 @@ def _run(argv: list[str], *, limit: int | None = None, timeout: float = 600) -> 
     started = time.perf_counter()
     done = subprocess.run([str(METANAV), *argv], capture_output=True, text=True, timeout=timeout,
                           preexec_fn=limited, check=False)  # fmt: skip
-    return done.returncode, time.perf_counter() - started
+    last = (done.stderr.strip().splitlines() or [""])[-1]
+    return done.returncode, time.perf_counter() - started, last
 
 
 def _alive(pgid: int) -> bool:
@@ -167,10 +170,10 @@ def _judge(
 def _check(cmd: Command, work: Path, kills: int, limits: Sequence[int], seed: int) -> Tally:
     rng = random.Random(seed)
     out = work / cmd.name
-    code, _ = _run(cmd.old(out))
+    code, _, said = _run(cmd.old(out))
     if code != 0:
-        raise SystemExit(f"{cmd.name}: the first run failed ({code})")
-    code, seconds = _run(cmd.new(work / f"{cmd.name}-timing"))
+        raise SystemExit(f"{cmd.name}: the first run failed ({code}: {said})")
+    code, seconds, _ = _run(cmd.new(work / f"{cmd.name}-timing"))
     shutil.rmtree(work / f"{cmd.name}-timing", ignore_errors=True)
     tally = Tally()
     moments = [(signal.SIGKILL, rng.uniform(0.05, 1.0) * seconds) for _ in range(kills)]
@@ -178,21 +181,23 @@ def _check(cmd: Command, work: Path, kills: int, limits: Sequence[int], seed: in
     for sig, after in moments:
         before = out.stat().st_ino, _snapshot(out, cmd.results)
         tally.orphans += _killed_run(cmd.new(out), after, sig)
-        _judge(cmd, out, before, tally, f"{signal.Signals(sig).name} at {after:.1f} s")
-        _next_run(cmd, out, tally)
+        what = f"{signal.Signals(sig).name} at {after:.1f} s"
+        _judge(cmd, out, before, tally, what)
+        _next_run(cmd, out, tally, what)
     for limit in limits:
         before = out.stat().st_ino, _snapshot(out, cmd.results)
         _run(cmd.new(out), limit=limit)
-        _judge(cmd, out, before, tally, f"ulimit -f {limit // 1024} KiB")
-        _next_run(cmd, out, tally)
+        what = f"ulimit -f {limit // 1024} KiB"
+        _judge(cmd, out, before, tally, what)
+        _next_run(cmd, out, tally, what)
     return tally
 
 
-def _next_run(cmd: Command, out: Path, tally: Tally) -> None:
-    code, _ = _run(cmd.old(out))
+def _next_run(cmd: Command, out: Path, tally: Tally, what: str) -> None:
+    code, _, said = _run(cmd.old(out))
     staging = list(out.parent.glob(f".{out.name}.*.staging"))
     if code != 0 or not cmd.complete(out) or staging:
-        tally.next_failed.append(f"exit {code}, staging {len(staging)}")
+        tally.next_failed.append(f"{what}: exit {code}, staging {len(staging)}: {said}")
 
 
 def _commands(work: Path) -> list[Command]:
@@ -257,9 +262,9 @@ def _setup(work: Path) -> None:
     ):  # fmt: skip
         found = sorted(str(p) for p in bags.glob("trial_*"))
         argv = given or ["trials", *found, "--map", states, "-o", str(work / "setup-trials")]
-        code, _ = _run(argv)
+        code, _, said = _run(argv)
         if code != 0:
-            raise SystemExit(f"set-up failed: metanav {' '.join(argv)} ({code})")
+            raise SystemExit(f"set-up failed: metanav {' '.join(argv)} ({code}: {said})")
 
 
 def run(quick: bool = False) -> dict[str, Any]:

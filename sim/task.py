@@ -55,6 +55,9 @@ __all__ = [
 
 _TOP_KEYS = {"steps", "initial_states", "reward", "change"}
 _REWARD_KEYS = {"state", "value"}
+#: The largest reward a task may pay: a run of a billion steps still sums to a finite total,
+#: and its variance across runs (squares of totals) stays finite too.
+MAX_REWARD = 1e100
 _CHANGE_KINDS = ("move_reward", "block", "table")
 
 
@@ -141,6 +144,8 @@ def load_task(path: Path | str, *, steps: int | None = None) -> Task:
         raise _fail(where, f"reward value must be a number, not {value!r}")
     if not math.isfinite(value):
         raise _fail(where, f"reward value must be a finite number, not {value!r}")
+    if abs(value) > MAX_REWARD:  # a run's total must stay finite: 1e308 made inf and NaN
+        raise _fail(where, f"reward value {value!r} is beyond +-{MAX_REWARD:g}; scale it down")
     raw_changes = raw.get("change", [])
     if not isinstance(raw_changes, list):
         raise _fail(where, "changes are written [[change]] (an array of tables)")

@@ -39,7 +39,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from metanav.core.atomic import atomic_output
-from metanav.core.table import TransitionTable
+from metanav.core.errors import TableError
+from metanav.core.table import TransitionTable, check_dense_size
 from metanav.sim.errors import WorldFileError
 
 __all__ = [
@@ -108,6 +109,9 @@ def import_world(
         raise WorldFileError(msg) from err
     except (OSError, UnicodeDecodeError) as err:
         msg = f"{where!r} cannot be read ({err}); give a readable world .json file"
+        raise WorldFileError(msg) from err
+    except RecursionError as err:
+        msg = f"{where!r} nests its JSON too deep to be a world file; give a world .json file"
         raise WorldFileError(msg) from err
     except json.JSONDecodeError as err:
         msg = (
@@ -186,6 +190,10 @@ def import_world(
             )
             raise WorldFileError(msg)
     n_states = int(max(table_rows[:, 0].max(), table_rows[:, 2].max())) + 1
+    try:
+        check_dense_size(n_states, n_actions, where)
+    except TableError as err:
+        raise WorldFileError(str(err)) from err
     counts = np.zeros((n_states, n_actions, n_states), dtype=np.int64)
     np.add.at(counts, (table_rows[:, 0], table_rows[:, 1], table_rows[:, 2]), table_rows[:, 3])
 
@@ -229,7 +237,15 @@ def _integer(
     if isinstance(value, bool) or not isinstance(value, int):
         msg = f"{where!r}: {key}.{name} is {value!r}; it must be {what}"
         raise WorldFileError(msg)
+    if not 0 <= value < _LARGEST:  # ids and counts: int64 at most (a table's columns)
+        shown = repr(value) if len(str(value)) <= 30 else f"an integer of {len(str(value))} digits"
+        msg = f"{where!r}: {key}.{name} is {shown}; it must be {what} from 0 to 2**62"
+        raise WorldFileError(msg)
     return value
+
+
+#: The largest id or count a world file may hold: int64 with room for sums.
+_LARGEST = 2**62
 
 
 def export_world(table: TransitionTable, path: Path) -> Path:

@@ -286,7 +286,20 @@ def read_public_log(path: Path, run: int = 0, agent: str = "MC-EC", seed: int = 
     bad = numbers[[0, 1, 2, 3]].isna().any(axis=1).to_numpy()
     if bad.any():
         line = int(np.flatnonzero(bad)[0]) + 1
-        msg = f"{str(path)!r} line {line}: {' '.join(raw.iloc[line - 1])!r} is not a log row"
+        row = " ".join(str(v) for v in raw.iloc[line - 1])
+        msg = f"{str(path)!r} line {line}: {row!r} is not a log row"
+        raise TrialsError(msg)
+    # a state is a map's index: an integer from 0 (not 26.5, read as 26; not 1e20 or -1)
+    states, rewards = numbers[1].to_numpy(np.float64), numbers[2].to_numpy(np.float64)
+    wrong = ~((states >= 0) & (states < 2**31) & (states == np.floor(states)))
+    wrong |= ~np.isfinite(rewards)
+    if wrong.any():
+        line = int(np.flatnonzero(wrong)[0]) + 1
+        row = " ".join(str(v) for v in raw.iloc[line - 1])
+        msg = (
+            f"{str(path)!r} line {line}: {row!r}: a state must be an integer from 0 and a reward "
+            "a finite number"
+        )
         raise TrialsError(msg)
     winner = raw[4].where(raw[4].isin(["MF", "MB", "DQN"]))
     p = numbers[5].to_numpy(np.float64)

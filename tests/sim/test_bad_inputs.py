@@ -192,6 +192,8 @@ def test_bad_world_files_are_refused(tmp_path: Path, capsys: pytest.CaptureFixtu
     "case",
     [
         (TASK.replace("1.0", "nan"), (), r"reward value must be a finite number, not nan"),
+        # its totals would be inf, and a summary of inf and NaN
+        (TASK.replace("1.0", "1e308"), (), r"reward value 1e\+308 is beyond \+-1e\+100"),
         (TASK + "[[change]]\nat = 50\nmove_reward = 2\n[[change]]\nat = 10\nmove_reward = 1\n",
          (), r"the change at step 10 is listed after the one at step 50"),
         (TASK.replace("steps = 100", "steps = 0"), ("--steps", "50"),
@@ -201,7 +203,8 @@ def test_bad_world_files_are_refused(tmp_path: Path, capsys: pytest.CaptureFixtu
          r"--window 100000 is longer than a run \(100 steps\); choose at most 100"),
         (TASK, ("--hold", "-4"), r"--hold -4 must be a whole number of steps, at least 1"),
     ],
-    ids=["value-nan", "out-of-order", "steps-hidden", "window-0", "window-long", "hold-negative"],
+    ids=["value-nan", "value-huge", "out-of-order", "steps-hidden", "window-0", "window-long",
+         "hold-negative"],
 )  # fmt: skip
 def test_bad_tasks_and_options_are_refused_before_any_work(
     good: Path,

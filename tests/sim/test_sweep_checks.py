@@ -208,7 +208,8 @@ def test_the_nsga2_bar_ends_at_its_total_and_a_killed_trial_is_failed_on_resume(
     study = optuna.load_study(study_name=name, storage=storage)
     killed = study.ask()  # what a session killed in its trial leaves: a trial RUNNING for good
     assert study.trials[killed.number].state == optuna.trial.TrialState.RUNNING
-    sweep(table, task, out, trials=5, **options)
+    with pytest.warns(UserWarning, match=r"^resuming MC-Gate's NSGA-II search: its 3 finished"):
+        sweep(table, task, out, trials=5, **options)
     assert (bars[-1].done, bars[-1].total) == (8, 8)  # the two points, then the 2 new trials
     states = [t.state for t in optuna.load_study(study_name=name, storage=storage).trials]
     assert states[killed.number] == optuna.trial.TrialState.FAIL

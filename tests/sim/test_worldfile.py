@@ -190,3 +190,33 @@ def test_paper_arena_round_trips_exactly(
     assert [e["state"] for e in back["transitionActions"]] == [
         e["state"] for e in original["transitionActions"]
     ]
+
+
+def _one_state_world(state: int, count: int = 1) -> dict[str, Any]:
+    return {"transitionActions": [
+        {"state": state, "transitions": [{"action": 0, "state": state, "prob": count}]}
+    ]}  # fmt: skip
+
+
+@pytest.mark.parametrize(
+    ("text", "says"),
+    [
+        (json.dumps(_one_state_world(10**30)), r"state is an integer of 31 digits; it must be an "
+                                               r"integer from 0 to 2\*\*62"),
+        (json.dumps(_one_state_world(0, -4)), r"prob is -4; it must be a count from 0 to 2\*\*62"),
+        ("[" * 100_000 + "]" * 100_000, r"nests its JSON too deep to be a world file"),
+        # ids to 60000: a dense table of 60001 x 8 x 60001 counts, 214.6 GiB
+        (json.dumps(_one_state_world(60_000)), r"60001 states x 8 actions make a dense table of "
+                                               r"214\.6 GiB"),
+    ],
+)  # fmt: skip
+def test_sizes_and_depths_a_world_file_cannot_have_are_named(
+    tmp_path: Path, text: str, says: str, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import metanav.core.table
+
+    monkeypatch.setattr(metanav.core.table, "machine_memory", lambda: 24 * 2**30)
+    path = tmp_path / "w.json"
+    path.write_text(text)
+    with pytest.raises(WorldFileError, match=says):
+        import_world(path)

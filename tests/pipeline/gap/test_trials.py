@@ -228,3 +228,21 @@ def test_trials_takes_the_ingest_flags_its_errors_advise(
     assert main(["trials", "--help"]) == 0
     helptext = capsys.readouterr().out
     assert "--salvage" in helptext and "--typestore" in helptext
+
+
+@pytest.mark.parametrize(
+    ("row", "says"),
+    [
+        ("1 26.5 0 0.001 MB 0.5 1 1 0.1", "a state must be an integer from 0"),  # not read as 26
+        ("1 1e20 0 0.001 MB 0.5 1 1 0.1", "a state must be an integer from 0"),
+        ("1 -3 0 0.001 MB 0.5 1 1 0.1", "a state must be an integer from 0"),
+        ("1 3 1e400 0.001 MB 0.5 1 1 0.1", "and a reward a finite number"),
+        ("1 nan 0 0.001 MB 0.5 1 1 0.1", "is not a log row"),
+        ("1 3 0", "is not a log row"),  # a short row: its missing fields were a TypeError
+    ],
+)
+def test_a_log_row_that_is_not_a_step_is_named(tmp_path: Path, row: str, says: str) -> None:
+    log = tmp_path / "bad.dat"
+    log.write_text(f"0 1 0 0.001 MF 0.5 1 1 0.1\n{row}\n2 2 0 0.001 MB 0.5 1 1 0.1\n")
+    with pytest.raises(TrialsError, match=rf"^'{log}' line 2: '{row}.*{says}"):
+        read_public_log(log)
