@@ -14,7 +14,8 @@ SIGINT at times drawn uniformly over the command's measured duration, and a file
   result and no staging folder.
 
 The counts are printed and written to ``bench/results/bench_kills.json``. ``--quick``: fewer
-kills per command. Minutes: the commands run on small inputs (the sample bag, short trials).
+kills per command; ``KILLS=transitions,gap`` (the environment): those commands alone. Minutes: the
+commands run on small inputs (the sample bag, short trials).
 """
 
 from __future__ import annotations
@@ -274,7 +275,10 @@ def run(quick: bool = False) -> dict[str, Any]:
     with tempfile.TemporaryDirectory(prefix="metanav-kills-") as tmp:
         work = Path(tmp)
         _setup(work)
+        only = os.environ.get("KILLS", "")  # KILLS=transitions,gap: those commands alone
         for n, cmd in enumerate(_commands(work)):
+            if only and cmd.name not in only.split(","):
+                continue
             tally = _check(cmd, work, kills, limits, seed=n)
             figures[cmd.name] = {
                 "kills": tally.kills, "whole_old": tally.whole_old, "whole_new": tally.whole_new,
