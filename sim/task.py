@@ -31,6 +31,7 @@ from __future__ import annotations
 import itertools
 import math
 import tomllib
+import warnings
 from dataclasses import dataclass, replace
 from functools import lru_cache
 from pathlib import Path
@@ -39,6 +40,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from metanav.core.errors import MetanavWarning
 from metanav.core.table import TransitionTable
 from metanav.sim.errors import SimOptionError, TableError, TaskError
 from metanav.sim.worldfile import import_world
@@ -149,7 +151,19 @@ def load_task(path: Path | str, *, steps: int | None = None) -> Task:
     raw_changes = raw.get("change", [])
     if not isinstance(raw_changes, list):
         raise _fail(where, "changes are written [[change]] (an array of tables)")
-    changes = [_change(where, path.parent, entry, n_steps) for entry in raw_changes]
+    longest = max(n_steps, raw.get("steps", n_steps))
+    changes = [_change(where, path.parent, entry, longest) for entry in raw_changes]
+    cut = [c for c in changes if c.at >= n_steps]  # past a shorter --steps: left out, and said
+    if cut:
+        left_out = ", ".join(f"{c.kind} at step {c.at}" for c in cut)
+        many = len(cut) > 1
+        warnings.warn(
+            f"steps={n_steps} cuts the task {where!r} short: its change{'s' if many else ''} "
+            f"{left_out} {'are' if many else 'is'} left out",
+            MetanavWarning,
+            stacklevel=2,
+        )
+        changes = [c for c in changes if c.at < n_steps]
     for before, after in itertools.pairwise(changes):  # changes at one step: in file order
         if after.at < before.at:
             raise _fail(

@@ -57,6 +57,7 @@ def main(argv: list[str] | None = None) -> int:
     """Run the command line; returns the exit code (the console script exits with it)."""
     args = argv if argv is not None else sys.argv[1:]
     debug = os.environ.get("METANAV_DEBUG", "") not in ("", "0") or "--debug" in args
+    _ARGS[:] = args  # the warnings' argument names are shown as this command's flags
     empty = _empty_path(args)
     if empty is not None:  # Path("") is the current folder: it would be written into
         sys.stderr.write(f"error: {empty} '' names no path; give the folder to write into\n")
@@ -175,6 +176,8 @@ def _interruption_behind(err: BaseException) -> BaseException | None:
 
 
 _SHOW_WARNING = warnings.showwarning
+#: The running command's arguments (for :func:`_show_warning`).
+_ARGS: list[str] = []
 
 
 def _show_warning(  # noqa: PLR0917 - the signature of warnings.showwarning
@@ -186,16 +189,15 @@ def _show_warning(  # noqa: PLR0917 - the signature of warnings.showwarning
     line: str | None = None,
 ) -> None:
     """Our warnings as one line, ``warning: ...``, like our errors; others as Python shows them."""
-    # Here, not at the top: metanav.core.atomic imports pyarrow, which `metanav --help` need not.
-    from metanav.core.atomic import StaleOutputWarning
+    from metanav.core.errors import MetanavWarning
 
-    if issubclass(category, StaleOutputWarning):
-        sys.stderr.write(f"warning: {message}\n")
+    if issubclass(category, MetanavWarning):
+        sys.stderr.write(f"warning: {in_flags(_one_line(message), _ARGS)}\n")
         return
     _SHOW_WARNING(message, category, filename, lineno, file, line)
 
 
-def _one_line(err: BaseException) -> str:
+def _one_line(err: BaseException | str) -> str:
     """The message on one line: a library's text quoted in it may span several."""
     return " ".join(line.strip() for line in str(err).splitlines() if line.strip())
 

@@ -36,7 +36,7 @@ from typing import Any
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from metanav.core.errors import OutputError
+from metanav.core.errors import MetanavWarning, OutputError
 from metanav.core.provenance import METADATA_KEY, Provenance
 
 __all__ = [
@@ -51,7 +51,7 @@ __all__ = [
 ]
 
 
-class StaleOutputWarning(UserWarning):
+class StaleOutputWarning(MetanavWarning):
     """A temporary file or staging folder that a killed run left, removed by this one."""
 
 

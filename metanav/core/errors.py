@@ -16,6 +16,7 @@ __all__ = [
     "ArtefactError",
     "EventsError",
     "MetanavError",
+    "MetanavWarning",
     "ModelError",
     "OptionError",
     "OutputError",
@@ -29,6 +30,11 @@ __all__ = [
 
 class MetanavError(Exception):
     """An error meant for the user: its message is the whole explanation."""
+
+
+class MetanavWarning(UserWarning):
+    """A warning meant for the user, which the command line prints as one line,
+    ``warning: <message>``."""
 
 
 class OptionError(MetanavError, ValueError):

@@ -347,8 +347,11 @@ def test_cli_default_window_shortens_to_a_short_run(
     table, task = arena
     argv = ["replicate", str(table), "--task", str(task), "--steps", "10", "--runs", "1"]
     argv += ["--agents", "MF,MB", "--cost", "ops", "--no-figures", "-o", str(tmp_path / "out")]
-    assert main(argv) == 1  # the task's change at 80 lies past a 10-step run
-    capsys.readouterr()
+    # the task's change at 80 lies past a 10-step run: cut short, said in one line
+    assert main(argv) == 0
+    err = capsys.readouterr().err
+    assert err.startswith("warning: --steps 10 cuts the task ")
+    assert err.splitlines()[0].endswith("its change move_reward at step 80 is left out")
     short = tmp_path / "short.toml"
     short.write_text("steps = 10\ninitial_states = [0, 1]\n[reward]\nstate = 5\nvalue = 1.0\n")
     argv[3] = str(short)

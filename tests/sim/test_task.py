@@ -106,8 +106,9 @@ def test_missing_file_and_steps_override(tmp_path: Path) -> None:
         load_task(tmp_path / "nope.toml")
     path = _write(tmp_path, BASE + "[[change]]\nat = 60\nmove_reward = 3\n")
     assert load_task(path, steps=500).steps == 500
-    with pytest.raises(TaskError, match=r"change at step 60 is past the end of a 40-step run"):
-        load_task(path, steps=40)
+    # a shorter --steps cuts the task, and says so (test_a_shorter_steps_cuts_the_task_...)
+    with pytest.warns(UserWarning, match=r"its change move_reward at step 60 is left out"):
+        assert load_task(path, steps=40).changes == ()
 
 
 @pytest.mark.parametrize(
@@ -154,3 +155,23 @@ def test_swapped_world_file_and_shape_check(tmp_path: Path) -> None:
         validate(task, _table(resets=(2,)))
     with pytest.raises(TaskError, match=r"no table at"):
         read_any_table(tmp_path / "absent")
+
+
+def test_a_shorter_steps_cuts_the_task_and_says_which_changes_it_leaves_out(
+    tmp_path: Path,
+) -> None:
+    from metanav.core.errors import MetanavWarning
+
+    path = tmp_path / "task.toml"
+    path.write_text(
+        "steps = 6400\ninitial_states = [0]\n\n[reward]\nstate = 2\n\n"
+        "[[change]]\nat = 500\nmove_reward = 1\n\n[[change]]\nat = 1600\nblock = [0, 1]\n"
+    )
+    with pytest.warns(MetanavWarning, match=r"^steps=1000 cuts the task .* short: its change "
+                      r"block at step 1600 is left out$"):  # fmt: skip
+        task = load_task(path, steps=1000)
+    assert (task.steps, [c.at for c in task.changes]) == (1000, [500])
+    # the file's own steps: a change past them is still an error, not a cut
+    path.write_text(path.read_text().replace("steps = 6400", "steps = 1000"))
+    with pytest.raises(TaskError, match=r"a change at step 1600 is past the end of a 1000-step"):
+        load_task(path)
