@@ -112,3 +112,16 @@ def test_every_exported_name_loads_under_metanav_beside_a_users_files(tmp_path: 
     count, bare = done.stdout.split(" ", 1)
     assert int(count) >= 70
     assert bare.strip() == "[]"
+
+
+def test_gymnasiums_module_form_makes_the_environment_in_one_call() -> None:
+    script = (
+        "import gymnasium as gym\n"
+        f"env = gym.make('metanav.sim.env:metanav/Table-v0', table={str(TABLE)!r}, "
+        f"task={str(TASK)!r})\n"
+        "print(env.observation_space.n, env.action_space.n)\n"
+    )
+    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
+                          check=False, timeout=120)  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.split() == ["38", "8"]
