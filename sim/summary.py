@@ -110,19 +110,24 @@ def ops_unit(agent: str) -> str:
 
 
 def _stat(values: NDArray[np.float64]) -> dict[str, Any] | None:
-    """Mean, sd (ddof 1), 95 % t-interval of the mean, n; ``None`` if every value is NaN."""
+    """Mean, median, sd (ddof 1), 95 % t-interval of the mean, n; ``None`` if every value is
+    NaN."""
     values = values[~np.isnan(values)]
     n = len(values)
     if n == 0:
         return None
     mean = float(values.mean())
+    # the median beside the mean: a few preempted inferences under --cost wall move the mean of
+    # the inference times, not their median
+    median = float(np.median(values))
     if n < 2:
-        return {"mean": mean, "sd": math.nan, "ci95": [math.nan, math.nan], "n": n}
+        return {"mean": mean, "median": median, "sd": math.nan, "ci95": [math.nan, math.nan],
+                "n": n}  # fmt: skip
     from scipy import stats  # here, not at the top: its import is ~1 s of a short run's start
 
     sd = float(values.std(ddof=1))
     half = float(stats.t.ppf(0.975, n - 1)) * sd / math.sqrt(n)
-    return {"mean": mean, "sd": sd, "ci95": [mean - half, mean + half], "n": n}
+    return {"mean": mean, "median": median, "sd": sd, "ci95": [mean - half, mean + half], "n": n}
 
 
 def _rank_test(
@@ -401,7 +406,24 @@ def _fmt_stat(stat: dict[str, Any] | None) -> str:
     if stat is None:
         return "–"
     lo, hi = stat["ci95"]
-    return f"{_fmt(stat['mean'])} ± {_fmt(stat['sd'])} [{_fmt(lo)}, {_fmt(hi)}]"
+    median = f" (median {_fmt(stat['median'])})" if "median" in stat else ""
+    return f"{_fmt(stat['mean'])} ± {_fmt(stat['sd'])} [{_fmt(lo)}, {_fmt(hi)}]{median}"
+
+
+def _cost_line(cost: object) -> str:
+    """What the inference cost of these figures is, and whether they repeat."""
+    if cost == "ops":
+        return (
+            "Inference cost counted in operations (`--cost ops`: MB's Bellman backups): the "
+            "same command gives the same figures on any machine."
+        )
+    if cost == "wall":
+        return (
+            "Inference cost measured in wall time (`--cost wall`): a loaded machine lengthens "
+            "some inferences, and MC-EC's criterion reads them, so these figures move with the "
+            "machine's load; `--cost ops` counts backups instead and repeats exactly."
+        )
+    return "Inference cost: not recorded."
 
 
 def summary_markdown(summary: Mapping[str, Any], title: str = "Replication summary") -> str:
@@ -429,7 +451,9 @@ def summary_markdown(summary: Mapping[str, Any], title: str = "Replication summa
         lines += [shown, ""]
     lines += [
         f"{summary['steps']} actions per run; change(s) at {changes or 'none'}. Values are "
-        "mean ± sd [95 % CI of the mean] over runs.",
+        "mean ± sd [95 % CI of the mean] (median) over runs.",
+        "",
+        _cost_line(params.get("cost")),
         "",
         "## Cumulative reward and inference cost",
         "",
