@@ -115,6 +115,14 @@ def run(quick: bool = False) -> dict[str, Any]:
                     "events_written": runs[0]["events"],
                 }
             entry["target"] = "ratio >= 2, peak RSS <= 300 MB"
+            entry["met"] = {
+                label: entry[label]["ratio"] >= 2 and entry[label]["peak_rss_mb"] <= 300
+                for label in ("detected", "odom")
+            }
+            for label, met in entry["met"].items():
+                print(f"   {fmt} {label}: ratio {entry[label]['ratio']}, peak RSS "
+                      f"{entry[label]['peak_rss_mb']} MB -> target "
+                      f"{'met' if met else 'NOT met'}", flush=True)  # fmt: skip
             figures[fmt] = entry
             print(f"   {fmt}: {entry}", flush=True)
             shutil.rmtree(folder)

@@ -113,7 +113,7 @@ def replicate_command(  # noqa: PLR0917 - typer reads the parameters
         if result.parameters.get("model", "first") != "first":
             say(f"world: the {result.parameters['model']} model {result.parameters['model_file']}")
         say(
-            f"{result.rows} steps of {runs} run{'' if runs == 1 else 's'} in "
+            f"{result.rows} steps of {_runs(runs, len(result.parameters['agents']))} in "
             f"{result.seconds:.1f} s wall "
             f"({result.cpu_seconds:.1f} s CPU in the runs)"
         )
@@ -179,3 +179,10 @@ def _sd(value: float | None) -> str:
 
 def _ratio(value: float | None) -> str:
     return "–" if value is None else f"{value:.3f}"
+
+
+def _runs(runs: int, agents: int) -> str:
+    """``400 runs (100 x 4 agents)``: the runs done, counted whole."""
+    total = runs * agents
+    plural = "" if total == 1 else "s"
+    return f"{total} run{plural}" + (f" ({runs} x {agents} agents)" if agents > 1 else "")

@@ -92,8 +92,13 @@ class LineProgress(Progress):
             self._reported.add(task_id)
         self._last[task_id] = now
         elapsed = task.elapsed or 0.0
-        done = f"{task.completed:g}"
+        done = _count(task.completed)
         if task.total:
-            done += f"/{task.total:g} ({100 * task.completed / task.total:.0f} %)"
+            done += f"/{_count(task.total)} ({100 * task.completed / task.total:.0f} %)"
         sys.stderr.write(f"{task.description}: {done}, {elapsed:.0f} s\n")
         sys.stderr.flush()
+
+
+def _count(value: float) -> str:
+    """A count as an integer where it is one (``2354300``, not ``2.3543e+06``)."""
+    return str(int(value)) if float(value).is_integer() else f"{value:.1f}"

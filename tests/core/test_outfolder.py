@@ -81,6 +81,15 @@ def test_lines_every_few_seconds_off_a_terminal(monkeypatch: pytest.MonkeyPatch)
     assert [line.split(",")[0] for line in lines] == ["4 runs: 2/4 (50 %)", "4 runs: 4/4 (100 %)"]
 
 
+def test_line_counts_are_integers(monkeypatch: pytest.MonkeyPatch) -> None:
+    err = io.StringIO()
+    monkeypatch.setattr(sys, "stderr", err)
+    bar = LineProgress(every=0.0)
+    task = bar.add_task("explore", total=2_354_300.0)
+    bar.update(task, completed=402_274.0)
+    assert err.getvalue().startswith("explore: 402274/2354300 (17 %), ")  # not 2.3543e+06
+
+
 def test_progress_bar_off_a_terminal_is_lines_and_false_is_silent(
     monkeypatch: pytest.MonkeyPatch,
 ) -> None:

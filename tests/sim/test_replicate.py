@@ -232,7 +232,8 @@ def test_cli_replicate_then_figures(
     )
     assert code == 0, capsys.readouterr().err
     err = capsys.readouterr().err
-    assert f"{4 * 2 * STEPS} steps of 2 runs in" in err and "s CPU in the runs)" in err
+    assert f"{4 * 2 * STEPS} steps of 8 runs (2 x 4 agents) in" in err
+    assert "s CPU in the runs)" in err
     assert "MC-Rnd" in (out / "summary.md").read_text()
     figures = sorted(p.name for p in (out / "figures").glob("*.png"))
     # No cost.png in seconds under the ops model; the map from the inferred layout.
