@@ -77,6 +77,8 @@ def _sweeps(  # noqa: PLR0917 - a compiled kernel takes positional arguments
     threshold: float,
     max_sweeps: int,
     in_place: bool,
+    w: NDArray[np.float64],
+    seen: NDArray[np.int64],
 ) -> int:
     """The sweeps of :func:`value_iteration`; returns the backups done.
 
@@ -92,30 +94,51 @@ def _sweeps(  # noqa: PLR0917 - a compiled kernel takes positional arguments
       so they are skipped;
     - ``r(s') + gamma * v(s')`` is the same double for every pair that reaches s', so it is
       computed once per state (``w``) when v(s') changes, not once per slot;
-    - v only changes for the states whose pairs were backed up, so only those are recomputed.
+    - v only changes for the states whose pairs were backed up, so only those are recomputed;
+    - ``w`` is computed when a sweep first reads it, not for every state of the world up
+      front (except where the world has at most 4 (state, action) per pair swept, for which
+      the dense loop is cheaper): the work of an inference follows the pairs the model has
+      tried, whatever the world's size (at 3990 states it was ~0.4 ns per (state, action) of the
+      world, 14 us of an inference's 17). ``w`` (S,) and ``seen`` (S + 1,) are the caller's scratch,
+      kept between calls: ``seen[s]`` equals the call's number (counted in ``seen[S]``) once
+      ``w[s]`` is this call's. A state whose Q the sweep changes has its ``w`` recomputed and
+      marked, as before.
 
     Plain Python, compiled on demand (:func:`compiled_sweeps`): the row maxima are written out,
     not a helper, so that the interpreted function needs nothing of numba.
     """
     n_states, n_actions = q.shape
     n = pairs.shape[0]
-    w = np.empty(n_states)  # r(s) + gamma * max_a Q(s, a)
-    for s in range(n_states):
-        best = q[s, 0]
-        for a in range(1, n_actions):
-            best = max(best, q[s, a])
-        w[s] = state_reward[s] + gamma * best
+    call = seen[n_states] + 1  # this call's number: w[s] is this call's where seen[s] == call
+    seen[n_states] = call
+    # a small world: w of every state up front (a dense loop, cheaper than a check per read)
+    lazy = n_states * n_actions > 4 * n
+    if not lazy:
+        for s in range(n_states):
+            best = q[s, 0]
+            for a in range(1, n_actions):
+                best = max(best, q[s, a])
+            w[s] = state_reward[s] + gamma * best
     new = np.empty(n)
     ops = 0
     sweeps = 0
     while True:
         sweeps += 1
+        # the later sweeps read the same successors: all computed by then
+        check = lazy and sweeps == 1
         delta = 0.0
         for i in range(n):
             p = pairs[i]
             acc = pair_reward[p]
             for k in range(used[p]):
-                acc += prob[p, k] * w[succ[p, k]]
+                t = succ[p, k]
+                if check and seen[t] != call:  # w = r(s') + gamma * max_a Q(s', a), on first read
+                    seen[t] = call
+                    best = q[t, 0]
+                    for b in range(1, n_actions):
+                        best = max(best, q[t, b])
+                    w[t] = state_reward[t] + gamma * best
+                acc += prob[p, k] * w[t]
             if in_place:
                 s = pair_state[i]
                 a = p - s * n_actions
@@ -125,6 +148,7 @@ def _sweeps(  # noqa: PLR0917 - a compiled kernel takes positional arguments
                 for b in range(1, n_actions):
                     best = max(best, q[s, b])
                 w[s] = state_reward[s] + gamma * best
+                seen[s] = call
             else:
                 new[i] = acc
         if not in_place:
@@ -140,6 +164,7 @@ def _sweeps(  # noqa: PLR0917 - a compiled kernel takes positional arguments
                     for a in range(1, n_actions):
                         best = max(best, q[s, a])
                     w[s] = state_reward[s] + gamma * best
+                    seen[s] = call
         ops += n
         if delta < threshold or (max_sweeps > 0 and sweeps >= max_sweeps):
             return int(ops)
@@ -203,6 +228,8 @@ def value_iteration(
             float(threshold),
             0 if max_sweeps is None else int(max_sweeps),
             bool(in_place),
+            np.empty(n_states),
+            np.zeros(n_states + 1, dtype=np.int64),
         )
     )
 
@@ -234,6 +261,9 @@ class ModelBased:
         self.n_states, self.n_actions = n_states, n_actions
         pairs = n_states * n_actions
         self.q = np.full((n_states, n_actions), p.q_init, dtype=np.float64)
+        # the sweeps' scratch (:func:`_sweeps`): r(s) + gamma max Q, and which call computed it
+        self._w = np.empty(n_states)
+        self._seen = np.zeros(n_states + 1, dtype=np.int64)
         self.t = np.zeros((pairs, n_states), dtype=np.float64)  # T(s,a,s'), row s*A + a
         self.arrival_reward = np.zeros(n_states, dtype=np.float64)  # latest r(s'), scaled
         self.paid_goal = np.full(pairs, -1, dtype=np.int64)  # public: the goal a pair paid into
@@ -400,6 +430,8 @@ class ModelBased:
             p.threshold,
             0 if p.max_sweeps is None else p.max_sweeps,
             p.sweep == "in-place",
+            self._w,
+            self._seen,
         )
         return Inference(self.q[state].copy(), ops)
 

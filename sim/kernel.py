@@ -467,6 +467,8 @@ def run_kernel(  # noqa: PLR0917 - one run, in the reference's order
     in_place = ip[I_MB_IN_PLACE] != 0
     paid_pairs = ip[I_MB_PAID_PAIRS] != 0
     mb_q = np.full((n_states, n_actions), fp[F_MB_QINIT])
+    mb_w = np.empty(n_states)  # the sweeps' scratch (metanav.agents.mb._sweeps)
+    mb_seen = np.zeros(n_states + 1, dtype=np.int64)
     mb_goals = np.zeros(n_states, dtype=np.bool_)
     arrival_reward = np.zeros(n_states)
     paid_goal = np.full(n_pairs, -1, dtype=np.int64)
@@ -670,7 +672,7 @@ def run_kernel(  # noqa: PLR0917 - one run, in the reference's order
                         ops = _sweeps(mb_q, succ, prob, used, arrival_reward, no_pair_reward,
                                       pairs[:n_sweep_pairs], pair_state[:n_sweep_pairs],
                                       mb_gamma, mb_threshold,
-                                      max_sweeps, in_place)  # fmt: skip
+                                      max_sweeps, in_place, mb_w, mb_seen)  # fmt: skip
                     else:
                         for ci in range(n_credited):
                             p = credited[ci]
@@ -683,7 +685,7 @@ def run_kernel(  # noqa: PLR0917 - one run, in the reference's order
                         ops = _sweeps(mb_q, succ, prob, used, no_state_reward, pair_reward,
                                       pairs[:n_sweep_pairs], pair_state[:n_sweep_pairs],
                                       mb_gamma, mb_threshold,
-                                      max_sweeps, in_place)  # fmt: skip
+                                      max_sweeps, in_place, mb_w, mb_seen)  # fmt: skip
                 elapsed = _clock(clock, fake, fake_tick) - started
                 cost_ns += elapsed
                 cost_ops += ops

@@ -151,7 +151,13 @@ def test_interpreted_sweeps_equal_the_compiled_ones() -> None:
             trial % 4 < 2,
         )
         q_plain, q_fast = (np.ones((n_states, n_actions)) for _ in range(2))
-        assert _sweeps(q_plain, *args) == compiled_sweeps()(q_fast, *args) > 20
+
+        def scratch(n: int = n_states) -> tuple[np.ndarray, np.ndarray]:
+            return np.empty(n), np.zeros(n + 1, dtype=np.int64)
+
+        assert (
+            _sweeps(q_plain, *args, *scratch()) == compiled_sweeps()(q_fast, *args, *scratch()) > 20
+        )
         assert np.array_equal(q_plain, q_fast)
 
 
