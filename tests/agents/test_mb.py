@@ -133,3 +133,28 @@ def test_sweep_order_states_first_left_actions_first_tried() -> None:
     for s, a in [(2, 1), (0, 2), (2, 0), (0, 0), (1, 1)]:
         mb.learn(Transition(s, a, 3, 0.0))
     assert mb.sweep_pairs().tolist() == [2 * 3 + 1, 2 * 3 + 0, 0 * 3 + 2, 0 * 3 + 0, 1 * 3 + 1]
+
+
+@pytest.mark.parametrize("n_states", [3, 400])  # the dense start and the lazy one (few pairs)
+def test_one_sweep_is_the_bellman_backup_computed_apart(n_states: int) -> None:
+    # one synchronous sweep over 3 pairs, against numpy's Q'(p) = R(p) + sum T(p, s') w(s'),
+    # w = r + gamma max_a Q: the same doubles whichever way the sweeps computed w
+    from metanav.agents.mb import _sweeps
+
+    rng = np.random.default_rng(4)
+    n_actions, gamma = 2, 0.9
+    q = rng.random((n_states, n_actions))
+    succ = rng.integers(0, n_states, (n_states * n_actions, 2)).astype(np.int64)
+    prob = np.tile([0.25, 0.75], (n_states * n_actions, 1))
+    used = np.full(n_states * n_actions, 2, dtype=np.int64)
+    state_reward, pair_reward = rng.random(n_states), np.zeros(n_states * n_actions)
+    pairs = np.array([1, 2, 5], dtype=np.int64)
+    w = state_reward + gamma * q.max(axis=1)
+    expected = q.copy()
+    for p in pairs:
+        expected[p // n_actions, p % n_actions] = 0.0 + 0.25 * w[succ[p, 0]] + 0.75 * w[succ[p, 1]]
+    scratch = np.empty(n_states), np.zeros(n_states + 1, np.int64)
+    ops = _sweeps(q, succ, prob, used, state_reward, pair_reward, pairs, pairs // n_actions,
+                  gamma, 0.0, 1, False, *scratch)  # fmt: skip
+    assert ops == 3
+    assert np.array_equal(q, expected)
