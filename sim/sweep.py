@@ -68,7 +68,7 @@ from metanav.core.progress import progress_bar
 from metanav.core.provenance import Provenance, describe_inputs
 from metanav.core.table import TABLE_FILE
 from metanav.core.traces import TRACES_DIR, read_traces
-from metanav.sim.errors import SimOptionError
+from metanav.sim.errors import SimError, SimOptionError
 from metanav.sim.intervals import RESAMPLES, ratio_interval
 from metanav.sim.main_guard import check_not_importing_main
 from metanav.sim.replicate import COSTS, replicate
@@ -335,20 +335,35 @@ def _run_totals(traces: Path, runs: int) -> dict[str, list[float]]:
     }
 
 
+_NOTHING = " (nothing was written)"
+
+
 def _run_point(
     folder: Path, agent: str, rules: Preset, keep_traces: bool, **options: Any
 ) -> dict[str, Any]:
     if folder.exists():
         shutil.rmtree(folder)  # an earlier attempt that did not finish
-    replicate(
-        options.pop("table"),
-        options.pop("task"),
-        folder,
-        agents=agent,
-        preset=rules,
-        progress=False,
-        **options,
-    )
+    try:
+        replicate(
+            options.pop("table"),
+            options.pop("task"),
+            folder,
+            agents=agent,
+            preset=rules,
+            progress=False,
+            **options,
+        )
+    except SimError as err:  # a replication's "(nothing was written)" is not the sweep's story
+        said = str(err)
+        if not said.endswith(_NOTHING):
+            raise
+        kept = sum(1 for _ in folder.parent.glob(f"*/{POINT_FILE}"))
+        points = "1 finished point is" if kept == 1 else f"{kept} finished points are"
+        msg = (
+            f"{said.removesuffix(_NOTHING)} ({points} kept in {str(folder.parent)!r}: run it "
+            "again to resume)"
+        )
+        raise SimError(msg) from err
     totals = _run_totals(folder / TRACES_DIR, options["runs"])
     if not keep_traces:
         shutil.rmtree(folder / TRACES_DIR)

@@ -312,3 +312,30 @@ def test_the_results_of_a_sweep_change_all_together_or_not_at_all(
     sweep(table, task, out, agents="MC-EC", params=["MC-EC:mc.eta=1,3,7"], **_quick())
     assert {name: (out / name).read_bytes() for name in results} != before
     assert sorted(p.name for p in (out / "points").iterdir()) == grown
+
+
+def test_a_cluster_fault_in_a_sweep_says_its_finished_points_are_kept(
+    small_arena: Arena, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from metanav.sim.errors import SimError
+
+    table, task = small_arena(0)
+    calls: list[str] = []
+
+    def lost_after_one(*args: Any, **kwargs: Any) -> Any:
+        calls.append(kwargs["agents"])
+        if len(calls) > 1:
+            msg = ("the connection to the Dask scheduler 'tcp://x:8786' was lost; check that the "
+                   "scheduler is running and run again (nothing was written)")  # fmt: skip
+            raise SimError(msg)
+        return replicate(*args, **kwargs)
+
+    monkeypatch.setattr(metanav.sim.sweep, "replicate", lost_after_one)
+    out = tmp_path / "s"
+    with pytest.raises(SimError) as raised:
+        sweep(table, task, out, agents="MC-EC", **_quick())
+    assert str(raised.value) == (
+        "the connection to the Dask scheduler 'tcp://x:8786' was lost; check that the scheduler "
+        f"is running and run again (1 finished point is kept in {str(out / 'points')!r}: run it "
+        "again to resume)"
+    )
