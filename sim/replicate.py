@@ -507,6 +507,19 @@ def _dask(setup: _Setup, address: str) -> Iterator[_Submit]:
 # ------------------------------------------------------------------------------ replicate
 
 
+def _unused_states(table: TransitionTable) -> list[str]:
+    """A warning where most of the states a table claims appear in none of its transitions: the
+    simulator holds and sweeps every state it claims."""
+    counts = table.counts
+    used = int(((counts.sum(axis=(1, 2)) > 0) | (counts.sum(axis=(0, 1)) > 0)).sum())
+    if table.n_states <= 2 * used or table.n_states - used < 100:
+        return []
+    return [
+        f"the table claims {table.n_states} states but only {used} appear in its transitions; "
+        "the runs hold and sweep all of them (check the table's n_states)"
+    ]
+
+
 def replicate(
     table_dir: Path,
     task_path: Path,
@@ -558,7 +571,7 @@ def replicate(
     n_steps = int(task.steps)
     check_phase_options(window=window, hold=hold, steps=n_steps)
     check_request(runs, len(names), n_steps, workers or os.cpu_count() or 1, Path(out_dir))
-    for message in reach_warnings(task, table):
+    for message in [*_unused_states(table), *reach_warnings(task, table)]:
         if on_warning is None:
             warnings.warn(message, stacklevel=2)
         else:

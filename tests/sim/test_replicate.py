@@ -410,3 +410,23 @@ def test_a_request_too_large_for_the_machine_is_refused_before_any_run(tmp_path:
         check_request(1, 1, 10**11, 1, tmp_path / "out")
     check_request(100, 4, 6400, 2, tmp_path / "out")  # make replicate's: fits
     assert TRACE_BYTES_PER_ROW * 100 * 4 * 6400 < 100e6
+
+
+def test_a_table_that_claims_states_its_transitions_never_reach_is_warned_of(
+    tmp_path: Path,
+) -> None:
+    from metanav.core.provenance import Provenance
+    from metanav.core.table import TransitionTable
+
+    counts = np.zeros((300, 2, 300), dtype=np.int64)
+    counts[0, :, 1] = counts[1, :, 2] = counts[2, :, 0] = 1  # 3 states used of 300 claimed
+    TransitionTable(counts).write(tmp_path / "t", Provenance("transitions", 1))
+    task = tmp_path / "task.toml"
+    task.write_text("steps = 20\ninitial_states = [0]\n\n[reward]\nstate = 2\nvalue = 1.0\n")
+    said: list[str] = []
+    replicate(tmp_path / "t", task, tmp_path / "rep", agents="MF", runs=1, cost="ops",
+              workers=1, on_warning=said.append)  # fmt: skip
+    assert said[0] == (
+        "the table claims 300 states but only 3 appear in its transitions; the runs hold and "
+        "sweep all of them (check the table's n_states)"
+    )
