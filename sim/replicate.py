@@ -47,6 +47,7 @@ from __future__ import annotations
 import contextlib
 import ctypes
 import itertools
+import logging
 import multiprocessing
 import os
 import pickle
@@ -461,7 +462,27 @@ class _DaskPending:
 
 
 @contextmanager
+def _quiet_distributed() -> Iterator[None]:
+    """dask.distributed's own log records kept off stderr for the block: a lost scheduler made
+    it print a 38-line traceback before the one-line error that says the same."""
+    loggers = [logging.getLogger(name) for name in ("distributed", "tornado")]
+    levels = [logger.level for logger in loggers]
+    for logger in loggers:
+        logger.setLevel(logging.CRITICAL + 1)
+    try:
+        yield
+    finally:
+        for logger, level in zip(loggers, levels, strict=True):
+            logger.setLevel(level)
+
+
+@contextmanager
 def _dask(setup: _Setup, address: str) -> Iterator[_Submit]:
+    with _quiet_distributed():
+        yield from _dask_client(setup, address)
+
+
+def _dask_client(setup: _Setup, address: str) -> Iterator[_Submit]:
     try:
         import distributed
     except ImportError as err:

@@ -5,6 +5,7 @@ Nothing is written in any case."""
 from __future__ import annotations
 
 import importlib
+import logging
 import socket
 import subprocess
 import sys
@@ -129,7 +130,10 @@ def test_the_scheduler_lost(
 ) -> None:
     address, scheduler = scheduler_process
 
+    seen: list[int] = []
+
     def kill() -> None:
+        seen.append(logging.getLogger("distributed").level)
         scheduler.kill()
         scheduler.wait()
 
@@ -141,3 +145,7 @@ def test_the_scheduler_lost(
     ):
         _replicate(arena, tmp_path / "out", address)
     assert not (tmp_path / "out" / "traces.parquet").exists()
+    # the library's own records were kept off stderr meanwhile (a 38-line traceback of the lost
+    # connection came before the one-line error), and are heard again after
+    assert seen == [logging.CRITICAL + 1]
+    assert logging.getLogger("distributed").level != logging.CRITICAL + 1
