@@ -35,6 +35,14 @@ def check_request(runs: int, agents: int, steps: int, workers: int, out_dir: Pat
     """Refuse ``runs`` x ``agents`` runs of ``steps`` steps that cannot fit here."""
     in_memory = steps * RUN_BYTES_PER_STEP * max(1, workers)
     have = machine_memory()
+    one_run = steps * RUN_BYTES_PER_STEP
+    if one_run <= have // 2 < in_memory:  # the runs fit one at a time: too many workers
+        msg = (
+            f"workers={workers!r}: {workers} runs of {steps} steps at once hold "
+            f"{_size(in_memory)} of columns in memory, more than half of this machine's "
+            f"{_size(have)}; give at most {max(1, (have // 2) // one_run)} workers"
+        )
+        raise SimOptionError("workers", msg)
     if in_memory > have // 2:
         msg = (
             f"steps={steps!r}: a run of that length holds {_size(in_memory / max(1, workers))} "

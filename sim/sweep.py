@@ -523,8 +523,8 @@ def sweep(
             if 0 < left < trials:
                 (on_warning or _warn)(
                     f"resuming {agent}'s NSGA-II search: its {trials - left} finished trials "
-                    f"are kept and the {left} still to run are drawn anew (the sampler starts "
-                    "again from its seed), so its points can differ from those of an "
+                    f"are kept and the {left} still to run are drawn anew (the sampler seeded past "
+                    "the kept trials), so its points can differ from those of an "
                     "uninterrupted search with the same seed"
                 )
         task = bar.add_task(f"{len(keyed) + searched} points × {runs} runs",

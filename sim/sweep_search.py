@@ -90,6 +90,13 @@ def nsga2(
     _fail_abandoned(optuna, study)
     finished = sum(t.state == optuna.trial.TrialState.COMPLETE for t in study.trials)
     remaining = max(trials - finished, 0)
+    if finished:
+        # resumed: the sampler seeded again from the same seed would draw the kept trials' points
+        # once more; seeded past them, its draws are new (not those an uninterrupted search
+        # would have made, as the sweep says)
+        study.sampler = optuna.samplers.NSGAIISampler(
+            population_size=population, seed=seed + finished
+        )
 
     def objective(trial: Any) -> tuple[float, float]:
         point = {path: trial.suggest_categorical(path, list(values)) for path, values in axes}

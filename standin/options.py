@@ -7,18 +7,22 @@ the recorder (rosbags, pyarrow), the exploration (scipy) or numpy. Re-exported b
 from __future__ import annotations
 
 import math
+import shutil
 from collections.abc import Mapping
 from dataclasses import dataclass
+from pathlib import Path
 
 from metanav.standin.errors import StandinOptionError
 
 __all__ = [
+    "BAG_BYTES_PER_STEP",
     "DEFAULT_SPACING",
     "FORMATS",
     "MAX_HOURS",
     "RATE_RANGE",
     "ROBOT_MAPS",
     "ExploreConfig",
+    "check_bag_disk",
     "check_format",
     "parse_pair",
 ]
@@ -106,3 +110,25 @@ def parse_pair(text: str | None) -> tuple[int, int] | None:
         msg = f"block={text!r} must be two states S1,S2"
         raise StandinOptionError("block", msg) from err
     return a, b
+
+
+#: A trial bag's bytes per action, measured 2026-12-22: ~50 MB for 300 actions uncompressed
+#: (ROS 1), 1.4 GB for 40 x 1600 actions in lz4 (``make gap``); bounds for the estimate.
+BAG_BYTES_PER_STEP = {"none": 170_000, "compressed": 25_000}
+
+
+def check_bag_disk(out_dir: Path, trials: int, steps: int, compression: str) -> None:
+    """Refuse trials whose bags cannot fit on the disk, before the first one runs."""
+    per_step = BAG_BYTES_PER_STEP["none" if compression == "none" else "compressed"]
+    need = float(trials) * steps * per_step
+    where = Path(out_dir).absolute().parent
+    while not where.exists() and where != where.parent:
+        where = where.parent
+    free = shutil.disk_usage(where).free
+    if need > free:
+        msg = (
+            f"trials={trials!r} of {steps} actions make about {need / 1e9:.3g} GB of bags, and "
+            f"{str(where)!r} has {free / 1e9:.3g} GB free; give fewer trials or steps, compress "
+            "them, or write elsewhere"
+        )
+        raise StandinOptionError("trials", msg)

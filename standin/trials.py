@@ -53,7 +53,7 @@ from metanav.sim.task import Change, Task, task_toml
 from metanav.sim.world import Step
 from metanav.standin.arena import Arena, Rect, default_arena, nearest_centre
 from metanav.standin.errors import StandinError, StandinOptionError
-from metanav.standin.options import parse_pair
+from metanav.standin.options import check_bag_disk, parse_pair
 from metanav.standin.recorder import (
     CALLERIDS,
     Extra,
@@ -433,6 +433,7 @@ def synth_trials(
         wall = block_wall(arena, centres, *config.block)
         arena = with_wall(arena, wall)
     out_dir = Path(out_dir)
+    check_bag_disk(out_dir, config.trials, steps, config.compression)
     out_dir.mkdir(parents=True, exist_ok=True)
     summaries = []
     for trial in range(config.trials):

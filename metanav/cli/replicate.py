@@ -162,13 +162,17 @@ def figures_command(
     ] = HOLD,
 ) -> None:
     """Redraw the figures of a replication from its traces."""
+    from metanav.core.outfolder import folder_lock
     from metanav.sim.figures import figures_from_traces  # matplotlib: only when drawing
     from metanav.sim.summary import summary_from_traces  # scipy.stats: only when summarising
 
     check_phase_options(window=window, hold=hold)
-    if summary:
-        summary_from_traces(out, window=window, hold=hold)
-    written = figures_from_traces(out, window=window)
+    # the replication's lock: a replicate into this folder meanwhile would mix old figures with
+    # new traces
+    with folder_lock(out.absolute()):
+        if summary:
+            summary_from_traces(out, window=window, hold=hold)
+        written = figures_from_traces(out, window=window)
     say(f"{len(written)} figures -> {out / 'figures'}")
 
 

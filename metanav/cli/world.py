@@ -41,7 +41,18 @@ def import_command(
     # Imported here, as in every command: pyarrow and pandas are not needed to build the help.
     from metanav.core.provenance import Provenance, describe_inputs
     from metanav.core.schemas import TRANSITIONS
+    from metanav.sim.errors import WorldFileError
     from metanav.sim.worldfile import import_world
+
+    made_here = [
+        n for n in ("states.parquet", "steps.parquet", "model.parquet") if (out / n).exists()
+    ]
+    if made_here:  # a recording's folder: its map and steps would stay beside another table
+        msg = (
+            f"{str(out)!r} holds {made_here[0]!r} of `metanav transitions`, which the imported "
+            "table would not belong with; import into a folder of its own"
+        )
+        raise WorldFileError(msg)
 
     table = import_world(
         world_file,

@@ -27,6 +27,7 @@ import ctypes
 import errno
 import fcntl
 import os
+import re
 import shutil
 import stat
 import tempfile
@@ -74,9 +75,11 @@ def folder_lock(target: Path) -> Iterator[None]:
             raise OutputError(msg) from err
         msg = f"cannot write in the output folder {str(target.parent)!r}: {err.strerror}"
         raise OutputError(msg) from err
-    if not stat.S_ISREG(os.fstat(fd).st_mode):
+    found = os.fstat(fd)
+    if not stat.S_ISREG(found.st_mode) or found.st_nlink != 1:
         os.close(fd)
-        msg = f"the lock file {str(lock)!r} is not a regular file: remove it"
+        what = "not a regular file" if not stat.S_ISREG(found.st_mode) else "a hard link"
+        msg = f"the lock file {str(lock)!r} is {what}, which metanav never makes: remove it"
         raise OutputError(msg)
     try:
         try:
@@ -140,6 +143,15 @@ def _swap_in(staging: Path, target: Path) -> None:
     aside.rename(staging)
 
 
+def _stale_stagings(target: Path) -> list[Path]:
+    """The staging folders of ``target``'s earlier runs: ``.NAME.XXXXXXXX.staging`` exactly, as
+    :func:`tempfile.mkdtemp` names them (8 characters of its alphabet), so that neither a
+    neighbour's (``.NAME.v2.XXXXXXXX.staging``) nor a name that reads as a pattern (``-o '*'``)
+    matches another run's."""
+    made = re.compile(rf"\.{re.escape(target.name)}\.[a-z0-9_]{{8}}\.staging")
+    return sorted(p for p in target.parent.iterdir() if made.fullmatch(p.name))
+
+
 def check_replaceable(target: Path, contents: Collection[str] | None) -> None:
     """Refuse to replace a folder that holds anything but ``contents`` (an earlier result):
     swapping out ``-o .`` or a folder of the user's files would delete them."""
@@ -199,7 +211,7 @@ def output_folder(
     check_replaceable(target, contents)
     with contextlib.nullcontext() if locked else folder_lock(target):
         check_replaceable(target, contents)  # again, now that no other run can change it
-        stale = sorted(target.parent.glob(f".{target.name}.*.staging"))
+        stale = _stale_stagings(target)
         for path in stale:
             _remove(path)
         try:

@@ -213,9 +213,10 @@ class TransitionTable:
         mixed = unmatched_siblings(path, provenance)
         if mixed:
             name, recorded, actual = mixed[0]
+            other = actual if actual.startswith("(") else actual[:12]  # "(another size)"
             msg = (
                 f"{str(path)!r} was made with another {name} than the one beside it (sha256 "
-                f"{recorded[:12]}, not {actual[:12]}): the folder mixes two runs; run "
+                f"{recorded[:12]}, not {other}): the folder mixes two runs; run "
                 "`metanav transitions` (or `metanav estimate`) into it again"
             )
             raise TableError(msg)

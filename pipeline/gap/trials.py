@@ -63,6 +63,7 @@ from metanav.pipeline.errors import GapOptionError, TrialsError
 from metanav.pipeline.ingest.read import IngestOptions, ingest
 from metanav.pipeline.transitions.segment import segment
 from metanav.pipeline.transitions.topology import StateMap
+from metanav.sim.task import MAX_REWARD
 
 __all__ = [
     "EXPERT_CODES",
@@ -290,17 +291,23 @@ def read_public_log(path: Path, run: int = 0, agent: str = "MC-EC", seed: int = 
         msg = f"{str(path)!r} line {line}: {row!r} is not a log row"
         raise TrialsError(msg)
     # a state is a map's index: an integer from 0 (not 26.5, read as 26; not 1e20 or -1)
+    # a state is a map's index: an integer from 0 (not 26.5, read as 26; not 1e20 or -1); a
+    # reward as a task's (finite, within +-MAX_REWARD: 1e308 made inf totals); a time in seconds
+    # within a day; P(expert) a probability where given (nan: not recorded)
     states, rewards = numbers[1].to_numpy(np.float64), numbers[2].to_numpy(np.float64)
-    wrong = ~((states >= 0) & (states < 2**31) & (states == np.floor(states)))
-    wrong |= ~np.isfinite(rewards)
-    if wrong.any():
-        line = int(np.flatnonzero(wrong)[0]) + 1
-        row = " ".join(str(v) for v in raw.iloc[line - 1])
-        msg = (
-            f"{str(path)!r} line {line}: {row!r}: a state must be an integer from 0 and a reward "
-            "a finite number"
-        )
-        raise TrialsError(msg)
+    seconds, p = numbers[3].to_numpy(np.float64), numbers[5].to_numpy(np.float64)
+    checks = (
+        (~((states >= 0) & (states < 2**31) & (states == np.floor(states))),
+         "a state must be an integer from 0"),
+        (~(np.abs(rewards) <= MAX_REWARD), f"a reward must be a number within +-{MAX_REWARD:g}"),
+        (~((seconds >= 0) & (seconds < 86400)), "a time must be seconds from 0 to a day"),
+        (~np.isnan(p) & ~((p >= 0) & (p <= 1)), "the expert's probability must lie in 0..1"),
+    )  # fmt: skip
+    for wrong, what in checks:
+        if wrong.any():
+            line = int(np.flatnonzero(wrong)[0]) + 1
+            row = " ".join(str(v) for v in raw.iloc[line - 1])
+            raise TrialsError(f"{str(path)!r} line {line}: {row!r}: {what}")
     winner = raw[4].where(raw[4].isin(["MF", "MB", "DQN"]))
     p = numbers[5].to_numpy(np.float64)
     p_mb = np.where(winner == "MB", p, np.where(winner == "MF", 1 - p, np.nan))

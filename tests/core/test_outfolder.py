@@ -47,7 +47,7 @@ def test_a_failure_leaves_the_old_folder(tmp_path: Path) -> None:
 
 def test_stale_staging_is_removed_and_named(tmp_path: Path) -> None:
     out = tmp_path / "out"
-    stale = [tmp_path / ".out.abc.staging", tmp_path / ".out.def.staging"]
+    stale = [tmp_path / ".out.abc_1234.staging", tmp_path / ".out.def_5678.staging"]  # as mkdtemp
     stale[0].mkdir()
     (stale[0] / "traces.parquet").write_text("killed")
     stale[1].write_text("")
@@ -170,3 +170,26 @@ def test_a_lock_file_that_is_a_link_is_refused_and_nothing_is_written_through_it
         pass
     assert victim.read_text() == "precious\n"
     assert not (tmp_path / "out").exists()
+    # a hard link is refused too: it would carry our pid into the victim
+    (tmp_path / ".out.lock").unlink()
+    (tmp_path / ".out.lock").hardlink_to(victim)
+    with (
+        pytest.raises(OutputError, match=r"is a hard link, which metanav never makes"),
+        output_folder(tmp_path / "out"),
+    ):
+        pass
+    assert victim.read_text() == "precious\n"
+
+
+def test_a_run_removes_only_its_own_stale_stagings_not_a_neighbours(tmp_path: Path) -> None:
+    # a running `-o rep.v2` (and anything `-o '*'` would match) keeps its staging folder
+    neighbour = tmp_path / ".rep.v2.abcd1234.staging"
+    mine = tmp_path / ".rep.wxyz_789.staging"
+    for folder in (neighbour, mine):
+        folder.mkdir()
+    with output_folder(tmp_path / "rep") as folder:
+        assert folder.stale == [mine]
+    assert neighbour.is_dir() and not mine.exists()
+    with output_folder(tmp_path / "*") as folder:
+        assert folder.stale == []
+    assert neighbour.is_dir()

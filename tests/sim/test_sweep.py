@@ -224,9 +224,16 @@ def test_nsga2_search_keeps_its_study_and_resumes(arena: tuple[Path, Path], tmp_
     # said plainly: the rest are new draws, not those an uninterrupted search would have made
     assert said == [
         "resuming MC-Gate's NSGA-II search: its 3 finished trials are kept and the 2 still to "
-        "run are drawn anew (the sampler starts again from its seed), so its points can differ "
+        "run are drawn anew (the sampler seeded past the kept trials), so its points can differ "
         "from those of an uninterrupted search with the same seed"
     ]
+    # seeded past the kept trials: not the first trials' points drawn again in their order
+    import optuna
+
+    storage = f"sqlite:///{out / 'study.db'}"
+    (name,) = optuna.get_all_study_names(storage)
+    params = [t.params for t in optuna.load_study(study_name=name, storage=storage).trials]
+    assert params[3:5] != params[0:2]
     assert more.points >= len(rows)
     with pytest.raises(SimOptionError, match=r"search='nsga2' needs params to search"):
         sweep(table, task, out, search="nsga2", **{**options, "params": []})  # type: ignore[arg-type]

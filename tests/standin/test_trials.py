@@ -209,3 +209,12 @@ def test_a_trial_bag_is_replaced_only_once_the_new_one_is_whole(
     synth_trials(out, centres, replace(config, seed=4))
     assert {p.name: p.read_bytes() for p in bag.iterdir()} != before
     assert not [p for p in out.iterdir() if p.name.startswith(".")]
+
+
+def test_trials_whose_bags_cannot_fit_are_refused_before_the_first(tmp_path: Path) -> None:
+    from metanav.standin.errors import StandinOptionError
+    from metanav.standin.options import check_bag_disk
+
+    with pytest.raises(StandinOptionError, match=r"^trials=10{20} of 300 actions make about "):
+        check_bag_disk(tmp_path / "t", 10**20, 300, "none")
+    check_bag_disk(tmp_path / "t", 2, 300, "lz4")  # a couple of short trials: fine

@@ -236,7 +236,10 @@ def test_trials_takes_the_ingest_flags_its_errors_advise(
         ("1 26.5 0 0.001 MB 0.5 1 1 0.1", "a state must be an integer from 0"),  # not read as 26
         ("1 1e20 0 0.001 MB 0.5 1 1 0.1", "a state must be an integer from 0"),
         ("1 -3 0 0.001 MB 0.5 1 1 0.1", "a state must be an integer from 0"),
-        ("1 3 1e400 0.001 MB 0.5 1 1 0.1", "and a reward a finite number"),
+        ("1 3 1e400 0.001 MB 0.5 1 1 0.1", "a reward must be a number within"),
+        ("1 3 1e308 0.001 MB 0.5 1 1 0.1", "a reward must be a number within"),
+        ("1 3 0 1e15 MB 0.5 1 1 0.1", "a time must be seconds from 0 to a day"),
+        ("1 3 0 0.001 MB -5 1 1 0.1", "the expert's probability must lie in 0..1"),
         ("1 nan 0 0.001 MB 0.5 1 1 0.1", "is not a log row"),
         ("1 3 0", "is not a log row"),  # a short row: its missing fields were a TypeError
     ],
