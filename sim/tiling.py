@@ -350,9 +350,11 @@ def write_tiled(
     *,
     inputs: Sequence[Path] = (),
     parameters: dict[str, Any] | None = None,
+    locked: bool = False,
 ) -> Path:
     """Write ``out/transitions.parquet``, ``out/task.toml`` and ``out/swapK/transitions.parquet``
-    as one folder (all or nothing), with provenance; returns the task file's final path."""
+    as one folder (all or nothing), with provenance; returns the task file's final path.
+    ``locked``: the caller holds ``out``'s lock (taken before tiling, which can take a while)."""
     contents = {TABLE_FILE, TASK_FILE} | {f"swap{k + 1}" for k in range(len(world.swaps))}
     described = describe_inputs(list(inputs))
     params = {"source": "world tile", **world.parameters(), **(parameters or {})}
@@ -362,7 +364,7 @@ def write_tiled(
             TRANSITIONS.name, TRANSITIONS.version, inputs=list(described), parameters=dict(params)
         )
 
-    with output_folder(Path(out), contents=contents) as folder:
+    with output_folder(Path(out), contents=contents, locked=locked) as folder:
         world.table.write(folder.staging, provenance())
         for k, swapped in enumerate(world.swaps, start=1):
             swapped.write(folder.staging / f"swap{k}", provenance())

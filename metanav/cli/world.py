@@ -143,22 +143,24 @@ def tile_command(  # noqa: PLR0917 - typer reads the parameters
     each state keeps the table's statistics. Design: docs/scaling.md. A big
     world is big: 100 copies of 38 states hold ~1 GB of counts.
     """
+    from metanav.core.outfolder import folder_lock
     from metanav.sim.task import load_task, read_any_table  # here: keeps `metanav --help` fast
     from metanav.sim.tiling import tile_world, write_tiled
 
     table = read_any_table(table_dir)
     task_spec = load_task(task)
-    tiled = tile_world(
-        table,
-        task_spec,
-        copies,
-        goal_copy=goal_copy,
-        east=east,
-        west=west,
-        corridor_count=corridor_count,
-    )
-    inputs = [table_dir, task, *(c.table for c in task_spec.changes if c.table is not None)]
-    path = write_tiled(tiled, out, inputs=inputs)
+    with folder_lock(out.absolute()):  # from the start: a second tile into it is refused at once
+        tiled = tile_world(
+            table,
+            task_spec,
+            copies,
+            goal_copy=goal_copy,
+            east=east,
+            west=west,
+            corridor_count=corridor_count,
+        )
+        inputs = [table_dir, task, *(c.table for c in task_spec.changes if c.table is not None)]
+        path = write_tiled(tiled, out, inputs=inputs, locked=True)
     say(f"task: {path}")
     corridor = tiled.corridor
     say(

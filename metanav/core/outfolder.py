@@ -166,7 +166,8 @@ def check_replaceable(target: Path, contents: Collection[str] | None) -> None:
     if foreign:
         msg = (
             f"the output folder {str(target)!r} holds {foreign[0]!r}, which this run does not "
-            f"make (it makes {', '.join(sorted(contents))}) and would delete with the old "
+            f"make (it makes {', '.join(sorted(c for c in contents if not c.startswith('.')))}) "
+            "and would delete with the old "
             "result; give an empty folder or an earlier result of the same command"
         )
         raise OutputError(msg)
