@@ -109,9 +109,15 @@ def test_an_empty_output_path_is_refused_not_the_current_folder(
     ],
 )  # fmt: skip
 def test_what_the_machine_refuses_is_one_line_not_a_bug(
-    code: int, says: str, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+    code: int,
+    says: str,
+    tmp_path: Path,
+    monkeypatch: pytest.MonkeyPatch,
+    capsys: pytest.CaptureFixture[str],
 ) -> None:
     import metanav.sim.figures
+
+    monkeypatch.chdir(tmp_path)  # `figures` takes its folder's lock, beside it
 
     def refused(*args: object, **kwargs: object) -> None:
         raise OSError(code, "refused", "/x/t.parquet")
