@@ -8,10 +8,9 @@ traces on disk.
 
 from __future__ import annotations
 
-import shutil
 from pathlib import Path
 
-from metanav.core.table import machine_memory
+from metanav.core.capacity import free_space, machine_memory
 from metanav.sim.errors import SimOptionError
 from metanav.sim.loop import COLUMNS
 
@@ -51,10 +50,7 @@ def check_request(runs: int, agents: int, steps: int, workers: int, out_dir: Pat
         )
         raise SimOptionError("steps", msg)
     on_disk = float(runs) * agents * steps * TRACE_BYTES_PER_ROW
-    where = Path(out_dir).absolute().parent  # the output's folder: its staging lies in it
-    while not where.exists() and where != where.parent:
-        where = where.parent
-    free = shutil.disk_usage(where).free
+    where, free = free_space(out_dir)
     if on_disk > free:
         msg = (
             f"runs={runs!r}: {runs} runs x {agents} agents x {steps} steps make about "

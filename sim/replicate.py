@@ -47,7 +47,6 @@ from __future__ import annotations
 import contextlib
 import ctypes
 import itertools
-import logging
 import multiprocessing
 import os
 import pickle
@@ -57,7 +56,7 @@ import time
 import warnings
 from collections import deque
 from collections.abc import Callable, Iterator, Sequence
-from concurrent.futures import CancelledError, Future, ProcessPoolExecutor
+from concurrent.futures import Future, ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
 from contextlib import contextmanager
 from dataclasses import dataclass
@@ -83,6 +82,7 @@ from metanav.sim.loop import NOT_MEASURED, run_agent
 from metanav.sim.main_guard import broken_pool_error, check_not_importing_main
 from metanav.sim.phases import check_phase_options
 from metanav.sim.reach import reach_warnings
+from metanav.sim.replicate_dask import dask_executor
 from metanav.sim.resolve import resolve_agents, resolve_preset
 from metanav.sim.task import Change, Task, load_task, read_any_table, validate
 from metanav.sim.world import check_model
@@ -419,112 +419,6 @@ def _sigint_blocked() -> Iterator[None]:
         signal.pthread_sigmask(signal.SIG_SETMASK, previous)
 
 
-_NO_WORKERS_WAIT = "10s"
-
-
-def _dask_fault(address: str, err: BaseException, client: Any = None) -> SimError:
-    """A one-line error for a fault of the cluster (not of a run), saying what to do."""
-    import distributed
-
-    connected = client is None or getattr(client, "status", "running") == "running"
-    if not connected:
-        what = f"the connection to the Dask scheduler {address!r} was lost"
-        fix = "check that the scheduler is running and run again"
-    elif isinstance(err, distributed.KilledWorker):
-        what = f"a run killed every Dask worker that tried it ({err})"
-        fix = "check the workers' memory and logs"
-    elif isinstance(err, CancelledError):
-        what = "the runs were cancelled: the Dask cluster lost its workers"
-        fix = "restart the workers and run again"
-    elif isinstance(err, OSError | TimeoutError):
-        what = f"the Dask scheduler {address!r} stopped answering ({type(err).__name__}: {err})"
-        fix = "check that it is running and run again"
-    else:
-        what = f"the Dask cluster failed ({type(err).__name__}: {err})"
-        fix = "check the scheduler and workers and run again"
-    return SimError(f"{what}; {fix} (nothing was written)")
-
-
-class _DaskPending:
-    """A Dask future whose cluster faults become one-line SimErrors."""
-
-    def __init__(self, future: Any, address: str, client: Any) -> None:
-        self._future, self._address, self._client = future, address, client
-
-    def result(self) -> _Result:
-        import distributed
-
-        try:
-            result: _Result = self._future.result()
-        except (CancelledError, OSError, TimeoutError, distributed.KilledWorker) as err:
-            raise _dask_fault(self._address, err, self._client) from err
-        return result
-
-
-@contextmanager
-def _quiet_distributed() -> Iterator[None]:
-    """dask.distributed's own log records kept off stderr for the block: a lost scheduler made
-    it print a 38-line traceback before the one-line error that says the same."""
-    loggers = [logging.getLogger(name) for name in ("distributed", "tornado")]
-    levels = [logger.level for logger in loggers]
-    for logger in loggers:
-        logger.setLevel(logging.CRITICAL + 1)
-    try:
-        yield
-    finally:
-        for logger, level in zip(loggers, levels, strict=True):
-            logger.setLevel(level)
-
-
-@contextmanager
-def _dask(setup: _Setup, address: str) -> Iterator[_Submit]:
-    with _quiet_distributed():
-        yield from _dask_client(setup, address)
-
-
-def _dask_client(setup: _Setup, address: str) -> Iterator[_Submit]:
-    try:
-        import distributed
-    except ImportError as err:
-        msg = (
-            f"scheduler={address!r} needs dask.distributed, which is not installed; "
-            "install it with `pip install 'metanav[dask]'`"
-        )
-        raise SimError(msg) from err
-    try:
-        connect: Any = distributed.Client  # untyped library
-        client = connect(address, timeout="10s")
-    except ValueError as err:
-        msg = (
-            f"scheduler={address!r} is not a Dask scheduler address ({err}); "
-            "give one like tcp://host:8786"
-        )
-        raise SimOptionError("scheduler", msg) from err
-    except (OSError, TimeoutError) as err:
-        msg = f"cannot reach the Dask scheduler {address!r} ({err}); check the address"
-        raise SimError(msg) from err
-    try:
-        try:
-            client.wait_for_workers(1, timeout=_NO_WORKERS_WAIT)
-        except TimeoutError as err:
-            msg = (
-                f"the Dask scheduler {address!r} has no workers (none joined in "
-                f"{_NO_WORKERS_WAIT}); start some with `dask worker {address}`"
-            )
-            raise SimError(msg) from err
-        try:
-            [shared] = client.scatter([setup], broadcast=True)
-            client.run(_warm_up, setup)
-        except (CancelledError, OSError, TimeoutError) as err:
-            raise _dask_fault(address, err, client) from err
-        yield lambda job: _DaskPending(
-            client.submit(_timed_run, shared, job, pure=False), address, client
-        )
-    finally:
-        with contextlib.suppress(Exception):  # a lost scheduler: closing fails too
-            client.close(timeout=5)
-
-
 # ------------------------------------------------------------------------------ replicate
 
 
@@ -654,7 +548,9 @@ def replicate(
 
     def executor(scratch: Path) -> contextlib.AbstractContextManager[_Submit]:
         """Where the runs go: a Dask cluster, or local workers that leave runs in ``scratch``."""
-        return _dask(setup, scheduler) if scheduler else _local(setup, pool_size, scratch)
+        if scheduler:
+            return dask_executor(setup, scheduler, _timed_run, _warm_up)
+        return _local(setup, pool_size, scratch)
 
     pool_size = min(workers, len(jobs))
     started = time.perf_counter()

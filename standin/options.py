@@ -7,11 +7,11 @@ the recorder (rosbags, pyarrow), the exploration (scipy) or numpy. Re-exported b
 from __future__ import annotations
 
 import math
-import shutil
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 
+from metanav.core.capacity import free_space
 from metanav.standin.errors import StandinOptionError
 
 __all__ = [
@@ -121,10 +121,7 @@ def check_bag_disk(out_dir: Path, trials: int, steps: int, compression: str) -> 
     """Refuse trials whose bags cannot fit on the disk, before the first one runs."""
     per_step = BAG_BYTES_PER_STEP["none" if compression == "none" else "compressed"]
     need = float(trials) * steps * per_step
-    where = Path(out_dir).absolute().parent
-    while not where.exists() and where != where.parent:
-        where = where.parent
-    free = shutil.disk_usage(where).free
+    where, free = free_space(out_dir)
     if need > free:
         msg = (
             f"trials={trials!r} of {steps} actions make about {need / 1e9:.3g} GB of bags, and "

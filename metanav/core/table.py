@@ -14,7 +14,6 @@ encode a reset rather than real dynamics (see SPEC, "The paper's arena files").
 
 from __future__ import annotations
 
-import os
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -26,6 +25,7 @@ import pyarrow.parquet as pq
 from numpy.typing import NDArray
 
 from metanav.core.atomic import write_parquet_atomic
+from metanav.core.capacity import machine_memory
 from metanav.core.errors import TableError
 from metanav.core.provenance import Provenance, read_provenance, unmatched_siblings
 from metanav.core.schemas import TRANSITIONS
@@ -34,12 +34,7 @@ from metanav.core.table_check import TableRows, check_table_rows
 if TYPE_CHECKING:
     import pandas as pd
 
-__all__ = ["TABLE_FILE", "TransitionTable", "check_dense_size", "machine_memory"]
-
-
-def machine_memory() -> int:
-    """This machine's physical memory."""
-    return os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+__all__ = ["TABLE_FILE", "TransitionTable", "check_dense_size"]
 
 
 def check_dense_size(n_states: int, n_actions: int, what: str) -> None:

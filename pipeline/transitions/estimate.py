@@ -21,6 +21,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 import pandas as pd
 
+from metanav.core.capacity import machine_memory
 from metanav.core.events import EVENTS_FILE, Events, read_events
 from metanav.core.model import MODEL_FILE
 from metanav.core.outfolder import output_folder
@@ -35,7 +36,7 @@ from metanav.core.provenance import (
 )
 from metanav.core.schemas import POSES, STATES, STEPS, TRANSITIONS
 from metanav.core.states import STATES_FILE
-from metanav.core.table import TABLE_FILE, TransitionTable, machine_memory
+from metanav.core.table import TABLE_FILE, TransitionTable
 from metanav.pipeline.errors import MapOptionError, StepsError
 from metanav.pipeline.ingest.read import IngestOptions, IngestSummary, ingest
 from metanav.pipeline.transitions.choose import SCORES_FILE

@@ -69,7 +69,9 @@ def test_not_an_address(
 def test_a_scheduler_without_workers(
     arena: tuple[Path, Path], tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    monkeypatch.setattr(replicate_module, "_NO_WORKERS_WAIT", "1s")
+    monkeypatch.setattr(
+        importlib.import_module("metanav.sim.replicate_dask"), "NO_WORKERS_WAIT", "1s"
+    )
     with distributed.LocalCluster(n_workers=0, dashboard_address=None) as cluster:
         address = cluster.scheduler_address
         with pytest.raises(
